@@ -1,0 +1,218 @@
+"""SACAgent: TorchRL's SACLoss, SoftUpdate and a tensor replay buffer around the networks.
+
+The agent receives environment *specs* (it builds no environment). A training loop hands it the
+transitions a collector gathered (``observe``); the agent stores them and runs the gradient
+updates the update-to-data ratio makes due. Everything that changes during training
+(networks, targets, optimizers, log-alpha, observation statistics, replay buffer, counters) is in
+``state_dict``, so a run resumes exactly; RNG states are the caller's business (one process, one
+global torch generator).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torch import nn
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, TensorSpec
+from torchrl.data.replay_buffers import RandomSampler
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from agents.sac.config import SACConfig
+from agents.sac.networks import OBS, make_actor, make_critic, make_normalizer_module
+
+__all__ = ["SACAgent", "CheckpointMismatch"]
+import os; DEACT = bool(int(os.environ.get("DEACT","0")))
+
+
+class CheckpointMismatch(ValueError):
+    """A saved agent state does not fit this agent (other network, spaces or hyperparameters)."""
+
+
+class SACAgent:
+    """Soft Actor-Critic with twin critics and automatic entropy tuning.
+
+    Args:
+        config: hyperparameters.
+        observation_spec: spec of the flat float observation, shape [obs_dim].
+        action_spec: bounded spec of the action in physical units, shape [act_dim].
+    """
+
+    def __init__(self, config: SACConfig, *, observation_spec: TensorSpec,
+                 action_spec: TensorSpec, name: str = "sac") -> None:
+        self.name = name
+        self.config = config
+        self.obs_dim = int(observation_spec.shape[-1])
+        self.action_spec = action_spec
+        self.act_dim = int(action_spec.shape[-1])
+        low, high = action_spec.space.low, action_spec.space.high
+        if not (torch.isfinite(low).all() and torch.isfinite(high).all()):
+            raise ValueError(f"SAC needs a bounded action space, got low={low}, high={high}")
+
+        self.normalizer = make_normalizer_module(self.obs_dim, config)
+        self.actor = make_actor(self.obs_dim, action_spec, config)
+        self.critic = make_critic(self.obs_dim, action_spec, config)
+        #: collection policy: raw observation in, (sampled or deterministic) action out
+        self.policy = TensorDictSequential(self.normalizer, self.actor)
+        self.loss = SACLoss(
+            self.actor, self.critic, num_qvalue_nets=2, loss_function="l2",
+            alpha_init=config.alpha_init, min_alpha=config.min_alpha,
+            fixed_alpha=config.fixed_alpha, action_spec=action_spec,
+            target_entropy="auto" if config.target_entropy is None else config.target_entropy,
+            delay_actor=False, delay_qvalue=True, deactivate_vmap=DEACT)
+        self.loss.make_value_estimator(gamma=config.gamma)
+        self.target_updater = SoftUpdate(self.loss, tau=config.tau)
+        self.optimizers = {
+            "actor": torch.optim.Adam(_trainable(self.loss.actor_network_params), lr=config.actor_lr),
+            "critic": torch.optim.Adam(_trainable(self.loss.qvalue_network_params),
+                                       lr=config.critic_lr),
+        }
+        if not config.fixed_alpha:
+            self.optimizers["alpha"] = torch.optim.Adam([self.loss.log_alpha], lr=config.alpha_lr)
+        self.replay_buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(config.buffer_size), sampler=RandomSampler(),
+            batch_size=config.batch_size)
+        self.frames = 0    # transitions observed
+        self.updates = 0   # gradient updates done
+
+    # ------------------------------------------------------------------ acting
+    @property
+    def learning_starts(self) -> int:
+        """Frames observed before the first gradient update."""
+        return max(self.config.init_random_frames, self.config.batch_size)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> np.ndarray:
+        """Deterministic action (tanh of the Gaussian mean, scaled to [low, high]); ``obs`` may be
+        [obs_dim] or [batch, obs_dim]. ``info`` is ignored."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        td = TensorDict({OBS: x}, batch_size=x.shape[:-1])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return self.policy(td)["action"].numpy()
+
+    # ---------------------------------------------------------------- learning
+    def observe(self, transitions: TensorDictBase) -> dict[str, float]:
+        """Store ``transitions`` (flat batch from a collector) and run the updates now due.
+
+        Returns the mean losses of those updates (empty when none ran).
+        """
+        transitions = transitions.reshape(-1)
+        self.replay_buffer.extend(transitions)
+        self.frames += transitions.numel()
+        due = self.updates_due()
+        return self.update(due) if due else {}
+
+    def updates_due(self) -> int:
+        """Gradient updates owed by the update-to-data ratio after ``frames`` transitions."""
+        if self.frames < self.learning_starts:
+            return 0
+        owed = math.floor((self.frames - self.learning_starts + 1) * self.config.utd_ratio + 1e-9)
+        return max(owed - self.updates, 0)
+
+    def update(self, num_updates: int) -> dict[str, float]:
+        """Run ``num_updates`` SAC gradient steps on minibatches from the replay buffer."""
+        if len(self.replay_buffer) == 0:
+            raise RuntimeError("SACAgent.update called with an empty replay buffer")
+        norm = self.normalizer.module
+        if norm.enabled and not bool(norm.fitted):
+            norm.fit(self.replay_buffer.storage[: len(self.replay_buffer)][OBS])
+        sums: dict[str, float] = {}
+        for _ in range(num_updates):
+            batch = self.replay_buffer.sample()
+            self.normalizer(batch)
+            self.normalizer(batch.get("next"))
+            if self.config.reward_scale != 1.0:
+                key = ("next", "reward")
+                batch.set(key, batch.get(key) * self.config.reward_scale)
+            losses = self.loss(batch)
+            total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+            for opt in self.optimizers.values():
+                opt.zero_grad(set_to_none=True)
+            total.backward()
+            if self.config.max_grad_norm is not None:
+                for opt in self.optimizers.values():
+                    params = [p for g in opt.param_groups for p in g["params"]]
+                    nn.utils.clip_grad_norm_(params, self.config.max_grad_norm)
+            for opt in self.optimizers.values():
+                opt.step()
+            self.target_updater.step()
+            self.updates += 1
+            for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
+                sums[k] = sums.get(k, 0.0) + float(losses[k].detach())
+        return {k: v / num_updates for k, v in sums.items()} if num_updates else {}
+
+    # ------------------------------------------------------------- persistence
+    def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
+        """Everything needed to continue training exactly (RNG states excluded)."""
+        state: dict[str, Any] = {
+            "format": 1,
+            "config": self.config.to_dict(),
+            "obs_dim": self.obs_dim,
+            "action_low": self.action_spec.space.low.clone(),
+            "action_high": self.action_spec.space.high.clone(),
+            "normalizer": self.normalizer.state_dict(),
+            "actor": self.actor.state_dict(),
+            "loss": self.loss.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "frames": self.frames,
+            "updates": self.updates,
+        }
+        if include_buffer:
+            n = len(self.replay_buffer)
+            rb = self.replay_buffer
+            state["buffer"] = {
+                "data": rb.storage[:n].clone() if n else None,
+                "writer": rb._writer.state_dict(),
+                "sampler": rb._sampler.state_dict(),
+            }
+        return state
+
+    def load_state_dict(self, state: dict[str, Any], *, strict_config: bool = True) -> None:
+        """Restore a ``state_dict``; raises ``CheckpointMismatch`` saying what differs."""
+        self.check_compatible(state, strict_config=strict_config)
+        self.normalizer.load_state_dict(state["normalizer"])
+        self.loss.load_state_dict(state["loss"])
+        self.actor.load_state_dict(state["actor"])
+        for k, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][k])
+        self.frames = int(state["frames"])
+        self.updates = int(state["updates"])
+        buf = state.get("buffer")
+        if buf is not None:
+            rb = self.replay_buffer
+            rb.empty()
+            if buf["data"] is not None:
+                rb.extend(buf["data"])
+            rb._writer.load_state_dict(buf["writer"])
+            rb._sampler.load_state_dict(buf["sampler"])
+
+    def check_compatible(self, state: dict[str, Any], *, strict_config: bool = True) -> None:
+        """Raise ``CheckpointMismatch`` if ``state`` was saved by a differently built agent."""
+        problems = []
+        if state.get("format") != 1:
+            problems.append(f"format {state.get('format')!r} (expected 1)")
+        if state.get("obs_dim") != self.obs_dim:
+            problems.append(f"observation size {state.get('obs_dim')} (this agent: {self.obs_dim})")
+        for key, mine in (("action_low", self.action_spec.space.low),
+                          ("action_high", self.action_spec.space.high)):
+            theirs = state.get(key)
+            if theirs is None or tuple(theirs.shape) != tuple(mine.shape) or not torch.equal(
+                    theirs.to(mine.dtype), mine):
+                problems.append(f"{key} {None if theirs is None else theirs.tolist()} "
+                                f"(this agent: {mine.tolist()})")
+        saved = state.get("config", {})
+        mine_cfg = self.config.to_dict()
+        keys = mine_cfg if strict_config else ("hidden_sizes", "activation")
+        for k in keys:
+            if saved.get(k) != mine_cfg[k]:
+                problems.append(f"sac.{k} = {saved.get(k)!r} (this agent: {mine_cfg[k]!r})")
+        if problems:
+            raise CheckpointMismatch("checkpoint does not match the agent: " + "; ".join(problems))
+
+
+def _trainable(params: TensorDictBase) -> list[torch.Tensor]:
+    return [p for p in params.values(include_nested=True, leaves_only=True) if p.requires_grad]

@@ -1,0 +1,89 @@
+"""SAC hyperparameters: one typed dataclass, shared by every learned method (dac, e2e, residual).
+
+Fairness (DESIGN 3.5): the defaults are chosen once for all methods; nothing here knows which
+method it trains. The paper's network is 256x256 (``hidden_sizes=(256, 256)``); a smaller one is
+``--sac.hidden-sizes 64 64`` on the command line.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Soft Actor-Critic on TorchRL parts (SACLoss, SoftUpdate, TanhNormal actor, tensor replay)."""
+
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Widths of the hidden layers of the actor and of each critic (depth = number of entries)."""
+    activation: Literal["relu", "tanh", "elu"] = "relu"
+    """Hidden-layer activation of actor and critics."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the two Q-networks."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of log(alpha), the entropy coefficient (ignored with ``fixed_alpha``)."""
+    batch_size: int = 256
+    """Transitions per gradient update."""
+    utd_ratio: float = 1.0
+    """Gradient updates per environment step (update-to-data ratio); may be fractional."""
+    buffer_size: int = 100_000
+    """Replay buffer capacity in transitions (tensor storage in memory)."""
+    init_random_frames: int = 400
+    """Environment steps with uniformly random actions before the policy acts and updates begin."""
+    gamma: float = 0.99
+    """Discount factor per control period."""
+    tau: float = 0.005
+    """Target-network smoothing: target <- (1 - tau) target + tau online, after every update."""
+    alpha_init: float = 1.0
+    """Initial entropy coefficient alpha."""
+    fixed_alpha: bool = False
+    """Keep alpha at ``alpha_init`` instead of tuning it to the entropy target."""
+    target_entropy: float | None = None
+    """Entropy target of the alpha tuning in nats; None = -dim(action) (TorchRL's 'auto')."""
+    min_alpha: float | None = None
+    """Lower clamp of alpha (None: no clamp)."""
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this inside the loss only (returns are reported unscaled)."""
+    normalize_observations: bool = True
+    """Standardize observations with mean/std frozen from the initial random frames."""
+    max_grad_norm: float | None = None
+    """Clip each network's gradient norm to this value (None: no clipping)."""
+
+    def __post_init__(self) -> None:
+        problems = []
+        if not self.hidden_sizes or any(int(h) <= 0 for h in self.hidden_sizes):
+            problems.append(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
+        for name in ("actor_lr", "critic_lr", "alpha_lr", "tau", "alpha_init", "reward_scale"):
+            if not getattr(self, name) > 0:
+                problems.append(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 < self.gamma <= 1:
+            problems.append(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.tau > 1:
+            problems.append(f"tau must be in (0, 1], got {self.tau}")
+        if self.batch_size < 1 or self.buffer_size < self.batch_size:
+            problems.append(f"need 1 <= batch_size <= buffer_size, got {self.batch_size}, "
+                            f"{self.buffer_size}")
+        if self.utd_ratio < 0 or self.init_random_frames < 0:
+            problems.append(f"utd_ratio and init_random_frames must be >= 0, got {self.utd_ratio}, "
+                            f"{self.init_random_frames}")
+        if problems:
+            raise ValueError("invalid SACConfig: " + "; ".join(problems))
+        object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hidden_sizes"] = list(self.hidden_sizes)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "SACConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown SACConfig fields {unknown}; known: {sorted(known)}")
+        d = dict(d)
+        if "hidden_sizes" in d:
+            d["hidden_sizes"] = tuple(d["hidden_sizes"])
+        return cls(**d)

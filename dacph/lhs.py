@@ -1,0 +1,211 @@
+"""LHS control laws: the port force Pi_c that drives the conservative dynamics to the target.
+
+Every law returns the p-row Pi_c,p (length nv); the q-row of Pi_c is always zero (paper:
+k1 = 0, k12 = 1/ml^2, the attainability condition). Laws (DESIGN 3.3):
+
+- :class:`MomentumLHS`: the paper's law  Pi_c,p = dH/dq + pdot_d + K21 e_q + K22 e_p + K_I,p z,
+  zdot = (e_q, e_p).  Pendulum: Pi_c,2 = -mgl sin(x1) + k21 x1 + k2 x2.
+- :class:`ComputedTorqueLHS`: Pi_c,p = M(q)(qddot_d + Kp e_q + Kd e_qdot) + C qdot + g,
+  globally exponentially stable on the nominal model.
+- :class:`LQRLHS`: underactuated systems: Pi_c = B w, w from LQR on the Pinocchio-linearized
+  conservative dynamics, so Pi_c lies in range(B) by construction.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .model import MechanicalPH
+
+#: The paper's integrator gain (Sec. 4.3). Its q-row acts on no input; only the p-row is used.
+PAPER_K_I = np.array([[-2.0, -1.5], [-1.5, -2.0]])
+#: The paper's gains (k21, k2) = (-0.5, -1.5): eigenvalues -0.5 and -1 for m l^2 = 1.
+PAPER_GAINS = (-0.5, -1.5)
+#: The paper's second gain set (-2, -5): eigenvalues -0.4384 and -4.5616.
+PAPER_GAINS_FAST = (-2.0, -5.0)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Target trajectory sample: q_d (rad or m), qdot_d, qddot_d."""
+
+    q: np.ndarray
+    qdot: np.ndarray
+    qddot: np.ndarray
+
+    @classmethod
+    def hold(cls, q_d) -> "Reference":
+        q_d = np.asarray(q_d, float)
+        return cls(q_d, np.zeros_like(q_d), np.zeros_like(q_d))
+
+
+def _as_matrix(value, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return arr * np.eye(n)
+    if arr.ndim == 1 and arr.size == n:
+        return np.diag(arr)
+    if arr.shape == (n, n):
+        return arr
+    raise ValueError(f"{name} must be a scalar, a length-{n} diagonal or an {n}x{n} matrix; got shape {arr.shape}")
+
+
+def _require_hurwitz(A: np.ndarray, what: str, *, marginal: int = 0) -> np.ndarray:
+    """Raise ValueError unless A is Hurwitz; ``marginal`` eigenvalues at exactly 0 are allowed."""
+    eig = np.linalg.eigvals(A)
+    order = np.argsort(-eig.real)
+    eig = eig[order]
+    allowed = np.abs(eig[:marginal]) < 1e-8
+    bad = eig[marginal:].real >= 0 if allowed.all() else eig.real >= 0
+    if bad.any() or not allowed.all():
+        raise ValueError(
+            f"unstable gains: the closed loop of {what} has eigenvalues "
+            f"{np.array2string(eig, precision=4)}; every real part must be < 0 "
+            "(use negative-definite gains)"
+        )
+    return eig
+
+
+class MomentumLHS:
+    """The paper's momentum-form LHS law for fully actuated systems.
+
+    Parameters
+    ----------
+    model: the port-Hamiltonian model (Pinocchio).
+    K21, K22: position and momentum gains (scalar, diagonal or matrix), negative definite.
+    K_I: integrator gain, either the paper's full (2n, 2n) matrix (only its p-rows act, since
+        no input can produce a q-row force) or just the (n, 2n) p-rows; None disables it.
+    q_check: configuration at which the linearized closed loop must be Hurwitz (default 0).
+    """
+
+    def __init__(self, model: MechanicalPH, K21, K22, K_I=None, *, q_check=None):
+        n = model.n
+        self.model = model
+        self.K21 = _as_matrix(K21, n, "K21")
+        self.K22 = _as_matrix(K22, n, "K22")
+        q_check = np.zeros(n) if q_check is None else np.asarray(q_check, float)
+        Minv = np.linalg.inv(model.mass_matrix(q_check))
+        self.K_s = np.block([[np.zeros((n, n)), Minv], [self.K21, self.K22]])
+        self.eigenvalues = _require_hurwitz(self.K_s, f"K_s = [[0, M^-1], [K21, K22]] at q = {q_check}")
+        self.K_Ip = None
+        if K_I is not None:
+            K_I = np.asarray(K_I, float)
+            if K_I.shape == (2 * n, 2 * n):
+                K_I = K_I[n:, :]
+            if K_I.shape != (n, 2 * n):
+                raise ValueError(f"K_I must be ({2*n}, {2*n}) or ({n}, {2*n}); got {K_I.shape}")
+            self.K_Ip = K_I
+            # Augmented loop in (e_q, e_p, z_q, z_p). z_p integrates p = M qdot, so z_p - M e_q is
+            # conserved: n eigenvalues sit at exactly 0 whatever K_I is. They do not move e_q.
+            Z = np.zeros((n, n))
+            A = np.block([[self.K_s, np.zeros((2 * n, 2 * n))],
+                          [np.hstack([np.eye(n), Z]), np.zeros((n, 2 * n))],
+                          [np.hstack([Z, np.eye(n)]), np.zeros((n, 2 * n))]])
+            A[n:2 * n, 2 * n:] = K_I
+            self.eigenvalues_integrator = _require_hurwitz(A, "the integrator-augmented LHS", marginal=n)
+        self.z = np.zeros(2 * n)
+
+    def reset(self) -> None:
+        """Zero the integrator state z."""
+        self.z = np.zeros(2 * self.model.n)
+
+    def errors(self, q, p, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        """e_q = q - q_d, e_p = p - p_d with p_d = M(q_d) qdot_d."""
+        p_d = self.model.mass_matrix(ref.q) @ ref.qdot
+        return np.asarray(q, float) - ref.q, np.asarray(p, float) - p_d
+
+    def pdot_d(self, ref: Reference) -> np.ndarray:
+        """d/dt (M(q_d) qdot_d) = M qddot_d + (C + C^T) qdot_d at (q_d, qdot_d)."""
+        if not (ref.qdot.any() or ref.qddot.any()):
+            return np.zeros_like(ref.q)
+        C = self.model.coriolis(ref.q, ref.qdot)
+        return self.model.mass_matrix(ref.q) @ ref.qddot + (C + C.T) @ ref.qdot
+
+    def pi_c(self, q, p, ref: Reference) -> np.ndarray:
+        """Pi_c,p (N.m or N) for state (q, p) and reference ``ref``."""
+        e_q, e_p = self.errors(q, p, ref)
+        out = self.model.dH_dq(q, p) + self.pdot_d(ref) + self.K21 @ e_q + self.K22 @ e_p
+        if self.K_Ip is not None:
+            out = out + self.K_Ip @ self.z
+        return out
+
+    def advance(self, q, p, ref: Reference, dt: float) -> None:
+        """Integrate zdot = (e_q, e_p) over dt seconds (forward Euler, zero-order hold)."""
+        if self.K_Ip is not None:
+            self.z = self.z + dt * np.concatenate(self.errors(q, p, ref))
+
+
+class ComputedTorqueLHS:
+    """Velocity-form law Pi_c,p = M(q)(qddot_d + Kp e_q + Kd e_qdot) + C(q, qdot) qdot + g(q)."""
+
+    def __init__(self, model: MechanicalPH, Kp, Kd):
+        n = model.n
+        self.model = model
+        self.Kp = _as_matrix(Kp, n, "Kp")
+        self.Kd = _as_matrix(Kd, n, "Kd")
+        self.K_s = np.block([[np.zeros((n, n)), np.eye(n)], [self.Kp, self.Kd]])
+        self.eigenvalues = _require_hurwitz(self.K_s, "[[0, I], [Kp, Kd]]")
+        self.z = np.zeros(0)
+
+    def reset(self) -> None:
+        pass
+
+    def pi_c(self, q, p, ref: Reference) -> np.ndarray:
+        qdot = self.model.velocity(q, p)
+        qddot = ref.qddot + self.Kp @ (np.asarray(q) - ref.q) + self.Kd @ (qdot - ref.qdot)
+        return self.model.mass_matrix(q) @ qddot + self.model.bias(q, qdot)
+
+    def advance(self, q, p, ref: Reference, dt: float) -> None:
+        pass
+
+
+class LQRLHS:
+    """LQR on the conservative dynamics linearized by Pinocchio at the equilibrium q_eq.
+
+    Pi_c = B w, w = w_eq - K (q - q_eq, qdot), so Pi_c is in range(B) (attainable) for any
+    state; the port error on unactuated rows (e.g. the pole joint's friction) is unattainable.
+    Q: weight on (q, qdot) errors (2n, 2n or diagonal); R: weight on w (nu, nu or diagonal).
+    """
+
+    def __init__(self, model: MechanicalPH, Q, R, *, q_eq=None):
+        from scipy.linalg import solve_continuous_are
+
+        n, B = model.n, model.B
+        nu = B.shape[1]
+        self.model = model
+        self.q_eq = np.zeros(n) if q_eq is None else np.asarray(q_eq, float)
+        g_eq = model.gravity(self.q_eq)
+        self.w_eq = np.linalg.lstsq(B, g_eq, rcond=None)[0]
+        if not np.allclose(B @ self.w_eq, g_eq, atol=1e-9):
+            raise ValueError(f"q_eq = {self.q_eq} is not an equilibrium any input can hold (g = {g_eq})")
+        tau_eq = B @ self.w_eq
+        pin.computeABADerivatives(model.model, model.data, self.q_eq, np.zeros(n), tau_eq)
+        ddq_dq = np.array(model.data.ddq_dq)
+        ddq_dv = np.array(model.data.ddq_dv)
+        Minv = np.linalg.inv(model.mass_matrix(self.q_eq))
+        self.A = np.block([[np.zeros((n, n)), np.eye(n)], [ddq_dq, ddq_dv]])
+        self.B_lin = np.vstack([np.zeros((n, nu)), Minv @ B])
+        Q = _as_matrix(Q, 2 * n, "Q")
+        R = _as_matrix(R, nu, "R")
+        P = solve_continuous_are(self.A, self.B_lin, Q, R)
+        self.K = np.linalg.solve(R, self.B_lin.T @ P)
+        self.K_s = self.A - self.B_lin @ self.K
+        self.eigenvalues = _require_hurwitz(self.K_s, "the LQR loop A - B K")
+        self.z = np.zeros(0)
+
+    def reset(self) -> None:
+        pass
+
+    def input(self, q, p, ref: Reference) -> np.ndarray:
+        """w (nu,): the actuator command that realizes Pi_c = B w."""
+        qdot = self.model.velocity(q, p)
+        e = np.concatenate([np.asarray(q, float) - ref.q, qdot - ref.qdot])
+        return self.w_eq - self.K @ e
+
+    def pi_c(self, q, p, ref: Reference) -> np.ndarray:
+        return self.model.B @ self.input(q, p, ref)
+
+    def advance(self, q, p, ref: Reference, dt: float) -> None:
+        pass

@@ -1,0 +1,166 @@
+"""Port-Hamiltonian model of a mechanical system, computed by Pinocchio from an MJCF file.
+
+Coordinates (DESIGN 3.1): q (rad or m), generalized velocity qdot, momentum p = M(q) qdot
+(kg.m^2/s for hinges, kg.m/s for slides), state x = (q, p), Hamiltonian
+H(q, p) = 1/2 p^T M(q)^-1 p + V(q) in J. Only hinge and slide joints (nq == nv) are supported.
+
+This module never imports MuJoCo: the MJCF's <actuator> block is read with the standard XML
+parser to build the input matrix B, so the same model works on a real robot.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """Input map of the MJCF's motors: generalized force B u, with u in [u_low, u_high]."""
+
+    names: tuple[str, ...]
+    B: np.ndarray  # (nv, nu)
+    u_low: np.ndarray  # (nu,) N.m or N
+    u_high: np.ndarray  # (nu,)
+
+    @property
+    def B_pinv(self) -> np.ndarray:
+        """Moore-Penrose pseudo-inverse B^+ (nu, nv)."""
+        return np.linalg.pinv(self.B)
+
+    @property
+    def actuated_dofs(self) -> np.ndarray:
+        """Indices of the dofs a motor drives (rows of B that are not zero)."""
+        return np.flatnonzero(np.abs(self.B).sum(axis=1) > 0)
+
+
+def _parse_actuation(xml_path: Path, joint_index: dict[str, int]) -> Actuation:
+    try:
+        root = ET.parse(xml_path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"malformed MJCF {xml_path}: {exc}") from exc
+    motors = [el for block in root.iter("actuator") for el in block if el.tag in ("motor", "general")]
+    names, cols, lows, highs = [], [], [], []
+    for i, el in enumerate(motors):
+        joint = el.get("joint")
+        if joint not in joint_index:
+            raise ValueError(
+                f"{xml_path}: actuator {el.get('name', i)!r} drives joint {joint!r}; "
+                f"only joint actuators on {sorted(joint_index)} are supported"
+            )
+        gear = float((el.get("gear") or "1").split()[0])
+        col = np.zeros(len(joint_index))
+        col[joint_index[joint]] = gear
+        lo, hi = (float(v) for v in (el.get("ctrlrange") or "-inf inf").split())
+        names.append(el.get("name", f"actuator{i}"))
+        cols.append(col)
+        lows.append(lo)
+        highs.append(hi)
+    if not cols:
+        raise ValueError(f"{xml_path}: no <motor> actuators found; DAC needs at least one input")
+    return Actuation(tuple(names), np.stack(cols, axis=1), np.array(lows), np.array(highs))
+
+
+class MechanicalPH:
+    """M(q), V(q), C(q, qdot), H, dH/dq, dH/dp, J and B of a mechanical system.
+
+    Build with :meth:`from_mjcf`. All methods take and return numpy arrays; none keeps state
+    between calls except Pinocchio's scratch ``data``.
+    """
+
+    def __init__(self, model: pin.Model, actuation: Actuation, *, source: str = ""):
+        if model.nq != model.nv:
+            raise ValueError(
+                f"{source}: nq={model.nq} != nv={model.nv}; only hinge and slide joints are supported"
+            )
+        self.model = model
+        self.data = model.createData()
+        self.actuation = actuation
+        self.source = source
+        self.n = model.nv
+        self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+
+    @classmethod
+    def from_mjcf(cls, path: str | Path) -> "MechanicalPH":
+        """Load the conservative model (inertia, gravity) and the input map from an MJCF file."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"MJCF file not found: {path}")
+        try:
+            model = pin.buildModelFromMJCF(str(path))
+        except Exception as exc:  # Pinocchio raises RuntimeError/ValueError with a terse message
+            raise ValueError(f"malformed MJCF {path}: Pinocchio could not parse it ({exc})") from exc
+        joint_index = {model.names[j]: model.joints[j].idx_v for j in range(1, model.njoints)}
+        return cls(model, _parse_actuation(path, joint_index), source=str(path))
+
+    # --- conservative terms -------------------------------------------------------------
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q), symmetric positive definite (nv, nv)."""
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """Generalized gravity g(q) = dV/dq (N.m or N)."""
+        return pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, dtype=float)).copy()
+
+    def coriolis(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """Coriolis matrix C(q, qdot) with Mdot = C + C^T (Pinocchio's convention)."""
+        return pin.computeCoriolisMatrix(self.model, self.data, np.asarray(q, float), np.asarray(qdot, float)).copy()
+
+    def bias(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """C(q, qdot) qdot + g(q)."""
+        return pin.nonLinearEffects(self.model, self.data, np.asarray(q, float), np.asarray(qdot, float)).copy()
+
+    def potential(self, q: np.ndarray) -> float:
+        """V(q) in J (zero at the MJCF's reference height)."""
+        return float(pin.computePotentialEnergy(self.model, self.data, np.asarray(q, float)))
+
+    # --- port-Hamiltonian quantities -----------------------------------------------------
+    def momentum(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """p = M(q) qdot."""
+        return self.mass_matrix(q) @ np.asarray(qdot, float)
+
+    def velocity(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """qdot = dH/dp = M(q)^-1 p."""
+        return np.linalg.solve(self.mass_matrix(q), np.asarray(p, float))
+
+    dH_dp = velocity
+
+    def hamiltonian(self, q: np.ndarray, p: np.ndarray) -> float:
+        """H(q, p) = 1/2 p^T M^-1 p + V(q) in J."""
+        return 0.5 * float(np.asarray(p) @ self.velocity(q, p)) + self.potential(q)
+
+    def dH_dq(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p (DESIGN 3.1)."""
+        qdot = self.velocity(q, p)
+        return self.gravity(q) - self.coriolis(q, qdot).T @ qdot
+
+    def grad_H(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(dH/dq, dH/dp) stacked, length 2 n."""
+        return np.concatenate([self.dH_dq(q, p), self.velocity(q, p)])
+
+    @property
+    def J(self) -> np.ndarray:
+        """Canonical interconnection [[0, I], [-I, 0]] (2n, 2n)."""
+        n = self.n
+        return np.block([[np.zeros((n, n)), np.eye(n)], [-np.eye(n), np.zeros((n, n))]])
+
+    @property
+    def B(self) -> np.ndarray:
+        """Input matrix (nv, nu); the port-Hamiltonian g is [[0], [B]]."""
+        return self.actuation.B
+
+    def state(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """x = (q, p)."""
+        return np.concatenate([np.asarray(q, float), self.momentum(q, qdot)])
+
+    def measured_port(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
+        """Pi_p = pdot + dH/dq = M qddot + C qdot + g, by RNEA (DESIGN 3.2).
+
+        With the true non-conservative forces this is B u + tau_f: what the RHS delivered.
+        """
+        return pin.rnea(self.model, self.data, np.asarray(q, float), np.asarray(qdot, float),
+                        np.asarray(qddot, float)).copy()

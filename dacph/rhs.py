@@ -1,0 +1,94 @@
+"""The right-hand side: friction/actuation descriptions and the oracle RHS map (DESIGN 3.4).
+
+The LHS never reads a :class:`Friction`: it describes the plant the controller does not know.
+Only the oracle (the known-friction reference) and the simulator use it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from .model import Actuation
+
+
+def _check_nonnegative(name: str, value) -> None:
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"friction.{name} must be finite and >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Non-conservative effects of the plant, per dof (a scalar applies to every dof).
+
+    viscous:      c in tau_f = -c qdot (N.m.s/rad or N.s/m)
+    coulomb:      Coulomb friction magnitude (MJCF frictionloss), N.m or N
+    armature:     rotor inertia added to the diagonal of M, kg.m^2 (unknown to the LHS)
+    gear_error:   relative actuator gain error: applied force = (1 + gear_error) B u
+    actuator_lag: first-order lag time constant of the actuator, s (0 = none)
+    torque_limit: symmetric saturation of u, N.m or N (None = the MJCF ctrlrange)
+    """
+
+    viscous: float | tuple[float, ...] = 0.0
+    coulomb: float | tuple[float, ...] = 0.0
+    armature: float | tuple[float, ...] = 0.0
+    gear_error: float = 0.0
+    actuator_lag: float = 0.0
+    torque_limit: float | None = None
+
+    def __post_init__(self):
+        for name in ("viscous", "coulomb", "armature", "actuator_lag"):
+            _check_nonnegative(name, getattr(self, name))
+        if not np.isfinite(self.gear_error) or self.gear_error <= -1.0:
+            raise ValueError(f"friction.gear_error must be > -1, got {self.gear_error!r}")
+        if self.torque_limit is not None and not self.torque_limit > 0:
+            raise ValueError(f"friction.torque_limit must be > 0 or None, got {self.torque_limit!r}")
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "Friction":
+        """Build from a plain dict, naming unknown keys in the error."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown friction keys {sorted(unknown)}; accepted: {sorted(known)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+    def scaled(self, scale: float) -> "Friction":
+        """Viscous and Coulomb friction multiplied by ``scale`` (out-of-distribution evaluation)."""
+        if not np.isfinite(scale) or scale < 0:
+            raise ValueError(f"friction_scale must be finite and >= 0, got {scale!r}")
+        mul = lambda v: tuple(np.asarray(v, float).ravel() * scale) if np.ndim(v) else v * scale
+        return replace(self, viscous=mul(self.viscous), coulomb=mul(self.coulomb))
+
+    def per_dof(self, name: str, n: int) -> np.ndarray:
+        """A field broadcast to length n (ValueError on a wrong length)."""
+        arr = np.asarray(getattr(self, name), dtype=float).ravel()
+        if arr.size == 1:
+            return np.full(n, arr.item())
+        if arr.size != n:
+            raise ValueError(f"friction.{name} has {arr.size} values for {n} dofs")
+        return arr
+
+    def force(self, qdot: np.ndarray) -> np.ndarray:
+        """tau_f(qdot) = -c qdot - f_c sign(qdot): the friction part of the measured port."""
+        qdot = np.asarray(qdot, float)
+        n = qdot.size
+        return -self.per_dof("viscous", n) * qdot - self.per_dof("coulomb", n) * np.sign(qdot)
+
+
+def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:
+    """u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped to the actuator range.
+
+    Pendulum: tau* = Pi_c,2 + c qdot (paper Sec. 4). Armature and actuator lag are not
+    compensated (they need qddot and the actuator state); the oracle is exact for viscous,
+    Coulomb and gear errors only.
+    """
+    u = actuation.B_pinv @ (np.asarray(pi_c, float) - friction.force(qdot))
+    u = u / (1.0 + friction.gear_error)
+    return np.clip(u, actuation.u_low, actuation.u_high)
+
+
+def lhs_input(pi_c: np.ndarray, actuation: Actuation) -> np.ndarray:
+    """u = B^+ Pi_c, clipped: the model-based law with the friction ignored."""
+    return np.clip(actuation.B_pinv @ np.asarray(pi_c, float), actuation.u_low, actuation.u_high)

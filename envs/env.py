@@ -1,0 +1,262 @@
+"""The Gymnasium environment: plant + task + the dacph LHS law, for DAC, E2E and residual RL.
+
+Per step (control period Ts, zero-order hold):
+  1. the action becomes the command u (``residual``: u = B^+ Pi_c + du), clipped to the range;
+  2. the plant applies it (actuator lag, saturation) and MuJoCo's forward dynamics give qddot;
+     the measured port is Pi_p = RNEA(q, qdot, qddot) = B u + tau_f at the start of the period
+     (the instantaneous port, not the period average);
+  3. MuJoCo integrates Ts; the LHS integrator advances; reward and termination on the new state.
+The LHS never reads the plant's friction; only the oracle u* (reported in info) does.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+
+from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
+                   MomentumLHS, lhs_input, oracle_input)
+
+from .models import CHAIN_DAMPING, model_path
+from .plant import MujocoPlant
+from .tasks import ArmTask, CartPoleTask, PendulumTask
+
+METHODS = ("dac", "e2e", "residual")
+LHS_LAWS = ("momentum", "computed_torque")
+SYSTEMS = ("pendulum", "cartpole", "arm2", "chain")
+RANDOMIZABLE = ("viscous", "coulomb", "armature", "gear_error", "actuator_lag")
+
+#: per-system defaults: (lhs law, control period s, episode length s). The pendulum is the
+#: paper's (Ts 0.05 s, 10 s). The arms need a shorter period: at 50 ms the zero-order hold
+#: destabilizes the light distal links under either law (measured), so they run at 10 ms with
+#: the computed-torque law (the momentum law with scalar gains saturates on chains).
+_DEFAULT_TIMING = {"pendulum": ("momentum", 0.05, 10.0), "cartpole": ("momentum", 0.02, 10.0),
+                   "arm2": ("computed_torque", 0.01, 5.0), "chain": ("computed_torque", 0.01, 5.0)}
+_DEFAULT_FRICTION = {"pendulum": Friction(viscous=0.1), "cartpole": Friction(viscous=(0.1, 0.01)),
+                     "arm2": Friction(viscous=0.1), "chain": Friction(viscous=CHAIN_DAMPING)}
+_DEFAULT_GAINS = {"pendulum": PAPER_GAINS, "arm2": (-16.0, -8.0), "chain": (-16.0, -8.0),
+                  "cartpole": ((10.0, 50.0, 1.0, 1.0), 0.1)}
+
+
+def _friction(system: str, friction) -> Friction:
+    base = _DEFAULT_FRICTION[system]
+    if friction is None:
+        return base
+    if isinstance(friction, Friction):
+        return friction
+    if isinstance(friction, dict):
+        merged = {**{k: getattr(base, k) for k in base.__dataclass_fields__}, **friction}
+        return Friction.from_dict(merged)
+    raise ValueError(f"friction must be a dacph.Friction or a dict, got {type(friction).__name__}")
+
+
+class DACEnv(gym.Env):
+    """DAC-pH benchmark environment (see the module docstring for the step semantics).
+
+    Keywords (all typed, all validated):
+      system: pendulum | cartpole | arm2 | chain (n_links 2..10)
+      method: dac (obs (x, Pi_c actuated), action u) | e2e (obs (x, x_d[, xdot_d]), action u)
+              | residual (obs as dac, action du, u = B^+ Pi_c + du)
+      gains: (K21, K22) for the momentum law or (Kp, Kd) for computed torque (scalars, diagonals
+             or matrices); cart-pole: (Q diagonal, R) of the LQR. Unstable gains raise ValueError.
+      lhs: momentum (the paper's) | computed_torque (fully actuated systems)
+      integrator: False | True (the paper's K_I, kron'ed to n dofs) | an explicit K_I matrix
+      reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both;  reward_weights (q, p, u, c[, port])
+      control_period (s), episode_seconds (s), fall: terminate | none
+      friction: dacph.Friction or dict of its fields (merged onto the system's default)
+      friction_scale: multiplies viscous and Coulomb friction (out-of-distribution evaluation)
+      randomize: {field: (low, high)} for fields in RANDOMIZABLE, drawn per episode
+      task (arms): reach | track
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, system: str = "pendulum", *, method: str = "dac", n_links: int | None = None,
+                 task: str = "reach", gains=None, lhs: str | None = None, integrator=False,
+                 reward: str = "state", reward_weights=None, control_period: float | None = None,
+                 episode_seconds: float | None = None, fall: str | None = None, friction=None,
+                 friction_scale: float = 1.0, randomize: dict | None = None):
+        if system not in SYSTEMS:
+            raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
+        law0, period0, seconds0 = _DEFAULT_TIMING.get(system, _DEFAULT_TIMING["pendulum"])
+        lhs = law0 if lhs is None else lhs
+        control_period = period0 if control_period is None else control_period
+        episode_seconds = seconds0 if episode_seconds is None else episode_seconds
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; accepted: {METHODS}")
+        if lhs not in LHS_LAWS:
+            raise ValueError(f"unknown lhs law {lhs!r}; accepted: {LHS_LAWS}")
+        if not episode_seconds > 0:
+            raise ValueError(f"episode_seconds must be > 0, got {episode_seconds!r}")
+        self.system, self.method = system, method
+        path = model_path(system, n_links=n_links)
+        self.ph = MechanicalPH.from_mjcf(path)
+        n = self.n = self.ph.n
+        self.base_friction = _friction(system, friction).scaled(float(friction_scale))
+        self.friction_scale = float(friction_scale)
+        self.randomize = dict(randomize or {})
+        for key, rng_ in self.randomize.items():
+            if key not in RANDOMIZABLE:
+                raise ValueError(f"cannot randomize {key!r}; accepted: {RANDOMIZABLE}")
+            lo, hi = rng_
+            if not lo <= hi:
+                raise ValueError(f"randomize[{key!r}] needs low <= high, got {rng_!r}")
+        self.plant = MujocoPlant(path, control_period=control_period, friction=self.base_friction)
+        self.mj_model = self.plant.model
+        self.control_period = self.plant.control_period
+        self.max_steps = int(round(episode_seconds / self.control_period))
+
+        kw = dict(reward=reward, weights=reward_weights)
+        if fall is not None:
+            kw["fall"] = fall
+        if system == "pendulum":
+            self.task = PendulumTask(**kw)
+        elif system == "cartpole":
+            self.task = CartPoleTask(**kw)
+        else:
+            self.task = ArmTask(n, task=task, **kw)
+        self.lhs = self._make_lhs(system, gains, lhs, integrator)
+        self.actuated = self.ph.actuation.actuated_dofs
+        self.B_pinv = self.ph.actuation.B_pinv
+
+        lo, hi = self.plant.u_low.astype(np.float32), self.plant.u_high.astype(np.float32)
+        if method == "residual":
+            half = (hi - lo) / 2
+            self.action_space = gym.spaces.Box(-half, half, dtype=np.float32)
+        else:
+            self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        obs_dim = 2 * n + (len(self.actuated) if method != "e2e" else 2 * n * (2 if self.task.tracking else 1))
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
+
+    # --- construction helpers -------------------------------------------------------------
+    def _make_lhs(self, system, gains, law, integrator):
+        if gains is None:
+            gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else (-16.0, -8.0) if law == "computed_torque" else (-4.0, -4.0)
+        if system == "cartpole":
+            if integrator not in (False, None):
+                raise ValueError("integrator is not available for the cart-pole LQR LHS; use integrator=False")
+            Q, R = gains
+            return LQRLHS(self.ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R)
+        if len(gains) != 2:
+            raise ValueError(f"gains must be a pair (K21, K22) or (Kp, Kd), got {gains!r}")
+        if law == "computed_torque":
+            if integrator not in (False, None):
+                raise ValueError("integrator is only available with lhs='momentum'")
+            return ComputedTorqueLHS(self.ph, *gains)
+        if integrator is True or integrator == "paper":
+            K_I = np.kron(PAPER_K_I, np.eye(self.n))
+        elif integrator in (False, None, "off"):
+            K_I = None
+        else:
+            K_I = np.asarray(integrator, float)
+        return MomentumLHS(self.ph, *gains, K_I=K_I)
+
+    # --- gymnasium API --------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        friction = self.base_friction
+        for key, (lo, hi) in sorted(self.randomize.items()):
+            friction = replace(friction, **{key: float(rng.uniform(lo, hi))})
+        if friction is not self.plant.friction:
+            self.plant.set_friction(friction)
+        self.friction = friction
+        self.task.new_episode(rng)
+        qpos, qvel = self.task.initial_state(rng)
+        options = options or {}
+        unknown = set(options) - {"qpos", "qvel"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; accepted: ['qpos', 'qvel']")
+        qpos = np.asarray(options.get("qpos", qpos), float).reshape(self.n)
+        qvel = np.asarray(options.get("qvel", qvel), float).reshape(self.n)
+        self.plant.reset(qpos, qvel)
+        self.lhs.reset()
+        self.steps = 0
+        self._update_targets()
+        info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
+                          diverged=False)
+        info["pi_c"], info["u_oracle"] = self._pi_c.copy(), self._u_star.copy()
+        return self._obs(), info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=float).reshape(self.action_space.shape)
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
+                             f"[{self.action_space.low}, {self.action_space.high}]")
+        a = np.clip(a, self.action_space.low, self.action_space.high)
+        u_cmd = self._u_lhs + a if self.method == "residual" else a
+        q, qdot, p, ref = self._q, self._qdot, self._p, self._ref
+        pi_c, u_star, obs_before = self._pi_c, self._u_star, self._obs()
+        u = self.plant.apply(u_cmd)
+        pi = self.ph.measured_port(q, qdot, self.plant.qddot)
+        e_pi = pi - pi_c
+        self.lhs.advance(q, p, ref, self.control_period)
+        ok = self.plant.advance()
+        self.steps += 1
+        remaining = self.max_steps - self.steps
+        if not ok:  # diverged: end the episode, keep the last finite observation
+            terms = {"diverged": -self.task.boundary_cost() * (remaining + 1)}
+            info = self._info(u=u, pi=pi, reward_terms=terms, diverged=True, stale=True)
+            info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star)
+            return obs_before, float(sum(terms.values())), True, False, info
+        self._update_targets()
+        e_q, e_p = self._errors()
+        terms = self.task.reward_terms(e_q=e_q, e_p=e_p, u=u, q=self._q, e_pi=e_pi)
+        terminated = self.task.fallen(self._q)
+        if terminated:
+            terms["fall"] = -self.task.boundary_cost() * remaining
+        reward = float(sum(terms.values()))
+        info = self._info(u=u, pi=pi, reward_terms=terms, diverged=False)
+        info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star)
+        return self._obs(), reward, terminated, self.steps >= self.max_steps and not terminated, info
+
+    # --- internals --------------------------------------------------------------------------
+    def _update_targets(self) -> None:
+        """Read the new state, the reference, Pi_c and the baseline inputs at it."""
+        self._q, self._qdot = self.plant.q, self.plant.qdot
+        self._M = self.ph.mass_matrix(self._q)
+        self._p = self._M @ self._qdot
+        self._ref = self.task.reference(self.steps * self.control_period)
+        self._pi_c = self.lhs.pi_c(self._q, self._p, self._ref)
+        self._u_lhs = lhs_input(self._pi_c, self.ph.actuation)
+        self._u_star = oracle_input(self._pi_c, self._qdot, self.ph.actuation, self.friction)
+
+    def _errors(self):
+        ref = self._ref
+        p_d = self.ph.mass_matrix(ref.q) @ ref.qdot if ref.qdot.any() else np.zeros(self.n)
+        return self._q - ref.q, self._p - p_d
+
+    def _x_d(self):
+        ref = self._ref
+        p_d = self.ph.mass_matrix(ref.q) @ ref.qdot if ref.qdot.any() else np.zeros(self.n)
+        return np.concatenate([ref.q, p_d])
+
+    def _obs(self) -> np.ndarray:
+        x = np.concatenate([self._q, self._p])
+        if self.method == "e2e":
+            parts = [x, self._x_d()]
+            if self.task.tracking:
+                parts.append(np.concatenate([self._ref.qdot, self._ref.qddot]))
+            return np.concatenate(parts).astype(np.float32)
+        return np.concatenate([x, self._pi_c[self.actuated]]).astype(np.float32)
+
+    def _as_action(self, u: np.ndarray) -> np.ndarray:
+        if self.method == "residual":
+            return np.clip(u - self._u_lhs, self.action_space.low, self.action_space.high).astype(np.float32)
+        return np.clip(u, self.action_space.low, self.action_space.high).astype(np.float32)
+
+    def _info(self, *, u, pi, reward_terms, diverged, stale=False) -> dict:
+        e_q, e_p = self._errors()
+        return {
+            "x": np.concatenate([self._q, self._p]), "x_d": self._x_d(), "e_q": e_q,
+            "pi": pi, "u": np.asarray(u, float), "reward_terms": reward_terms,
+            "H": 0.5 * float(self._qdot @ self._p) + self.ph.potential(self._q),
+            "constraint_violation": self.task.constraint(self._q),
+            "soft_violation": self.task.constraint(self._q) > 0, "diverged": diverged,
+            "qpos": self._q.copy(), "qvel": self._qdot.copy(),
+            "time": self.steps * self.control_period,
+            "next_pi_c": self._pi_c.copy(),
+            "next_u_lhs": self._as_action(self._u_lhs), "next_u_oracle": self._as_action(self._u_star),
+            "unattainable_e_pi": 0.0,
+        } | ({"stale_state": True} if stale else {})

@@ -1,0 +1,109 @@
+"""MuJoCo plant: model loading, the plant's (unknown-to-the-controller) friction, substeps.
+
+The plant is the only place that touches MuJoCo's model and data. It knows nothing of tasks,
+rewards or controllers (dm_control's Physics layer).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from dacph import Friction
+
+#: |qvel| above this (rad/s or m/s) counts as a diverged simulation.
+MAX_SPEED = 1e3
+
+
+class MujocoPlant:
+    """A MuJoCo model stepped at a control period with zero-order-hold inputs.
+
+    control_period: Ts in s; must be a multiple of the MJCF timestep (substeps = Ts / dt).
+    friction: the plant's friction and actuator effects (DESIGN 4); applied to the model here.
+    """
+
+    def __init__(self, xml_path: str | Path, *, control_period: float, friction: Friction):
+        try:
+            self.model = mujoco.MjModel.from_xml_path(str(xml_path))
+        except ValueError as exc:
+            raise ValueError(f"malformed MJCF {xml_path}: {exc}") from exc
+        self.data = mujoco.MjData(self.model)
+        dt = self.model.opt.timestep
+        substeps = control_period / dt
+        if not control_period > 0 or abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
+            raise ValueError(
+                f"control_period must be a positive multiple of the MJCF timestep {dt} s, "
+                f"got {control_period!r}"
+            )
+        self.substeps = int(round(substeps))
+        self.control_period = self.substeps * dt
+        self.nq, self.nv, self.nu = self.model.nq, self.model.nv, self.model.nu
+        self._gear0 = self.model.actuator_gear[:, 0].copy()
+        self._lo = self.model.actuator_ctrlrange[:, 0].copy()
+        self._hi = self.model.actuator_ctrlrange[:, 1].copy()
+        self.set_friction(friction)
+
+    # --- configuration -------------------------------------------------------------------
+    def set_friction(self, friction: Friction) -> None:
+        """Write viscous, Coulomb, armature and gear error into the MuJoCo model."""
+        self.friction = friction
+        self.model.dof_damping[:] = friction.per_dof("viscous", self.nv)
+        self.model.dof_frictionloss[:] = friction.per_dof("coulomb", self.nv)
+        self.model.dof_armature[:] = friction.per_dof("armature", self.nv)
+        self.model.actuator_gear[:, 0] = self._gear0 * (1.0 + friction.gear_error)
+        limit = np.inf if friction.torque_limit is None else friction.torque_limit
+        self.u_low, self.u_high = np.maximum(self._lo, -limit), np.minimum(self._hi, limit)
+        self._lag_alpha = (1.0 if friction.actuator_lag == 0
+                           else 1.0 - np.exp(-self.control_period / friction.actuator_lag))
+
+    def reset(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        self._u = np.zeros(self.nu)
+        mujoco.mj_forward(self.model, self.data)
+
+    # --- stepping --------------------------------------------------------------------------
+    def apply(self, u_cmd: np.ndarray) -> np.ndarray:
+        """Set the input for the next period and return what the actuator delivers (after lag
+        and saturation), with qacc updated for that input at the current state."""
+        u = np.clip(u_cmd, self.u_low, self.u_high)
+        self._u = self._u + self._lag_alpha * (u - self._u)
+        self.data.ctrl[:] = self._u
+        mujoco.mj_forward(self.model, self.data)
+        return self._u.copy()
+
+    def advance(self) -> bool:
+        """Integrate one control period; returns False if the simulation diverged."""
+        warn_before = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        ok = (self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == warn_before
+              and np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()
+              and np.abs(self.data.qvel).max(initial=0.0) < MAX_SPEED)
+        return bool(ok)
+
+    # --- named accessors -------------------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos.copy()
+
+    @property
+    def qdot(self) -> np.ndarray:
+        return self.data.qvel.copy()
+
+    @property
+    def qddot(self) -> np.ndarray:
+        return self.data.qacc.copy()
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def joint_qpos(self, name: str) -> float:
+        return float(self.data.joint(name).qpos[0])
+
+    def body_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position (m) and quaternion (w, x, y, z) of a body."""
+        body = self.data.body(name)
+        return body.xpos.copy(), body.xquat.copy()
