@@ -28,6 +28,8 @@ class Friction:
     gear_error:   relative actuator gain error: applied force = (1 + gear_error) B u
     actuator_lag: first-order lag time constant of the actuator, s (0 = none)
     torque_limit: symmetric saturation of u, N.m or N (None = the MJCF ctrlrange)
+    bias:         constant unmodelled generalized force per dof, N.m or N (a load, a spring
+                  preload): the disturbance the paper's integrator removes
     """
 
     viscous: float | tuple[float, ...] = 0.0
@@ -36,6 +38,7 @@ class Friction:
     gear_error: float = 0.0
     actuator_lag: float = 0.0
     torque_limit: float | None = None
+    bias: float | tuple[float, ...] = 0.0
 
     def __post_init__(self):
         for name in ("viscous", "coulomb", "armature", "actuator_lag"):
@@ -71,10 +74,11 @@ class Friction:
         return arr
 
     def force(self, qdot: np.ndarray) -> np.ndarray:
-        """tau_f(qdot) = -c qdot - f_c sign(qdot): the friction part of the measured port."""
+        """tau_f(qdot) = -c qdot - f_c sign(qdot) + bias: the non-input part of the measured port."""
         qdot = np.asarray(qdot, float)
         n = qdot.size
-        return -self.per_dof("viscous", n) * qdot - self.per_dof("coulomb", n) * np.sign(qdot)
+        return (-self.per_dof("viscous", n) * qdot - self.per_dof("coulomb", n) * np.sign(qdot)
+                + self.per_dof("bias", n))
 
 
 def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:

@@ -25,7 +25,7 @@ from .tasks import ArmTask, CartPoleTask, PendulumTask
 METHODS = ("dac", "e2e", "residual")
 LHS_LAWS = ("momentum", "computed_torque")
 SYSTEMS = ("pendulum", "cartpole", "arm2", "chain")
-RANDOMIZABLE = ("viscous", "coulomb", "armature", "gear_error", "actuator_lag")
+RANDOMIZABLE = ("viscous", "coulomb", "armature", "gear_error", "actuator_lag", "bias")
 
 #: per-system defaults: (lhs law, control period s, episode length s). The pendulum is the
 #: paper's (Ts 0.05 s, 10 s). The arms need a shorter period: at 50 ms the zero-order hold
@@ -119,6 +119,7 @@ class DACEnv(gym.Env):
         self.lhs = self._make_lhs(system, gains, lhs, integrator)
         self.actuated = self.ph.actuation.actuated_dofs
         self.B_pinv = self.ph.actuation.B_pinv
+        self.unactuated = np.setdiff1d(np.arange(n), self.actuated)
 
         lo, hi = self.plant.u_low.astype(np.float32), self.plant.u_high.astype(np.float32)
         if method == "residual":
@@ -208,7 +209,8 @@ class DACEnv(gym.Env):
             terms["fall"] = -self.task.boundary_cost() * remaining
         reward = float(sum(terms.values()))
         info = self._info(u=u, pi=pi, reward_terms=terms, diverged=False)
-        info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star)
+        info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star,
+                    unattainable_e_pi=float(np.linalg.norm(e_pi[self.unactuated])))
         return self._obs(), reward, terminated, self.steps >= self.max_steps and not terminated, info
 
     # --- internals --------------------------------------------------------------------------

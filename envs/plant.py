@@ -51,6 +51,7 @@ class MujocoPlant:
         self.model.dof_damping[:] = friction.per_dof("viscous", self.nv)
         self.model.dof_frictionloss[:] = friction.per_dof("coulomb", self.nv)
         self.model.dof_armature[:] = friction.per_dof("armature", self.nv)
+        self._bias = friction.per_dof("bias", self.nv)
         self.model.actuator_gear[:, 0] = self._gear0 * (1.0 + friction.gear_error)
         limit = np.inf if friction.torque_limit is None else friction.torque_limit
         self.u_low, self.u_high = np.maximum(self._lo, -limit), np.minimum(self._hi, limit)
@@ -61,6 +62,7 @@ class MujocoPlant:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
+        self.data.qfrc_applied[:] = self._bias
         self._u = np.zeros(self.nu)
         mujoco.mj_forward(self.model, self.data)
 
@@ -71,6 +73,7 @@ class MujocoPlant:
         u = np.clip(u_cmd, self.u_low, self.u_high)
         self._u = self._u + self._lag_alpha * (u - self._u)
         self.data.ctrl[:] = self._u
+        self.data.qfrc_applied[:] = self._bias
         mujoco.mj_forward(self.model, self.data)
         return self._u.copy()
 

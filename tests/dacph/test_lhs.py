@@ -1,0 +1,119 @@
+"""LHS laws: the paper's pendulum formula, closed-loop decay rates, integrator, gain checks."""
+import numpy as np
+import pytest
+from scipy.linalg import expm, logm
+
+import dacph
+from assets import CartPole, Pendulum
+from envs.env import DACEnv
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return dacph.MechanicalPH.from_mjcf(Pendulum.path)
+
+
+def test_pi_c_is_the_papers_formula(pendulum):
+    k21, k2 = dacph.PAPER_GAINS
+    lhs = dacph.MomentumLHS(pendulum, k21, k2)
+    rng = np.random.default_rng(0)
+    for q, p in rng.uniform(-1, 1, size=(10, 2)):
+        expected = -1.0 * 9.81 * 1.0 * np.sin(q) + k21 * q + k2 * p
+        assert lhs.pi_c([q], [p], dacph.Reference.hold([0.0]))[0] == pytest.approx(expected, abs=1e-6)
+
+
+def _oracle_rollout(gains, control_period, seconds=10.0, q0=0.215, **kw):
+    env = DACEnv("pendulum", gains=gains, control_period=control_period, episode_seconds=seconds, **kw)
+    _, info = env.reset(seed=0, options={"qpos": [q0], "qvel": [0.0]})
+    xs = [info["x"]]
+    for _ in range(env.max_steps):
+        _, _, term, trunc, info = env.step(info["next_u_oracle"])
+        xs.append(info["x"])
+        if term or trunc:
+            break
+    return np.array(xs), env.control_period
+
+
+def _identified_eigenvalues(xs, Ts):
+    """Least-squares fit of x_{k+1} = A_d x_k, mapped to continuous time: eig(logm(A_d)) / Ts."""
+    A_d = np.linalg.lstsq(xs[:-1], xs[1:], rcond=None)[0].T
+    return np.sort(np.linalg.eigvals(logm(A_d)).real / Ts)
+
+
+@pytest.mark.parametrize("gains,eig", [((-0.5, -1.5), (-1.0, -0.5)), ((-2.0, -5.0), (-4.5616, -0.4384))])
+def test_oracle_closed_loop_decays_at_the_eigenvalues_of_K_s(gains, eig):
+    """At a 1 ms control period the oracle makes the loop xdot = K_s x: the identified
+    eigenvalues match K_s's to 1 % and the trajectory follows expm(K_s t) x0."""
+    xs, Ts = _oracle_rollout(gains, 0.001, seconds=4.0)
+    np.testing.assert_allclose(_identified_eigenvalues(xs, Ts), eig, rtol=1e-2)
+    K_s = np.array([[0.0, 1.0], [gains[0], gains[1]]])
+    predicted = np.array([expm(K_s * k * Ts) @ xs[0] for k in range(len(xs))])
+    assert np.abs(xs - predicted).max() < 2e-3
+
+
+def test_zero_order_hold_at_the_papers_period_changes_the_decay():
+    """At Ts = 0.05 s the same law still regulates, but q(10 s) differs visibly from the
+    continuous closed loop's +2.9e-3 rad (from q0 = 0.215 rad)."""
+    xs, Ts = _oracle_rollout(dacph.PAPER_GAINS, 0.05)
+    continuous = 0.215 * (2 * np.exp(-5.0) - np.exp(-10.0))
+    assert continuous == pytest.approx(2.9e-3, rel=0.01)
+    assert abs(xs[-1, 0]) < 0.01
+    assert abs(xs[-1, 0] - continuous) > 1e-3
+
+
+def _final_error(integrator, bias=0.1):
+    env = DACEnv("pendulum", integrator=integrator, episode_seconds=30.0,
+                 friction={"viscous": 0.0, "bias": bias})
+    _, info = env.reset(seed=0, options={"qpos": [0.3], "qvel": [0.0]})
+    for _ in range(env.max_steps):  # u = B^+ Pi_c: the bias is unknown to this input
+        _, _, term, trunc, info = env.step(info["next_u_lhs"])
+        if term or trunc:
+            break
+    return abs(info["e_q"][0])
+
+
+def test_integrator_removes_the_steady_state_error_of_a_constant_bias():
+    without, with_ki = _final_error(False), _final_error(True)
+    assert without == pytest.approx(0.1 / 0.5, rel=0.05)  # e_q = -bias / k21
+    assert with_ki < 1e-3
+
+
+def test_paper_integrator_leaves_one_marginal_mode(pendulum):
+    lhs = dacph.MomentumLHS(pendulum, *dacph.PAPER_GAINS, K_I=dacph.PAPER_K_I)
+    eig = lhs.eigenvalues_integrator
+    assert np.sum(np.abs(eig) < 1e-8) == 1  # z_p - M e_q is conserved
+    assert np.all(eig[np.abs(eig) >= 1e-8].real < 0)
+
+
+@pytest.mark.parametrize("gains", [(1.0, -1.5), (-0.5, 0.5)])
+def test_unstable_gains_are_refused_with_the_eigenvalues(pendulum, gains):
+    with pytest.raises(ValueError, match=r"unstable gains.*eigenvalues"):
+        dacph.MomentumLHS(pendulum, *gains)
+    with pytest.raises(ValueError, match="unstable gains"):
+        DACEnv("pendulum", gains=gains)
+
+
+def test_computed_torque_refuses_positive_gains(pendulum):
+    with pytest.raises(ValueError, match="unstable gains"):
+        dacph.ComputedTorqueLHS(pendulum, 4.0, -2.0)
+
+
+def test_cartpole_lqr_pi_c_is_attainable_and_stabilizing():
+    ph = dacph.MechanicalPH.from_mjcf(CartPole.path)
+    lhs = dacph.LQRLHS(ph, np.diag([10, 50, 1, 1]), 0.1)
+    assert np.all(lhs.eigenvalues.real < 0)
+    pi_c = lhs.pi_c([0.1, 0.05], [0.2, -0.1], dacph.Reference.hold([0.0, 0.0]))
+    assert pi_c[1] == 0.0 and pi_c[0] != 0.0  # in range(B): no force on the pole joint
+
+
+def test_oracle_input_compensates_viscous_friction(pendulum):
+    friction = dacph.Friction(viscous=0.1)
+    u = dacph.oracle_input(np.array([2.0]), np.array([0.5]), pendulum.actuation, friction)
+    assert u[0] == pytest.approx(2.0 + 0.1 * 0.5)  # tau* = Pi_c + c qdot
+
+
+@pytest.mark.parametrize("bad", [{"viscous": -0.1}, {"coulomb": float("nan")}, {"gear_error": -1.5},
+                                 {"torque_limit": 0.0}, {"stiction": 1.0}])
+def test_bad_friction_is_named(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        dacph.Friction.from_dict(bad)

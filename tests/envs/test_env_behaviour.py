@@ -1,0 +1,144 @@
+"""What a user of the environments notices: regulation, friction, errors, divergence."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+
+
+def _drive(env, key, seed=0, options=None):
+    _, info = env.reset(seed=seed, options=options)
+    ret, infos = 0.0, []
+    while True:
+        _, r, term, trunc, info = env.step(info[key])
+        ret += r
+        infos.append(info)
+        if term or trunc:
+            return ret, infos
+
+
+def test_oracle_regulates_the_paper_pendulum():
+    env = gym.make("dacph/Pendulum-v0", method="dac")
+    for seed in range(3):
+        _, infos = _drive(env, "next_u_oracle", seed)
+        assert len(infos) == 200
+        assert abs(infos[-1]["x"][0]) < 0.01
+
+
+def test_with_coulomb_friction_the_lhs_alone_stalls_and_the_oracle_does_not():
+    env = gym.make("dacph/Pendulum-v0", friction={"coulomb": 1.0})
+    opts = {"qpos": [0.6], "qvel": [0.0]}
+    _, lhs = _drive(env, "next_u_lhs", options=opts)
+    _, oracle = _drive(env, "next_u_oracle", options=opts)
+    assert abs(lhs[-1]["e_q"][0]) > 0.1  # stuck where Coulomb friction holds it
+    assert abs(oracle[-1]["e_q"][0]) < 0.02
+
+
+def test_friction_changes_the_trajectory_but_not_pi_c():
+    a = gym.make("dacph/Pendulum-v0").unwrapped
+    b = gym.make("dacph/Pendulum-v0", friction={"viscous": 1.0, "coulomb": 0.3}).unwrapped
+    opts = {"qpos": [0.4], "qvel": [0.3]}
+    _, ia = a.reset(seed=0, options=opts)
+    _, ib = b.reset(seed=0, options=opts)
+    np.testing.assert_array_equal(ia["pi_c"], ib["pi_c"])  # same state, same Pi_c
+    _, _, _, _, ia = a.step(np.array([1.0], np.float32))
+    _, _, _, _, ib = b.step(np.array([1.0], np.float32))
+    assert not np.allclose(ia["x"], ib["x"])
+    b.plant.reset(a.plant.q, a.plant.qdot)
+    b._update_targets()  # put b in a's state: Pi_c must not depend on the friction
+    np.testing.assert_allclose(b._pi_c, a._pi_c, atol=1e-12)
+
+
+def test_residual_action_adds_to_the_lhs_input():
+    env = gym.make("dacph/Pendulum-v0", method="residual")
+    _, info = env.reset(seed=1)
+    u_lhs = info["next_u_lhs"]
+    assert np.all(u_lhs == 0)
+    _, _, _, _, step = env.step(np.array([0.5], np.float32))
+    assert step["u"][0] == pytest.approx(step["pi_c"][0] + 0.5, abs=1e-6)
+
+
+def test_fall_terminates_and_charges_the_boundary_cost():
+    env = gym.make("dacph/Pendulum-v0")
+    env.reset(seed=0, options={"qpos": [1.5], "qvel": [3.0]})
+    _, r, term, trunc, info = env.step(np.array([15.0], np.float32))
+    assert term and not trunc and info["reward_terms"]["fall"] < -500
+    env_none = gym.make("dacph/Pendulum-v0", fall="none")
+    env_none.reset(seed=0, options={"qpos": [1.5], "qvel": [3.0]})
+    _, _, term, _, _ = env_none.step(np.array([15.0], np.float32))
+    assert not term
+
+
+def test_diverging_simulation_ends_the_episode_and_is_flagged():
+    env = gym.make("dacph/Arm2-v0")
+    obs0, _ = env.reset(seed=0, options={"qpos": [0.0, 0.0], "qvel": [5e3, -5e3]})
+    obs, reward, term, trunc, info = env.step(np.zeros(2, np.float32))
+    assert term and info["diverged"] and np.isfinite(obs).all() and np.isfinite(reward)
+
+
+def test_out_of_range_actions_are_clipped_and_nan_is_refused():
+    env = gym.make("dacph/Pendulum-v0")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1e6], np.float32))
+    assert info["u"][0] == pytest.approx(15.0)
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.array([np.nan], np.float32))
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"method": "ppo"}, "unknown method 'ppo'; accepted"),
+    ({"reward": "sparse"}, "unknown reward 'sparse'; accepted"),
+    ({"friction": {"viscous": -1.0}}, "friction.viscous must be finite and >= 0"),
+    ({"friction": {"stiction": 1.0}}, "unknown friction keys"),
+    ({"gains": (1.0, -1.5)}, "unstable gains"),
+    ({"control_period": 0.0125}, "control_period must be a positive multiple"),
+    ({"randomize": {"mass": (0, 1)}}, "cannot randomize 'mass'"),
+    ({"fall": "bounce"}, "unknown fall handling"),
+    ({"friction_scale": -2.0}, "friction_scale must be finite and >= 0"),
+])
+def test_bad_keywords_are_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("dacph/Pendulum-v0", **kwargs)
+
+
+def test_unknown_task_lists_the_valid_ones():
+    with pytest.raises(ValueError, match=r"unknown task 'hopper'; accepted: \['arm2', 'armN', 'cartpole', 'pendulum'\]"):
+        envs.make("hopper")
+    with pytest.raises(ValueError, match="unknown arm task"):
+        gym.make("dacph/Arm2-v0", task="juggle")
+
+
+def test_randomized_friction_differs_between_episodes_and_reaches_the_oracle():
+    env = gym.make("dacph/Pendulum-v0", randomize={"viscous": (0.0, 1.0)}).unwrapped
+    seen = set()
+    for seed in range(3):
+        env.reset(seed=seed)
+        seen.add(env.friction.viscous)
+    assert len(seen) == 3
+    _, info = env.reset(seed=0, options={"qpos": [0.2], "qvel": [1.0]})
+    assert info["u_oracle"][0] == pytest.approx(info["pi_c"][0] + env.friction.viscous * 1.0, abs=1e-9)
+
+
+def test_friction_scale_multiplies_viscous_friction():
+    env = gym.make("dacph/Pendulum-v0", friction_scale=3.0).unwrapped
+    env.reset(seed=0)
+    assert env.plant.model.dof_damping[0] == pytest.approx(0.3)
+
+
+def test_cartpole_reports_the_unattainable_port_error():
+    env = gym.make("dacph/CartPole-v0")
+    _, info = env.reset(seed=0, options={"qpos": [0.0, 0.1], "qvel": [0.0, 1.0]})
+    _, _, _, _, info = env.step(info["next_u_oracle"])
+    assert info["pi_c"][1] == 0.0
+    assert info["unattainable_e_pi"] == pytest.approx(abs(info["e_pi"][1])) and info["unattainable_e_pi"] > 0
+
+
+def test_arm_tracking_reference_moves():
+    env = gym.make("dacph/Arm2-v0", task="track", method="e2e")
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (12,)
+    _, infos = _drive(env, "next_u_oracle")
+    x_d = np.array([i["x_d"][:2] for i in infos])
+    assert np.ptp(x_d[:, 0]) > 0.3
+    err = np.array([np.abs(i["e_q"]).max() for i in infos[-100:]])
+    assert err.max() < 0.02

@@ -1,0 +1,82 @@
+"""Contract tests looped over every registered id (in the manner of dm_control's suite_test)."""
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs
+
+IDS = [spec[0] for spec in envs.TASKS.values()]
+REQUIRED = {"x", "x_d", "pi_c", "pi", "u", "u_oracle", "reward_terms", "constraint_violation", "diverged"}
+
+
+@pytest.mark.parametrize("method", envs.METHODS)
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_check_env(env_id, method):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # unbounded obs / physical-unit actions
+        check_env(gym.make(env_id, method=method).unwrapped, skip_render_check=True)
+
+
+def _rollout(env, seed, steps=30):
+    obs, info = env.reset(seed=seed)
+    out = [(obs, 0.0, info)]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(rng.uniform(env.action_space.low, env.action_space.high))
+        out.append((obs, reward, info))
+        if term or trunc:
+            break
+    return out
+
+
+@pytest.mark.parametrize("method", envs.METHODS)
+@pytest.mark.parametrize("env_id", IDS)
+def test_contract(env_id, method):
+    env = gym.make(env_id, method=method)
+    a, b = _rollout(env, 3), _rollout(env, 3)
+    assert len(a) == len(b)
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+    for obs, reward, info in a:
+        assert np.isfinite(obs).all() and env.observation_space.contains(obs)
+        assert REQUIRED <= set(info)
+        assert reward == pytest.approx(sum(info["reward_terms"].values()), abs=1e-9)
+    starts = {tuple(env.reset(seed=s)[1]["x"]) for s in range(5)}
+    assert len(starts) == 5, "initial states must differ across seeds"
+
+
+@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/Arm2-v0"])
+def test_torchrl_check_env_specs(env_id):
+    from torchrl.envs.utils import check_env_specs
+
+    from envs.adapters import to_torchrl
+
+    env = to_torchrl(gym.make(env_id, method="dac"))
+    env.set_seed(0)
+    check_env_specs(env)
+
+
+def test_dm_env_adapter_episode():
+    import dm_env
+
+    from envs.adapters import DmEnvAdapter
+
+    env = DmEnvAdapter(gym.make("dacph/Pendulum-v0", episode_seconds=0.5), seed=0)
+    ts = env.reset()
+    assert ts.first() and env.observation_spec().shape == ts.observation.shape
+    steps = 0
+    while not ts.last():
+        ts = env.step(np.zeros(env.action_spec().shape, np.float32))
+        steps += 1
+    assert steps == 10 and ts.step_type == dm_env.StepType.LAST and ts.discount == 1.0
+
+
+def test_armN_accepts_2_to_10_links_and_names_bad_values():
+    assert gym.make("dacph/ArmN-v0", n_links=10).observation_space.shape == (30,)
+    for bad in (1, 11):
+        with pytest.raises(ValueError, match=r"n_links must be an integer in 2..10, got " + str(bad)):
+            gym.make("dacph/ArmN-v0", n_links=bad)
