@@ -26,15 +26,13 @@ class Actuation:
     u_low: np.ndarray  # (nu,) N.m or N
     u_high: np.ndarray  # (nu,)
 
-    @property
-    def B_pinv(self) -> np.ndarray:
-        """Moore-Penrose pseudo-inverse B^+ (nu, nv)."""
-        return np.linalg.pinv(self.B)
+    def __post_init__(self):
+        # Cached once: B^+ is used at every control step.
+        object.__setattr__(self, "B_pinv", np.linalg.pinv(self.B))
+        object.__setattr__(self, "actuated_dofs", np.flatnonzero(np.abs(self.B).sum(axis=1) > 0))
 
-    @property
-    def actuated_dofs(self) -> np.ndarray:
-        """Indices of the dofs a motor drives (rows of B that are not zero)."""
-        return np.flatnonzero(np.abs(self.B).sum(axis=1) > 0)
+    B_pinv: np.ndarray = None  # (nu, nv) Moore-Penrose pseudo-inverse of B, set in __post_init__
+    actuated_dofs: np.ndarray = None  # indices of the dofs a motor drives
 
 
 def _parse_actuation(xml_path: Path, joint_index: dict[str, int]) -> Actuation:

@@ -51,11 +51,11 @@ def _register() -> None:
 _register()
 
 
-def make(task: str, **kwargs) -> gym.Env:
+def make(name: str, /, **kwargs) -> gym.Env:
     """``gymnasium.make`` by CLI task name, listing the valid names on a wrong one."""
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; accepted: {sorted(TASKS)}")
-    env_id, fixed, _ = TASKS[task]
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; accepted: {sorted(TASKS)}")
+    env_id, fixed, _ = TASKS[name]
     return gym.make(env_id, **{**fixed, **kwargs})
 
 
