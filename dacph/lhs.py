@@ -113,6 +113,8 @@ class MomentumLHS:
 
     def errors(self, q, p, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
         """e_q = q - q_d, e_p = p - p_d with p_d = M(q_d) qdot_d."""
+        if not ref.qdot.any():
+            return np.asarray(q, float) - ref.q, np.asarray(p, float)
         p_d = self.model.mass_matrix(ref.q) @ ref.qdot
         return np.asarray(q, float) - ref.q, np.asarray(p, float) - p_d
 
@@ -123,10 +125,10 @@ class MomentumLHS:
         C = self.model.coriolis(ref.q, ref.qdot)
         return self.model.mass_matrix(ref.q) @ ref.qddot + (C + C.T) @ ref.qdot
 
-    def pi_c(self, q, p, ref: Reference) -> np.ndarray:
-        """Pi_c,p (N.m or N) for state (q, p) and reference ``ref``."""
+    def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
+        """Pi_c,p (N.m or N) for state (q, p) and reference ``ref`` (qdot = M^-1 p if known)."""
         e_q, e_p = self.errors(q, p, ref)
-        out = self.model.dH_dq(q, p) + self.pdot_d(ref) + self.K21 @ e_q + self.K22 @ e_p
+        out = self.model.dH_dq(q, p, qdot) + self.pdot_d(ref) + self.K21 @ e_q + self.K22 @ e_p
         if self.K_Ip is not None:
             out = out + self.K_Ip @ self.z
         return out
@@ -152,8 +154,8 @@ class ComputedTorqueLHS:
     def reset(self) -> None:
         pass
 
-    def pi_c(self, q, p, ref: Reference) -> np.ndarray:
-        qdot = self.model.velocity(q, p)
+    def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
+        qdot = self.model.velocity(q, p) if qdot is None else np.asarray(qdot, float)
         qddot = ref.qddot + self.Kp @ (np.asarray(q) - ref.q) + self.Kd @ (qdot - ref.qdot)
         return self.model.mass_matrix(q) @ qddot + self.model.bias(q, qdot)
 
@@ -198,14 +200,14 @@ class LQRLHS:
     def reset(self) -> None:
         pass
 
-    def input(self, q, p, ref: Reference) -> np.ndarray:
+    def input(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         """w (nu,): the actuator command that realizes Pi_c = B w."""
-        qdot = self.model.velocity(q, p)
+        qdot = self.model.velocity(q, p) if qdot is None else np.asarray(qdot, float)
         e = np.concatenate([np.asarray(q, float) - ref.q, qdot - ref.qdot])
         return self.w_eq - self.K @ e
 
-    def pi_c(self, q, p, ref: Reference) -> np.ndarray:
-        return self.model.B @ self.input(q, p, ref)
+    def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
+        return self.model.B @ self.input(q, p, ref, qdot)
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         pass

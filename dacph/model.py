@@ -80,6 +80,7 @@ class MechanicalPH:
         self.source = source
         self.n = model.nv
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+        self._lower = np.tril_indices(self.n, -1)
 
     @classmethod
     def from_mjcf(cls, path: str | Path) -> "MechanicalPH":
@@ -97,8 +98,9 @@ class MechanicalPH:
     # --- conservative terms -------------------------------------------------------------
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q), symmetric positive definite (nv, nv)."""
-        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float)).copy()
+        M[self._lower] = M.T[self._lower]  # crba fills the upper triangle only
+        return M
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Generalized gravity g(q) = dV/dq (N.m or N)."""
@@ -131,9 +133,12 @@ class MechanicalPH:
         """H(q, p) = 1/2 p^T M^-1 p + V(q) in J."""
         return 0.5 * float(np.asarray(p) @ self.velocity(q, p)) + self.potential(q)
 
-    def dH_dq(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p (DESIGN 3.1)."""
-        qdot = self.velocity(q, p)
+    def dH_dq(self, q: np.ndarray, p: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
+        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p (DESIGN 3.1).
+
+        Pass ``qdot`` when it is already known (it must equal M^-1 p) to skip the solve.
+        """
+        qdot = self.velocity(q, p) if qdot is None else np.asarray(qdot, float)
         return self.gravity(q) - self.coriolis(q, qdot).T @ qdot
 
     def grad_H(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:

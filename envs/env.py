@@ -220,7 +220,7 @@ class DACEnv(gym.Env):
         self._M = self.ph.mass_matrix(self._q)
         self._p = self._M @ self._qdot
         self._ref = self.task.reference(self.steps * self.control_period)
-        self._pi_c = self.lhs.pi_c(self._q, self._p, self._ref)
+        self._pi_c = self.lhs.pi_c(self._q, self._p, self._ref, self._qdot)
         self._u_lhs = lhs_input(self._pi_c, self.ph.actuation)
         self._u_star = oracle_input(self._pi_c, self._qdot, self.ph.actuation, self.friction)
 
@@ -249,13 +249,13 @@ class DACEnv(gym.Env):
         return np.clip(u, self.action_space.low, self.action_space.high).astype(np.float32)
 
     def _info(self, *, u, pi, reward_terms, diverged, stale=False) -> dict:
-        e_q, e_p = self._errors()
+        e_q, _ = self._errors()
+        violation = self.task.constraint(self._q)
         return {
             "x": np.concatenate([self._q, self._p]), "x_d": self._x_d(), "e_q": e_q,
             "pi": pi, "u": np.asarray(u, float), "reward_terms": reward_terms,
             "H": 0.5 * float(self._qdot @ self._p) + self.ph.potential(self._q),
-            "constraint_violation": self.task.constraint(self._q),
-            "soft_violation": self.task.constraint(self._q) > 0, "diverged": diverged,
+            "constraint_violation": violation, "soft_violation": violation > 0, "diverged": diverged,
             "qpos": self._q.copy(), "qvel": self._qdot.copy(),
             "time": self.steps * self.control_period,
             "next_pi_c": self._pi_c.copy(),
