@@ -11,7 +11,8 @@ def test_demo_oracle_beats_the_friction_blind_lhs_under_coulomb_friction(capsys)
     assert rows["oracle"].rms_e_pi < rows["lhs"].rms_e_pi
     assert np.isnan(rows["lhs"].settling_time) and rows["oracle"].settling_time > 0
     print_table(list(rows.values()))
-    assert "RMS |Pi - Pi_c|" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "oracle" in out and "lhs" in out and "Coulomb" in out
 
 
 def test_settling_time():
