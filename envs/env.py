@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
-                   MomentumLHS, lhs_input, oracle_input)
+                   MomentumLHS)
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
@@ -163,6 +163,8 @@ class DACEnv(gym.Env):
         if friction is not self.plant.friction:
             self.plant.set_friction(friction)
         self.friction = friction
+        self._oracle_terms = (friction.per_dof("viscous", self.n), friction.per_dof("coulomb", self.n),
+                              friction.per_dof("bias", self.n), 1.0 + friction.gear_error)
         self.task.new_episode(rng)
         qpos, qvel = self.task.initial_state(rng)
         options = options or {}
@@ -219,20 +221,22 @@ class DACEnv(gym.Env):
         self._q, self._qdot = self.plant.q, self.plant.qdot
         self._M = self.ph.mass_matrix(self._q)
         self._p = self._M @ self._qdot
-        self._ref = self.task.reference(self.steps * self.control_period)
+        self._ref = ref = self.task.reference(self.steps * self.control_period)
+        self._p_d = (self.ph.mass_matrix(ref.q) @ ref.qdot if self.task.tracking
+                     else np.zeros(self.n))
         self._pi_c = self.lhs.pi_c(self._q, self._p, self._ref, self._qdot)
-        self._u_lhs = lhs_input(self._pi_c, self.ph.actuation)
-        self._u_star = oracle_input(self._pi_c, self._qdot, self.ph.actuation, self.friction)
+        act = self.ph.actuation
+        self._u_lhs = np.clip(self.B_pinv @ self._pi_c, act.u_low, act.u_high)
+        # = dacph.oracle_input(pi_c, qdot, actuation, friction), with the per-dof arrays cached
+        c, fc, bias, gain = self._oracle_terms
+        tau_f = -c * self._qdot - fc * np.sign(self._qdot) + bias
+        self._u_star = np.clip(self.B_pinv @ (self._pi_c - tau_f) / gain, act.u_low, act.u_high)
 
     def _errors(self):
-        ref = self._ref
-        p_d = self.ph.mass_matrix(ref.q) @ ref.qdot if ref.qdot.any() else np.zeros(self.n)
-        return self._q - ref.q, self._p - p_d
+        return self._q - self._ref.q, self._p - self._p_d
 
     def _x_d(self):
-        ref = self._ref
-        p_d = self.ph.mass_matrix(ref.q) @ ref.qdot if ref.qdot.any() else np.zeros(self.n)
-        return np.concatenate([ref.q, p_d])
+        return np.concatenate([self._ref.q, self._p_d])
 
     def _obs(self) -> np.ndarray:
         x = np.concatenate([self._q, self._p])

@@ -72,8 +72,8 @@ class Task:
     # --- constraint and termination ------------------------------------------------------
     def constraint(self, q: np.ndarray) -> float:
         """f(q) = sum (|q_i| - limit_i)^2 over the limited dofs outside the soft zone."""
-        excess = np.abs(q[self.dofs]) - self.soft_limit
-        return float(np.sum(np.where(excess >= 0, excess, 0.0) ** 2))
+        excess = np.maximum(np.abs(q[self.dofs]) - self.soft_limit, 0.0)
+        return float(excess @ excess)
 
     def fallen(self, q: np.ndarray) -> bool:
         return self.fall == "terminate" and bool(np.any(np.abs(q[self.dofs]) > self.fall_limit))
@@ -87,14 +87,14 @@ class Task:
 
     # --- reward ----------------------------------------------------------------------------
     def reward_terms(self, *, e_q, e_p, u, q, e_pi) -> dict[str, float]:
-        terms = {}
-        if self.reward_mode in ("state", "both"):
-            terms["position"] = -self.w.q * float(e_q @ e_q)
-            terms["momentum"] = -self.w.p * float(e_p @ e_p)
-            terms["effort"] = -self.w.u * float(u @ u)
-            terms["constraint"] = -self.w.constraint * self.constraint(q)
-        if self.reward_mode in ("port", "both"):
-            terms["port"] = -self.w.port * float(e_pi @ e_pi)
+        w, terms = self.w, {}
+        if self.reward_mode != "port":
+            terms["position"] = -w.q * float(e_q @ e_q)
+            terms["momentum"] = -w.p * float(e_p @ e_p)
+            terms["effort"] = -w.u * float(u @ u)
+            terms["constraint"] = -w.constraint * self.constraint(q)
+        if self.reward_mode != "state":
+            terms["port"] = -w.port * float(e_pi @ e_pi)
         return terms
 
 

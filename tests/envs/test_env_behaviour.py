@@ -142,3 +142,13 @@ def test_arm_tracking_reference_moves():
     assert np.ptp(x_d[:, 0]) > 0.3
     err = np.array([np.abs(i["e_q"]).max() for i in infos[-100:]])
     assert err.max() < 0.02
+
+
+def test_env_oracle_is_dacphs_oracle_map():
+    import dacph
+
+    friction = {"viscous": 0.2, "coulomb": 0.3, "bias": 0.1, "gear_error": 0.1}
+    env = gym.make("dacph/Arm2-v0", friction=friction).unwrapped
+    _, info = env.reset(seed=4, options={"qpos": [0.1, -0.2], "qvel": [0.5, -1.0]})
+    expected = dacph.oracle_input(info["pi_c"], env.plant.qdot, env.ph.actuation, env.friction)
+    np.testing.assert_allclose(info["u_oracle"], expected, atol=1e-12)
