@@ -77,7 +77,8 @@ def pendulum_rollout(gains, Ts, seconds, q0=0.215):
         xs.append(info["x"])
     xs = np.array(xs)
     A_d = np.linalg.lstsq(xs[:-1], xs[1:], rcond=None)[0].T
-    return xs, np.sort(np.linalg.eigvals(logm(A_d)).real / Ts)
+    eig = np.linalg.eigvals(logm(A_d)) / Ts
+    return xs, eig[np.argsort(eig.real)]
 
 
 def time_call(fn, n=2000) -> float:
