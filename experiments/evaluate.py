@@ -175,3 +175,91 @@ def learning_stats(curve: list[tuple[int, float]], *, threshold: float = SUCCESS
         "relapses": sum(r > relapse_ratio for r in after),
         "relapse_ratio": relapse_ratio,
     }
+
+
+# ---------------------------------------------------------------------------- a run's evaluation
+def evaluate_policy(task: str, method: str, policy: Policy, *, episodes: int,
+                    env_kwargs: dict[str, Any] | None = None, keep_traces: int = 0,
+                    ) -> tuple[list[Rollout], list[Rollout], gym.Env]:
+    """``policy`` and the oracle on the same ``episodes`` evaluation states.
+
+    Returns (policy rollouts, oracle rollouts, the policy's env, for recordings)."""
+    env = make_env(task, method, env_kwargs)
+    oracle_env = make_env(task, "oracle", env_kwargs)
+    seeds = eval_seeds(episodes)
+    from agents import make_baseline  # noqa: PLC0415
+
+    rolls = evaluate(env, policy, seeds, keep_traces=keep_traces)
+    oracle = rolls if method == "oracle" else evaluate(oracle_env, make_baseline("oracle"), seeds)
+    return rolls, oracle, env
+
+
+def eval_rows(method: str, rolls: list[Rollout], oracle: list[Rollout]) -> list[dict[str, Any]]:
+    """eval.csv rows: the policy's episodes, then the oracle's on the same states."""
+    rows = []
+    for name, rs in ((method, rolls), ("oracle", oracle)):
+        for i, r in enumerate(rs):
+            rows.append({"policy": name, "index": i, "seed": r.seed, **r.metrics})
+    return rows
+
+
+def eval_summary(rolls: list[Rollout], oracle: list[Rollout]) -> dict[str, Any]:
+    """The headline numbers: eval_cost_mean, oracle_cost_mean, cost_ratio, and metric means."""
+    cost, oracle_cost = mean_cost(rolls), mean_cost(oracle)
+    return {"eval_episodes": len(rolls), "eval_cost_mean": cost, "oracle_cost_mean": oracle_cost,
+            "cost_ratio": cost_ratio(cost, oracle_cost), **summarize(rolls, "eval_"),
+            **summarize(oracle, "oracle_")}
+
+
+def save_recordings(folder, env: gym.Env, rolls: list[Rollout], *, prefix: str
+                    ) -> tuple[list[str], str | None]:
+    """Save the traced rollouts as Rerun ``.rrd`` files if ``experiments.recording`` exists.
+
+    Returns (paths written, why nothing or not everything was written). A failing recording is
+    reported, never raised: it must not cost a finished training run.
+    """
+    traced = [r for r in rolls if r.qpos is not None]
+    if not traced:
+        return [], None
+    try:
+        from experiments.recording import save_rollout  # noqa: PLC0415
+    except ImportError as e:
+        return [], f"experiments.recording unavailable ({e})"
+    from pathlib import Path  # noqa: PLC0415
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    try:
+        for i, r in enumerate(traced):
+            path = folder / f"{prefix}_eval{i:02d}_seed{r.seed}.rrd"
+            tmp = path.with_name(f".tmp_{path.name}")
+            save_rollout(tmp, env.unwrapped.mj_model, qpos=r.qpos, times=r.times, infos=r.infos,
+                         episode=i, reset_info=r.reset_info)
+            tmp.replace(path)
+            written.append(str(path))
+    except Exception as e:  # noqa: BLE001
+        return written, f"save_rollout failed: {type(e).__name__}: {e}"
+    return written, None
+
+
+def learning_table(summaries: list[dict[str, Any]]) -> str:
+    """A plain-text table, one row per run summary, plus the count of runs that reached the
+    threshold within 15 episodes without relapsing."""
+    head = (f"{'task':<9} {'method':<8} {'seed':>4} {'ep<=1.1x':>8} {'final':>7} {'max after':>9} "
+            f"{'relapses':>8} {'steps/s':>8} {'train s':>8}")
+    lines = [head, "-" * len(head)]
+    ok = 0
+    for s in summaries:
+        first = s.get("episodes_to_threshold")
+        good = first is not None and first <= 15 and not s.get("relapses")
+        ok += good
+        fmt = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+        lines.append(f"{s['task']:<9} {s['method']:<8} {s['seed']:>4} {fmt(first, 0) if first else '-':>8} "
+                     f"{fmt(s.get('cost_ratio')):>7} {fmt(s.get('max_ratio_after_threshold')):>9} "
+                     f"{s.get('relapses', '-'):>8} {fmt(s.get('train_steps_per_s'), 0):>8} "
+                     f"{fmt(s.get('train_time_s'), 0):>8}")
+    lines.append(f"{ok}/{len(summaries)} runs within {SUCCESS_RATIO:g}x of the oracle by episode 15 "
+                 f"and no relapse above 1.5x afterwards ('final' = cost ratio of the final "
+                 f"evaluation on all evaluation states)")
+    return "\n".join(lines)

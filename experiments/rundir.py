@@ -146,6 +146,13 @@ def read_config(run: Path) -> dict[str, Any]:
         raise RunDirError(f"{Path(run) / CONFIG} is not valid JSON: {e}") from e
 
 
+def read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise RunDirError(f"cannot read {path}: {e}") from e
+
+
 def is_finished(run: Path) -> bool:
     return (Path(run) / SUMMARY).is_file()
 
@@ -197,3 +204,69 @@ def config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = ""
         elif a != b:
             out.append(f"{prefix}{k}: checkpoint {a!r} vs run {b!r}")
     return out
+
+
+# ---------------------------------------------------------------------------- figures, report
+def write_learning_curve(run: Path, rows: list[dict[str, Any]], *, title: str,
+                         threshold: float) -> Path:
+    """figures/learning_curve.png: training cost and evaluation cost ratio per episode."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    ep = [r["episode"] for r in rows]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    a1.plot(ep, [max(r["cost"], 1e-9) for r in rows], ".-", label="training episode cost")
+    ev = [(r["episode"], r["eval_cost"], r["oracle_cost"]) for r in rows
+          if r.get("eval_cost") is not None]
+    if ev:
+        a1.plot([e for e, _, _ in ev], [c for _, c, _ in ev], "o-", label="eval cost")
+        a1.plot([e for e, _, _ in ev], [o for _, _, o in ev], "k--", label="oracle (eval states)")
+        a2.plot([e for e, _, _ in ev], [c / o if o else float("nan") for _, c, o in ev], "o-")
+    a2.axhline(threshold, color="g", ls=":", label=f"{threshold:g} x oracle")
+    a2.axhline(1.0, color="k", ls="--", lw=0.8)
+    a1.set_yscale("log")
+    a2.set_yscale("log")
+    a1.set_ylabel("cost = -return")
+    a2.set_ylabel("eval cost / oracle cost")
+    a2.set_xlabel("training episode")
+    a1.legend(fontsize=8)
+    a2.legend(fontsize=8)
+    a1.set_title(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    path = Path(run) / FIGURES / "learning_curve.png"
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def write_report(run: Path, summary: dict[str, Any]) -> None:
+    """report.md: what was run and the headline numbers, in a few lines."""
+    s = summary
+    lines = [
+        f"# {s['task']} / {s['method']} / seed {s['seed']}",
+        "",
+        f"- training: {s['episodes']} episodes, {s.get('env_steps', '?')} env steps, "
+        f"{s.get('train_time_s', float('nan')):.1f} s training "
+        f"({s.get('train_steps_per_s', float('nan')):.0f} steps/s incl. updates), "
+        f"{s.get('eval_time_s', float('nan')):.1f} s learning-curve evaluation",
+        f"- environment keywords: `{json.dumps(s.get('env_kwargs', {}))}` "
+        f"(fall handling: `{s.get('env_kwargs', {}).get('fall', 'env default (terminate)')}`, "
+        f"reward: `{s.get('env_kwargs', {}).get('reward', 'env default (state)')}`)",
+        f"- evaluation: {s['eval_episodes']} fixed initial states (reset seeds "
+        f"{s.get('eval_seeds', '?')}), deterministic policy",
+        f"- **cost ratio {s['cost_ratio']:.3f}** (eval cost {s['eval_cost_mean']:.2f} vs "
+        f"oracle {s['oracle_cost_mean']:.2f}); RMS |u - u*| {s.get('eval_rms_u_minus_oracle_mean', float('nan')):.3f} N.m",
+        "- note: under the state reward the oracle u* is not optimal (it pays torque the reward "
+        "penalizes), so a ratio below 1 is possible; under the port reward it is the optimum.",
+    ]
+    if s.get("episodes_to_threshold") is not None or "threshold" in s:
+        lines.append(f"- first episode within {s.get('threshold', 1.1):g} x oracle: "
+                     f"{s.get('episodes_to_threshold')}; relapses above "
+                     f"{s.get('relapse_ratio', 1.5):g} x afterwards: {s.get('relapses')}")
+    lines += ["", "Figures: `figures/learning_curve.png`. Per-episode numbers: `metrics.csv`, "
+              "`eval.csv`."]
+    atomic_write_text(Path(run) / REPORT, "\n".join(lines) + "\n")

@@ -9,6 +9,7 @@ global torch generator).
 """
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -26,7 +27,6 @@ from agents.sac.config import SACConfig
 from agents.sac.networks import OBS, make_actor, make_critic, make_normalizer_module
 
 __all__ = ["SACAgent", "CheckpointMismatch"]
-import os; DEACT = bool(int(os.environ.get("DEACT","0")))
 
 
 class CheckpointMismatch(ValueError):
@@ -56,6 +56,9 @@ class SACAgent:
         self.normalizer = make_normalizer_module(self.obs_dim, config)
         self.actor = make_actor(self.obs_dim, action_spec, config)
         self.critic = make_critic(self.obs_dim, action_spec, config)
+        self._actor_net = self.actor.module[0].module  # obs_n -> (loc, scale), for ``act``
+        self._a_mid = ((high + low) / 2).float()
+        self._a_half = ((high - low) / 2).float()
         #: collection policy: raw observation in, (sampled or deterministic) action out
         self.policy = TensorDictSequential(self.normalizer, self.actor)
         self.loss = SACLoss(
@@ -63,32 +66,45 @@ class SACAgent:
             alpha_init=config.alpha_init, min_alpha=config.min_alpha,
             fixed_alpha=config.fixed_alpha, action_spec=action_spec,
             target_entropy="auto" if config.target_entropy is None else config.target_entropy,
-            delay_actor=False, delay_qvalue=True, deactivate_vmap=DEACT)
+            delay_actor=False, delay_qvalue=True)
         self.loss.make_value_estimator(gamma=config.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=config.tau)
         self.optimizers = {
-            "actor": torch.optim.Adam(_trainable(self.loss.actor_network_params), lr=config.actor_lr),
-            "critic": torch.optim.Adam(_trainable(self.loss.qvalue_network_params),
-                                       lr=config.critic_lr),
+            "actor": _adam(_trainable(self.loss.actor_network_params), config.actor_lr),
+            "critic": _adam(_trainable(self.loss.qvalue_network_params), config.critic_lr),
         }
         if not config.fixed_alpha:
-            self.optimizers["alpha"] = torch.optim.Adam([self.loss.log_alpha], lr=config.alpha_lr)
+            self.optimizers["alpha"] = _adam([self.loss.log_alpha], config.alpha_lr)
         self.replay_buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_size), sampler=RandomSampler(),
             batch_size=config.batch_size)
         self.frames = 0    # transitions observed
         self.updates = 0   # gradient updates done
+        self._utd_updates = 0  # of which owed to the update-to-data ratio
+        self.episode_updates = 0  # updates since the last episode end
 
     # ------------------------------------------------------------------ acting
     @property
     def learning_starts(self) -> int:
-        """Frames observed before the first gradient update."""
-        return max(self.config.init_random_frames, self.config.batch_size)
+        """Frames observed before the first gradient update (minibatches are drawn with
+        replacement, so updates may start before the buffer holds ``batch_size`` frames)."""
+        return max(self.config.init_random_frames, 1)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> np.ndarray:
-        """Deterministic action (tanh of the Gaussian mean, scaled to [low, high]); ``obs`` may be
-        [obs_dim] or [batch, obs_dim]. ``info`` is ignored."""
+        """Deterministic action low + (high - low) (tanh(mean) + 1) / 2 of the squashed Gaussian;
+        ``obs`` may be [obs_dim] or [batch, obs_dim]. ``info`` is ignored.
+
+        Calls the networks directly (no TensorDict), the same as ``policy`` under
+        ``ExplorationType.DETERMINISTIC`` (a test checks it) at a tenth of the overhead.
+        """
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        loc, _ = self._actor_net(self.normalizer.module(x))
+        return (self._a_mid + self._a_half * torch.tanh(loc)).numpy()
+
+    @torch.no_grad()
+    def act_tensordict(self, obs: np.ndarray) -> np.ndarray:
+        """``act`` through the TorchRL policy module (reference path)."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         td = TensorDict({OBS: x}, batch_size=x.shape[:-1])
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -104,14 +120,21 @@ class SACAgent:
         self.replay_buffer.extend(transitions)
         self.frames += transitions.numel()
         due = self.updates_due()
-        return self.update(due) if due else {}
+        self._utd_updates += due
+        episode_end = bool(transitions.get(("next", "done")).any())
+        if episode_end and self.frames >= self.learning_starts:
+            due = max(due, self.config.min_updates_per_episode - self.episode_updates)
+        out = self.update(due) if due else {}
+        if episode_end:
+            self.episode_updates = 0
+        return out
 
     def updates_due(self) -> int:
         """Gradient updates owed by the update-to-data ratio after ``frames`` transitions."""
         if self.frames < self.learning_starts:
             return 0
         owed = math.floor((self.frames - self.learning_starts + 1) * self.config.utd_ratio + 1e-9)
-        return max(owed - self.updates, 0)
+        return max(owed - self._utd_updates, 0)
 
     def update(self, num_updates: int) -> dict[str, float]:
         """Run ``num_updates`` SAC gradient steps on minibatches from the replay buffer."""
@@ -141,13 +164,15 @@ class SACAgent:
                 opt.step()
             self.target_updater.step()
             self.updates += 1
+            self.episode_updates += 1
             for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
                 sums[k] = sums.get(k, 0.0) + float(losses[k].detach())
         return {k: v / num_updates for k, v in sums.items()} if num_updates else {}
 
     # ------------------------------------------------------------- persistence
     def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
-        """Everything needed to continue training exactly (RNG states excluded)."""
+        """A snapshot (deep copy) of everything needed to continue training exactly (RNG states
+        excluded). A copy, not references: optimizers update their state in place."""
         state: dict[str, Any] = {
             "format": 1,
             "config": self.config.to_dict(),
@@ -160,6 +185,8 @@ class SACAgent:
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "frames": self.frames,
             "updates": self.updates,
+            "utd_updates": self._utd_updates,
+            "episode_updates": self.episode_updates,
         }
         if include_buffer:
             n = len(self.replay_buffer)
@@ -169,7 +196,7 @@ class SACAgent:
                 "writer": rb._writer.state_dict(),
                 "sampler": rb._sampler.state_dict(),
             }
-        return state
+        return copy.deepcopy(state)
 
     def load_state_dict(self, state: dict[str, Any], *, strict_config: bool = True) -> None:
         """Restore a ``state_dict``; raises ``CheckpointMismatch`` saying what differs."""
@@ -181,6 +208,8 @@ class SACAgent:
             opt.load_state_dict(state["optimizers"][k])
         self.frames = int(state["frames"])
         self.updates = int(state["updates"])
+        self._utd_updates = int(state["utd_updates"])
+        self.episode_updates = int(state["episode_updates"])
         buf = state.get("buffer")
         if buf is not None:
             rb = self.replay_buffer
@@ -212,6 +241,11 @@ class SACAgent:
                 problems.append(f"sac.{k} = {saved.get(k)!r} (this agent: {mine_cfg[k]!r})")
         if problems:
             raise CheckpointMismatch("checkpoint does not match the agent: " + "; ".join(problems))
+
+
+def _adam(params: list[torch.Tensor], lr: float) -> torch.optim.Adam:
+    # fused: one kernel per step instead of a loop over tensors (about 1 ms per update on CPU)
+    return torch.optim.Adam(params, lr=lr, fused=True)
 
 
 def _trainable(params: TensorDictBase) -> list[torch.Tensor]:

@@ -18,6 +18,8 @@ class SACConfig:
     """Widths of the hidden layers of the actor and of each critic (depth = number of entries)."""
     activation: Literal["relu", "tanh", "elu"] = "relu"
     """Hidden-layer activation of actor and critics."""
+    critic_layer_norm: bool = False
+    """LayerNorm after each hidden layer of the critics (steadier Q-learning at high update ratios)."""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor."""
     critic_lr: float = 3e-4
@@ -28,6 +30,10 @@ class SACConfig:
     """Transitions per gradient update."""
     utd_ratio: float = 1.0
     """Gradient updates per environment step (update-to-data ratio); may be fractional."""
+    min_updates_per_episode: int = 0
+    """At each episode end, top the updates made during that episode up to this number. Early
+    episodes that end in a fall after a few steps then still teach something; long episodes are
+    governed by ``utd_ratio`` alone."""
     buffer_size: int = 100_000
     """Replay buffer capacity in transitions (tensor storage in memory)."""
     init_random_frames: int = 400
@@ -65,9 +71,10 @@ class SACConfig:
         if self.batch_size < 1 or self.buffer_size < self.batch_size:
             problems.append(f"need 1 <= batch_size <= buffer_size, got {self.batch_size}, "
                             f"{self.buffer_size}")
-        if self.utd_ratio < 0 or self.init_random_frames < 0:
-            problems.append(f"utd_ratio and init_random_frames must be >= 0, got {self.utd_ratio}, "
-                            f"{self.init_random_frames}")
+        if self.utd_ratio < 0 or self.init_random_frames < 0 or self.min_updates_per_episode < 0:
+            problems.append(f"utd_ratio, init_random_frames and min_updates_per_episode must be "
+                            f">= 0, got {self.utd_ratio}, {self.init_random_frames}, "
+                            f"{self.min_updates_per_episode}")
         if problems:
             raise ValueError("invalid SACConfig: " + "; ".join(problems))
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))

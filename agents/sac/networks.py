@@ -52,9 +52,13 @@ class ObservationNormalizer(nn.Module):
         return ((x - self.loc) / self.scale).clamp(-self.clip, self.clip)
 
 
-def _mlp(in_features: int, out_features: int, config: SACConfig) -> MLP:
+def _mlp(in_features: int, out_features: int, config: SACConfig, *, layer_norm: bool = False
+         ) -> MLP:
     return MLP(in_features=in_features, out_features=out_features,
-               num_cells=list(config.hidden_sizes), activation_class=ACTIVATIONS[config.activation])
+               num_cells=list(config.hidden_sizes), activation_class=ACTIVATIONS[config.activation],
+               norm_class=nn.LayerNorm if layer_norm else None,
+               norm_kwargs=[{"normalized_shape": h} for h in config.hidden_sizes]
+               if layer_norm else None)
 
 
 def make_normalizer_module(obs_dim: int, config: SACConfig) -> TensorDictModule:
@@ -81,7 +85,8 @@ class _QNet(nn.Module):
         low, high = action_spec.space.low.float(), action_spec.space.high.float()
         self.register_buffer("a_mid", (high + low) / 2)
         self.register_buffer("a_half", (high - low) / 2)
-        self.mlp = _mlp(obs_dim + int(action_spec.shape[-1]), 1, config)
+        self.mlp = _mlp(obs_dim + int(action_spec.shape[-1]), 1, config,
+                        layer_norm=config.critic_layer_norm)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.mlp(torch.cat([obs, (action - self.a_mid) / self.a_half], dim=-1))

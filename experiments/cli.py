@@ -1,0 +1,165 @@
+"""``dacph``: the command line of the benchmark suite (tyro; ``dacph VERB --help`` for each verb).
+
+    dacph list                                     tasks, methods and their keywords
+    dacph train --task pendulum --method dac --seed 0 --episodes 45 --out runs
+    dacph train --method dac --seeds 0-4           several seeds in turn, then a table
+    dacph train --resume RUN_DIR                   continue an interrupted run
+    dacph eval RUN_DIR [--friction-scale 2 ...]    re-evaluate a trained run
+
+Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
+last part); see experiments/rundir.py for their layout.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Annotated, Callable
+
+import tyro
+
+from experiments import evaluate as ev
+from experiments import rundir as rd
+from experiments.train import TrainConfig, evaluate_run, resume as resume_run, train
+
+__all__ = ["main", "VERBS"]
+
+
+# ---------------------------------------------------------------------------- list
+def cmd_list() -> None:
+    """List the tasks, the methods, and the environment keywords they accept."""
+    tasks = ev.task_table()
+    import envs  # noqa: PLC0415
+
+    print("tasks (--task):")
+    for name, (env_id, fixed, desc) in tasks.items():
+        extra = f" {fixed}" if fixed else ""
+        print(f"  {name:<10} {env_id}{extra}: {desc}")
+    print("\nmethods (--method):")
+    desc = {
+        "dac": "SAC on (x, Pi_c) -> u: the paper's data-assisted control",
+        "e2e": "SAC on (x, x_d) -> u: end-to-end RL, same task information, no model",
+        "residual": "SAC on (x, Pi_c) -> du, u = B^+ Pi_c + du: residual policy learning",
+        "lhs": "u = B^+ Pi_c: the model-based law with friction ignored (no learning)",
+        "oracle": "u = u* = B^+ (Pi_c - tau_f): the law with the true friction (no learning)",
+    }
+    for m in ev.ALL_METHODS:
+        print(f"  {m:<10} {desc[m]}")
+    print("\nenvironment keywords (dacph train --env KEY=VALUE ...):")
+    for k, v in getattr(envs, "KEYWORDS", {}).items():
+        print(f"  {k:<16} {v}")
+    print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator / "
+          "--no-integrator, --friction-scale S, --episodes N")
+
+
+# ---------------------------------------------------------------------------- train
+def cmd_train(
+    cfg: Annotated[TrainConfig, tyro.conf.arg(name="")],
+    resume: Path | None = None,
+    seeds: str | None = None,
+) -> None:
+    """Train a method on a task (progress bar: episode, return, evaluation cost).
+
+    Args:
+        cfg: the run's configuration (written to RUN_DIR/config.json).
+        resume: continue the interrupted run in this directory from its own config.json to its
+            own budget (give no other flag).
+        seeds: several seeds in turn, e.g. ``0-4`` or ``0,2,5`` (instead of --seed); prints a
+            table of episodes-to-threshold, final cost ratio and relapses at the end.
+    """
+    if resume is not None:
+        if cfg != TrainConfig() or seeds is not None:
+            raise ValueError("--resume continues a run from its own config.json; give it alone "
+                             f"(got other flags: {_changed(cfg, TrainConfig())})")
+        run = resume_run(resume)
+        _print_done(run)
+        return
+    if seeds is None:
+        _print_done(train(cfg))
+        return
+    runs = []
+    for s in parse_seeds(seeds):
+        runs.append(train(dataclasses.replace(cfg, seed=s, name=None if cfg.name is None
+                                              else f"{cfg.name}__{s}")))
+    print(ev.learning_table([rd.read_json(r / rd.SUMMARY) | {"run": str(r)} for r in runs]))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,5"`` -> [0, 2, 5]; ``"1-2,7"`` -> [1, 2, 7]."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            a, sep, b = part.strip().partition("-")
+            out += list(range(int(a), int(b) + 1)) if sep else [int(a)]
+    except ValueError:
+        raise ValueError(f"--seeds {text!r} is not a seed list like 0-4 or 0,2,5") from None
+    if not out:
+        raise ValueError(f"--seeds {text!r} names no seed")
+    return out
+
+
+# ---------------------------------------------------------------------------- eval
+def cmd_eval(
+    run_dir: tyro.conf.Positional[Path],
+    gains: tuple[float, float] | None = None,
+    integrator: bool | None = None,
+    friction_scale: float | None = None,
+    episodes: int | None = None,
+    out: Path | None = None,
+    record: int = 0,
+) -> None:
+    """Evaluate a trained run again, optionally under conditions that need no retraining.
+
+    Writes eval.csv and summary.json to ``--out`` (default RUN_DIR/evals/<overrides>/, e.g.
+    ``evals/default`` or ``evals/friction_scale=2``); the run's own files are never touched.
+
+    Args:
+        run_dir: a run directory written by ``dacph train``.
+        gains: LHS gains (k21, k22) of the momentum law, e.g. ``--gains -2 -5``.
+        integrator: switch the paper's integrator K_I on (``--integrator``) or off.
+        friction_scale: multiply the plant's viscous and Coulomb friction (out of distribution).
+        episodes: number of evaluation states (default: the run's eval_episodes).
+        out: output folder.
+        record: save this many evaluation episodes as Rerun recordings in the output folder.
+    """
+    overrides = {k: v for k, v in (("gains", list(gains) if gains is not None else None),
+                                   ("integrator", integrator),
+                                   ("friction_scale", friction_scale)) if v is not None}
+    summary, folder = evaluate_run(run_dir, env_overrides=overrides, episodes=episodes, out=out,
+                                   record=record)
+    print(f"{summary['task']}/{summary['method']}/seed {summary['seed']} "
+          f"(checkpoint episode {summary['checkpoint_episode']}): eval cost "
+          f"{summary['eval_cost_mean']:.3f}, oracle {summary['oracle_cost_mean']:.3f}, "
+          f"cost ratio {summary['cost_ratio']:.3f} -> {folder}")
+
+
+# ---------------------------------------------------------------------------- main
+VERBS: dict[str, Callable[..., None]] = {"list": cmd_list, "train": cmd_train, "eval": cmd_eval}
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        tyro.extras.subcommand_cli_from_dict(VERBS, args=argv, prog="dacph",
+                                             description=__doc__.split("\n\n")[0])
+    except (ValueError, rd.RunDirError) as e:
+        print(f"dacph: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _changed(a, b) -> list[str]:
+    return [f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)]
+
+
+def _print_done(run: Path) -> None:
+    if rd.is_finished(run):
+        s = rd.read_json(run / rd.SUMMARY)
+        print(f"{run}: cost ratio {s['cost_ratio']:.3f} (eval {s['eval_cost_mean']:.2f}, oracle "
+              f"{s['oracle_cost_mean']:.2f}), first within {ev.SUCCESS_RATIO:g}x oracle at "
+              f"episode {s.get('episodes_to_threshold')}")
+    else:
+        print(f"{run}: stopped before the end; continue with `dacph train --resume {run}`")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

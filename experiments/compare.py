@@ -1,0 +1,519 @@
+"""``dacph compare``: every method on one task, equal budgets and seeds, IQM with 95 % CIs.
+
+Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
+``oracle`` (no learning, run through the same training loop so their rows come from the same
+training initial states). Each (method, seed) is one training run in its own run directory
+``out/runs/{task}__{method}__{seed}``; the runs go to a ``ProcessPoolExecutor`` (spawn context,
+``max_workers = os.cpu_count()``, one torch thread per worker). A finished run already in
+``out/runs`` is reused and an interrupted one resumed, so an interrupted compare continues.
+
+Across seeds: interquartile mean with 95 % stratified-bootstrap confidence intervals (rliable,
+see :mod:`experiments.stats`) of the final evaluation cost, the cost ratio to the oracle,
+RMS |u - u*|, the steady-state error and the episodes to within 10 % of the oracle's cost.
+
+Writes ``report.md``, ``summary.json``, ``results.csv`` (one row per run), ``curves.csv``,
+``figures/*.png`` and ``rollouts/*.rrd`` (each method's final policy, seed 0, first evaluation
+state) into ``out``.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import multiprocessing as mp
+import os
+import shutil
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents import SACConfig
+from experiments import evaluate as ev
+from experiments import plots
+from experiments import rundir as rd
+from experiments import stats
+from experiments.train import TrainConfig, load_policy, parse_env_kwargs, resume, train
+
+#: Budget settings applied to the default SAC of compare and paper, identical for every learned
+#: method (DESIGN 3.5). With the default fall handling a random episode ends after ~15 steps, so
+#: SACConfig's 400 random frames used about 25 of the paper's 45 episodes and no method (dac, e2e,
+#: residual) learned within the budget (measured, seeds 0-2); with 100 random frames and at least
+#: 100 updates per episode all three learn in some seeds.
+BUDGET_SAC = dict(init_random_frames=100, min_updates_per_episode=100)
+DEFAULT_SAC = replace(SACConfig(), **BUDGET_SAC)
+#: The quick SAC: DEFAULT_SAC with 64x64 networks and batch 64 instead of 256x256 / 256, for wall
+#: time (5.7 ms instead of 13.9 ms per update on one core of this machine).
+QUICK_SAC = replace(DEFAULT_SAC, hidden_sizes=(64, 64), batch_size=64)
+#: why a setting differs from SACConfig() (for the reports)
+SAC_REASONS = {"hidden_sizes": "wall time (--quick)", "batch_size": "wall time (--quick)",
+               "init_random_frames": "budget: random episodes fall after ~15 steps",
+               "min_updates_per_episode": "budget: short early episodes still train"}
+#: The quick evaluation protocol (TrainConfig overrides), identical for every method: a
+#: learning-curve point every 3 episodes on 3 fixed states, final evaluation on 5 states.
+QUICK_TRAIN = dict(eval_every=3, curve_eval_episodes=3, eval_episodes=5, record_episodes=0)
+#: Full protocol: TrainConfig's defaults (every episode, 5 curve states, 10 final states).
+FULL_TRAIN: dict[str, Any] = dict(record_episodes=0)
+
+#: config keys that do not change a run's results (ignored when reusing a run)
+_NOT_RESULT_KEYS = ("out", "name", "progress")
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """``dacph compare``: all methods on one task, equal budgets and seeds, IQM with 95 % CIs."""
+
+    task: str = "pendulum"
+    """Task name (``dacph list``)."""
+    out: Path = Path("runs/compare")
+    """Output folder (report.md, summary.json, results.csv, curves.csv, figures/, rollouts/,
+    runs/ with one run directory per method and seed)."""
+    quick: bool = False
+    """Quick protocol: 3 seeds, the quick SAC (64x64, batch 64, 100 random frames, >= 100 updates
+    per episode) and a lighter evaluation (a learning-curve point every 3 episodes on 3 states,
+    final evaluation on 5 states)."""
+    methods: tuple[str, ...] = ev.ALL_METHODS
+    """Methods to compare: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
+    seeds: int | None = None
+    """Number of seeds 0..N-1 per method (None: 10; 3 with --quick)."""
+    episodes: int = 45
+    """Training budget in episodes, the same for every method (the paper: 45)."""
+    env: tuple[str, ...] = ()
+    """Extra environment keywords KEY=VALUE for every method, e.g. ``fall=none`` or
+    ``reward=port`` (see ``dacph list``)."""
+    sac: SACConfig | None = None
+    """SAC hyperparameters for every learned method (None: SACConfig() with the budget settings
+    BUDGET_SAC; with --quick also 64x64 networks and batch 64)."""
+    eval_episodes: int | None = None
+    """Final-evaluation states per run (None: 10; 5 with --quick)."""
+    workers: int | None = None
+    """Parallel worker processes (None: os.cpu_count())."""
+    record: int = 1
+    """Final-policy rollouts per method saved as .rrd (seed 0, the first evaluation states)."""
+    bootstrap_reps: int = 2000
+    """Bootstrap replications of the confidence intervals of the final metrics."""
+    progress: bool = True
+    """Show a progress bar over finished runs."""
+
+    def resolved_seeds(self) -> int:
+        return self.seeds if self.seeds is not None else (3 if self.quick else 10)
+
+    def resolved_sac(self) -> SACConfig:
+        return self.sac if self.sac is not None else (QUICK_SAC if self.quick else DEFAULT_SAC)
+
+    def train_configs(self) -> list[TrainConfig]:
+        """One TrainConfig per (method, seed), learned methods first (they take longest)."""
+        for m in self.methods:
+            ev.check_method(m)
+        ev.check_task(self.task)
+        parse_env_kwargs(self.env)
+        proto = dict(QUICK_TRAIN if self.quick else FULL_TRAIN)
+        if self.eval_episodes is not None:
+            proto["eval_episodes"] = self.eval_episodes
+        order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
+        return [TrainConfig(task=self.task, method=m, seed=s, episodes=self.episodes,
+                            out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
+                            env=tuple(self.env), sac=self.resolved_sac(), progress=False, **proto)
+                for m in order for s in range(self.resolved_seeds())]
+
+
+# ---------------------------------------------------------------------------- runs
+def _result_config(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
+
+
+def train_or_reuse(cfg: TrainConfig) -> Path:
+    """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
+    trained otherwise. A folder there that holds a run of another configuration is an error."""
+    run = Path(cfg.out) / cfg.name
+    if run.exists() and not (run / rd.CONFIG).is_file():
+        if any(p.is_file() for p in run.rglob("*")):
+            raise rd.RunDirError(f"{run} exists but is not a run directory (no {rd.CONFIG}); "
+                                 "move it away or choose another --out")
+        shutil.rmtree(run)  # only empty folders: a run killed before it wrote its config
+    if not run.exists():
+        return train(cfg)
+    diff = rd.config_diff(_result_config(rd.read_config(run)), _result_config(cfg.to_dict()))
+    if diff:
+        raise rd.RunDirError(f"{run} holds a run with another configuration ("
+                             + "; ".join(diff[:4]) + "); choose another --out or delete it")
+    if rd.is_finished(run):
+        return run
+    return resume(run)
+
+
+def load_run_policy(run: Path):
+    """(policy, checkpoint episode) of a finished run: the SAC agent of its newest checkpoint,
+    or the baseline of an lhs / oracle run (episode None)."""
+    cfg = TrainConfig.from_dict(rd.read_config(rd.require_run_dir(run)))
+    return load_policy(Path(run), cfg)
+
+
+def _init_worker() -> None:
+    import torch  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    torch.set_num_interop_threads(1)
+
+
+def _run_task(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
+    """Worker: (run directory, reused?, wall seconds) of one TrainConfig."""
+    cfg = TrainConfig.from_dict(cfg_dict)
+    t0 = time.perf_counter()
+    run = Path(cfg.out) / cfg.name
+    reused = rd.is_finished(run)
+    run = train_or_reuse(cfg)
+    return str(run), reused, time.perf_counter() - t0
+
+
+def run_all(cfgs: list[TrainConfig], *, workers: int | None, progress: bool) -> list[dict[str, Any]]:
+    """Run every config in a spawn-context process pool; one dict per run, in ``cfgs`` order.
+
+    A failing run does not stop the others; after all have ended, the failures are raised
+    together (the finished runs stay on disk, so the next compare reuses them)."""
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    workers = max(1, min(workers or os.cpu_count() or 1, len(cfgs)))
+    results: dict[int, dict[str, Any]] = {}
+    failed: list[str] = []
+    bar = tqdm(total=len(cfgs), unit="run", desc="compare", disable=not progress, dynamic_ncols=True)
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                  initializer=_init_worker)
+    try:
+        futures = {pool.submit(_run_task, c.to_dict()): i for i, c in enumerate(cfgs)}
+        for fut in cf.as_completed(futures):
+            i = futures[fut]
+            try:
+                run, reused, wall = fut.result()
+            except Exception as e:  # noqa: BLE001 - reported below with the run's name
+                failed.append(f"{cfgs[i].name}: {type(e).__name__}: {e}")
+                bar.set_postfix_str(f"{cfgs[i].method}/s{cfgs[i].seed} FAILED")
+            else:
+                results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
+                bar.set_postfix_str(f"{cfgs[i].method}/s{cfgs[i].seed}" + (" (reused)" if reused else ""))
+            bar.update(1)
+    except BaseException:
+        # interrupted (Ctrl-C) or broken pool: stop the workers now; runs are atomic and resume
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
+    finally:
+        bar.close()
+    pool.shutdown(wait=True)
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {len(cfgs)} runs failed (the others are finished "
+                           "and will be reused):\n  " + "\n  ".join(failed))
+    return [results[i] for i in range(len(cfgs))]
+
+
+# ---------------------------------------------------------------------------- reading runs
+def _f(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
+    """Final metrics (from eval.csv) and learning statistics (from metrics.csv) of one run."""
+    evals = rd.read_csv(run / rd.EVAL)
+    mine = [r for r in evals if r["policy"] == cfg.method]
+    oracle = [r for r in evals if r["policy"] == "oracle"]
+    mean = lambda rows, k: float(np.mean([_f(r[k]) for r in rows]))  # noqa: E731
+    cost, o_cost = mean(mine, "cost"), mean(oracle, "cost")
+    rows = rd.read_csv(run / rd.METRICS)
+    curve = [(int(r["episode"]), _f(r["eval_cost_ratio"])) for r in rows
+             if r.get("eval_cost_ratio") not in (None, "")]
+    ls = ev.learning_stats(curve)
+    reached = ls["episodes_to_threshold"]
+    return {
+        "method": cfg.method, "seed": cfg.seed, "run": str(run),
+        "eval_cost": cost, "oracle_cost": o_cost, "cost_ratio": ev.cost_ratio(cost, o_cost),
+        "rms_u_minus_oracle": mean(mine, "rms_u_minus_oracle"),
+        "steady_state_error": mean(mine, "steady_state_error"),
+        "falls": int(sum(r["hard_violation"] == "True" for r in mine)),
+        "episodes_to_threshold": reached,
+        # never reached: censored at budget + 1 so the IQM does not silently drop the run
+        "episodes_to_threshold_censored": reached if reached is not None else cfg.episodes + 1,
+        "relapses": ls["relapses"], "final_curve_ratio": ls["final_cost_ratio"],
+        "train_wall_s": _f(rows[-1].get("wall_time_s")) if rows else math.nan,
+        "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
+        "train_falls": int(sum(r.get("terminated") == "True" for r in rows)),
+    }
+
+
+def _curves(runs: list[tuple[TrainConfig, Path]], key: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """method -> (episodes, values [seeds, episodes]) of a metrics.csv column (nan when absent)."""
+    out: dict[str, tuple[np.ndarray, list]] = {}
+    for cfg, run in runs:
+        rows = [r for r in rd.read_csv(run / rd.METRICS) if r.get(key) not in (None, "")]
+        eps = np.array([int(r["episode"]) for r in rows])
+        vals = np.array([_f(r[key]) for r in rows])
+        prev = out.setdefault(cfg.method, (eps, []))
+        full = np.full(prev[0].size, np.nan)
+        idx = {e: i for i, e in enumerate(prev[0])}
+        for e, v in zip(eps, vals):
+            if e in idx:
+                full[idx[e]] = v
+        prev[1].append(full)
+    return {m: (e, np.array(v)) for m, (e, v) in out.items()}
+
+
+def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[str, Any]:
+    """The task settings a report must state: reward, weights, fall handling, friction, timing."""
+    env = ev.make_env(task, "dac", env_kwargs).unwrapped
+    t = env.task
+    return {"reward": t.reward_mode, "weights": [t.w.q, t.w.p, t.w.u, t.w.constraint],
+            "fall": t.fall, "fall_limit": float(np.max(t.fall_limit)),
+            "soft_limit": float(np.max(t.soft_limit)), "boundary_cost": float(t.boundary_cost()),
+            "viscous": np.asarray(env.base_friction.viscous).tolist(),
+            "coulomb": np.asarray(env.base_friction.coulomb).tolist(),
+            "control_period": float(env.control_period),
+            "episode_seconds": float(env.max_steps * env.control_period),
+            "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
+            "kwargs": dict(env_kwargs)}
+
+
+# ---------------------------------------------------------------------------- the command
+FINAL_METRICS = (
+    ("eval_cost", "final eval cost (-return)"),
+    ("cost_ratio", "cost / oracle cost"),
+    ("rms_u_minus_oracle", "RMS |u - u*| [N.m]"),
+    ("steady_state_error", "steady-state error [rad]"),
+    ("episodes_to_threshold_censored", "episodes to <= 1.1 x oracle"),
+)
+
+
+def run_compare(cfg: CompareConfig) -> Path:
+    """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
+    import torch  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    out = Path(cfg.out)
+    for sub in ("runs", rd.FIGURES, rd.ROLLOUTS):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    cfgs = cfg.train_configs()
+    done = run_all(cfgs, workers=cfg.workers, progress=cfg.progress)
+    t_runs = time.perf_counter() - t0
+    runs = [(c, d["run"]) for c, d in zip(cfgs, done)]
+    results = [run_result(run, c) | {"reused": d["reused"], "wall_s": d["wall_s"]}
+               for (c, run), d in zip(runs, done)]
+    methods = list(dict.fromkeys(c.method for c in cfgs))
+
+    # --- statistics across seeds
+    table: dict[str, dict[str, stats.Estimate]] = {}
+    for key, _ in FINAL_METRICS:
+        scores = {m: np.array([r[key] for r in results if r["method"] == m], float) for m in methods}
+        table[key] = stats.interval_estimates(scores, reps=cfg.bootstrap_reps)
+    reached = {m: sum(r["episodes_to_threshold"] is not None for r in results if r["method"] == m)
+               for m in methods}
+
+    curves_cost = _curves(runs, "eval_cost")
+    curves_ret = _curves(runs, "return")
+    band = lambda c: {m: (e, *stats.curve_band(v, reps=300)) for m, (e, v) in c.items()}  # noqa: E731
+    band_cost = band({m: c for m, c in curves_cost.items() if m in ev.LEARNED_METHODS})
+    band_ret = band(curves_ret)
+    ref = {m: float(np.nanmean(curves_cost[m][1])) for m in ev.BASELINE_METHODS if m in curves_cost}
+
+    # --- final-policy rollouts of every method (seed 0, first evaluation states)
+    from experiments.recording import save_rollout  # noqa: PLC0415
+
+    env_kw = cfgs[0].env_kwargs()
+    traces, rrd = {}, []
+    for m in methods:
+        c, run = next((c, r) for c, r in runs if c.method == m)
+        policy, _ = load_run_policy(run)
+        rolls, _, env = ev.evaluate_policy(cfg.task, m, policy, episodes=max(cfg.record, 1),
+                                           env_kwargs=env_kw, keep_traces=max(cfg.record, 1))
+        if cfg.task == "pendulum" or env.unwrapped.n == 1:
+            traces[m] = plots.Trace.from_rollout(rolls[0])
+        for i, r in enumerate(rolls[: cfg.record]):
+            rrd.append(save_rollout(out / rd.ROLLOUTS / f"{m}_seed{c.seed}_eval{i:02d}_seed{r.seed}.rrd",
+                                    env.unwrapped.mj_model, qpos=r.qpos, times=r.times,
+                                    infos=r.infos, episode=i, reset_info=r.reset_info))
+
+    # --- figures
+    fdir, n_seeds = out / rd.FIGURES, cfg.resolved_seeds()
+    figs = [
+        plots.learning_curves_figure(band_cost, fdir / "learning_curves_eval_cost.png",
+                                     ylabel="evaluation cost (-return, fixed states)",
+                                     title=f"{cfg.task}: learning curves", hlines=ref,
+                                     n_seeds=n_seeds),
+        plots.learning_curves_figure(band_ret, fdir / "learning_curves_train_return.png",
+                                     ylabel="training episode return", log=False,
+                                     title=f"{cfg.task}: training return", n_seeds=n_seeds),
+        plots.interval_figure(table, FINAL_METRICS, fdir / "final_metrics_iqm.png",
+                              log={"eval_cost", "cost_ratio"},
+                              title=f"{cfg.task}: final policies, IQM and 95 % bootstrap CI over "
+                                    f"{n_seeds} seeds"),
+    ]
+    if traces:
+        figs.append(plots.methods_rollout_figure(
+            traces, fdir / "final_rollouts.png",
+            title=f"{cfg.task}: final policies (seed 0) from the first evaluation state"))
+
+    # --- files
+    curve_rows = []
+    for m, (e, v) in curves_cost.items():
+        for s, row in enumerate(v):
+            for ep, val in zip(e, row):
+                curve_rows.append({"method": m, "seed": s, "episode": int(ep), "eval_cost": val})
+    rd.write_csv(out / "curves.csv", curve_rows)
+    rd.write_csv(out / "results.csv", results)
+    wall = time.perf_counter() - t0
+    env_desc = env_description(env_kw, cfg.task)
+    summary = {
+        "task": cfg.task, "methods": methods, "seeds": n_seeds, "episodes": cfg.episodes,
+        "quick": cfg.quick, "sac": cfg.resolved_sac().to_dict(),
+        "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
+                                                       "eval_episodes")},
+        "env": env_desc, "bootstrap": stats.BOOTSTRAP_BACKEND,
+        "iqm": {k: {m: vars(e) for m, e in t.items()} for k, t in table.items()},
+        "reached_threshold": reached,
+        "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),
+        "workers": max(1, min(cfg.workers or os.cpu_count() or 1, len(cfgs))),
+        "wall_time_s": {"runs": t_runs, "total": wall},
+        "files": {"figures": [str(p) for p in figs], "rollouts": [str(p) for p in rrd]},
+    }
+    rd.write_json(out / "summary.json", jsonable(summary))
+    report = out / rd.REPORT
+    rd.atomic_write_text(report, _report(cfg, summary, table, results, figs))
+    return report
+
+
+def jsonable(o: Any) -> Any:
+    """``o`` with complex numbers as {re, im}, numpy scalars as Python numbers and non-finite
+    floats as None, so summary.json is strict JSON."""
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, complex):
+        return {"re": jsonable(o.real), "im": jsonable(o.imag)}
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def sac_changes(used: dict[str, Any]) -> list[str]:
+    """Report lines naming every SAC setting that differs from ``SACConfig()``, and why."""
+    default = SACConfig().to_dict()
+    diff = [f"`{k}` {default[k]} -> {v}" + (f" ({SAC_REASONS[k]})" if k in SAC_REASONS else "")
+            for k, v in used.items() if default.get(k) != v]
+    if not diff:
+        return ["- SAC: the defaults of `SACConfig()`."]
+    return ["- SAC settings that differ from `SACConfig()` (the same for every learned method): "
+            + "; ".join(diff) + "."]
+
+
+def md_row(cells) -> str:
+    """A markdown table row; '|' inside a cell (as in |u - u*|) is escaped."""
+    return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+
+
+def fmt_range(lo, hi) -> str:
+    return ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(np.ravel(lo), np.ravel(hi)))
+
+
+# ---------------------------------------------------------------------------- report
+def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
+    env = s["env"]
+    learned = [m for m in s["methods"] if m in ev.LEARNED_METHODS]
+    L = [f"# dacph compare: {cfg.task}", ""]
+    L += ["## Protocol", "",
+          f"- Methods: {', '.join(s['methods'])}; {s['seeds']} seeds (0..{s['seeds'] - 1}) each, "
+          f"{s['episodes']} training episodes each, the same training initial states per seed and "
+          f"the same fixed evaluation states for every method.",
+          f"- Reward: `{env['reward']}` (weights w_q, w_p, w_u, w_constraint = {env['weights']}), "
+          f"soft limit |q| <= {env['soft_limit']:.4f} rad.",
+          f"- Fall handling: `fall={env['fall']}`"
+          + (f": an episode ends when |q| > {env['fall_limit']:.4f} rad and the boundary cost "
+             f"{env['boundary_cost']:.4f} per step is charged for every remaining step."
+             if env["fall"] == "terminate" else ": episodes never end early."),
+          f"- Plant: viscous {env['viscous']}, Coulomb {env['coulomb']}, Ts {env['control_period']} s, "
+          f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
+          f"extra env keywords {env['kwargs'] or 'none'}.",
+          f"- SAC (identical for {', '.join(learned) or 'no learned method'}): {s['sac']}."]
+    L += sac_changes(s["sac"])
+    if cfg.quick:
+        t = TrainConfig()
+        L.append(f"- **Quick protocol**, identical for every method: a learning-curve point every "
+                 f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} "
+                 f"states instead of every {t.eval_every} on {t.curve_eval_episodes}, final "
+                 f"evaluation on {s['protocol']['eval_episodes']} states instead of "
+                 f"{t.eval_episodes}, {s['seeds']} seeds: a smoke-level comparison, not the "
+                 "benchmark's.")
+    L += [f"- Evaluation: deterministic policy; learning-curve points every "
+          f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} fixed "
+          f"states, final evaluation on {s['protocol']['eval_episodes']} fixed states.",
+          f"- Statistics: interquartile mean (rliable `aggregate_iqm`) over seeds with 95 % "
+          f"bootstrap CIs; bootstrap: {s['bootstrap']}.", ""]
+
+    L += ["## Final policies: IQM [95 % CI] over seeds", "",
+          md_row(["method", *(lbl for _, lbl in FINAL_METRICS), "reached 1.1 x oracle"]),
+          "|---" * (len(FINAL_METRICS) + 2) + "|"]
+    for m in s["methods"]:
+        cells = [table[k][m].fmt(".3g") for k, _ in FINAL_METRICS]
+        L.append(md_row([m, *cells, f"{s['reached_threshold'][m]}/{s['seeds']}"]))
+    L += ["", f"Episodes to <= 1.1 x oracle: first learning-curve point (every "
+              f"{s['protocol']['eval_every']} episodes) whose cost is within 10 % of the oracle's "
+              f"on the same states; a run that never got there counts as {s['episodes'] + 1} "
+              "(budget + 1).", ""]
+
+    L += ["## Reading the numbers", "",
+          f"- The oracle u* = B^+(Pi_c - tau_f) knows the plant's true friction. Under the "
+          f"`{env['reward']}` reward " + (
+              "it is the optimum of the port reward, so its cost is the physical limit there."
+              if env["reward"] == "port" else
+              "it is **not** optimal: it pays input effort the reward penalizes, so a learned "
+              "policy can have a lower cost (cost ratio < 1). The oracle is a reference, not a "
+              "lower bound; RMS |u - u*| is the direct measure of how well the RHS map was learned."),
+          "- `lhs` is u = B^+ Pi_c with friction ignored: the gap between it and the oracle is what "
+          "there is for learning to recover.", ""]
+    lm = [m for m in learned if np.isfinite(table["eval_cost"][m].point)]
+    if lm:
+        b = min(lm, key=lambda m: table["eval_cost"][m].point)
+        overl = [m for m in lm if m != b and table["eval_cost"][m].lo <= table["eval_cost"][b].hi]
+        L.append(f"- Lowest final cost among learned methods: `{b}` "
+                 f"({table['eval_cost'][b].fmt('.3g')})" + (
+                     f"; its CI overlaps {', '.join(f'`{m}`' for m in overl)}: no separation at "
+                     f"{s['seeds']} seeds." if overl else "; its CI overlaps no other learned method."))
+        near = min(lm, key=lambda m: table["rms_u_minus_oracle"][m].point)
+        L.append(f"- Closest to u* among learned methods (RMS |u - u*|): `{near}` "
+                 f"({table['rms_u_minus_oracle'][near].fmt('.3g')} N.m).")
+    L.append("")
+
+    L += ["## Runs", "", "| method | seed | eval cost | cost ratio | RMS u-u* | steady-state err | "
+          "eval falls | episodes to 1.1x | train env steps | wall [s] | reused |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        L.append(f"| {r['method']} | {r['seed']} | {r['eval_cost']:.3f} | {r['cost_ratio']:.3f} | "
+                 f"{r['rms_u_minus_oracle']:.4f} | {r['steady_state_error']:.5f} | {r['falls']} | "
+                 f"{r['episodes_to_threshold'] if r['episodes_to_threshold'] is not None else 'never'} | "
+                 f"{r['env_steps']} | {r['wall_s']:.0f} | {'yes' if r['reused'] else 'no'} |")
+    L += ["", "## Files", ""] + [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs] + [
+          "- `summary.json` (IQM table, protocol), `results.csv` (one row per run), `curves.csv` "
+          "(learning curves), `runs/*/` (each run's config, metrics, eval, checkpoints)",
+          f"- `rollouts/*.rrd`: final-policy rollouts per method (`dacph view FILE`)", "",
+          f"Wall time: {s['wall_time_s']['total']:.0f} s in all ({s['wall_time_s']['runs']:.0f} s "
+          f"of runs on {s['workers']} worker processes; {s['runs_reused']} of {s['runs']} runs "
+          f"reused from an earlier compare).", ""]
+    return "\n".join(L)
+
+
+def main() -> None:
+    """``python -m experiments.compare [--quick] --task pendulum --out DIR`` (also ``dacph compare``)."""
+    import tyro  # noqa: PLC0415
+
+    print(run_compare(tyro.cli(CompareConfig)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""Statistics across seeds: interquartile mean (IQM) with 95 % stratified-bootstrap CIs (rliable).
+
+Scores are arranged as rliable expects them: ``[num_runs, num_tasks]`` per method (one task here,
+the pendulum, so ``[num_seeds, 1]``). The point estimate is ``rliable.metrics.aggregate_iqm``; the
+interval is rliable's percentile stratified bootstrap (``rliable.library.get_interval_estimates``).
+
+rliable's bootstrap lives in ``rliable.library``, which imports ``arch``; arch 7.2 does not import
+under pandas 3 (``deprecate_kwarg`` changed signature), arch >= 8 does. When that import fails we
+resample runs within each task ourselves (the same stratified percentile bootstrap, numpy only)
+and say so in :data:`BOOTSTRAP_BACKEND`, which reports print.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+from rliable import metrics as rl_metrics
+
+try:  # rliable.library needs a working `arch` (>= 8 under pandas 3)
+    from rliable import library as rly
+
+    BOOTSTRAP_BACKEND = "rliable.library.get_interval_estimates (percentile, stratified)"
+except Exception as _err:  # noqa: BLE001 - any import-time failure of arch/pandas
+    rly = None
+    BOOTSTRAP_BACKEND = (f"numpy stratified percentile bootstrap (rliable.library unavailable: "
+                         f"{type(_err).__name__}: {str(_err)[:80]})")
+
+CI = 0.95
+REPS = 2000
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with its confidence interval [lo, hi]."""
+
+    point: float
+    lo: float
+    hi: float
+
+    def fmt(self, spec: str = ".3g") -> str:
+        if not math.isfinite(self.point):
+            return "n/a"
+        return f"{self.point:{spec}} [{self.lo:{spec}}, {self.hi:{spec}}]"
+
+
+def iqm(scores: np.ndarray) -> float:
+    """Interquartile mean of ``scores`` ([runs] or [runs, tasks]), rliable's aggregate_iqm."""
+    s = _as_runs_tasks(scores)
+    return float(rl_metrics.aggregate_iqm(s))
+
+
+def _as_runs_tasks(scores) -> np.ndarray:
+    s = np.asarray(scores, dtype=float)
+    if s.ndim == 1:
+        s = s[:, None]
+    if s.ndim != 2 or s.shape[0] == 0:
+        raise ValueError(f"scores must be [runs] or [runs, tasks] with >= 1 run, got shape {s.shape}")
+    return s
+
+
+def _numpy_bootstrap(s: np.ndarray, func: Callable[[np.ndarray], float], reps: int, ci: float,
+                     rng: np.random.Generator) -> tuple[float, float]:
+    """Percentile CI of ``func`` resampling runs with replacement inside each task (column)."""
+    n, t = s.shape
+    stats = np.empty(reps)
+    for r in range(reps):
+        idx = rng.integers(0, n, size=(n, t))
+        stats[r] = func(np.take_along_axis(s, idx, axis=0))
+    a = (1 - ci) / 2
+    return float(np.quantile(stats, a)), float(np.quantile(stats, 1 - a))
+
+
+def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str = "iqm",
+                       reps: int = REPS, ci: float = CI, seed: int = 0) -> dict[str, Estimate]:
+    """``{method: Estimate}`` of the IQM (or ``"mean"``, ``"median"``) over runs, 95 % CIs.
+
+    Non-finite scores (e.g. a never-reached threshold stored as nan) are dropped per method; a
+    method with no finite score gets a nan estimate. One run gives a zero-width interval.
+    """
+    funcs = {"iqm": rl_metrics.aggregate_iqm, "mean": rl_metrics.aggregate_mean,
+             "median": rl_metrics.aggregate_median}
+    if aggregate not in funcs:
+        raise ValueError(f"unknown aggregate {aggregate!r}; accepted: {sorted(funcs)}")
+    func = funcs[aggregate]
+    out: dict[str, Estimate] = {}
+    for i, (name, scores) in enumerate(score_dict.items()):
+        s = _as_runs_tasks(scores) if np.size(scores) else np.zeros((0, 1))
+        s = s[np.isfinite(s).all(axis=1)] if s.size else s
+        if s.shape[0] == 0:
+            out[name] = Estimate(math.nan, math.nan, math.nan)
+            continue
+        point = float(func(s))
+        if s.shape[0] == 1:
+            out[name] = Estimate(point, point, point)
+            continue
+        if rly is not None:
+            _, ivals = rly.get_interval_estimates(
+                {name: s}, lambda x: np.array([func(x)]), reps=reps,
+                confidence_interval_size=ci, random_state=np.random.RandomState(seed + i))
+            lo, hi = (float(v) for v in np.asarray(ivals[name]).reshape(2))
+        else:
+            lo, hi = _numpy_bootstrap(s, lambda x: float(func(x)), reps, ci,
+                                      np.random.default_rng(seed + i))
+        out[name] = Estimate(point, lo, hi)
+    return out
+
+
+def curve_band(curves: np.ndarray, *, aggregate: str = "iqm", reps: int = 500, ci: float = CI,
+               seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-point aggregate and 95 % bootstrap band of learning curves ``[runs, points]``.
+
+    nan entries (a run that is shorter) are ignored at that point. Returns (center, lo, hi).
+    """
+    c = np.asarray(curves, dtype=float)
+    if c.ndim != 2:
+        raise ValueError(f"curves must be [runs, points], got shape {c.shape}")
+    center, lo, hi = (np.full(c.shape[1], np.nan) for _ in range(3))
+    for j in range(c.shape[1]):
+        col = c[:, j][np.isfinite(c[:, j])]
+        if col.size == 0:
+            continue
+        est = interval_estimates({"x": col}, aggregate=aggregate, reps=reps, ci=ci, seed=seed + j)["x"]
+        center[j], lo[j], hi[j] = est.point, est.lo, est.hi
+    return center, lo, hi
+
+
+def moving_average_band(x: np.ndarray, window: int = 20, *, z: float = 1.96
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Trailing moving average of ``x`` over ``window`` points (fewer at the start) with a normal
+    95 % confidence band mean +- z * std / sqrt(n) of the points in the window (one run: the
+    paper's "moving average reward and its corresponding confidence level")."""
+    x = np.asarray(x, dtype=float)
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    mean, lo, hi = (np.empty_like(x) for _ in range(3))
+    for i in range(x.size):
+        w = x[max(0, i - window + 1): i + 1]
+        m = float(w.mean())
+        half = z * float(w.std(ddof=1)) / math.sqrt(w.size) if w.size > 1 else 0.0
+        mean[i], lo[i], hi[i] = m, m - half, m + half
+    return mean, lo, hi
+
+
+def monotonic_fraction(x: np.ndarray) -> float:
+    """Share of consecutive steps of ``x`` that do not decrease (1.0 = monotonic increase)."""
+    x = np.asarray(x, dtype=float)
+    if x.size < 2:
+        return 1.0
+    return float(np.mean(np.diff(x) >= 0))

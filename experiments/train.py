@@ -1,0 +1,462 @@
+"""Training: one loop for every method, a TorchRL ``Collector`` feeding the agent, exact resume.
+
+Learned methods (dac, e2e, residual) are SAC on their own environment semantics; the baselines
+(lhs, oracle) drive the ``dac`` environment with the input the environment computed for them, so
+their ``metrics.csv`` rows come from the same loop and the same training initial states.
+
+Exact resume. Checkpoints are taken at episode boundaries and hold the agent (networks, targets,
+optimizers, log-alpha, observation statistics, replay buffer, counters), the torch / numpy /
+python RNG states, the reset-seed stream of the training environment and the metrics rows.
+Every training episode starts from ``reset(seed=s)`` with ``s`` drawn from that stream, so the
+environment's state at a boundary is a function of saved numbers; on resume the collector is
+rebuilt and reset with the saved seed. With one torch thread on CPU a resumed run reproduces the
+uninterrupted run's rows bit for bit (wall-clock columns excepted).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import GymWrapper
+from torchrl.envs.gym_like import default_info_dict_reader
+
+from agents import BASELINES, SACAgent, SACConfig, make_baseline
+from agents.sac import CheckpointMismatch
+from experiments import evaluate as ev
+from experiments import rundir as rd
+
+TRAIN_RESET_STREAM = 1  # SeedSequence key of the training reset seeds (eval uses fixed seeds)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: task, method, seed, budget, SAC hyperparameters, evaluation protocol."""
+
+    task: str = "pendulum"
+    """Task name (``dacph list``)."""
+    method: str = "dac"
+    """dac | e2e | residual (SAC) or lhs | oracle (no learning)."""
+    seed: int = 0
+    """Seed of network initialization, exploration and the training initial states."""
+    episodes: int = 45
+    """Training budget in episodes (the paper: 45)."""
+    out: Path = Path("runs")
+    """Parent folder of the run directory."""
+    name: str | None = None
+    """Run directory name under ``out``; default ``{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}``."""
+    env: tuple[str, ...] = ()
+    """Extra environment keywords as KEY=VALUE (VALUE parsed as JSON, else a string), e.g.
+    ``--env fall=none reward=port`` or ``--env 'gains=[-2,-5]'``."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SAC hyperparameters (the same for every learned method)."""
+    eval_every: int = 1
+    """Evaluate the deterministic policy every this many training episodes (0: never)."""
+    curve_eval_episodes: int = 5
+    """Evaluation states per learning-curve point (the first of the fixed evaluation states)."""
+    eval_episodes: int = 10
+    """Evaluation states of the final evaluation (eval.csv, summary.json)."""
+    checkpoint_every: int = 5
+    """Checkpoint every this many episodes (and always at the end)."""
+    keep_checkpoints: int = 2
+    """How many of the newest checkpoints to keep."""
+    record_episodes: int = 2
+    """Final-evaluation episodes saved as Rerun recordings (if experiments.recording exists)."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def env_kwargs(self) -> dict[str, Any]:
+        return parse_env_kwargs(self.env)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["out"] = str(self.out)
+        d["env"] = list(self.env)
+        d["sac"] = self.sac.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig fields {unknown}; known: {sorted(known)}")
+        d = dict(d)
+        d["out"] = Path(d.get("out", "runs"))
+        d["env"] = tuple(d.get("env", ()))
+        d["sac"] = SACConfig.from_dict(d.get("sac", {}))
+        return cls(**d)
+
+    def validate(self) -> None:
+        ev.check_task(self.task)
+        ev.check_method(self.method)
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        for k in ("eval_every", "checkpoint_every", "record_episodes"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
+        if self.eval_episodes < 1 or self.curve_eval_episodes < 1:
+            raise ValueError("eval_episodes and curve_eval_episodes must be >= 1")
+        self.env_kwargs()
+
+
+def parse_env_kwargs(items: tuple[str, ...] | list[str]) -> dict[str, Any]:
+    """``["fall=none", "gains=[-2,-5]"]`` -> ``{"fall": "none", "gains": [-2, -5]}``."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"environment keyword {item!r} is not KEY=VALUE")
+        if key == "method":
+            raise ValueError("set the method with --method, not --env method=...")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+# ---------------------------------------------------------------------------- environment
+class SeededResets(gym.Wrapper):
+    """Every reset without an explicit seed uses ``reset(seed=s)``, s drawn from ``rng``.
+
+    The environment's state after a reset is then a function of ``s`` alone, which is what makes
+    checkpoints at episode boundaries exact: ``state()`` / ``restore()`` save and replay it.
+    """
+
+    def __init__(self, env: gym.Env, rng: np.random.Generator) -> None:
+        super().__init__(env)
+        self.rng = rng
+        self.last_seed: int | None = None
+        self._replay: int | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is None:
+            seed = self._replay if self._replay is not None else int(self.rng.integers(2**20, 2**31))
+            self._replay = None
+        self.last_seed = seed
+        return self.env.reset(seed=seed, options=options)
+
+    def state(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state, "last_seed": self.last_seed}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """The next reset repeats the saved last one; later ones continue the saved stream."""
+        self.rng.bit_generator.state = state["rng"]
+        self._replay = state["last_seed"]
+
+
+def make_training_env(cfg: TrainConfig) -> tuple[GymWrapper, SeededResets]:
+    raw = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
+    seeded = SeededResets(raw, np.random.default_rng([cfg.seed, TRAIN_RESET_STREAM]))
+    env = GymWrapper(seeded)
+    act_shape = env.action_spec.shape
+    keys = ["u", "u_oracle"] + (list(BASELINES.values()) if cfg.method in BASELINES else [])
+    spec = Composite({k: Unbounded(shape=act_shape, dtype=torch.float32) for k in keys})
+    env.set_info_dict_reader(default_info_dict_reader(keys, spec=spec))
+    return env, seeded
+
+
+def _baseline_module(method: str) -> TensorDictModule:
+    key = BASELINES[method]
+    return TensorDictModule(lambda a: a.clone(), in_keys=[key], out_keys=["action"])
+
+
+# ---------------------------------------------------------------------------- state
+def _rng_state() -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+            "python": random.getstate()}
+
+
+def _set_rng_state(s: dict[str, Any]) -> None:
+    torch.set_rng_state(s["torch"])
+    np.random.set_state(s["numpy"])
+    random.setstate(s["python"])
+
+
+def _seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    random.seed(seed)
+
+
+@dataclass
+class _Progress:
+    episode: int = 0          # training episodes completed
+    env_steps: int = 0
+    train_time_s: float = 0.0  # wall time in collection + updates
+    eval_time_s: float = 0.0   # wall time in learning-curve evaluations
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------- the loop
+def train(cfg: TrainConfig, *, stop_after: int | None = None) -> Path:
+    """Train ``cfg`` into a new run directory and evaluate it; returns the run directory.
+
+    ``stop_after`` ends the session after that many episodes without finishing the run (as an
+    interruption would); ``resume`` continues it.
+    """
+    cfg.validate()
+    name = cfg.name or rd.run_name(cfg.task, cfg.method, cfg.seed)
+    run = rd.new_run_dir(cfg.out, name)
+    rd.write_json(run / rd.CONFIG, cfg.to_dict())
+    return _run(run, cfg, checkpoint=None, stop_after=stop_after)
+
+
+def resume(run: Path, *, stop_after: int | None = None) -> Path:
+    """Continue an interrupted run from its newest checkpoint to its own budget."""
+    run = rd.require_run_dir(run)
+    if rd.is_finished(run):
+        raise rd.RunDirError(f"run {run} is already finished ({rd.SUMMARY} exists); nothing to "
+                             f"resume. Evaluate it with `dacph eval {run}` or train a new run.")
+    cfg = TrainConfig.from_dict(rd.read_config(run))
+    cfg.validate()
+    latest = rd.latest_checkpoint(run)
+    ckpt = rd.load_checkpoint(latest[1]) if latest else None
+    if ckpt is not None:
+        diff = rd.config_diff(ckpt["config"], cfg.to_dict())
+        if diff:
+            raise rd.RunDirError(f"checkpoint {latest[1]} does not match {run / rd.CONFIG}: "
+                                 + "; ".join(diff))
+    return _run(run, cfg, checkpoint=ckpt, stop_after=stop_after)
+
+
+def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: int | None) -> Path:
+    torch.set_num_threads(1)
+    if checkpoint is None:
+        _seed_everything(cfg.seed)
+    env, seeded = make_training_env(cfg)
+    learned = cfg.method in ev.LEARNED_METHODS
+    agent = None
+    if learned:
+        agent = SACAgent(cfg.sac, observation_spec=env.observation_spec["observation"],
+                         action_spec=env.action_spec, name=cfg.method)
+    prog = _Progress()
+    if checkpoint is not None:
+        if learned:
+            try:
+                agent.load_state_dict(checkpoint["agent"])
+            except CheckpointMismatch as e:
+                raise rd.RunDirError(f"checkpoint of {run} does not fit the run's config: {e}")
+        prog = _Progress(**checkpoint["progress"])
+    frames_random = max(cfg.sac.init_random_frames - prog.env_steps, 0) if learned else 0
+    collector = Collector(env, agent.policy if learned else _baseline_module(cfg.method),
+                          frames_per_batch=1, total_frames=-1, init_random_frames=frames_random,
+                          auto_register_policy_transforms=False)
+    if checkpoint is not None:
+        seeded.restore(checkpoint["reset_stream"])
+        collector.reset()
+        _set_rng_state(checkpoint["rng"])
+
+    eval_env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
+    oracle_env = ev.make_env(cfg.task, "oracle", cfg.env_kwargs())
+    curve_seeds = ev.eval_seeds(cfg.curve_eval_episodes)
+    oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
+    policy = agent if learned else make_baseline(cfg.method)
+
+    bar = _progress_bar(cfg, prog.episode)
+    ep_return, ep_len, u_err2, losses_sum, n_loss = 0.0, 0, 0.0, {}, 0
+    t0 = time.perf_counter()
+    try:
+        if prog.episode < cfg.episodes and (stop_after is None or prog.episode < stop_after):
+            for data in collector:
+                nxt = data.get("next")
+                ep_return += float(nxt["reward"].sum())
+                ep_len += 1
+                u_err2 += float(((nxt["u"] - nxt["u_oracle"]) ** 2).sum())
+                prog.env_steps += 1
+                if learned:
+                    losses = agent.observe(data)
+                    if losses:
+                        for k, v in losses.items():
+                            losses_sum[k] = losses_sum.get(k, 0.0) + v
+                        n_loss += 1
+                if not bool(nxt["done"].any()):
+                    continue
+                # ---- episode boundary
+                prog.episode += 1
+                prog.train_time_s += time.perf_counter() - t0
+                row: dict[str, Any] = {
+                    "episode": prog.episode, "env_steps": prog.env_steps,
+                    "updates": agent.updates if learned else 0,
+                    "return": ep_return, "cost": -ep_return, "length": ep_len,
+                    "terminated": bool(nxt["terminated"].any()),
+                    "train_rms_u_minus_oracle": math.sqrt(u_err2 / ep_len),
+                    "reset_seed_next": seeded.last_seed,
+                }
+                for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
+                    row[k] = losses_sum[k] / n_loss if n_loss else None
+                if cfg.eval_every and (prog.episode % cfg.eval_every == 0
+                                       or prog.episode == cfg.episodes):
+                    t_eval = time.perf_counter()
+                    c = ev.mean_cost(ev.evaluate(eval_env, policy, curve_seeds))
+                    prog.eval_time_s += time.perf_counter() - t_eval
+                    row.update(eval_cost=c, oracle_cost=oracle_curve_cost,
+                               eval_cost_ratio=ev.cost_ratio(c, oracle_curve_cost))
+                row["wall_time_s"] = prog.train_time_s + prog.eval_time_s
+                prog.rows.append(row)
+                rd.write_csv(run / rd.METRICS, prog.rows)
+                done = prog.episode >= cfg.episodes
+                if done or (cfg.checkpoint_every and prog.episode % cfg.checkpoint_every == 0):
+                    _save_checkpoint(run, cfg, prog, agent, seeded)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(ret=f"{ep_return:.1f}", eval=_fmt(row.get("eval_cost")),
+                                    ratio=_fmt(row.get("eval_cost_ratio"), 2))
+                ep_return, ep_len, u_err2, losses_sum, n_loss = 0.0, 0, 0.0, {}, 0
+                if done or (stop_after is not None and prog.episode >= stop_after):
+                    break
+                t0 = time.perf_counter()
+    finally:
+        if bar is not None:
+            bar.close()
+        collector.shutdown(close_env=True)
+    if prog.episode < cfg.episodes:
+        return run  # interrupted on purpose (stop_after); `resume` continues
+    if rd.latest_checkpoint(run) is None or rd.latest_checkpoint(run)[0] < prog.episode:
+        _save_checkpoint(run, cfg, prog, agent, seeded)
+    _finish(run, cfg, policy, prog)
+    return run
+
+
+def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress) -> dict[str, Any]:
+    """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last)."""
+    env_kwargs = cfg.env_kwargs()
+    rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy,
+                                            episodes=cfg.eval_episodes, env_kwargs=env_kwargs,
+                                            keep_traces=cfg.record_episodes)
+    rd.write_csv(run / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
+    curve = [(r["episode"], r["eval_cost_ratio"]) for r in prog.rows
+             if r.get("eval_cost_ratio") is not None]
+    summary: dict[str, Any] = {
+        "task": cfg.task, "method": cfg.method, "seed": cfg.seed, "episodes": prog.episode,
+        **ev.eval_summary(rolls, oracle),
+        "eval_seeds": ev.eval_seeds(cfg.eval_episodes),
+        "env_kwargs": env_kwargs,
+        "env_steps": prog.env_steps,
+        "train_time_s": prog.train_time_s,
+        "eval_time_s": prog.eval_time_s,
+        "train_steps_per_s": prog.env_steps / prog.train_time_s if prog.train_time_s else None,
+        "sac": cfg.sac.to_dict() if cfg.method in ev.LEARNED_METHODS else None,
+        **ev.learning_stats(curve),
+    }
+    rd.write_learning_curve(run, prog.rows, threshold=ev.SUCCESS_RATIO,
+                            title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}")
+    rd.write_report(run, summary)
+    written, why = ev.save_recordings(run / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
+    summary["rollouts"] = [str(Path(p).relative_to(run)) for p in written]
+    if why:
+        summary["rollouts_note"] = why
+    rd.write_json(run / rd.SUMMARY, summary)
+    return summary
+
+
+def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAgent | None,
+                     seeded: SeededResets) -> None:
+    ckpt = {
+        "format": 1,
+        "episode": prog.episode,
+        "config": cfg.to_dict(),
+        "agent": agent.state_dict() if agent is not None else None,
+        "rng": _rng_state(),
+        "reset_stream": seeded.state(),
+        "progress": dataclasses.asdict(prog),
+    }
+    rd.atomic_torch_save(rd.checkpoint_path(run, prog.episode), ckpt)
+    rd.prune_checkpoints(run, cfg.keep_checkpoints)
+
+
+def _progress_bar(cfg: TrainConfig, initial: int):
+    if not cfg.progress:
+        return None
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    return tqdm(total=cfg.episodes, initial=initial, unit="ep",
+                desc=f"{cfg.task}/{cfg.method}/s{cfg.seed}", dynamic_ncols=True)
+
+
+def _fmt(v: float | None, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=None):
+    """The run's policy from its newest checkpoint (a baseline for lhs / oracle runs)."""
+    if cfg.method not in ev.LEARNED_METHODS:
+        return make_baseline(cfg.method), None
+    latest = rd.latest_checkpoint(run)
+    if latest is None:
+        raise rd.RunDirError(f"run {run} has no checkpoint in {run / rd.CHECKPOINTS}")
+    ckpt = rd.load_checkpoint(latest[1])
+    if ckpt.get("agent") is None:
+        raise rd.RunDirError(f"checkpoint {latest[1]} holds no agent (method {cfg.method})")
+    if observation_spec is None:
+        env, _ = make_training_env(cfg)
+        observation_spec, action_spec = env.observation_spec["observation"], env.action_spec
+        env.close()
+    agent = SACAgent(cfg.sac, observation_spec=observation_spec, action_spec=action_spec,
+                     name=cfg.method)
+    try:
+        agent.load_state_dict(ckpt["agent"])
+    except CheckpointMismatch as e:
+        raise rd.RunDirError(f"checkpoint {latest[1]} does not fit {run / rd.CONFIG}: {e}") from e
+    return agent, latest[0]
+
+
+def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
+                 episodes: int | None = None, out: Path | None = None, record: int = 0
+                 ) -> tuple[dict[str, Any], Path]:
+    """Evaluate a run's newest checkpoint (optionally under other env keywords).
+
+    Writes eval.csv and summary.json to ``out`` (default ``RUN/evals/<tag>``, the tag naming
+    the overrides, ``default`` for none); returns (summary, folder)."""
+    torch.set_num_threads(1)
+    run = rd.require_run_dir(Path(run_dir))
+    cfg = TrainConfig.from_dict(rd.read_config(run))
+    overrides = dict(env_overrides or {})
+    if "gains" in overrides:
+        overrides["gains"] = tuple(overrides["gains"])
+    env_kwargs = {**cfg.env_kwargs(), **overrides}
+    n = cfg.eval_episodes if episodes is None else int(episodes)
+    if n < 1:
+        raise ValueError(f"--episodes must be >= 1, got {n}")
+    latest = rd.latest_checkpoint(run)
+    policy, ckpt_episode = load_policy(run, cfg)
+    if ckpt_episode is None and latest is not None:
+        ckpt_episode = latest[0]
+    rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy, episodes=n,
+                                            env_kwargs=env_kwargs, keep_traces=record)
+    tag_items = [f"{k}={_tag(v)}" for k, v in sorted(overrides.items())]
+    if episodes is not None:
+        tag_items.append(f"episodes={n}")
+    folder = Path(out) if out is not None else run / "evals" / ("__".join(tag_items) or "default")
+    rd.write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
+    summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed,
+               "episodes": ckpt_episode, "checkpoint_episode": ckpt_episode,
+               "run": str(run), "overrides": overrides, "env_kwargs": env_kwargs,
+               **ev.eval_summary(rolls, oracle), "eval_seeds": ev.eval_seeds(n)}
+    if record:
+        written, why = ev.save_recordings(folder / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
+        summary["rollouts"] = [str(Path(p).relative_to(folder)) for p in written]
+        if why:
+            summary["rollouts_note"] = why
+    rd.write_json(folder / rd.SUMMARY, summary)
+    return summary, folder
+
+
+def _tag(v: Any) -> str:
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    if isinstance(v, (list, tuple)):
+        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v)
+    return f"{v:g}" if isinstance(v, float) else str(v)

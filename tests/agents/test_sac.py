@@ -1,0 +1,118 @@
+"""SACAgent and the baselines, on synthetic transitions (no environment needed)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Unbounded
+
+from agents import BASELINES, CheckpointMismatch, SACAgent, SACConfig, make_baseline
+
+OBS_DIM, ACT_LOW, ACT_HIGH = 3, -15.0, 15.0
+
+
+def _specs():
+    return (Unbounded(shape=(OBS_DIM,)),
+            Bounded(low=torch.full((1,), ACT_LOW), high=torch.full((1,), ACT_HIGH), shape=(1,)))
+
+
+def _agent(**kw) -> SACAgent:
+    torch.manual_seed(0)
+    obs_spec, act_spec = _specs()
+    cfg = SACConfig(**{"hidden_sizes": (16, 16), "batch_size": 8, "init_random_frames": 4, **kw})
+    return SACAgent(cfg, observation_spec=obs_spec, action_spec=act_spec)
+
+
+def _transitions(n: int, *, done_last: bool = False, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, OBS_DIM, generator=g) * torch.tensor([0.5, 2.0, 8.0])
+    done = torch.zeros(n, 1, dtype=torch.bool)
+    if done_last:
+        done[-1] = True
+    nxt = {"observation": obs + 0.1, "reward": -obs[:, :1] ** 2, "done": done.clone(),
+           "terminated": done.clone(), "truncated": torch.zeros(n, 1, dtype=torch.bool)}
+    return TensorDict({"observation": obs, "action": torch.rand(n, 1, generator=g) * 30 - 15,
+                       "done": torch.zeros(n, 1, dtype=torch.bool),
+                       "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                       "truncated": torch.zeros(n, 1, dtype=torch.bool), "next": nxt}, [n])
+
+
+def test_config_rejects_bad_values_and_names_them():
+    with pytest.raises(ValueError, match="gamma"):
+        SACConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="hidden_sizes"):
+        SACConfig(hidden_sizes=())
+    with pytest.raises(ValueError, match="batch_size"):
+        SACConfig(batch_size=10, buffer_size=5)
+    with pytest.raises(ValueError, match="unknown SACConfig fields"):
+        SACConfig.from_dict({"hidden": [8]})
+    cfg = SACConfig(hidden_sizes=(64, 64))
+    assert SACConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_deterministic_action_matches_torchrl_and_respects_the_bounds():
+    agent = _agent()
+    obs = np.random.default_rng(0).normal(size=(50, OBS_DIM)).astype(np.float32) * 20
+    a = agent.act(obs)
+    assert a.shape == (50, 1)
+    assert np.array_equal(a, agent.act_tensordict(obs))
+    assert (a >= ACT_LOW).all() and (a <= ACT_HIGH).all()
+    assert agent.act(obs[0]).shape == (1,)
+
+
+def test_update_to_data_ratio_and_episode_top_up():
+    agent = _agent(utd_ratio=0.5, min_updates_per_episode=10)
+    assert agent.observe(_transitions(3)) == {}          # before learning_starts (4 frames)
+    assert agent.updates == 0
+    losses = agent.observe(_transitions(5))              # frames 4..8: 5 frames * 0.5 -> 2
+    assert agent.updates == 2 and set(losses) >= {"loss_actor", "loss_qvalue", "alpha"}
+    agent.observe(_transitions(2, done_last=True))       # episode end: topped up to 10 in total
+    assert agent.updates == 10
+    agent.observe(_transitions(4))                       # new episode: ratio only
+    assert agent.updates == 10 + (5 - 3)                 # 14 frames: 5 owed, 3 of them done
+    assert agent.normalizer.module.fitted  # observation statistics frozen at the first update
+
+
+def test_updates_change_the_policy():
+    agent = _agent()
+    obs = np.zeros((1, OBS_DIM), np.float32)
+    before = agent.act(obs).copy()
+    agent.observe(_transitions(64))
+    agent.update(20)
+    assert not np.array_equal(before, agent.act(obs))
+
+
+def test_state_dict_round_trip_continues_bit_for_bit():
+    a = _agent(utd_ratio=1.0)
+    a.observe(_transitions(20))
+    state = a.state_dict()
+    rng = torch.get_rng_state()
+    a.observe(_transitions(10, seed=1))
+    after_a = a.act(np.ones((4, OBS_DIM), np.float32))
+
+    b = _agent(utd_ratio=1.0)
+    torch.manual_seed(123)  # b's own init is overwritten by the load
+    b.load_state_dict(state)
+    assert len(b.replay_buffer) == 20 and b.updates == a.updates - 10
+    torch.set_rng_state(rng)
+    b.observe(_transitions(10, seed=1))
+    assert np.array_equal(after_a, b.act(np.ones((4, OBS_DIM), np.float32)))
+
+
+def test_loading_a_differently_built_agent_says_what_differs():
+    state = _agent().state_dict()
+    other = _agent(hidden_sizes=(32, 32))
+    with pytest.raises(CheckpointMismatch, match="hidden_sizes"):
+        other.load_state_dict(state)
+
+
+def test_baselines_read_their_action_from_info():
+    info = {"next_u_lhs": np.array([1.5], np.float32), "next_u_oracle": np.array([2.0], np.float32)}
+    assert make_baseline("lhs").act(np.zeros(3), info)[0] == 1.5
+    assert make_baseline("oracle").act(np.zeros(3), info)[0] == 2.0
+    assert set(BASELINES) == {"lhs", "oracle"}
+    with pytest.raises(KeyError, match="next_u_oracle"):
+        make_baseline("oracle").act(np.zeros(3), {})
+    with pytest.raises(ValueError, match="known baselines"):
+        make_baseline("pid")

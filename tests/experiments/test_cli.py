@@ -1,0 +1,73 @@
+"""The ``dacph`` command line: --help on every verb, list, train/eval round trip, clear errors."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from experiments import rundir as rd
+from experiments.cli import VERBS, main, parse_seeds
+
+TINY = ["--episodes", "2", "--curve-eval-episodes", "1", "--eval-episodes", "1",
+        "--record-episodes", "0", "--no-progress", "--sac.hidden-sizes", "8", "8",
+        "--sac.batch-size", "8", "--sac.init-random-frames", "5", "--sac.utd-ratio", "0.2"]
+
+
+@pytest.mark.parametrize("verb", sorted(VERBS))
+def test_every_verb_has_help(verb, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([verb, "--help"])
+    assert e.value.code == 0
+    assert "usage: dacph " + verb in capsys.readouterr().out
+
+
+def test_list_names_tasks_methods_and_keywords(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for word in ("pendulum", "cartpole", "arm2", "armN", "dac", "e2e", "residual", "lhs",
+                 "oracle", "friction_scale", "--friction-scale"):
+        assert word in out, word
+
+
+def test_train_then_eval_from_the_command_line(tmp_path, capsys):
+    assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY]) == 0
+    run = tmp_path / "r"
+    assert rd.is_finished(run)
+    assert main(["eval", str(run), "--friction-scale", "2", "--gains", "-2", "-5",
+                 "--no-integrator", "--episodes", "1"]) == 0
+    folder = run / "evals" / "friction_scale=2__gains=-2,-5__integrator=off__episodes=1"
+    s = json.loads((folder / rd.SUMMARY).read_text())
+    assert s["overrides"] == {"gains": [-2.0, -5.0], "integrator": False, "friction_scale": 2.0}
+    assert (folder / rd.EVAL).is_file()
+    assert "cost ratio" in capsys.readouterr().out
+    # resuming a finished run is an error with a hint, not a traceback
+    assert main(["train", "--resume", str(run)]) == 2
+    assert "already finished" in capsys.readouterr().err
+
+
+def test_train_with_several_seeds_prints_the_table(tmp_path, capsys):
+    assert main(["train", "--method", "oracle", "--seeds", "0-1", "--out", str(tmp_path), *TINY]) == 0
+    out = capsys.readouterr().out
+    assert "ep<=1.1x" in out and out.count("oracle") >= 2
+    assert len(list(tmp_path.iterdir())) == 2
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--task", "moon"], "unknown task 'moon'"),
+    (["train", "--method", "ppo"], "unknown method 'ppo'"),
+    (["eval", "/nonexistent/run"], "does not exist"),
+    (["train", "--resume", "/nonexistent/run"], "does not exist"),
+    (["train", "--resume", "/tmp", "--seed", "3"], "give it alone"),
+    (["train", "--env", "fall"], "not KEY=VALUE"),
+])
+def test_bad_input_is_one_clear_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dacph: error: ") and message in err
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("1-2,7") == [1, 2, 7]
+    with pytest.raises(ValueError, match="seed list"):
+        parse_seeds("a-b")

@@ -1,0 +1,191 @@
+"""End-to-end smoke tests of ``dacph paper`` and ``dacph compare`` with tiny budgets.
+
+Real libraries throughout (MuJoCo, TorchRL SAC, Rerun, rliable, matplotlib); only the budgets
+are tiny: 2 training episodes of 1 s, 2 evaluation states, a 16x16 SAC.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents import SACConfig
+from experiments import rundir as rd
+from experiments import stats
+from experiments.compare import CompareConfig, run_compare
+from experiments.paper import PaperConfig, run_paper, settling_time
+from experiments.recording import read_recording
+from experiments.train import train
+
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10)
+SHORT = ("episode_seconds=1",)
+NUM = r"[-+]?\d+\.\d+(?:e[-+]?\d+)?"
+
+
+def _finite_numbers(text: str) -> list[float]:
+    return [float(x) for x in re.findall(NUM, text)]
+
+
+def _table_row(report: str, label: str) -> str:
+    cell = label.replace("|", "\\|")  # report tables escape '|' inside cells
+    rows = [line for line in report.splitlines() if line.startswith(f"| {cell} |")]
+    assert rows, f"report.md has no table row {label!r}"
+    return rows[0]
+
+
+def _assert_pngs(folder: Path, names: list[str]) -> None:
+    for name in names:
+        p = folder / name
+        assert p.is_file() and p.stat().st_size > 5_000, f"missing or empty figure {p}"
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _assert_recordings(paths: list[Path]) -> None:
+    assert paths
+    for p in paths:
+        counts = read_recording(p)
+        assert any(k.startswith("world/") for k in counts), f"{p} has no robot entities"
+        assert any(k.startswith("signals/") for k in counts), f"{p} has no signals"
+
+
+@pytest.fixture(scope="module")
+def paper_out(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("paper")
+    run_paper(PaperConfig(out=out, episodes=2, rollouts=2, record=1, env=SHORT, sac=TINY_SAC,
+                          window=2, progress=False))
+    return out
+
+
+def test_paper_writes_every_promised_file(paper_out: Path):
+    assert (paper_out / "report.md").is_file()
+    _assert_pngs(paper_out / "figures", ["a_rollouts_no_integrator.png", "b_rollouts_integrator.png",
+                                         "c_gains.png", "d_integrator_effect.png",
+                                         "e_moving_reward.png"])
+    rrds = sorted((paper_out / "rollouts").glob("*.rrd"))
+    names = {p.name.split("_seed")[0] for p in rrds}
+    assert {"a_no_integrator_00", "b_integrator_00", "c_gains_alt_00"} <= names
+    _assert_recordings([p for p in rrds if "training_curve" not in p.name])
+    assert "training/return" in read_recording(paper_out / "rollouts" / "training_curve.rrd")
+    rows = rd.read_csv(paper_out / "rollouts.csv")
+    assert {r["experiment"] for r in rows} == {"a_no_integrator", "b_integrator", "c_gains_alt"}
+    assert len(rows) == 3 * 2
+    # the training run is a finished run directory
+    run = paper_out / "runs" / "pendulum__dac__0"
+    assert rd.is_finished(run)
+
+
+def test_paper_report_states_the_papers_numbers(paper_out: Path):
+    report = (paper_out / "report.md").read_text()
+    for heading in ("## Closed-loop eigenvalues", "## Results per experiment",
+                    "## The paper's claims against our numbers", "## Setup"):
+        assert heading in report
+    # K_s eigenvalues of the two gain sets, as the paper states them
+    eig1 = _table_row(report, "K_s, (k21, k2) = (-0.5, -1.5)")
+    eig2 = _table_row(report, "K_s, (k21, k2) = (-2.0, -5.0)")
+    assert "-0.5000, -1.0000" in eig1
+    assert "-0.4384, -4.5616" in eig2
+    for label in ("steady-state error [rad]", "Pi_c,2 at the end [N.m]", "tau at the end [N.m]",
+                  "RMS |tau - tau*| [N.m]", "x1 settling time (5 %) [s]", "x2 peak time [s]"):
+        row = _table_row(report, label)
+        vals = _finite_numbers(row)
+        assert len(vals) == 3 and all(math.isfinite(v) for v in vals) or "n/a" in row, row
+    m = re.search(rf"Pi_c,2 at the end shifts by ({NUM}) N.m", report)
+    assert m and math.isfinite(float(m.group(1)))
+    assert "fall=terminate" in report and "Reward: `state`" in report
+    assert "45 episodes" in report and "verdict" in report
+    # fewer episodes than the paper's budget is said, not hidden
+    assert "fewer than the paper's 45" in report
+
+    s = json.loads((paper_out / "summary.json").read_text())
+    A, B = s["experiments"]["a_no_integrator"], s["experiments"]["b_integrator"]
+    for key in ("steady_state_error", "pi_c_end", "tau_end", "rms_u_minus_oracle", "cost"):
+        assert math.isfinite(A[key]) and math.isfinite(B[key]), key
+    assert A["eig_integrator"] is None and len(B["eig_integrator"]) == 4
+    assert math.isfinite(s["integrator"]["pi_c_shift_mean"])
+    assert s["training"]["episodes"] == 2
+
+
+@pytest.fixture(scope="module")
+def compare_cfg(tmp_path_factory) -> CompareConfig:
+    return CompareConfig(out=tmp_path_factory.mktemp("compare"), seeds=1, episodes=2,
+                         eval_episodes=2, env=SHORT, sac=TINY_SAC, workers=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def compare_out(compare_cfg: CompareConfig) -> Path:
+    # an interrupted run (1 of 2 episodes) already in the output folder: compare resumes it
+    first = compare_cfg.train_configs()[0]
+    train(first, stop_after=1)
+    assert not rd.is_finished(Path(first.out) / first.name)
+    run_compare(compare_cfg)
+    return Path(compare_cfg.out)
+
+
+def test_compare_writes_every_promised_file(compare_out: Path, compare_cfg: CompareConfig):
+    assert (compare_out / "report.md").is_file()
+    _assert_pngs(compare_out / "figures", ["learning_curves_eval_cost.png",
+                                           "learning_curves_train_return.png",
+                                           "final_metrics_iqm.png", "final_rollouts.png"])
+    rrds = sorted((compare_out / "rollouts").glob("*.rrd"))
+    assert {p.name.split("_seed")[0] for p in rrds} == set(compare_cfg.methods)
+    _assert_recordings(rrds)
+    results = rd.read_csv(compare_out / "results.csv")
+    assert sorted(r["method"] for r in results) == sorted(compare_cfg.methods)
+    for c in compare_cfg.train_configs():
+        assert rd.is_finished(Path(c.out) / c.name)
+    # the interrupted run was resumed, not reused
+    first = compare_cfg.train_configs()[0]
+    row = next(r for r in results if r["method"] == first.method)
+    assert row["reused"] == "False"
+    assert rd.read_csv(compare_out / "curves.csv")
+
+
+def test_compare_report_has_the_iqm_table(compare_out: Path, compare_cfg: CompareConfig):
+    report = (compare_out / "report.md").read_text()
+    assert "## Final policies: IQM [95 % CI] over seeds" in report
+    for m in compare_cfg.methods:
+        row = _table_row(report, m)
+        vals = _finite_numbers(row) + [float(x) for x in re.findall(r"\| (\d+) \[", row)]
+        assert len(vals) >= 4 and all(math.isfinite(v) for v in vals), row
+    assert "fall=terminate" in report and "Reward: `state`" in report
+    assert "not a lower bound" in report and "is a lower bound" not in report
+    s = json.loads((compare_out / "summary.json").read_text())
+    for key in ("eval_cost", "cost_ratio", "rms_u_minus_oracle", "steady_state_error",
+                "episodes_to_threshold_censored"):
+        for m in compare_cfg.methods:
+            est = s["iqm"][key][m]
+            assert est["point"] is not None and math.isfinite(est["point"]), (key, m)
+    # the oracle's cost ratio to itself is 1
+    assert s["iqm"]["cost_ratio"]["oracle"]["point"] == pytest.approx(1.0)
+
+
+def test_compare_continues_from_finished_runs(compare_out: Path, compare_cfg: CompareConfig):
+    run_compare(compare_cfg)
+    s = json.loads((compare_out / "summary.json").read_text())
+    assert s["runs_reused"] == s["runs"] == len(compare_cfg.methods)
+
+
+def test_compare_refuses_a_run_of_another_configuration(compare_out: Path,
+                                                        compare_cfg: CompareConfig):
+    from dataclasses import replace
+
+    with pytest.raises(rd.RunDirError, match="another configuration"):
+        run_compare(replace(compare_cfg, episodes=3, methods=("lhs",)))
+
+
+def test_stats_iqm_and_bands():
+    rng = np.random.default_rng(0)
+    scores = {"a": rng.normal(0, 1, 8), "b": rng.normal(5, 1, 8)}
+    est = stats.interval_estimates(scores, reps=300)
+    for e in est.values():
+        assert e.lo <= e.point <= e.hi
+    assert est["a"].hi < est["b"].lo
+    assert stats.interval_estimates({"c": np.array([np.nan, np.nan])})["c"].fmt() == "n/a"
+    m, lo, hi = stats.moving_average_band(np.arange(30.0), 20)
+    assert np.all(lo <= m) and np.all(m <= hi) and stats.monotonic_fraction(m) == 1.0
+    t = np.linspace(0, 10, 201)
+    assert settling_time(t, np.exp(-t)) == pytest.approx(3.0, abs=0.1)

@@ -1,0 +1,165 @@
+"""Training, checkpoints, exact resume and evaluation on the pendulum with tiny budgets."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from agents import SACConfig
+from experiments import rundir as rd
+from experiments.train import TrainConfig, evaluate_run, resume, train
+
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=0.5,
+                     min_updates_per_episode=5)
+ROOT = Path(__file__).resolve().parents[2]
+#: metrics columns that are wall-clock measurements, not results
+CLOCK_COLUMNS = ("wall_time_s",)
+
+
+def tiny(tmp: Path, method: str = "dac", **kw) -> TrainConfig:
+    base = dict(task="pendulum", method=method, seed=0, episodes=4, out=tmp, name=f"{method}",
+                sac=TINY_SAC, curve_eval_episodes=1, eval_episodes=2, checkpoint_every=2,
+                record_episodes=0, progress=False)
+    return TrainConfig(**{**base, **kw})
+
+
+def results(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k not in CLOCK_COLUMNS} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """An uninterrupted 4-episode DAC run (the resume tests compare against it)."""
+    return train(tiny(tmp_path_factory.mktemp("ref")))
+
+
+@pytest.mark.parametrize("method", ["dac", "e2e", "residual", "lhs", "oracle"])
+def test_every_method_writes_a_valid_run_directory(tmp_path, method, reference):
+    run = reference if method == "dac" else train(tiny(tmp_path, method, episodes=2,
+                                                       record_episodes=1 if method == "e2e" else 0))
+    for name in (rd.CONFIG, rd.METRICS, rd.EVAL, rd.SUMMARY, rd.REPORT):
+        assert (run / name).is_file(), name
+    assert (run / rd.FIGURES / "learning_curve.png").stat().st_size > 1000
+    assert rd.list_checkpoints(run)
+    cfg = TrainConfig.from_dict(rd.read_config(run))
+    rows = rd.read_csv(run / rd.METRICS)
+    assert [int(r["episode"]) for r in rows] == list(range(1, cfg.episodes + 1))
+    s = json.loads((run / rd.SUMMARY).read_text())
+    for key in ("task", "method", "seed", "episodes", "eval_cost_mean", "oracle_cost_mean",
+                "cost_ratio"):
+        assert key in s, key
+    assert (s["task"], s["method"], s["episodes"]) == ("pendulum", method, cfg.episodes)
+    assert s["cost_ratio"] == pytest.approx(s["eval_cost_mean"] / s["oracle_cost_mean"])
+    evals = rd.read_csv(run / rd.EVAL)
+    assert len(evals) == 2 * cfg.eval_episodes  # the policy's episodes and the oracle's
+    if method == "oracle":
+        assert s["cost_ratio"] == pytest.approx(1.0)
+    if method == "e2e" and s.get("rollouts"):
+        assert all((run / p).is_file() for p in s["rollouts"])
+
+
+def test_resume_after_a_stop_reproduces_the_uninterrupted_rows_bitwise(tmp_path, reference):
+    run = train(tiny(tmp_path), stop_after=2)
+    assert not rd.is_finished(run)
+    assert len(rd.read_csv(run / rd.METRICS)) == 2
+    resume(run)
+    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+    assert rd.read_csv(run / rd.EVAL) == rd.read_csv(reference / rd.EVAL)
+
+
+def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
+    """Kill the training process (SIGKILL) once its first checkpoint exists, then resume."""
+    cfg = tiny(tmp_path)
+    cmd = [sys.executable, "-m", "experiments.cli", "train", "--task", "pendulum", "--method",
+           "dac", "--seed", "0", "--episodes", "4", "--out", str(tmp_path), "--name", "dac",
+           "--curve-eval-episodes", "1", "--eval-episodes", "2", "--checkpoint-every", "2",
+           "--record-episodes", "0", "--no-progress",
+           "--sac.hidden-sizes", "16", "16", "--sac.batch-size", "16",
+           "--sac.init-random-frames", "10", "--sac.utd-ratio", "0.5",
+           "--sac.min-updates-per-episode", "5"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env={**os.environ, "PYTHONHASHSEED": "0"})
+    run = tmp_path / "dac"
+    deadline = time.monotonic() + 60
+    while not rd.list_checkpoints(run) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert rd.list_checkpoints(run), proc.stderr.read().decode()[-2000:]
+    assert TrainConfig.from_dict(rd.read_config(run)) == cfg
+    if rd.is_finished(run):
+        pytest.skip("the run finished before it could be killed")
+    resume(run)
+    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+
+
+def test_evaluation_is_deterministic_and_overrides_go_to_their_own_folder(tmp_path, reference):
+    s1, f1 = evaluate_run(reference, out=tmp_path / "a")
+    s2, f2 = evaluate_run(reference, out=tmp_path / "b")
+    assert rd.read_csv(f1 / rd.EVAL) == rd.read_csv(f2 / rd.EVAL)
+    assert s1["eval_cost_mean"] == s2["eval_cost_mean"]
+    # the final evaluation of training is the same computation
+    assert s1["eval_cost_mean"] == json.loads((reference / rd.SUMMARY).read_text())["eval_cost_mean"]
+    s3, f3 = evaluate_run(reference, env_overrides={"friction_scale": 3.0, "integrator": True},
+                          episodes=1)
+    assert f3 == reference / "evals" / "friction_scale=3__integrator=on__episodes=1"
+    assert s3["overrides"] == {"friction_scale": 3.0, "integrator": True}
+    assert s3["eval_episodes"] == 1 and (f3 / rd.SUMMARY).is_file()
+
+
+# ---------------------------------------------------------------------------- bad inputs
+def test_unknown_task_or_method_lists_the_known_ones(tmp_path):
+    with pytest.raises(ValueError, match="unknown task 'moon'.*pendulum"):
+        train(tiny(tmp_path, task="moon"))
+    with pytest.raises(ValueError, match="unknown method 'ppo'.*dac.*oracle"):
+        train(tiny(tmp_path, method="ppo"))
+
+
+def test_missing_or_non_run_directories_are_refused(tmp_path):
+    with pytest.raises(rd.RunDirError, match="does not exist"):
+        resume(tmp_path / "nope")
+    with pytest.raises(rd.RunDirError, match="not a run directory"):
+        evaluate_run(tmp_path)
+
+
+def test_resume_of_a_finished_run_is_refused(reference):
+    with pytest.raises(rd.RunDirError, match="already finished"):
+        resume(reference)
+
+
+def test_corrupt_checkpoint_is_named(tmp_path):
+    run = train(tiny(tmp_path, episodes=2, checkpoint_every=1), stop_after=1)
+    (_, ckpt), = rd.list_checkpoints(run)
+    ckpt.write_bytes(b"not a checkpoint")
+    with pytest.raises(rd.RunDirError, match=f"{ckpt.name} is corrupt"):
+        resume(run)
+
+
+def test_mismatched_checkpoint_says_what_differs(tmp_path):
+    run = train(tiny(tmp_path, episodes=2, checkpoint_every=1), stop_after=1)
+    cfg = json.loads((run / rd.CONFIG).read_text())
+    cfg["sac"]["hidden_sizes"] = [32, 32]
+    (run / rd.CONFIG).write_text(json.dumps(cfg))
+    with pytest.raises(rd.RunDirError, match=r"sac\.hidden_sizes: checkpoint \[16, 16\] vs run \[32, 32\]"):
+        resume(run)
+
+
+def test_a_new_run_never_reuses_a_non_empty_directory(tmp_path):
+    (tmp_path / "dac").mkdir()
+    (tmp_path / "dac" / "x").write_text("")
+    with pytest.raises(rd.RunDirError, match="already exists"):
+        train(tiny(tmp_path))
+
+
+def test_atomic_write_leaves_no_temporary_files(tmp_path):
+    rd.write_json(tmp_path / "a.json", {"x": 1})
+    rd.write_csv(tmp_path / "a.csv", [{"episode": 1, "v": 0.1}])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.json"]
+    assert rd.read_csv(tmp_path / "a.csv") == [{"episode": "1", "v": "0.1"}]
