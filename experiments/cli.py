@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
-from typing import Annotated, Callable
+from typing import Annotated, Callable, Literal
 
 import tyro
 
@@ -48,8 +48,8 @@ def cmd_list() -> None:
     print("\nenvironment keywords (dacph train --env KEY=VALUE ...):")
     for k, v in getattr(envs, "KEYWORDS", {}).items():
         print(f"  {k:<16} {v}")
-    print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator / "
-          "--no-integrator, --friction-scale S, --episodes N")
+    print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator on|off, "
+          "--friction-scale S, --episodes N")
 
 
 # ---------------------------------------------------------------------------- train
@@ -102,7 +102,7 @@ def parse_seeds(text: str) -> list[int]:
 def cmd_eval(
     run_dir: tyro.conf.Positional[Path],
     gains: tuple[float, float] | None = None,
-    integrator: bool | None = None,
+    integrator: Literal["on", "off"] | None = None,
     friction_scale: float | None = None,
     episodes: int | None = None,
     out: Path | None = None,
@@ -116,14 +116,15 @@ def cmd_eval(
     Args:
         run_dir: a run directory written by ``dacph train``.
         gains: LHS gains (k21, k22) of the momentum law, e.g. ``--gains -2 -5``.
-        integrator: switch the paper's integrator K_I on (``--integrator``) or off.
+        integrator: the paper's integrator K_I ``on`` or ``off``.
         friction_scale: multiply the plant's viscous and Coulomb friction (out of distribution).
         episodes: number of evaluation states (default: the run's eval_episodes).
         out: output folder.
         record: save this many evaluation episodes as Rerun recordings in the output folder.
     """
     overrides = {k: v for k, v in (("gains", list(gains) if gains is not None else None),
-                                   ("integrator", integrator),
+                                   ("integrator", None if integrator is None
+                                    else integrator == "on"),
                                    ("friction_scale", friction_scale)) if v is not None}
     summary, folder = evaluate_run(run_dir, env_overrides=overrides, episodes=episodes, out=out,
                                    record=record)

@@ -23,7 +23,7 @@ import multiprocessing as mp
 import os
 import shutil
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +45,16 @@ BUDGET_SAC = dict(init_random_frames=100, min_updates_per_episode=100)
 DEFAULT_SAC = replace(SACConfig(), **BUDGET_SAC)
 #: The quick SAC: DEFAULT_SAC with 64x64 networks and batch 64 instead of 256x256 / 256, for wall
 #: time (5.7 ms instead of 13.9 ms per update on one core of this machine).
-QUICK_SAC = replace(DEFAULT_SAC, hidden_sizes=(64, 64), batch_size=64)
+QUICK_SAC_CHANGES = dict(hidden_sizes=(64, 64), batch_size=64)
+QUICK_SAC = replace(DEFAULT_SAC, **QUICK_SAC_CHANGES)
+
+
+def quick_sac(sac: SACConfig) -> SACConfig:
+    """``sac`` with the quick changes applied to the fields left at their DEFAULT_SAC values
+    (so ``--quick --sac.hidden-sizes 128 128`` keeps 128x128)."""
+    return replace(sac, **{k: v for k, v in QUICK_SAC_CHANGES.items()
+                           if getattr(sac, k) == getattr(DEFAULT_SAC, k)})
+
 #: why a setting differs from SACConfig() (for the reports)
 SAC_REASONS = {"hidden_sizes": "wall time (--quick)", "batch_size": "wall time (--quick)",
                "init_random_frames": "budget: random episodes fall after ~15 steps",
@@ -70,9 +79,9 @@ class CompareConfig:
     """Output folder (report.md, summary.json, results.csv, curves.csv, figures/, rollouts/,
     runs/ with one run directory per method and seed)."""
     quick: bool = False
-    """Quick protocol: 3 seeds, the quick SAC (64x64, batch 64, 100 random frames, >= 100 updates
-    per episode) and a lighter evaluation (a learning-curve point every 3 episodes on 3 states,
-    final evaluation on 5 states)."""
+    """Quick protocol: 3 seeds, 64x64 SAC networks and batch 64 (unless --sac sets them), and a
+    lighter evaluation (a learning-curve point every 3 episodes on 3 states, final evaluation
+    on 5 states). The budget (episodes) stays the paper's 45."""
     methods: tuple[str, ...] = ev.ALL_METHODS
     """Methods to compare: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
     seeds: int | None = None
@@ -82,9 +91,9 @@ class CompareConfig:
     env: tuple[str, ...] = ()
     """Extra environment keywords KEY=VALUE for every method, e.g. ``fall=none`` or
     ``reward=port`` (see ``dacph list``)."""
-    sac: SACConfig | None = None
-    """SAC hyperparameters for every learned method (None: SACConfig() with the budget settings
-    BUDGET_SAC; with --quick also 64x64 networks and batch 64)."""
+    sac: SACConfig = field(default_factory=lambda: DEFAULT_SAC)
+    """SAC hyperparameters for every learned method (default: SACConfig() with the budget
+    settings BUDGET_SAC; --quick also makes the networks 64x64 and the batch 64 unless set)."""
     eval_episodes: int | None = None
     """Final-evaluation states per run (None: 10; 5 with --quick)."""
     workers: int | None = None
@@ -100,7 +109,7 @@ class CompareConfig:
         return self.seeds if self.seeds is not None else (3 if self.quick else 10)
 
     def resolved_sac(self) -> SACConfig:
-        return self.sac if self.sac is not None else (QUICK_SAC if self.quick else DEFAULT_SAC)
+        return quick_sac(self.sac) if self.quick else self.sac
 
     def train_configs(self) -> list[TrainConfig]:
         """One TrainConfig per (method, seed), learned methods first (they take longest)."""
@@ -123,24 +132,37 @@ def _result_config(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
 
 
-def train_or_reuse(cfg: TrainConfig) -> Path:
-    """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
-    trained otherwise. A folder there that holds a run of another configuration is an error."""
+def run_state(cfg: TrainConfig) -> str:
+    """What ``cfg.out / cfg.name`` holds: ``"new"`` (nothing usable), ``"finished"`` or
+    ``"interrupted"``. Raises RunDirError when it holds something else or another configuration's
+    run (never mixes two runs)."""
     run = Path(cfg.out) / cfg.name
-    if run.exists() and not (run / rd.CONFIG).is_file():
+    if not run.exists():
+        return "new"
+    if not (run / rd.CONFIG).is_file():
         if any(p.is_file() for p in run.rglob("*")):
             raise rd.RunDirError(f"{run} exists but is not a run directory (no {rd.CONFIG}); "
                                  "move it away or choose another --out")
-        shutil.rmtree(run)  # only empty folders: a run killed before it wrote its config
-    if not run.exists():
-        return train(cfg)
+        return "new"  # only empty folders: a run killed before it wrote its config
     diff = rd.config_diff(_result_config(rd.read_config(run)), _result_config(cfg.to_dict()))
     if diff:
         raise rd.RunDirError(f"{run} holds a run with another configuration ("
                              + "; ".join(diff[:4]) + "); choose another --out or delete it")
-    if rd.is_finished(run):
+    return "finished" if rd.is_finished(run) else "interrupted"
+
+
+def train_or_reuse(cfg: TrainConfig) -> Path:
+    """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
+    trained otherwise (see :func:`run_state`)."""
+    run = Path(cfg.out) / cfg.name
+    state = run_state(cfg)
+    if state == "finished":
         return run
-    return resume(run)
+    if state == "interrupted":
+        return resume(run)
+    if run.exists():
+        shutil.rmtree(run)  # empty folders only (checked by run_state)
+    return train(cfg)
 
 
 def load_run_policy(run: Path):
@@ -151,10 +173,14 @@ def load_run_policy(run: Path):
 
 
 def _init_worker() -> None:
+    """One torch thread per worker; TorchRL's info logging off (it would break the progress bar)."""
+    import logging  # noqa: PLC0415
+
     import torch  # noqa: PLC0415
 
     torch.set_num_threads(1)
     torch.set_num_interop_threads(1)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 
 def _run_task(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
@@ -296,6 +322,8 @@ def run_compare(cfg: CompareConfig) -> Path:
     for sub in ("runs", rd.FIGURES, rd.ROLLOUTS):
         (out / sub).mkdir(parents=True, exist_ok=True)
     cfgs = cfg.train_configs()
+    for c in cfgs:  # fail before starting anything if out/runs holds other runs
+        run_state(c)
     done = run_all(cfgs, workers=cfg.workers, progress=cfg.progress)
     t_runs = time.perf_counter() - t0
     runs = [(c, d["run"]) for c, d in zip(cfgs, done)]
@@ -370,7 +398,7 @@ def run_compare(cfg: CompareConfig) -> Path:
         "quick": cfg.quick, "sac": cfg.resolved_sac().to_dict(),
         "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
                                                        "eval_episodes")},
-        "env": env_desc, "bootstrap": stats.BOOTSTRAP_BACKEND,
+        "env": env_desc, "bootstrap": stats.bootstrap_backend(),
         "iqm": {k: {m: vars(e) for m, e in t.items()} for k, t in table.items()},
         "reached_threshold": reached,
         "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),

@@ -161,13 +161,24 @@ def cost_ratio(cost: float, oracle_cost: float) -> float:
 # ---------------------------------------------------------------------------- learning curves
 def learning_stats(curve: list[tuple[int, float]], *, threshold: float = SUCCESS_RATIO,
                    relapse_ratio: float = 1.5) -> dict[str, Any]:
-    """From (episode, eval cost ratio) pairs: first episode within ``threshold`` of the oracle,
-    how often and how far it fell back afterwards (``relapses``: later evaluations with a ratio
-    above ``relapse_ratio``), and the final ratio."""
+    """From (episode, eval cost ratio) pairs of a learning curve:
+
+    - ``episodes_to_threshold``: first episode evaluated within ``threshold`` x the oracle;
+    - ``relapses``: later evaluations above ``relapse_ratio`` x the oracle (falling back);
+    - ``settled_episode``: first episode within ``threshold`` after which no evaluation relapses
+      (the "reached and stayed" episode; None if the curve never settles);
+    - ``final_cost_ratio``, ``max_ratio_after_threshold``, ``evals_above_threshold_after``.
+    """
     first = next((ep for ep, r in curve if r <= threshold), None)
     after = [r for ep, r in curve if first is not None and ep > first]
+    settled = None
+    for i, (ep, r) in enumerate(curve):
+        if r <= threshold and all(later <= relapse_ratio for _, later in curve[i + 1:]):
+            settled = ep
+            break
     return {
         "episodes_to_threshold": first,
+        "settled_episode": settled,
         "threshold": threshold,
         "final_cost_ratio": curve[-1][1] if curve else None,
         "max_ratio_after_threshold": max(after) if after else None,
@@ -243,23 +254,27 @@ def save_recordings(folder, env: gym.Env, rolls: list[Rollout], *, prefix: str
     return written, None
 
 
-def learning_table(summaries: list[dict[str, Any]]) -> str:
-    """A plain-text table, one row per run summary, plus the count of runs that reached the
-    threshold within 15 episodes without relapsing."""
-    head = (f"{'task':<9} {'method':<8} {'seed':>4} {'ep<=1.1x':>8} {'final':>7} {'max after':>9} "
-            f"{'relapses':>8} {'steps/s':>8} {'train s':>8}")
+def learning_table(summaries: list[dict[str, Any]], *, by_episode: int = 15) -> str:
+    """A plain-text table, one row per run summary, and how many runs settled within
+    ``SUCCESS_RATIO`` x the oracle by ``by_episode`` (see ``learning_stats``)."""
+    head = (f"{'task':<9} {'method':<8} {'seed':>4} {'first<=1.1x':>11} {'settled':>7} "
+            f"{'relapses':>8} {'max after':>9} {'final':>6} {'steps/s':>7} {'train s':>7}")
     lines = [head, "-" * len(head)]
     ok = 0
+
+    def fmt(v: Any, d: int = 2) -> str:
+        return "-" if v is None else f"{v:.{d}f}" if isinstance(v, float) else str(v)
+
     for s in summaries:
-        first = s.get("episodes_to_threshold")
-        good = first is not None and first <= 15 and not s.get("relapses")
-        ok += good
-        fmt = lambda v, d=2: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
-        lines.append(f"{s['task']:<9} {s['method']:<8} {s['seed']:>4} {fmt(first, 0) if first else '-':>8} "
-                     f"{fmt(s.get('cost_ratio')):>7} {fmt(s.get('max_ratio_after_threshold')):>9} "
-                     f"{s.get('relapses', '-'):>8} {fmt(s.get('train_steps_per_s'), 0):>8} "
-                     f"{fmt(s.get('train_time_s'), 0):>8}")
-    lines.append(f"{ok}/{len(summaries)} runs within {SUCCESS_RATIO:g}x of the oracle by episode 15 "
-                 f"and no relapse above 1.5x afterwards ('final' = cost ratio of the final "
-                 f"evaluation on all evaluation states)")
+        settled = s.get("settled_episode")
+        ok += settled is not None and settled <= by_episode
+        lines.append(f"{s['task']:<9} {s['method']:<8} {s['seed']:>4} "
+                     f"{fmt(s.get('episodes_to_threshold')):>11} {fmt(settled):>7} "
+                     f"{fmt(s.get('relapses')):>8} {fmt(s.get('max_ratio_after_threshold')):>9} "
+                     f"{fmt(s.get('cost_ratio')):>6} {fmt(s.get('train_steps_per_s'), 0):>7} "
+                     f"{fmt(s.get('train_time_s'), 0):>7}")
+    lines.append(f"{ok}/{len(summaries)} runs settled within {SUCCESS_RATIO:g}x of the oracle's "
+                 f"evaluation cost by episode {by_episode} (settled: reached it and never above "
+                 f"1.5x afterwards). 'final': cost ratio of the final evaluation on "
+                 f"{summaries[0].get('eval_episodes', '?') if summaries else '?'} states.")
     return "\n".join(lines)

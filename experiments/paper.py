@@ -32,8 +32,9 @@ from experiments import evaluate as ev
 from experiments import plots
 from experiments import rundir as rd
 from experiments import stats
-from experiments.compare import (DEFAULT_SAC, QUICK_SAC, QUICK_TRAIN, env_description, fmt_range,
-                                 jsonable, load_run_policy, md_row, sac_changes, train_or_reuse)
+from experiments.compare import (DEFAULT_SAC, QUICK_TRAIN, env_description, fmt_range,
+                                 jsonable, load_run_policy, md_row, quick_sac, sac_changes,
+                                 train_or_reuse)
 from experiments.train import TrainConfig, parse_env_kwargs
 
 TASK = "pendulum"
@@ -72,9 +73,9 @@ class PaperConfig:
     env: tuple[str, ...] = ()
     """Extra environment keywords KEY=VALUE for training and every rollout, e.g. ``fall=none``
     or ``episode_seconds=5`` (gains and integrator are set by the experiments)."""
-    sac: SACConfig | None = None
-    """SAC hyperparameters (None: compare's DEFAULT_SAC, the paper's 256x256 networks with the
-    budget settings; with --quick compare's QUICK_SAC)."""
+    sac: SACConfig = field(default_factory=lambda: DEFAULT_SAC)
+    """SAC hyperparameters (default: compare's DEFAULT_SAC, the paper's 256x256 networks with
+    the budget settings; --quick makes them compare's quick SAC unless set)."""
     policy_run: Path | None = None
     """Use the DAC policy of this finished run directory instead of training one."""
     progress: bool = True
@@ -84,7 +85,7 @@ class PaperConfig:
         return self.episodes if self.episodes is not None else (30 if self.quick else 45)
 
     def resolved_sac(self) -> SACConfig:
-        return self.sac if self.sac is not None else (QUICK_SAC if self.quick else DEFAULT_SAC)
+        return quick_sac(self.sac) if self.quick else self.sac
 
     def env_kwargs(self) -> dict[str, Any]:
         kw = parse_env_kwargs(self.env)

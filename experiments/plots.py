@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -164,7 +165,7 @@ def moving_reward_figure(episodes: np.ndarray, returns: np.ndarray, mean: np.nda
     ax.set_xlabel("training episode")
     ax.set_ylabel("return (sum of rewards)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="best", fontsize=8, framealpha=0.8)
     ax.set_title(title)
     return _save(fig, path)
 
@@ -219,6 +220,11 @@ def interval_figure(table: Mapping[str, Mapping[str, Any]], metrics: Sequence[tu
         lows = [e.lo for e in table.get(key, {}).values() if np.isfinite(e.lo)]
         if key in log and lows and min(lows) > 0:
             ax.set_xscale("log")
+            ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.use_sticky_edges = False  # let the margin show intervals that sit at the axis limit
+        ax.margins(x=0.08)
         ax.set_xlabel(label + (" (log)" if ax.get_xscale() == "log" else ""), fontsize=9)
         ax.grid(alpha=0.3, axis="x")
         ax.invert_yaxis() if ax is axes[0][0] else None

@@ -4,28 +4,43 @@ Scores are arranged as rliable expects them: ``[num_runs, num_tasks]`` per metho
 the pendulum, so ``[num_seeds, 1]``). The point estimate is ``rliable.metrics.aggregate_iqm``; the
 interval is rliable's percentile stratified bootstrap (``rliable.library.get_interval_estimates``).
 
-rliable's bootstrap lives in ``rliable.library``, which imports ``arch``; arch 7.2 does not import
-under pandas 3 (``deprecate_kwarg`` changed signature), arch >= 8 does. When that import fails we
-resample runs within each task ourselves (the same stratified percentile bootstrap, numpy only)
-and say so in :data:`BOOTSTRAP_BACKEND`, which reports print.
+rliable's bootstrap lives in ``rliable.library``, which needs ``arch``: arch 7.2 does not import
+under pandas 3 (``deprecate_kwarg`` changed signature; the project pins pandas < 3), and arch 8
+imports but no longer takes the ``random_state`` keyword that rliable 1.2 passes. Where rliable's
+bootstrap cannot run we resample runs within each task ourselves (the same stratified percentile
+bootstrap, numpy only) and say so in :func:`bootstrap_backend`, which reports print.
 """
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
 from rliable import metrics as rl_metrics
 
-try:  # rliable.library needs a working `arch` (>= 8 under pandas 3)
+_RLIABLE = "rliable.library.get_interval_estimates (stratified percentile bootstrap)"
+try:  # rliable.library needs a working `arch`
     from rliable import library as rly
 
-    BOOTSTRAP_BACKEND = "rliable.library.get_interval_estimates (percentile, stratified)"
+    _backend = _RLIABLE
 except Exception as _err:  # noqa: BLE001 - any import-time failure of arch/pandas
     rly = None
-    BOOTSTRAP_BACKEND = (f"numpy stratified percentile bootstrap (rliable.library unavailable: "
-                         f"{type(_err).__name__}: {str(_err)[:80]})")
+    _backend = (f"numpy stratified percentile bootstrap (rliable.library unavailable: "
+                f"{type(_err).__name__}: {' '.join(str(_err).split())[:80]})")
+
+
+def bootstrap_backend() -> str:
+    """Which bootstrap produced the intervals (rliable's, or the numpy fallback and why)."""
+    return _backend
+
+
+def _disable_rliable(err: Exception) -> None:
+    global rly, _backend
+    rly = None
+    _backend = (f"numpy stratified percentile bootstrap (rliable.library failed: "
+                f"{type(err).__name__}: {' '.join(str(err).split())[:80]})")
 
 CI = 0.95
 REPS = 2000
@@ -96,11 +111,16 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str =
             out[name] = Estimate(point, point, point)
             continue
         if rly is not None:
-            _, ivals = rly.get_interval_estimates(
-                {name: s}, lambda x: np.array([func(x)]), reps=reps,
-                confidence_interval_size=ci, random_state=np.random.RandomState(seed + i))
-            lo, hi = (float(v) for v in np.asarray(ivals[name]).reshape(2))
-        else:
+            try:
+                with warnings.catch_warnings():  # arch 7: "random_state is deprecated"
+                    warnings.simplefilter("ignore", FutureWarning)
+                    _, ivals = rly.get_interval_estimates(
+                        {name: s}, lambda x: np.array([func(x)]), reps=reps,
+                        confidence_interval_size=ci, random_state=np.random.RandomState(seed + i))
+                lo, hi = (float(v) for v in np.asarray(ivals[name]).reshape(2))
+            except TypeError as err:  # rliable 1.2 against arch >= 8 (no random_state)
+                _disable_rliable(err)
+        if rly is None:
             lo, hi = _numpy_bootstrap(s, lambda x: float(func(x)), reps, ci,
                                       np.random.default_rng(seed + i))
         out[name] = Estimate(point, lo, hi)

@@ -236,6 +236,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     torch.set_num_threads(1)
     if checkpoint is None:
         _seed_everything(cfg.seed)
+        (run / rd.METRICS).unlink(missing_ok=True)  # rows of a session killed before checkpoint 1
     env, seeded = make_training_env(cfg)
     learned = cfg.method in ev.LEARNED_METHODS
     agent = None
@@ -250,6 +251,8 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
             except CheckpointMismatch as e:
                 raise rd.RunDirError(f"checkpoint of {run} does not fit the run's config: {e}")
         prog = _Progress(**checkpoint["progress"])
+        # rows a killed session wrote after this checkpoint are dropped here and recomputed
+        rd.write_csv(run / rd.METRICS, prog.rows)
     frames_random = max(cfg.sac.init_random_frames - prog.env_steps, 0) if learned else 0
     collector = Collector(env, agent.policy if learned else _baseline_module(cfg.method),
                           frames_per_batch=1, total_frames=-1, init_random_frames=frames_random,
@@ -293,7 +296,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                     "return": ep_return, "cost": -ep_return, "length": ep_len,
                     "terminated": bool(nxt["terminated"].any()),
                     "train_rms_u_minus_oracle": math.sqrt(u_err2 / ep_len),
-                    "reset_seed_next": seeded.last_seed,
+                    "next_reset_seed": seeded.last_seed,
                 }
                 for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
                     row[k] = losses_sum[k] / n_loss if n_loss else None

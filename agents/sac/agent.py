@@ -56,7 +56,11 @@ class SACAgent:
         self.normalizer = make_normalizer_module(self.obs_dim, config)
         self.actor = make_actor(self.obs_dim, action_spec, config)
         self.critic = make_critic(self.obs_dim, action_spec, config)
-        self._actor_net = self.actor.module[0].module  # obs_n -> (loc, scale), for ``act``
+        self._actor_net = self.actor.module[0].module  # obs_n -> (loc, scale)
+        #: the evaluation policy's network: a Polyak average of the actor (or the actor itself)
+        self._eval_net = copy.deepcopy(self._actor_net) if config.eval_ema else self._actor_net
+        for p in self._eval_net.parameters():
+            p.requires_grad_(self._eval_net is self._actor_net)
         self._a_mid = ((high + low) / 2).float()
         self._a_half = ((high - low) / 2).float()
         #: collection policy: raw observation in, (sampled or deterministic) action out
@@ -90,21 +94,27 @@ class SACAgent:
         replacement, so updates may start before the buffer holds ``batch_size`` frames)."""
         return max(self.config.init_random_frames, 1)
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> np.ndarray:
-        """Deterministic action low + (high - low) (tanh(mean) + 1) / 2 of the squashed Gaussian;
-        ``obs`` may be [obs_dim] or [batch, obs_dim]. ``info`` is ignored.
+        """The evaluation policy: deterministic action mid + half * tanh(mean) of the squashed
+        Gaussian of the averaged actor (``eval_ema``); ``obs`` may be [obs_dim] or
+        [batch, obs_dim]. ``info`` is ignored."""
+        return self._deterministic(self._eval_net, obs)
 
-        Calls the networks directly (no TensorDict), the same as ``policy`` under
-        ``ExplorationType.DETERMINISTIC`` (a test checks it) at a tenth of the overhead.
-        """
+    def act_online(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action of the actor being trained (not averaged)."""
+        return self._deterministic(self._actor_net, obs)
+
+    @torch.no_grad()
+    def _deterministic(self, net: nn.Module, obs: np.ndarray) -> np.ndarray:
+        # the networks called directly (no TensorDict): the same numbers as ``policy`` under
+        # ExplorationType.DETERMINISTIC (a test checks it) at a fraction of the overhead
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        loc, _ = self._actor_net(self.normalizer.module(x))
+        loc, _ = net(self.normalizer.module(x))
         return (self._a_mid + self._a_half * torch.tanh(loc)).numpy()
 
     @torch.no_grad()
     def act_tensordict(self, obs: np.ndarray) -> np.ndarray:
-        """``act`` through the TorchRL policy module (reference path)."""
+        """``act_online`` through the TorchRL policy module (the reference path)."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         td = TensorDict({OBS: x}, batch_size=x.shape[:-1])
         with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -163,6 +173,10 @@ class SACAgent:
             for opt in self.optimizers.values():
                 opt.step()
             self.target_updater.step()
+            if self._eval_net is not self._actor_net:
+                with torch.no_grad():
+                    for p_e, p in zip(self._eval_net.parameters(), self._actor_net.parameters()):
+                        p_e.lerp_(p, self.config.eval_ema)
             self.updates += 1
             self.episode_updates += 1
             for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
@@ -181,6 +195,7 @@ class SACAgent:
             "action_high": self.action_spec.space.high.clone(),
             "normalizer": self.normalizer.state_dict(),
             "actor": self.actor.state_dict(),
+            "eval_net": self._eval_net.state_dict(),
             "loss": self.loss.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "frames": self.frames,
@@ -204,6 +219,7 @@ class SACAgent:
         self.normalizer.load_state_dict(state["normalizer"])
         self.loss.load_state_dict(state["loss"])
         self.actor.load_state_dict(state["actor"])
+        self._eval_net.load_state_dict(state["eval_net"])
         for k, opt in self.optimizers.items():
             opt.load_state_dict(state["optimizers"][k])
         self.frames = int(state["frames"])

@@ -22,27 +22,27 @@ class SACConfig:
     """LayerNorm after each hidden layer of the critics (steadier Q-learning at high update ratios)."""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor."""
-    critic_lr: float = 3e-4
+    critic_lr: float = 1e-3
     """Adam learning rate of the two Q-networks."""
-    alpha_lr: float = 3e-4
+    alpha_lr: float = 3e-3
     """Adam learning rate of log(alpha), the entropy coefficient (ignored with ``fixed_alpha``)."""
-    batch_size: int = 256
+    batch_size: int = 128
     """Transitions per gradient update."""
     utd_ratio: float = 1.0
     """Gradient updates per environment step (update-to-data ratio); may be fractional."""
-    min_updates_per_episode: int = 0
+    min_updates_per_episode: int = 200
     """At each episode end, top the updates made during that episode up to this number. Early
     episodes that end in a fall after a few steps then still teach something; long episodes are
     governed by ``utd_ratio`` alone."""
     buffer_size: int = 100_000
     """Replay buffer capacity in transitions (tensor storage in memory)."""
-    init_random_frames: int = 400
+    init_random_frames: int = 50
     """Environment steps with uniformly random actions before the policy acts and updates begin."""
     gamma: float = 0.99
     """Discount factor per control period."""
-    tau: float = 0.005
+    tau: float = 0.02
     """Target-network smoothing: target <- (1 - tau) target + tau online, after every update."""
-    alpha_init: float = 1.0
+    alpha_init: float = 0.1
     """Initial entropy coefficient alpha."""
     fixed_alpha: bool = False
     """Keep alpha at ``alpha_init`` instead of tuning it to the entropy target."""
@@ -50,7 +50,12 @@ class SACConfig:
     """Entropy target of the alpha tuning in nats; None = -dim(action) (TorchRL's 'auto')."""
     min_alpha: float | None = None
     """Lower clamp of alpha (None: no clamp)."""
-    reward_scale: float = 1.0
+    eval_ema: float | None = 0.005
+    """The deterministic (evaluation) policy is a Polyak average of the actor's weights,
+    ema <- (1 - eval_ema) ema + eval_ema actor after every update (None: the actor itself).
+    Collection always uses the actor. Averaging removes the update-to-update jitter of the
+    policy's output, to which regulation costs under weak LHS gains are very sensitive."""
+    reward_scale: float = 0.1
     """Rewards are multiplied by this inside the loss only (returns are reported unscaled)."""
     normalize_observations: bool = True
     """Standardize observations with mean/std frozen from the initial random frames."""
@@ -66,6 +71,8 @@ class SACConfig:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1:
             problems.append(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.eval_ema is not None and not 0 < self.eval_ema <= 1:
+            problems.append(f"eval_ema must be in (0, 1] or None, got {self.eval_ema}")
         if self.tau > 1:
             problems.append(f"tau must be in (0, 1], got {self.tau}")
         if self.batch_size < 1 or self.buffer_size < self.batch_size:

@@ -12,6 +12,16 @@ from agents import BASELINES, CheckpointMismatch, SACAgent, SACConfig, make_base
 OBS_DIM, ACT_LOW, ACT_HIGH = 3, -15.0, 15.0
 
 
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Training runs on one torch thread (as experiments/train.py does); tiny networks on
+    several threads of a loaded machine are 20x slower."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def _specs():
     return (Unbounded(shape=(OBS_DIM,)),
             Bounded(low=torch.full((1,), ACT_LOW), high=torch.full((1,), ACT_HIGH), shape=(1,)))
@@ -56,7 +66,8 @@ def test_deterministic_action_matches_torchrl_and_respects_the_bounds():
     obs = np.random.default_rng(0).normal(size=(50, OBS_DIM)).astype(np.float32) * 20
     a = agent.act(obs)
     assert a.shape == (50, 1)
-    assert np.array_equal(a, agent.act_tensordict(obs))
+    assert np.array_equal(a, agent.act_tensordict(obs))  # the average starts at the actor
+    assert np.array_equal(a, agent.act_online(obs))
     assert (a >= ACT_LOW).all() and (a <= ACT_HIGH).all()
     assert agent.act(obs[0]).shape == (1,)
 
@@ -74,13 +85,19 @@ def test_update_to_data_ratio_and_episode_top_up():
     assert agent.normalizer.module.fitted  # observation statistics frozen at the first update
 
 
-def test_updates_change_the_policy():
-    agent = _agent()
-    obs = np.zeros((1, OBS_DIM), np.float32)
+def test_updates_change_the_policy_and_its_average_follows():
+    agent = _agent(eval_ema=0.1)
+    obs = np.random.default_rng(1).normal(size=(20, OBS_DIM)).astype(np.float32)
     before = agent.act(obs).copy()
     agent.observe(_transitions(64))
-    agent.update(20)
-    assert not np.array_equal(before, agent.act(obs))
+    agent.update(30)
+    online, averaged = agent.act_online(obs), agent.act(obs)
+    assert np.array_equal(online, agent.act_tensordict(obs))
+    assert not np.array_equal(before, online) and not np.array_equal(online, averaged)
+    # the average lies between where the actor started and where it is now (roughly)
+    assert np.abs(averaged - online).mean() < np.abs(before - online).mean()
+    plain = _agent(eval_ema=None)
+    assert np.array_equal(plain.act(obs), plain.act_online(obs))
 
 
 def test_state_dict_round_trip_continues_bit_for_bit():

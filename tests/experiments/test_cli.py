@@ -34,7 +34,7 @@ def test_train_then_eval_from_the_command_line(tmp_path, capsys):
     run = tmp_path / "r"
     assert rd.is_finished(run)
     assert main(["eval", str(run), "--friction-scale", "2", "--gains", "-2", "-5",
-                 "--no-integrator", "--episodes", "1"]) == 0
+                 "--integrator", "off", "--episodes", "1"]) == 0
     folder = run / "evals" / "friction_scale=2__gains=-2,-5__integrator=off__episodes=1"
     s = json.loads((folder / rd.SUMMARY).read_text())
     assert s["overrides"] == {"gains": [-2.0, -5.0], "integrator": False, "friction_scale": 2.0}
@@ -48,7 +48,7 @@ def test_train_then_eval_from_the_command_line(tmp_path, capsys):
 def test_train_with_several_seeds_prints_the_table(tmp_path, capsys):
     assert main(["train", "--method", "oracle", "--seeds", "0-1", "--out", str(tmp_path), *TINY]) == 0
     out = capsys.readouterr().out
-    assert "ep<=1.1x" in out and out.count("oracle") >= 2
+    assert "first<=1.1x" in out and "settled" in out and out.count("oracle") >= 2
     assert len(list(tmp_path.iterdir())) == 2
 
 
