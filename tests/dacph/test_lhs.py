@@ -47,7 +47,11 @@ def test_oracle_closed_loop_decays_at_the_eigenvalues_of_K_s(gains, eig):
     xs, Ts = _oracle_rollout(gains, 0.001, seconds=4.0)
     np.testing.assert_allclose(_identified_eigenvalues(xs, Ts), eig, rtol=1e-2)
     K_s = np.array([[0.0, 1.0], [gains[0], gains[1]]])
-    predicted = np.array([expm(K_s * k * Ts) @ xs[0] for k in range(len(xs))])
+    A = expm(K_s * Ts)  # exact one-period transition of the continuous loop
+    predicted = [xs[0]]
+    for _ in range(len(xs) - 1):
+        predicted.append(A @ predicted[-1])
+    predicted = np.array(predicted)
     assert np.abs(xs - predicted).max() < 2e-3
 
 
