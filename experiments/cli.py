@@ -12,6 +12,7 @@ last part); see experiments/rundir.py for their layout.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import sys
 from pathlib import Path
 from typing import Annotated, Callable, Literal
@@ -139,6 +140,8 @@ VERBS: dict[str, Callable[..., None]] = {"list": cmd_list, "train": cmd_train, "
 
 
 def main(argv: list[str] | None = None) -> int:
+    # TorchRL logs every replay-buffer allocation at INFO; keep the terminal for the progress bar
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
     try:
         tyro.extras.subcommand_cli_from_dict(VERBS, args=argv, prog="dacph",
                                              description=__doc__.split("\n\n")[0])

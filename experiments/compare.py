@@ -179,7 +179,10 @@ def _init_worker() -> None:
     import torch  # noqa: PLC0415
 
     torch.set_num_threads(1)
-    torch.set_num_interop_threads(1)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # only settable before the first parallel work of the process
+        pass
     logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 
@@ -287,6 +290,16 @@ def _curves(runs: list[tuple[TrainConfig, Path]], key: str) -> dict[str, tuple[n
     return {m: (e, np.array(v)) for m, (e, v) in out.items()}
 
 
+def showcase_seeds(task: str, env_kwargs: dict[str, Any], n: int, *, among: int = 5) -> list[int]:
+    """``n`` evaluation reset seeds, the one with the largest initial |q - q_d| among the first
+    ``among`` first (a rollout that shows something), then the others in order."""
+    env = ev.make_env(task, "dac", env_kwargs)
+    pool = ev.eval_seeds(max(among, n))
+    dist = [float(np.abs(env.reset(seed=s)[1]["e_q"]).max()) for s in pool[:among]]
+    first = pool[int(np.argmax(dist))]
+    return [first] + [s for s in pool if s != first][: n - 1]
+
+
 def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[str, Any]:
     """The task settings a report must state: reward, weights, fall handling, friction, timing."""
     env = ev.make_env(task, "dac", env_kwargs).unwrapped
@@ -314,9 +327,7 @@ FINAL_METRICS = (
 
 def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
-    import torch  # noqa: PLC0415
-
-    torch.set_num_threads(1)
+    _init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
     out = Path(cfg.out)
     for sub in ("runs", rd.FIGURES, rd.ROLLOUTS):
@@ -346,17 +357,19 @@ def run_compare(cfg: CompareConfig) -> Path:
     band_ret = band(curves_ret)
     ref = {m: float(np.nanmean(curves_cost[m][1])) for m in ev.BASELINE_METHODS if m in curves_cost}
 
-    # --- final-policy rollouts of every method (seed 0, first evaluation states)
+    # --- final-policy rollouts of every method (seed 0) from the same evaluation states: the
+    # one farthest from the target among the first five first (the figure shows it), then others
     from experiments.recording import save_rollout  # noqa: PLC0415
 
     env_kw = cfgs[0].env_kwargs()
+    show = showcase_seeds(cfg.task, env_kw, max(cfg.record, 1))
     traces, rrd = {}, []
     for m in methods:
         c, run = next((c, r) for c, r in runs if c.method == m)
         policy, _ = load_run_policy(run)
-        rolls, _, env = ev.evaluate_policy(cfg.task, m, policy, episodes=max(cfg.record, 1),
-                                           env_kwargs=env_kw, keep_traces=max(cfg.record, 1))
-        if cfg.task == "pendulum" or env.unwrapped.n == 1:
+        env = ev.make_env(cfg.task, m, env_kw)
+        rolls = ev.evaluate(env, policy, show, keep_traces=len(show))
+        if env.unwrapped.n == 1:
             traces[m] = plots.Trace.from_rollout(rolls[0])
         for i, r in enumerate(rolls[: cfg.record]):
             rrd.append(save_rollout(out / rd.ROLLOUTS / f"{m}_seed{c.seed}_eval{i:02d}_seed{r.seed}.rrd",
@@ -381,7 +394,8 @@ def run_compare(cfg: CompareConfig) -> Path:
     if traces:
         figs.append(plots.methods_rollout_figure(
             traces, fdir / "final_rollouts.png",
-            title=f"{cfg.task}: final policies (seed 0) from the first evaluation state"))
+            title=f"{cfg.task}: final policies (seed 0), evaluation state {show[0]} "
+                  f"($q_0$ = {next(iter(traces.values())).q[0]:+.3f} rad)"))
 
     # --- files
     curve_rows = []
@@ -402,6 +416,7 @@ def run_compare(cfg: CompareConfig) -> Path:
         "iqm": {k: {m: vars(e) for m, e in t.items()} for k, t in table.items()},
         "reached_threshold": reached,
         "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),
+        "run_wall_s_sum": float(np.nansum([r["train_wall_s"] for r in results])),
         "workers": max(1, min(cfg.workers or os.cpu_count() or 1, len(cfgs))),
         "wall_time_s": {"runs": t_runs, "total": wall},
         "files": {"figures": [str(p) for p in figs], "rollouts": [str(p) for p in rrd]},
@@ -519,20 +534,21 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     L.append("")
 
     L += ["## Runs", "", "| method | seed | eval cost | cost ratio | RMS u-u* | steady-state err | "
-          "eval falls | episodes to 1.1x | train env steps | wall [s] | reused |",
+          "eval falls | episodes to 1.1x | train env steps | run wall [s] | reused |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         L.append(f"| {r['method']} | {r['seed']} | {r['eval_cost']:.3f} | {r['cost_ratio']:.3f} | "
                  f"{r['rms_u_minus_oracle']:.4f} | {r['steady_state_error']:.5f} | {r['falls']} | "
                  f"{r['episodes_to_threshold'] if r['episodes_to_threshold'] is not None else 'never'} | "
-                 f"{r['env_steps']} | {r['wall_s']:.0f} | {'yes' if r['reused'] else 'no'} |")
+                 f"{r['env_steps']} | {r['train_wall_s']:.0f} | {'yes' if r['reused'] else 'no'} |")
     L += ["", "## Files", ""] + [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs] + [
           "- `summary.json` (IQM table, protocol), `results.csv` (one row per run), `curves.csv` "
           "(learning curves), `runs/*/` (each run's config, metrics, eval, checkpoints)",
-          f"- `rollouts/*.rrd`: final-policy rollouts per method (`dacph view FILE`)", "",
+          f"- `rollouts/*.rrd`: final-policy rollouts per method (seed 0; `dacph view FILE`)", "",
           f"Wall time: {s['wall_time_s']['total']:.0f} s in all ({s['wall_time_s']['runs']:.0f} s "
           f"of runs on {s['workers']} worker processes; {s['runs_reused']} of {s['runs']} runs "
-          f"reused from an earlier compare).", ""]
+          f"reused from an earlier compare). Run wall = the training loop's own wall time "
+          f"(metrics.csv), {s['run_wall_s_sum']:.0f} s summed over runs.", ""]
     return "\n".join(L)
 
 

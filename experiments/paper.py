@@ -130,6 +130,19 @@ def trace_metrics(tr: plots.Trace) -> dict[str, float]:
     }
 
 
+def _integral_term_end(tr: plots.Trace, lhs, ph) -> float:
+    """K_I,p z at the end (N.m): the part of Pi_c,2 that the integrator supplies, i.e. Pi_c,2
+    minus the state-feedback law dH/dq + k21 x1 + k2 x2 at the same (pre-step) states. 0 without
+    integrator. The pendulum's target is x = 0, so e_q = q, e_p = p."""
+    if lhs.K_Ip is None:
+        return 0.0
+    q, p = tr.q[:-1], tr.p[:-1]
+    law = np.array([float(ph.dH_dq(np.array([a]), np.array([b]))[0] + lhs.K21[0, 0] * a
+                          + lhs.K22[0, 0] * b) for a, b in zip(q, p)])
+    n = max(1, math.ceil(0.1 * law.size))
+    return float(np.mean((tr.pi_c - law)[-n:]))
+
+
 def _nanmean(values) -> float:
     v = np.asarray(list(values), float)
     v = v[np.isfinite(v)]
@@ -144,12 +157,13 @@ def _scenario(env_kwargs: dict[str, Any], policy, seeds: list[int], name: str
     oracle = ev.evaluate(ev.make_env(TASK, "oracle", env_kwargs), make_baseline("oracle"), seeds,
                          keep_traces=len(seeds))
     traces = [plots.Trace.from_rollout(r) for r in rolls]
+    lhs, ph = env.unwrapped.lhs, env.unwrapped.ph
     rows = []
     for r, tr, o in zip(rolls, traces, oracle):
         rows.append({"experiment": name, "seed": r.seed, **r.metrics, **trace_metrics(tr),
+                     "integral_term_end": _integral_term_end(tr, lhs, ph),
                      "oracle_cost": o.metrics["cost"],
                      "oracle_steady_state_error": o.metrics["steady_state_error"]})
-    lhs = env.unwrapped.lhs
     eig = getattr(lhs, "eigenvalues_integrator", None) if lhs.K_Ip is not None else None
     return {"env": env, "rolls": rolls, "oracle": oracle, "traces": traces, "rows": rows,
             "eig_Ks": np.asarray(lhs.eigenvalues), "eig_int": None if eig is None else np.asarray(eig)}
@@ -162,6 +176,7 @@ def _mean(rows: list[dict], key: str) -> float:
 def _summary(s: dict[str, Any]) -> dict[str, Any]:
     rows = s["rows"]
     keys = ("cost", "steady_state_error", "rms_u_minus_oracle", "rms_e_pi", "x1_end", "pi_c_end",
+            "integral_term_end",
             "tau_end", "tau_star_end", "rms_tau_star", "x1_settling_s", "x2_settling_s",
             "x2_peak_time_s", "oracle_cost", "oracle_steady_state_error")
     out = {k: _mean(rows, k) for k in keys}
@@ -350,7 +365,9 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
             ("steady-state error [rad]", "steady_state_error", ".5f"),
             ("oracle steady-state error [rad]", "oracle_steady_state_error", ".5f"),
             ("x1 at the end [rad]", "x1_end", "+.5f"), ("|x1| at the end [rad]", "abs_x1_end", ".5f"),
-            ("Pi_c,2 at the end [N.m]", "pi_c_end", "+.4f"), ("tau at the end [N.m]", "tau_end", "+.4f"),
+            ("Pi_c,2 at the end [N.m]", "pi_c_end", "+.4f"),
+            ("of it K_I z (integrator) [N.m]", "integral_term_end", "+.4f"),
+            ("tau at the end [N.m]", "tau_end", "+.4f"),
             ("tau* at the end [N.m]", "tau_star_end", "+.4f"),
             ("RMS |tau - tau*| [N.m]", "rms_u_minus_oracle", ".4f"),
             ("RMS tau* [N.m]", "rms_tau_star", ".4f"),
@@ -370,7 +387,9 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
     claim1 = sse_a > max(5e-3, 3 * A["oracle_steady_state_error"]) if math.isfinite(sse_a) else None
     claim2 = (sse_b < 0.2 * sse_a or sse_b < 2e-3) if math.isfinite(sse_b) and math.isfinite(sse_a) else None
     shift = integ["pi_c_shift_mean"]
+    kiz = B["integral_term_end"]
     claim3a = (0.5 <= shift <= 1.5) if math.isfinite(shift) else None
+    claim3k = (0.5 <= abs(kiz) <= 1.5) if math.isfinite(kiz) else None
     claim3b = (B["abs_tau_end"] < 0.5 * A["abs_tau_end"]) if math.isfinite(B["abs_tau_end"]) else None
     x1a, x1c, x2a, x2c = A["x1_settling_s"], C["x1_settling_s"], A["x2_peak_time_s"], C["x2_peak_time_s"]
     claim4 = (x1c >= x1a and x2c < 0.7 * x2a) if all(map(math.isfinite, (x1a, x1c, x2a, x2c))) else None
@@ -384,8 +403,10 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
          f"RMS |Pi - Pi_c| {_f(A['rms_e_pi'])} N.m", _verdict(claim1)),
         ("the integrator drives the position error to zero",
          f"steady-state error {_f(sse_a, '.5f')} -> {_f(sse_b, '.5f')} rad", _verdict(claim2)),
-        ("with the integrator Pi_c increases by around 1 N.m",
-         f"shift of Pi_c,2 at the end {shift:+.4f} N.m", _verdict(claim3a)),
+        ("with the integrator Pi_c increases by around 1 N.m (read as: Pi_c,2 with K_I minus "
+         "Pi_c,2 without)", f"shift of Pi_c,2 at the end {shift:+.4f} N.m", _verdict(claim3a)),
+        ("... (read as: the integrator's own contribution K_I z to Pi_c,2)",
+         f"K_I z at the end {kiz:+.4f} N.m", _verdict(claim3k) + " (in magnitude)"),
         ("... which drives tau to zero",
          f"|tau| at the end {A['abs_tau_end']:.4f} -> {B['abs_tau_end']:.4f} N.m", _verdict(claim3b)),
         ("(-2, -5): slightly slower x1, much faster x2",
@@ -394,7 +415,7 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
          f"{_f(C['x2_settling_s'], '.2f')} s", _verdict(claim4)),
         ("the policy tracks tau* = Pi_c + c x2",
          f"RMS |tau - tau*| = {_f(A['rms_u_minus_oracle'])} N.m, {_f(100 * ratio, '.1f')} % of RMS tau*",
-         f"{track} (agrees below 20 %)"),
+         track),
         ("monotonic decrease of the penalties over 45 episodes (moving average, window 20)",
          f"moving average {tr['moving_avg_first']:.2f} -> {tr['moving_avg_last']:.2f} over "
          f"{tr['episodes']} episodes, non-decreasing in "
@@ -403,15 +424,19 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
     ]
     L += ["## The paper's claims against our numbers", "",
           md_row(["paper (Sec. 4)", "ours", "verdict"]), "|---|---|---|",
-          *(md_row(c) for c in claims), ""]
+          *(md_row(c) for c in claims), "",
+          "Verdict criteria (ours, stated so they can be argued with): a steady-state error is "
+          "'left' when it exceeds 0.005 rad and 3x the oracle's; 'driven to zero' when it drops "
+          "below 20 % of the no-integrator value or below 0.002 rad; 'around 1 N.m' is 0.5-1.5 "
+          "N.m; tau is 'driven to zero' when |tau| at the end halves; (-2, -5) is 'slower x1, "
+          "much faster x2' when the x1 settling time does not decrease and the x2 peak comes at "
+          "least 30 % earlier; the policy 'tracks' tau* when RMS |tau - tau*| is below 20 % of "
+          "RMS tau* (partly below 50 %); 'monotonic' means the moving average never decreases.",
+          ""]
     notes = []
     if not claim1 and claim1 is not None:
         notes.append("- The steady-state error without integrator is small: this policy's e_Pi at "
                      "the target is near zero, so there is little for the integrator to remove.")
-    if claim3a is False:
-        notes.append(f"- The Pi_c shift is set by this policy's own bias at the target (about "
-                     f"-tau(x=0, Pi_c=0)); the paper's ~1 N.m belongs to its policy, ours is "
-                     f"{shift:+.3f} N.m.")
     slow = max((complex(e).real for e in B["eig_integrator"] if abs(complex(e)) > 1e-9), default=None)
     if slow is not None:
         T = env["episode_seconds"]
@@ -420,8 +445,10 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
                      f"{math.exp(slow * T):.3f} of its start, so the 'end' values of (b) are not yet "
                      f"the equilibrium (the oracle's own steady-state error with K_I is "
                      f"{B['oracle_steady_state_error']:.5f} rad); --rollout-seconds lengthens them.")
-    notes.append("- The sign of the Pi_c shift follows the sign of the policy's bias at the target: "
-                 "the integrator moves Pi_c to wherever the policy outputs tau = 0 at x = 0.")
+    notes.append("- Without integrator the offset of Pi_c,2 comes from the gravity and position "
+                 "terms at the offset position x1*; with it, K_I z supplies Pi_c,2 at x1 -> 0, "
+                 "where the policy outputs tau -> 0. The shift of Pi_c is therefore the difference "
+                 "between two offsets of the same policy bias, and its sign follows that bias.")
     if A["falls"] or B["falls"] or C["falls"]:
         notes.append(f"- Falls in the rollouts: (a) {A['falls']}, (b) {B['falls']}, (c) {C['falls']} "
                      f"of {cfg.rollouts}; the means above include them.")

@@ -154,7 +154,14 @@ class SACAgent:
         if norm.enabled and not bool(norm.fitted):
             norm.fit(self.replay_buffer.storage[: len(self.replay_buffer)][OBS])
         sums: dict[str, float] = {}
+        base_lr = {"actor": self.config.actor_lr, "critic": self.config.critic_lr,
+                   "alpha": self.config.alpha_lr}
         for _ in range(num_updates):
+            if self.config.lr_half_life is not None:
+                decay = 0.5 ** (self.updates / self.config.lr_half_life)
+                for k, opt in self.optimizers.items():
+                    for g in opt.param_groups:
+                        g["lr"] = base_lr[k] * decay
             batch = self.replay_buffer.sample()
             self.normalizer(batch)
             self.normalizer(batch.get("next"))

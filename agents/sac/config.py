@@ -26,6 +26,9 @@ class SACConfig:
     """Adam learning rate of the two Q-networks."""
     alpha_lr: float = 3e-3
     """Adam learning rate of log(alpha), the entropy coefficient (ignored with ``fixed_alpha``)."""
+    lr_half_life: int | None = None
+    """Halve all learning rates every this many gradient updates (lr = lr0 * 0.5**(u / h));
+    None: constant. A function of the update count only, so it needs no scheduler state."""
     batch_size: int = 128
     """Transitions per gradient update."""
     utd_ratio: float = 1.0
@@ -71,6 +74,8 @@ class SACConfig:
                 problems.append(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1:
             problems.append(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.lr_half_life is not None and self.lr_half_life < 1:
+            problems.append(f"lr_half_life must be >= 1 update or None, got {self.lr_half_life}")
         if self.eval_ema is not None and not 0 < self.eval_ema <= 1:
             problems.append(f"eval_ema must be in (0, 1] or None, got {self.eval_ema}")
         if self.tau > 1:
