@@ -48,7 +48,8 @@ def cmd_list() -> None:
         print(f"  {m:<10} {desc[m]}")
     print("\nenvironment keywords (dacph train --env KEY=VALUE ...):")
     for k, v in getattr(envs, "KEYWORDS", {}).items():
-        print(f"  {k:<16} {v}")
+        if k != "method":  # chosen by --method
+            print(f"  {k:<16} {v}")
     print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator on|off, "
           "--friction-scale S, --episodes N")
 

@@ -36,15 +36,11 @@ from experiments import rundir as rd
 from experiments import stats
 from experiments.train import TrainConfig, load_policy, parse_env_kwargs, resume, train
 
-#: Budget settings applied to the default SAC of compare and paper, identical for every learned
-#: method (DESIGN 3.5). With the default fall handling a random episode ends after ~15 steps, so
-#: SACConfig's 400 random frames used about 25 of the paper's 45 episodes and no method (dac, e2e,
-#: residual) learned within the budget (measured, seeds 0-2); with 100 random frames and at least
-#: 100 updates per episode all three learn in some seeds.
-BUDGET_SAC = dict(init_random_frames=100, min_updates_per_episode=100)
-DEFAULT_SAC = replace(SACConfig(), **BUDGET_SAC)
-#: The quick SAC: DEFAULT_SAC with 64x64 networks and batch 64 instead of 256x256 / 256, for wall
-#: time (5.7 ms instead of 13.9 ms per update on one core of this machine).
+#: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
+#: learned method, DESIGN 3.5).
+DEFAULT_SAC = SACConfig()
+#: --quick: 64x64 networks and batch 64 instead of the defaults, for wall time only (a 64x64
+#: update takes 5.7 ms against 13.9 ms at 256x256 / 256 on one core of this machine).
 QUICK_SAC_CHANGES = dict(hidden_sizes=(64, 64), batch_size=64)
 QUICK_SAC = replace(DEFAULT_SAC, **QUICK_SAC_CHANGES)
 
@@ -55,10 +51,9 @@ def quick_sac(sac: SACConfig) -> SACConfig:
     return replace(sac, **{k: v for k, v in QUICK_SAC_CHANGES.items()
                            if getattr(sac, k) == getattr(DEFAULT_SAC, k)})
 
+
 #: why a setting differs from SACConfig() (for the reports)
-SAC_REASONS = {"hidden_sizes": "wall time (--quick)", "batch_size": "wall time (--quick)",
-               "init_random_frames": "budget: random episodes fall after ~15 steps",
-               "min_updates_per_episode": "budget: short early episodes still train"}
+SAC_REASONS = {"hidden_sizes": "wall time (--quick)", "batch_size": "wall time (--quick)"}
 #: The quick evaluation protocol (TrainConfig overrides), identical for every method: a
 #: learning-curve point every 3 episodes on 3 fixed states, final evaluation on 5 states.
 QUICK_TRAIN = dict(eval_every=3, curve_eval_episodes=3, eval_episodes=5, record_episodes=0)
@@ -92,8 +87,8 @@ class CompareConfig:
     """Extra environment keywords KEY=VALUE for every method, e.g. ``fall=none`` or
     ``reward=port`` (see ``dacph list``)."""
     sac: SACConfig = field(default_factory=lambda: DEFAULT_SAC)
-    """SAC hyperparameters for every learned method (default: SACConfig() with the budget
-    settings BUDGET_SAC; --quick also makes the networks 64x64 and the batch 64 unless set)."""
+    """SAC hyperparameters for every learned method (default: SACConfig(); --quick makes the
+    networks 64x64 and the batch 64 unless set here)."""
     eval_episodes: int | None = None
     """Final-evaluation states per run (None: 10; 5 with --quick)."""
     workers: int | None = None

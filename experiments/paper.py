@@ -74,8 +74,8 @@ class PaperConfig:
     """Extra environment keywords KEY=VALUE for training and every rollout, e.g. ``fall=none``
     or ``episode_seconds=5`` (gains and integrator are set by the experiments)."""
     sac: SACConfig = field(default_factory=lambda: DEFAULT_SAC)
-    """SAC hyperparameters (default: compare's DEFAULT_SAC, the paper's 256x256 networks with
-    the budget settings; --quick makes them compare's quick SAC unless set)."""
+    """SAC hyperparameters (default: SACConfig(), the paper's 256x256 networks; --quick makes
+    the networks 64x64 and the batch 64 unless set here, as compare --quick does)."""
     policy_run: Path | None = None
     """Use the DAC policy of this finished run directory instead of training one."""
     progress: bool = True

@@ -11,6 +11,14 @@ Every training episode starts from ``reset(seed=s)`` with ``s`` drawn from that 
 environment's state at a boundary is a function of saved numbers; on resume the collector is
 rebuilt and reset with the saved seed. With one torch thread on CPU a resumed run reproduces the
 uninterrupted run's rows bit for bit (wall-clock columns excepted).
+
+The collector yields one transition per iteration (``frames_per_batch=1``), so an episode end is
+always a batch end and nothing of the next episode has been collected when a checkpoint is
+written; its per-step overhead (about 1.4 ms on this machine's CPU) is small beside a 256x256
+SAC update (about 9 ms at batch 128).
+
+Learning-curve evaluation (every ``eval_every`` episodes) and the final evaluation step the raw
+Gymnasium env with the deterministic policy on the fixed evaluation states (experiments/evaluate.py).
 """
 from __future__ import annotations
 

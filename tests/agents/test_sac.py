@@ -133,3 +133,12 @@ def test_baselines_read_their_action_from_info():
         make_baseline("oracle").act(np.zeros(3), {})
     with pytest.raises(ValueError, match="known baselines"):
         make_baseline("pid")
+
+
+def test_learning_rate_half_life_is_a_function_of_the_update_count():
+    agent = _agent(lr_half_life=10, actor_lr=1e-3, critic_lr=2e-3)
+    agent.observe(_transitions(8))
+    agent.update(20 - agent.updates)
+    agent.update(1)  # the rate used by update number 20 is lr0 * 0.5 ** (20 / 10)
+    assert agent.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(1e-3 / 4)
+    assert agent.optimizers["critic"].param_groups[0]["lr"] == pytest.approx(2e-3 / 4)
