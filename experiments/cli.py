@@ -136,17 +136,56 @@ def cmd_eval(
           f"cost ratio {summary['cost_ratio']:.3f} -> {folder}")
 
 
+# ---------------------------------------------------------------------------- view, demo
+def cmd_view(path: tyro.conf.Positional[Path], web: bool = False, port: int = 9090) -> None:
+    """Open a Rerun recording (.rrd), or every rollouts/*.rrd of a run directory, in the viewer.
+
+    Args:
+        path: an .rrd file or a run/report directory.
+        web: serve the web viewer on localhost and print its URL instead of opening a window.
+        port: port of the web viewer.
+    """
+    from experiments.recording import view  # noqa: PLC0415
+
+    view(path, web=web, port=port)
+
+
+def cmd_demo(seed: int = 0) -> None:
+    """Closed-loop demo: every system with the LHS law and the oracle RHS vs u = B^+ Pi_c."""
+    from experiments.demo import print_table, run_demo  # noqa: PLC0415
+
+    print_table(run_demo(seed))
+
+
+def cmd_bench_core() -> None:
+    """Print the core numbers: parity, energy drift, port error, decay rates, step timings."""
+    from experiments.bench_core import main as bench  # noqa: PLC0415
+
+    bench()
+
+
 # ---------------------------------------------------------------------------- main
-VERBS: dict[str, Callable[..., None]] = {"list": cmd_list, "train": cmd_train, "eval": cmd_eval}
+from experiments.compare import CompareConfig, run_compare  # noqa: E402
+from experiments.paper import PaperConfig, run_paper  # noqa: E402
+
+#: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
+VERBS: dict[str, Callable[..., object]] = {
+    "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
+    "compare": CompareConfig, "view": cmd_view, "demo": cmd_demo, "bench-core": cmd_bench_core,
+}
+_RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare}
 
 
 def main(argv: list[str] | None = None) -> int:
     # TorchRL logs every replay-buffer allocation at INFO; keep the terminal for the progress bar
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     try:
-        tyro.extras.subcommand_cli_from_dict(VERBS, args=argv, prog="dacph",
-                                             description=__doc__.split("\n\n")[0])
-    except (ValueError, rd.RunDirError) as e:
+        parsed = tyro.extras.subcommand_cli_from_dict(VERBS, args=argv, prog="dacph",
+                                                      description=__doc__.split("\n\n")[0])
+        runner = _RUNNERS.get(type(parsed))
+        if runner is not None:
+            print(f"report: {runner(parsed)}")
+    except (ValueError, FileNotFoundError, rd.RunDirError) as e:
         print(f"dacph: error: {e}", file=sys.stderr)
         return 2
     return 0

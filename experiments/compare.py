@@ -53,7 +53,8 @@ def quick_sac(sac: SACConfig) -> SACConfig:
 
 
 #: why a setting differs from SACConfig() (for the reports)
-SAC_REASONS = {"hidden_sizes": "wall time (--quick)", "batch_size": "wall time (--quick)"}
+SAC_REASONS = {k: "wall time (--quick)" for k in ("hidden_sizes", "batch_size", "utd_ratio",
+                                                  "min_updates_per_episode")}
 #: The quick evaluation protocol (TrainConfig overrides), identical for every method: a
 #: learning-curve point every 3 episodes on 3 fixed states, final evaluation on 5 states.
 QUICK_TRAIN = dict(eval_every=3, curve_eval_episodes=3, eval_episodes=5, record_episodes=0)
