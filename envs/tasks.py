@@ -7,6 +7,7 @@ with f the soft-constraint penalty (|q| - limit)^2 outside the soft zone.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,7 @@ class RewardWeights:
         return cls(*vals)
 
 
-class Task:
+class Task(ABC):
     """Base task: regulate to a fixed target, soft box constraint |q_i| <= soft_limit.
 
     fall_limit: |q_i| beyond it ends the episode when fall == "terminate"; the step's reward then
@@ -60,8 +61,9 @@ class Task:
         self.tracking = False
 
     # --- episode -------------------------------------------------------------------------
+    @abstractmethod
     def initial_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        raise NotImplementedError
+        """Draw (qpos, qvel) of a new episode from the environment's generator."""
 
     def new_episode(self, rng: np.random.Generator) -> None:
         """Draw this episode's targets (fixed target by default)."""
