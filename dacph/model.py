@@ -10,7 +10,7 @@ parser to build the input matrix B, so the same model works on a real robot.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,14 +25,13 @@ class Actuation:
     B: np.ndarray  # (nv, nu)
     u_low: np.ndarray  # (nu,) N.m or N
     u_high: np.ndarray  # (nu,)
+    B_pinv: np.ndarray = field(init=False, repr=False)  # (nu, nv) pseudo-inverse B^+, derived
+    actuated_dofs: np.ndarray = field(init=False, repr=False)  # dofs a motor drives, derived
 
     def __post_init__(self):
-        # Cached once: B^+ is used at every control step.
+        # Derived once: B^+ is used at every control step.
         object.__setattr__(self, "B_pinv", np.linalg.pinv(self.B))
         object.__setattr__(self, "actuated_dofs", np.flatnonzero(np.abs(self.B).sum(axis=1) > 0))
-
-    B_pinv: np.ndarray = None  # (nu, nv) Moore-Penrose pseudo-inverse of B, set in __post_init__
-    actuated_dofs: np.ndarray = None  # indices of the dofs a motor drives
 
 
 def _parse_actuation(xml_path: Path, joint_index: dict[str, int]) -> Actuation:

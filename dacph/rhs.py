@@ -6,6 +6,7 @@ Only the oracle (the known-friction reference) and the simulator use it.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -41,6 +42,10 @@ class Friction:
     bias: float | tuple[float, ...] = 0.0
 
     def __post_init__(self):
+        for name in ("viscous", "coulomb", "armature", "bias"):  # per-dof fields: hashable tuples
+            value = getattr(self, name)
+            if np.ndim(value):
+                object.__setattr__(self, name, tuple(float(v) for v in np.ravel(value)))
         for name in ("viscous", "coulomb", "armature", "actuator_lag"):
             _check_nonnegative(name, getattr(self, name))
         if not np.isfinite(self.gear_error) or self.gear_error <= -1.0:
@@ -65,13 +70,11 @@ class Friction:
         return replace(self, viscous=mul(self.viscous), coulomb=mul(self.coulomb))
 
     def per_dof(self, name: str, n: int) -> np.ndarray:
-        """A field broadcast to length n (ValueError on a wrong length)."""
-        arr = np.asarray(getattr(self, name), dtype=float).ravel()
-        if arr.size == 1:
-            return np.full(n, arr.item())
-        if arr.size != n:
-            raise ValueError(f"friction.{name} has {arr.size} values for {n} dofs")
-        return arr
+        """A field broadcast to length n, read-only (ValueError on a wrong length).
+
+        Cached per (friction, field, n): the oracle calls this at every control step.
+        """
+        return _per_dof(self, name, n)
 
     def force(self, qdot: np.ndarray) -> np.ndarray:
         """tau_f(qdot) = -c qdot - f_c sign(qdot) + bias: the non-input part of the measured port."""
@@ -79,6 +82,17 @@ class Friction:
         n = qdot.size
         return (-self.per_dof("viscous", n) * qdot - self.per_dof("coulomb", n) * np.sign(qdot)
                 + self.per_dof("bias", n))
+
+
+@lru_cache(maxsize=256)
+def _per_dof(friction: Friction, name: str, n: int) -> np.ndarray:
+    arr = np.asarray(getattr(friction, name), dtype=float).ravel()
+    if arr.size == 1:
+        arr = np.full(n, arr.item())
+    elif arr.size != n:
+        raise ValueError(f"friction.{name} has {arr.size} values for {n} dofs")
+    arr.setflags(write=False)
+    return arr
 
 
 def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
-                   MomentumLHS)
+                   MomentumLHS, lhs_input, oracle_input)
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
@@ -33,6 +33,8 @@ RANDOMIZABLE = ("viscous", "coulomb", "armature", "gear_error", "actuator_lag", 
 #: the computed-torque law (the momentum law with scalar gains saturates on chains).
 _DEFAULT_TIMING = {"pendulum": ("momentum", 0.05, 10.0), "cartpole": ("momentum", 0.02, 10.0),
                    "arm2": ("computed_torque", 0.01, 5.0), "chain": ("computed_torque", 0.01, 5.0)}
+#: generic gains of each fully actuated law, used when a system runs a law other than its default
+_LAW_GAINS = {"momentum": (-4.0, -4.0), "computed_torque": (-16.0, -8.0)}
 _DEFAULT_FRICTION = {"pendulum": Friction(viscous=0.1), "cartpole": Friction(viscous=(0.1, 0.01)),
                      "arm2": Friction(viscous=0.1), "chain": Friction(viscous=CHAIN_DAMPING)}
 _DEFAULT_GAINS = {"pendulum": PAPER_GAINS, "arm2": (-16.0, -8.0), "chain": (-16.0, -8.0),
@@ -79,7 +81,7 @@ class DACEnv(gym.Env):
                  friction_scale: float = 1.0, randomize: dict | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
-        law0, period0, seconds0 = _DEFAULT_TIMING.get(system, _DEFAULT_TIMING["pendulum"])
+        law0, period0, seconds0 = _DEFAULT_TIMING[system]
         lhs = law0 if lhs is None else lhs
         control_period = period0 if control_period is None else control_period
         episode_seconds = seconds0 if episode_seconds is None else episode_seconds
@@ -132,8 +134,8 @@ class DACEnv(gym.Env):
 
     # --- construction helpers -------------------------------------------------------------
     def _make_lhs(self, system, gains, law, integrator):
-        if gains is None:
-            gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else (-16.0, -8.0) if law == "computed_torque" else (-4.0, -4.0)
+        if gains is None:  # the system's own gains for its default law, else the law's generic ones
+            gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
         if system == "cartpole":
             if integrator not in (False, None):
                 raise ValueError("integrator is not available for the cart-pole LQR LHS; use integrator=False")
@@ -163,8 +165,6 @@ class DACEnv(gym.Env):
         if friction is not self.plant.friction:
             self.plant.set_friction(friction)
         self.friction = friction
-        self._oracle_terms = (friction.per_dof("viscous", self.n), friction.per_dof("coulomb", self.n),
-                              friction.per_dof("bias", self.n), 1.0 + friction.gear_error)
         self.task.new_episode(rng)
         qpos, qvel = self.task.initial_state(rng)
         options = options or {}
@@ -225,12 +225,8 @@ class DACEnv(gym.Env):
         self._p_d = (self.ph.mass_matrix(ref.q) @ ref.qdot if self.task.tracking
                      else np.zeros(self.n))
         self._pi_c = self.lhs.pi_c(self._q, self._p, self._ref, self._qdot)
-        act = self.ph.actuation
-        self._u_lhs = np.clip(self.B_pinv @ self._pi_c, act.u_low, act.u_high)
-        # = dacph.oracle_input(pi_c, qdot, actuation, friction), with the per-dof arrays cached
-        c, fc, bias, gain = self._oracle_terms
-        tau_f = -c * self._qdot - fc * np.sign(self._qdot) + bias
-        self._u_star = np.clip(self.B_pinv @ (self._pi_c - tau_f) / gain, act.u_low, act.u_high)
+        self._u_lhs = lhs_input(self._pi_c, self.ph.actuation)
+        self._u_star = oracle_input(self._pi_c, self._qdot, self.ph.actuation, self.friction)
 
     def _errors(self):
         return self._q - self._ref.q, self._p - self._p_d

@@ -52,6 +52,7 @@ class MujocoPlant:
         self.model.dof_frictionloss[:] = friction.per_dof("coulomb", self.nv)
         self.model.dof_armature[:] = friction.per_dof("armature", self.nv)
         self._bias = friction.per_dof("bias", self.nv)
+        self.data.qfrc_applied[:] = self._bias
         self.model.actuator_gear[:, 0] = self._gear0 * (1.0 + friction.gear_error)
         limit = np.inf if friction.torque_limit is None else friction.torque_limit
         self.u_low, self.u_high = np.maximum(self._lo, -limit), np.minimum(self._hi, limit)
@@ -73,7 +74,6 @@ class MujocoPlant:
         u = np.clip(u_cmd, self.u_low, self.u_high)
         self._u = self._u + self._lag_alpha * (u - self._u)
         self.data.ctrl[:] = self._u
-        self.data.qfrc_applied[:] = self._bias
         mujoco.mj_forward(self.model, self.data)
         return self._u.copy()
 
