@@ -12,7 +12,7 @@ k1 = 0, k12 = 1/ml^2, the attainability condition). Laws (DESIGN 3.3):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -34,6 +34,11 @@ class Reference:
     q: np.ndarray
     qdot: np.ndarray
     qddot: np.ndarray
+    #: False for a set point (qdot_d = qddot_d = 0): the laws then skip the feed-forward terms
+    moving: bool = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "moving", bool(np.any(self.qdot) or np.any(self.qddot)))
 
     @classmethod
     def hold(cls, q_d) -> "Reference":
@@ -113,14 +118,14 @@ class MomentumLHS:
 
     def errors(self, q, p, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
         """e_q = q - q_d, e_p = p - p_d with p_d = M(q_d) qdot_d."""
-        if not ref.qdot.any():
+        if not ref.moving:
             return np.asarray(q, float) - ref.q, np.asarray(p, float)
         p_d = self.model.mass_matrix(ref.q) @ ref.qdot
         return np.asarray(q, float) - ref.q, np.asarray(p, float) - p_d
 
     def pdot_d(self, ref: Reference) -> np.ndarray:
         """d/dt (M(q_d) qdot_d) = M qddot_d + (C + C^T) qdot_d at (q_d, qdot_d)."""
-        if not (ref.qdot.any() or ref.qddot.any()):
+        if not ref.moving:
             return np.zeros_like(ref.q)
         C = self.model.coriolis(ref.q, ref.qdot)
         return self.model.mass_matrix(ref.q) @ ref.qddot + (C + C.T) @ ref.qdot
@@ -128,7 +133,9 @@ class MomentumLHS:
     def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         """Pi_c,p (N.m or N) for state (q, p) and reference ``ref`` (qdot = M^-1 p if known)."""
         e_q, e_p = self.errors(q, p, ref)
-        out = self.model.dH_dq(q, p, qdot) + self.pdot_d(ref) + self.K21 @ e_q + self.K22 @ e_p
+        out = self.model.dH_dq(q, p, qdot) + self.K21 @ e_q + self.K22 @ e_p
+        if ref.moving:
+            out = out + self.pdot_d(ref)
         if self.K_Ip is not None:
             out = out + self.K_Ip @ self.z
         return out
@@ -157,7 +164,8 @@ class ComputedTorqueLHS:
     def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         qdot = self.model.velocity(q, p) if qdot is None else np.asarray(qdot, float)
         qddot = ref.qddot + self.Kp @ (np.asarray(q) - ref.q) + self.Kd @ (qdot - ref.qdot)
-        return self.model.mass_matrix(q) @ qddot + self.model.bias(q, qdot)
+        # M qddot + C qdot + g in one RNEA pass (no mass matrix needed)
+        return self.model.inverse_dynamics(q, qdot, qddot)
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         pass

@@ -79,7 +79,9 @@ class MechanicalPH:
         self.source = source
         self.n = model.nv
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
-        self._lower = np.tril_indices(self.n, -1)
+        # Pinocchio 4 returns the whole symmetric M from crba; earlier releases the upper triangle
+        M = pin.crba(model, self.data, np.linspace(0.1, 0.7, self.n))
+        self._crba_full = bool(np.allclose(M, M.T)) and (self.n == 1 or bool(np.tril(M, -1).any()))
 
     @classmethod
     def from_mjcf(cls, path: str | Path) -> "MechanicalPH":
@@ -97,9 +99,11 @@ class MechanicalPH:
     # --- conservative terms -------------------------------------------------------------
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q), symmetric positive definite (nv, nv)."""
-        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float)).copy()
-        M[self._lower] = M.T[self._lower]  # crba fills the upper triangle only
-        return M
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        if self._crba_full:
+            return M.copy()
+        U = np.triu(M)  # older Pinocchio releases fill the upper triangle only
+        return U + np.triu(U, 1).T
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Generalized gravity g(q) = dV/dq (N.m or N)."""
@@ -159,10 +163,14 @@ class MechanicalPH:
         """x = (q, p)."""
         return np.concatenate([np.asarray(q, float), self.momentum(q, qdot)])
 
+    def inverse_dynamics(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
+        """M(q) qddot + C(q, qdot) qdot + g(q), by RNEA."""
+        return pin.rnea(self.model, self.data, np.asarray(q, float), np.asarray(qdot, float),
+                        np.asarray(qddot, float)).copy()
+
     def measured_port(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
         """Pi_p = pdot + dH/dq = M qddot + C qdot + g, by RNEA (DESIGN 3.2).
 
         With the true non-conservative forces this is B u + tau_f: what the RHS delivered.
         """
-        return pin.rnea(self.model, self.data, np.asarray(q, float), np.asarray(qdot, float),
-                        np.asarray(qddot, float)).copy()
+        return self.inverse_dynamics(q, qdot, qddot)

@@ -95,18 +95,41 @@ def _per_dof(friction: Friction, name: str, n: int) -> np.ndarray:
     return arr
 
 
-def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:
-    """u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped to the actuator range.
+class OracleMap:
+    """The oracle RHS map u*(Pi_c, qdot) for one actuation and one friction, resolved once.
 
+    u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped to the actuator range.
     Pendulum: tau* = Pi_c,2 + c qdot (paper Sec. 4). Armature and actuator lag are not
     compensated (they need qddot and the actuator state); the oracle is exact for viscous,
-    Coulomb and gear errors only.
+    Coulomb, bias and gear errors only. Build one per (actuation, friction) and call it at every
+    control step: the per-dof arrays and the scaled B^+ are computed here, not per call.
     """
-    u = actuation.B_pinv @ (np.asarray(pi_c, float) - friction.force(qdot))
-    u = u / (1.0 + friction.gear_error)
-    return np.clip(u, actuation.u_low, actuation.u_high)
+
+    def __init__(self, actuation: Actuation, friction: Friction):
+        n = actuation.B.shape[0]
+        self.friction = friction
+        self._c = friction.per_dof("viscous", n)
+        self._fc = friction.per_dof("coulomb", n)
+        self._bias = friction.per_dof("bias", n)
+        self._coulomb = bool(self._fc.any())
+        self._G = actuation.B_pinv / (1.0 + friction.gear_error)
+        self._lo, self._hi = actuation.u_low, actuation.u_high
+
+    def __call__(self, pi_c: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        qdot = np.asarray(qdot, float)
+        rhs = np.asarray(pi_c, float) + self._c * qdot - self._bias  # Pi_c - tau_f(qdot)
+        if self._coulomb:
+            rhs += self._fc * np.sign(qdot)
+        return np.minimum(np.maximum(self._G @ rhs, self._lo), self._hi)
+
+
+def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:
+    """u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped (see :class:`OracleMap`, the
+    form to use inside a control loop)."""
+    return OracleMap(actuation, friction)(pi_c, qdot)
 
 
 def lhs_input(pi_c: np.ndarray, actuation: Actuation) -> np.ndarray:
     """u = B^+ Pi_c, clipped: the model-based law with the friction ignored."""
-    return np.clip(actuation.B_pinv @ np.asarray(pi_c, float), actuation.u_low, actuation.u_high)
+    return np.minimum(np.maximum(actuation.B_pinv @ np.asarray(pi_c, float), actuation.u_low),
+                      actuation.u_high)

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
-                   MomentumLHS, lhs_input, oracle_input)
+                   MomentumLHS, OracleMap, lhs_input)
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
@@ -131,6 +131,12 @@ class DACEnv(gym.Env):
             self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
         obs_dim = 2 * n + (len(self.actuated) if method != "e2e" else 2 * n * (2 if self.task.tracking else 1))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
+        # the step's hot path reads these instead of the spaces (float64 bounds, flags)
+        self._a_shape = self.action_space.shape
+        self._a_low = self.action_space.low.astype(float)
+        self._a_high = self.action_space.high.astype(float)
+        self._all_actuated = len(self.actuated) == n
+        self._oracle = OracleMap(self.ph.actuation, self.base_friction)
 
     # --- construction helpers -------------------------------------------------------------
     def _make_lhs(self, system, gains, law, integrator):
@@ -164,6 +170,8 @@ class DACEnv(gym.Env):
             friction = replace(friction, **{key: float(rng.uniform(lo, hi))})
         if friction is not self.plant.friction:
             self.plant.set_friction(friction)
+        if friction is not self._oracle.friction:
+            self._oracle = OracleMap(self.ph.actuation, friction)
         self.friction = friction
         self.task.new_episode(rng)
         qpos, qvel = self.task.initial_state(rng)
@@ -176,89 +184,101 @@ class DACEnv(gym.Env):
         self.plant.reset(qpos, qvel)
         self.lhs.reset()
         self.steps = 0
+        self._ref_x_d = None
         self._update_targets()
         info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
-                          diverged=False)
+                          diverged=False, violation=self.task.constraint(self._q))
         info["pi_c"], info["u_oracle"] = self._pi_c.copy(), self._u_star.copy()
         return self._obs(), info
 
     def step(self, action):
-        a = np.asarray(action, dtype=float).reshape(self.action_space.shape)
+        # The hot path: arrays made here are new and never written again, so each step's info
+        # holds them without copies; no array is shared between two infos (gymnasium's rule).
+        a = np.asarray(action, dtype=float)
+        if a.shape != self._a_shape:
+            a = a.reshape(self._a_shape)
         if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{self.action_space.low}, {self.action_space.high}]")
-        a = np.clip(a, self.action_space.low, self.action_space.high)
+        a = np.minimum(np.maximum(a, self._a_low), self._a_high)
         u_cmd = self._u_lhs + a if self.method == "residual" else a
         q, qdot, p, ref = self._q, self._qdot, self._p, self._ref
-        pi_c, u_star, obs_before = self._pi_c, self._u_star, self._obs()
+        pi_c, u_star = self._pi_c, self._u_star
         u = self.plant.apply(u_cmd)
-        pi = self.ph.measured_port(q, qdot, self.plant.qddot)
+        pi = self.ph.measured_port(q, qdot, self.plant.data.qacc)
         e_pi = pi - pi_c
         self.lhs.advance(q, p, ref, self.control_period)
         ok = self.plant.advance()
         self.steps += 1
         remaining = self.max_steps - self.steps
         if not ok:  # diverged: end the episode, keep the last finite observation
+            obs_before = self._obs()
             terms = {"diverged": -self.task.boundary_cost() * (remaining + 1)}
-            info = self._info(u=u, pi=pi, reward_terms=terms, diverged=True, stale=True)
+            info = self._info(u=u, pi=pi, reward_terms=terms, diverged=True, stale=True,
+                              violation=self.task.constraint(q))
             info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star)
             return obs_before, float(sum(terms.values())), True, False, info
         self._update_targets()
-        e_q, e_p = self._errors()
-        terms = self.task.reward_terms(e_q=e_q, e_p=e_p, u=u, q=self._q, e_pi=e_pi)
-        terminated = self.task.fallen(self._q)
+        violation, terminated = self.task.assess(self._q)
+        terms = self.task.reward_terms(e_q=self._e_q, e_p=self._e_p, u=u, q=self._q, e_pi=e_pi,
+                                       constraint=violation)
         if terminated:
             terms["fall"] = -self.task.boundary_cost() * remaining
         reward = float(sum(terms.values()))
-        info = self._info(u=u, pi=pi, reward_terms=terms, diverged=False)
-        info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star,
-                    unattainable_e_pi=float(np.linalg.norm(e_pi[self.unactuated])))
+        info = self._info(u=u, pi=pi, reward_terms=terms, diverged=False, violation=violation)
+        info["pi_c"], info["e_pi"], info["u_oracle"] = pi_c, e_pi, u_star
+        if not self._all_actuated:
+            info["unattainable_e_pi"] = float(np.linalg.norm(e_pi[self.unactuated]))
         return self._obs(), reward, terminated, self.steps >= self.max_steps and not terminated, info
 
     # --- internals --------------------------------------------------------------------------
     def _update_targets(self) -> None:
         """Read the new state, the reference, Pi_c and the baseline inputs at it."""
-        self._q, self._qdot = self.plant.q, self.plant.qdot
-        self._M = self.ph.mass_matrix(self._q)
-        self._p = self._M @ self._qdot
+        d = self.plant.data
+        self._q, self._qdot = q, qdot = d.qpos.copy(), d.qvel.copy()
+        self._p = p = self.ph.mass_matrix(q) @ qdot
         self._ref = ref = self.task.reference(self.steps * self.control_period)
-        self._p_d = (self.ph.mass_matrix(ref.q) @ ref.qdot if self.task.tracking
-                     else np.zeros(self.n))
-        self._pi_c = self.lhs.pi_c(self._q, self._p, self._ref, self._qdot)
-        self._u_lhs = lhs_input(self._pi_c, self.ph.actuation)
-        self._u_star = oracle_input(self._pi_c, self._qdot, self.ph.actuation, self.friction)
+        if self.task.tracking:
+            self._p_d = self.ph.mass_matrix(ref.q) @ ref.qdot
+            self._x_d = np.concatenate((ref.q, self._p_d))
+        elif self._ref_x_d is not ref:  # a set point: x_d is fixed for the episode
+            self._p_d = np.zeros(self.n)
+            self._x_d = np.concatenate((ref.q, self._p_d))
+            self._ref_x_d = ref
+        self._e_q, self._e_p = q - ref.q, p - self._p_d
+        self._pi_c = pi_c = self.lhs.pi_c(q, p, ref, qdot)
+        self._u_lhs = lhs_input(pi_c, self.ph.actuation)
+        self._u_star = self._oracle(pi_c, qdot)
 
     def _errors(self):
-        return self._q - self._ref.q, self._p - self._p_d
-
-    def _x_d(self):
-        return np.concatenate([self._ref.q, self._p_d])
+        return self._e_q, self._e_p
 
     def _obs(self) -> np.ndarray:
-        x = np.concatenate([self._q, self._p])
         if self.method == "e2e":
-            parts = [x, self._x_d()]
+            parts = (self._q, self._p, self._x_d)
             if self.task.tracking:
-                parts.append(np.concatenate([self._ref.qdot, self._ref.qddot]))
-            return np.concatenate(parts).astype(np.float32)
-        return np.concatenate([x, self._pi_c[self.actuated]]).astype(np.float32)
+                parts += (self._ref.qdot, self._ref.qddot)
+            return np.concatenate(parts, dtype=np.float32)
+        pi_c = self._pi_c if self._all_actuated else self._pi_c[self.actuated]
+        return np.concatenate((self._q, self._p, pi_c), dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:
         if self.method == "residual":
-            return np.clip(u - self._u_lhs, self.action_space.low, self.action_space.high).astype(np.float32)
-        return np.clip(u, self.action_space.low, self.action_space.high).astype(np.float32)
+            u = u - self._u_lhs
+        return np.minimum(np.maximum(u, self._a_low), self._a_high).astype(np.float32)
 
-    def _info(self, *, u, pi, reward_terms, diverged, stale=False) -> dict:
-        e_q, _ = self._errors()
-        violation = self.task.constraint(self._q)
-        return {
-            "x": np.concatenate([self._q, self._p]), "x_d": self._x_d(), "e_q": e_q,
-            "pi": pi, "u": np.asarray(u, float), "reward_terms": reward_terms,
+    def _info(self, *, u, pi, reward_terms, diverged, violation, stale=False) -> dict:
+        info = {
+            "x": np.concatenate((self._q, self._p)), "x_d": self._x_d.copy(), "e_q": self._e_q,
+            "pi": pi, "u": u, "reward_terms": reward_terms,
             "H": 0.5 * float(self._qdot @ self._p) + self.ph.potential(self._q),
             "constraint_violation": violation, "soft_violation": violation > 0, "diverged": diverged,
-            "qpos": self._q.copy(), "qvel": self._qdot.copy(),
+            "qpos": self._q, "qvel": self._qdot,
             "time": self.steps * self.control_period,
-            "next_pi_c": self._pi_c.copy(),
+            "next_pi_c": self._pi_c.copy(),  # this step's pi_c is the next step's info["pi_c"]
             "next_u_lhs": self._as_action(self._u_lhs), "next_u_oracle": self._as_action(self._u_star),
             "unattainable_e_pi": 0.0,
-        } | ({"stale_state": True} if stale else {})
+        }
+        if stale:
+            info["stale_state"] = True
+        return info

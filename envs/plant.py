@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -14,6 +16,15 @@ from dacph import Friction
 
 #: |qvel| above this (rad/s or m/s) counts as a diverged simulation.
 MAX_SPEED = 1e3
+
+#: the integrator step that mj_step runs after its forward pass, per mjtIntegrator; any other
+#: integrator falls back to a full mj_step (one forward pass more per control period)
+_INTEGRATORS = {
+    int(mujoco.mjtIntegrator.mjINT_EULER): mujoco.mj_Euler,
+    int(mujoco.mjtIntegrator.mjINT_RK4): lambda m, d: mujoco.mj_RungeKutta(m, d, 4),
+    int(mujoco.mjtIntegrator.mjINT_IMPLICIT): mujoco.mj_implicit,
+    int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): mujoco.mj_implicit,
+}
 
 
 class MujocoPlant:
@@ -38,6 +49,14 @@ class MujocoPlant:
             )
         self.substeps = int(round(substeps))
         self.control_period = self.substeps * dt
+        self._integrate = _INTEGRATORS.get(int(self.model.opt.integrator))
+        self._forwarded = False  # mj_forward has run at the current state and input
+        # MuJoCo's bad-state warnings (each comes with an automatic reset of the data); the
+        # stat objects are views into self.data, read once per control period
+        self._bad_state = [self.data.warning[int(w)] for w in (
+            mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADQACC)]
+        self._warnings0 = 0
         self.nq, self.nv, self.nu = self.model.nq, self.model.nv, self.model.nu
         self._gear0 = self.model.actuator_gear[:, 0].copy()
         self._lo = self.model.actuator_ctrlrange[:, 0].copy()
@@ -48,6 +67,7 @@ class MujocoPlant:
     def set_friction(self, friction: Friction) -> None:
         """Write viscous, Coulomb, armature and gear error into the MuJoCo model."""
         self.friction = friction
+        self._forwarded = False
         self.model.dof_damping[:] = friction.per_dof("viscous", self.nv)
         self.model.dof_frictionloss[:] = friction.per_dof("coulomb", self.nv)
         self.model.dof_armature[:] = friction.per_dof("armature", self.nv)
@@ -66,25 +86,54 @@ class MujocoPlant:
         self.data.qfrc_applied[:] = self._bias
         self._u = np.zeros(self.nu)
         mujoco.mj_forward(self.model, self.data)
+        self._forwarded = False  # ctrl will change before the first period
 
     # --- stepping --------------------------------------------------------------------------
     def apply(self, u_cmd: np.ndarray) -> np.ndarray:
         """Set the input for the next period and return what the actuator delivers (after lag
-        and saturation), with qacc updated for that input at the current state."""
-        u = np.clip(u_cmd, self.u_low, self.u_high)
-        self._u = self._u + self._lag_alpha * (u - self._u)
-        self.data.ctrl[:] = self._u
-        mujoco.mj_forward(self.model, self.data)
-        return self._u.copy()
+        and saturation), with qacc updated for that input at the current state.
+
+        This is the first part of MuJoCo's mj_step (state checks, mj_forward, acceleration
+        check); :meth:`advance` integrates from it, so the forward pass is not computed twice.
+        """
+        u = np.minimum(np.maximum(u_cmd, self.u_low), self.u_high)
+        if self._lag_alpha != 1.0:
+            u = self._u + self._lag_alpha * (u - self._u)
+        self._u = u
+        m, d = self.model, self.data
+        d.ctrl[:] = u
+        self._warnings0 = self._warning_count()
+        mujoco.mj_checkPos(m, d)
+        mujoco.mj_checkVel(m, d)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_checkAcc(m, d)
+        self._forwarded = self._integrate is not None
+        return u
 
     def advance(self) -> bool:
-        """Integrate one control period; returns False if the simulation diverged."""
-        warn_before = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
-        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
-        ok = (self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == warn_before
-              and np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()
-              and np.abs(self.data.qvel).max(initial=0.0) < MAX_SPEED)
-        return bool(ok)
+        """Integrate one control period; returns False if the simulation diverged.
+
+        The trajectory is bitwise that of ``mj_step(nstep=substeps)``: after :meth:`apply`, the
+        first substep runs only the integrator on the forward pass apply computed. Divergence:
+        a MuJoCo warning of a bad qpos/qvel/qacc (MuJoCo then resets the data), a non-finite
+        state, or |qvel| above MAX_SPEED.
+        """
+        m, d = self.model, self.data
+        if self._forwarded:
+            self._integrate(m, d)
+            if self.substeps > 1:
+                mujoco.mj_step(m, d, nstep=self.substeps - 1)
+        else:
+            self._warnings0 = self._warning_count()
+            mujoco.mj_step(m, d, nstep=self.substeps)
+        self._forwarded = False
+        v = d.qvel
+        return bool(self._warning_count() == self._warnings0 and v @ v < MAX_SPEED ** 2
+                    and math.isfinite(d.qpos @ d.qpos))
+
+    def _warning_count(self) -> int:
+        a, b, c = self._bad_state
+        return a.number + b.number + c.number
 
     # --- named accessors -------------------------------------------------------------------
     @property

@@ -57,7 +57,8 @@ class Task(ABC):
         self.dofs = np.arange(n) if limited_dofs is None else np.asarray(limited_dofs)
         self.soft_limit = np.broadcast_to(np.asarray(soft_limit, float), self.dofs.shape)
         self.fall_limit = np.broadcast_to(np.asarray(fall_limit, float), self.dofs.shape)
-        self.q_d = np.zeros(n)
+        self._all_dofs = np.array_equal(self.dofs, np.arange(n))
+        self.set_target(np.zeros(n))
         self.tracking = False
 
     # --- episode -------------------------------------------------------------------------
@@ -68,17 +69,29 @@ class Task(ABC):
     def new_episode(self, rng: np.random.Generator) -> None:
         """Draw this episode's targets (fixed target by default)."""
 
+    def set_target(self, q_d: np.ndarray) -> None:
+        """Hold q_d from now on (read-only; the set-point reference is built once, here)."""
+        self.q_d = np.array(q_d, float)
+        self.q_d.setflags(write=False)
+        self._hold = Reference.hold(self.q_d)
+
     def reference(self, t: float) -> Reference:
-        return Reference.hold(self.q_d)
+        return self._hold
 
     # --- constraint and termination ------------------------------------------------------
     def constraint(self, q: np.ndarray) -> float:
         """f(q) = sum (|q_i| - limit_i)^2 over the limited dofs outside the soft zone."""
-        excess = np.maximum(np.abs(q[self.dofs]) - self.soft_limit, 0.0)
-        return float(excess @ excess)
+        return self.assess(q)[0]
 
     def fallen(self, q: np.ndarray) -> bool:
-        return self.fall == "terminate" and bool(np.any(np.abs(q[self.dofs]) > self.fall_limit))
+        return self.assess(q)[1]
+
+    def assess(self, q: np.ndarray) -> tuple[float, bool]:
+        """(f(q), fallen) in one pass: the soft-constraint penalty and whether the episode ends."""
+        a = np.abs(q if self._all_dofs else q[self.dofs])
+        excess = np.maximum(a - self.soft_limit, 0.0)
+        fallen = self.fall == "terminate" and bool((a > self.fall_limit).any())
+        return float(excess @ excess), fallen
 
     def boundary_cost(self) -> float:
         """Per-step state cost at the fall limit (e_q = limit, e_p = 0, u = 0)."""
@@ -88,13 +101,16 @@ class Task(ABC):
         return self.w.q * float(e_q @ e_q) + self.w.constraint * self.constraint(q)
 
     # --- reward ----------------------------------------------------------------------------
-    def reward_terms(self, *, e_q, e_p, u, q, e_pi) -> dict[str, float]:
+    def reward_terms(self, *, e_q, e_p, u, q, e_pi, constraint: float | None = None
+                     ) -> dict[str, float]:
+        """The reward's terms (they sum to the reward); ``constraint`` is f(q) if known."""
         w, terms = self.w, {}
         if self.reward_mode != "port":
             terms["position"] = -w.q * float(e_q @ e_q)
             terms["momentum"] = -w.p * float(e_p @ e_p)
             terms["effort"] = -w.u * float(u @ u)
-            terms["constraint"] = -w.constraint * self.constraint(q)
+            terms["constraint"] = -w.constraint * (self.constraint(q) if constraint is None
+                                                   else constraint)
         if self.reward_mode != "state":
             terms["port"] = -w.port * float(e_pi @ e_pi)
         return terms
@@ -160,11 +176,11 @@ class ArmTask(Task):
         return rng.uniform(-self.init_range, self.init_range, size=self.n), np.zeros(self.n)
 
     def new_episode(self, rng):
-        self.q_d = rng.uniform(-self.target_range, self.target_range, size=self.n)
+        self.set_target(rng.uniform(-self.target_range, self.target_range, size=self.n))
         self.phase = rng.uniform(0, 2 * np.pi, size=self.n)
 
     def reference(self, t):
         if not self.tracking:
-            return Reference.hold(self.q_d)
+            return self._hold
         a, w, s = self.amplitude, self.omega, self.omega * t + self.phase
         return Reference(self.q_d + a * np.sin(s), a * w * np.cos(s), -a * w**2 * np.sin(s))

@@ -121,3 +121,32 @@ def test_oracle_input_compensates_viscous_friction(pendulum):
 def test_bad_friction_is_named(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         dacph.Friction.from_dict(bad)
+
+
+def test_oracle_map_is_the_friction_force_inverted():
+    """u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error) with tau_f from Friction.force."""
+    from assets import Arm2
+
+    ph = dacph.MechanicalPH.from_mjcf(Arm2.path)
+    friction = dacph.Friction(viscous=(0.2, 0.1), coulomb=0.3, bias=(0.1, -0.05), gear_error=0.1)
+    oracle = dacph.OracleMap(ph.actuation, friction)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        pi_c, qdot = rng.uniform(-3, 3, 2), rng.uniform(-2, 2, 2)
+        expected = ph.actuation.B_pinv @ (pi_c - friction.force(qdot)) / 1.1
+        np.testing.assert_allclose(oracle(pi_c, qdot), expected, rtol=1e-12, atol=1e-12)
+    big = oracle(np.array([1e3, -1e3]), np.zeros(2))  # clipped to the actuator range
+    np.testing.assert_array_equal(big, [ph.actuation.u_high[0], ph.actuation.u_low[1]])
+
+
+def test_computed_torque_is_M_qddot_plus_bias():
+    from assets import Arm2
+
+    ph = dacph.MechanicalPH.from_mjcf(Arm2.path)
+    lhs = dacph.ComputedTorqueLHS(ph, -16.0, -8.0)
+    q, qdot = np.array([0.3, -0.4]), np.array([0.5, 1.0])
+    ref = dacph.Reference(np.array([0.1, 0.2]), np.array([0.2, -0.1]), np.array([1.0, 0.5]))
+    qddot = ref.qddot - 16 * (q - ref.q) - 8 * (qdot - ref.qdot)
+    expected = ph.mass_matrix(q) @ qddot + ph.bias(q, qdot)
+    np.testing.assert_allclose(lhs.pi_c(q, ph.momentum(q, qdot), ref, qdot), expected, atol=1e-12)
+    np.testing.assert_allclose(lhs.pi_c(q, ph.momentum(q, qdot), ref), expected, atol=1e-12)

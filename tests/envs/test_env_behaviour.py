@@ -150,5 +150,7 @@ def test_env_oracle_is_dacphs_oracle_map():
     friction = {"viscous": 0.2, "coulomb": 0.3, "bias": 0.1, "gear_error": 0.1}
     env = gym.make("dacph/Arm2-v0", friction=friction).unwrapped
     _, info = env.reset(seed=4, options={"qpos": [0.1, -0.2], "qvel": [0.5, -1.0]})
-    expected = dacph.oracle_input(info["pi_c"], env.plant.qdot, env.ph.actuation, env.friction)
+    qdot = env.plant.qdot
+    expected = env.ph.actuation.B_pinv @ (info["pi_c"] - dacph.Friction(**friction).force(qdot)) / 1.1
+    expected = np.clip(expected, env.ph.actuation.u_low, env.ph.actuation.u_high)
     np.testing.assert_allclose(info["u_oracle"], expected, atol=1e-12)
