@@ -111,13 +111,15 @@ class OracleMap:
         self._c = friction.per_dof("viscous", n)
         self._fc = friction.per_dof("coulomb", n)
         self._bias = friction.per_dof("bias", n)
-        self._coulomb = bool(self._fc.any())
+        self._coulomb, self._biased = bool(self._fc.any()), bool(self._bias.any())
         self._G = actuation.B_pinv / (1.0 + friction.gear_error)
         self._lo, self._hi = actuation.u_low, actuation.u_high
 
     def __call__(self, pi_c: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         qdot = np.asarray(qdot, float)
-        rhs = np.asarray(pi_c, float) + self._c * qdot - self._bias  # Pi_c - tau_f(qdot)
+        rhs = np.asarray(pi_c, float) + self._c * qdot  # Pi_c - tau_f(qdot)
+        if self._biased:
+            rhs -= self._bias
         if self._coulomb:
             rhs += self._fc * np.sign(qdot)
         return np.minimum(np.maximum(self._G @ rhs, self._lo), self._hi)

@@ -136,6 +136,9 @@ class DACEnv(gym.Env):
         self._a_low = self.action_space.low.astype(float)
         self._a_high = self.action_space.high.astype(float)
         self._all_actuated = len(self.actuated) == n
+        act = self.ph.actuation
+        self._action_is_ctrlrange = bool(np.array_equal(self._a_low, act.u_low.astype(np.float32))
+                                         and np.array_equal(self._a_high, act.u_high.astype(np.float32)))
         self._oracle = OracleMap(self.ph.actuation, self.base_friction)
 
     # --- construction helpers -------------------------------------------------------------
@@ -200,8 +203,10 @@ class DACEnv(gym.Env):
         if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{self.action_space.low}, {self.action_space.high}]")
-        a = np.minimum(np.maximum(a, self._a_low), self._a_high)
-        u_cmd = self._u_lhs + a if self.method == "residual" else a
+        if self.method == "residual":
+            u_cmd = self._u_lhs + np.minimum(np.maximum(a, self._a_low), self._a_high)
+        else:  # the action space is the plant's range: the plant's own clip is the only one
+            u_cmd = a
         q, qdot, p, ref = self._q, self._qdot, self._p, self._ref
         pi_c, u_star = self._pi_c, self._u_star
         u = self.plant.apply(u_cmd)
@@ -236,7 +241,7 @@ class DACEnv(gym.Env):
         """Read the new state, the reference, Pi_c and the baseline inputs at it."""
         d = self.plant.data
         self._q, self._qdot = q, qdot = d.qpos.copy(), d.qvel.copy()
-        self._p = p = self.ph.mass_matrix(q) @ qdot
+        self._p = p = self.ph.momentum(q, qdot)
         self._ref = ref = self.task.reference(self.steps * self.control_period)
         if self.task.tracking:
             self._p_d = self.ph.mass_matrix(ref.q) @ ref.qdot
@@ -263,8 +268,11 @@ class DACEnv(gym.Env):
         return np.concatenate((self._q, self._p, pi_c), dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:
+        """An input u (already inside the actuator's ctrlrange) as this env's action."""
         if self.method == "residual":
             u = u - self._u_lhs
+        elif self._action_is_ctrlrange:
+            return u.astype(np.float32)
         return np.minimum(np.maximum(u, self._a_low), self._a_high).astype(np.float32)
 
     def _info(self, *, u, pi, reward_terms, diverged, violation, stale=False) -> dict:

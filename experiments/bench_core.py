@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 from rich.console import Console
@@ -18,6 +19,7 @@ from scipy.linalg import logm
 
 import dacph
 from assets import Arm2, CartPole, Pendulum
+import envs  # noqa: F401  (registers the dacph/ ids)
 from envs.env import DACEnv
 from envs.models import chain_path
 from envs.plant import MujocoPlant
@@ -100,31 +102,59 @@ def lhs_vs_mj_step(path, lhs_factory):
     return time_call(lambda: lhs.pi_c(q, p, ref)), time_call(lambda: mujoco.mj_step(m, d))
 
 
-def env_vs_raw(system, n_steps=400):
-    env = DACEnv(system)
-    env.reset(seed=0)
-    a = np.zeros(env.action_space.shape, np.float32)
-    m, d = env.plant.model, mujoco.MjData(env.plant.model)
-    sub = env.plant.substeps
-    d.qpos[:] = env.plant.q
+def env_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 40, seed: int = 0) -> dict:
+    """env.step against raw ``mj_step(nstep=substeps)`` on a twin of the env's own MuJoCo model.
 
-    def raw():
-        mujoco.mj_step(m, d, nstep=sub)
-
-    def step():
-        _, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            env.reset(seed=0)
-
+    The env (made by ``gymnasium.make``, wrappers included) is driven by its LHS input
+    (``info["next_u_lhs"]``) so that episodes run to their time limit instead of falling.
+    Blocks of ``block_steps`` env steps alternate with blocks of raw steps, so both see the same
+    machine load; the 10th percentile of the per-step block times is reported for each (the
+    least-disturbed blocks; a block that contains an env reset counts against the env).
+    """
+    env = gym.make(env_id)
+    _, info = env.reset(seed=seed)
+    plant = env.unwrapped.plant
+    m = plant.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = plant.q
+    sub = plant.substeps
     t_env, t_raw = [], []
-    for _ in range(3):  # interleave to share machine noise
-        t_env.append(time_call(step, n_steps))
-        t_raw.append(time_call(raw, n_steps))
-    return min(t_env), min(t_raw), sub
+    for _ in range(blocks + 2):
+        t0 = time.perf_counter()
+        for _ in range(block_steps):
+            _, _, term, trunc, info = env.step(info["next_u_lhs"])
+            if term or trunc:
+                _, info = env.reset()
+        t1 = time.perf_counter()
+        for _ in range(block_steps):
+            mujoco.mj_step(m, d, nstep=sub)
+        t2 = time.perf_counter()
+        t_env.append((t1 - t0) / block_steps)
+        t_raw.append((t2 - t1) / block_steps)
+    env_s, raw_s = np.percentile(t_env[2:], 10), np.percentile(t_raw[2:], 10)  # 2 warm-up blocks
+    return {"env": env_id, "substeps": sub, "env_us": env_s * 1e6, "raw_us": raw_s * 1e6,
+            "ratio": env_s / raw_s, "median_block_ratio": float(np.median(np.divide(t_env, t_raw)))}
 
 
-def main() -> None:
+STEP_TARGET = 1.10  # issue #3: env.step within 10 % of raw mj_step with the same substeps
+
+
+def step_time_table() -> Table:
+    t = Table(title=f"env.step vs raw mj_step, same model and substeps (target <= {STEP_TARGET:.2f}x)")
+    for col in ("env", "substeps", "env.step (us)", "raw mj_step (us)", "ratio", "median block ratio"):
+        t.add_column(col, justify="right" if col != "env" else "left")
+    for env_id in ("dacph/Pendulum-v0", "dacph/Arm2-v0"):
+        r = env_vs_raw(env_id)
+        t.add_row(env_id, str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
+                  f"{r['ratio']:.3f}x", f"{r['median_block_ratio']:.3f}x")
+    return t
+
+
+def main(step_time_only: bool = False) -> None:
     c = Console()
+    if step_time_only:
+        c.print(step_time_table())
+        return
     t = Table(title="dacph core and environment numbers")
     t.add_column("quantity")
     t.add_column("value", justify="right")
@@ -151,12 +181,11 @@ def main() -> None:
         t_lhs, t_step = lhs_vs_mj_step(path, factory)
         t.add_row(f"one LHS evaluation vs one mj_step (RK4), {name}",
                   f"{t_lhs * 1e6:.1f} us vs {t_step * 1e6:.1f} us")
-    for system in ("pendulum", "arm2"):
-        t_env, t_raw, sub = env_vs_raw(system)
-        t.add_row(f"env.step vs raw mj_step x {sub}, {system}",
-                  f"{t_env * 1e6:.0f} us vs {t_raw * 1e6:.0f} us = {t_env / t_raw:.3f}x")
     c.print(t)
+    c.print(step_time_table())
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(step_time_only="--step-time-only" in sys.argv)

@@ -157,11 +157,15 @@ def cmd_demo(seed: int = 0) -> None:
     print_table(run_demo(seed))
 
 
-def cmd_bench_core() -> None:
-    """Print the core numbers: parity, energy drift, port error, decay rates, step timings."""
+def cmd_bench_core(step_time_only: bool = False) -> None:
+    """Print the core numbers: parity, energy drift, port error, decay rates, step timings.
+
+    Args:
+        step_time_only: only the env.step vs raw mj_step table (about 20 s).
+    """
     from experiments.bench_core import main as bench  # noqa: PLC0415
 
-    bench()
+    bench(step_time_only=step_time_only)
 
 
 # ---------------------------------------------------------------------------- main
