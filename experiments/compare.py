@@ -39,9 +39,11 @@ from experiments.train import TrainConfig, load_policy, parse_env_kwargs, resume
 #: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
 #: learned method, DESIGN 3.5).
 DEFAULT_SAC = SACConfig()
-#: --quick: 64x64 networks and batch 64 instead of the defaults, for wall time only (a 64x64
-#: update takes 5.7 ms against 13.9 ms at 256x256 / 256 on one core of this machine).
-QUICK_SAC_CHANGES = dict(hidden_sizes=(64, 64), batch_size=64)
+#: --quick: 64x64 networks, batch 64 and half the updates (UTD 1, 200 per episode at least)
+#: instead of the defaults, for wall time only (a 64x64 update takes 5.7 ms against 13.9 ms at
+#: 256x256 / 256 on one core of this machine).
+QUICK_SAC_CHANGES = dict(hidden_sizes=(64, 64), batch_size=64, utd_ratio=1.0,
+                         min_updates_per_episode=200)
 QUICK_SAC = replace(DEFAULT_SAC, **QUICK_SAC_CHANGES)
 
 

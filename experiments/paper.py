@@ -75,7 +75,8 @@ class PaperConfig:
     or ``episode_seconds=5`` (gains and integrator are set by the experiments)."""
     sac: SACConfig = field(default_factory=lambda: DEFAULT_SAC)
     """SAC hyperparameters (default: SACConfig(), the paper's 256x256 networks; --quick makes
-    the networks 64x64 and the batch 64 unless set here, as compare --quick does)."""
+    the networks 64x64, the batch 64 and the updates UTD 1 unless set here, as compare --quick
+    does)."""
     policy_run: Path | None = None
     """Use the DAC policy of this finished run directory instead of training one."""
     progress: bool = True

@@ -18,8 +18,9 @@ class SACConfig:
     """Widths of the hidden layers of the actor and of each critic (depth = number of entries)."""
     activation: Literal["relu", "tanh", "elu"] = "relu"
     """Hidden-layer activation of actor and critics."""
-    critic_layer_norm: bool = False
-    """LayerNorm after each hidden layer of the critics (steadier Q-learning at high update ratios)."""
+    critic_layer_norm: bool = True
+    """LayerNorm after each hidden layer of the critics (steadier Q-learning at high update
+    ratios; it is what lets ``utd_ratio=2`` learn faster per episode without relapses)."""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor."""
     critic_lr: float = 1e-3
@@ -31,9 +32,9 @@ class SACConfig:
     None: constant. A function of the update count only, so it needs no scheduler state."""
     batch_size: int = 128
     """Transitions per gradient update."""
-    utd_ratio: float = 1.0
+    utd_ratio: float = 2.0
     """Gradient updates per environment step (update-to-data ratio); may be fractional."""
-    min_updates_per_episode: int = 200
+    min_updates_per_episode: int = 400
     """At each episode end, top the updates made during that episode up to this number. Early
     episodes that end in a fall after a few steps then still teach something; long episodes are
     governed by ``utd_ratio`` alone."""

@@ -10,7 +10,8 @@ from experiments.cli import VERBS, main, parse_seeds
 
 TINY = ["--episodes", "2", "--curve-eval-episodes", "1", "--eval-episodes", "1",
         "--record-episodes", "0", "--no-progress", "--sac.hidden-sizes", "8", "8",
-        "--sac.batch-size", "8", "--sac.init-random-frames", "5", "--sac.utd-ratio", "0.2"]
+        "--sac.batch-size", "8", "--sac.init-random-frames", "5", "--sac.utd-ratio", "0.2",
+        "--sac.min-updates-per-episode", "20"]
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))

@@ -21,7 +21,8 @@ from experiments.paper import PaperConfig, run_paper, settling_time
 from experiments.recording import read_recording
 from experiments.train import train
 
-TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10)
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=1.0,
+                     min_updates_per_episode=50)
 SHORT = ("episode_seconds=1",)
 NUM = r"[-+]?\d+\.\d+(?:e[-+]?\d+)?"
 
