@@ -20,7 +20,8 @@ class SACConfig:
     """Hidden-layer activation of actor and critics."""
     critic_layer_norm: bool = True
     """LayerNorm after each hidden layer of the critics (steadier Q-learning at high update
-    ratios; it is what lets ``utd_ratio=2`` learn faster per episode without relapses)."""
+    ratios). With ``utd_ratio=2`` it took pendulum DAC from 3 to 4 of 5 seeds settled by
+    episode 15 (seeds 0-4, and 4 of 5 on fresh seeds 5-9); relapses are rarer, not gone."""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor."""
     critic_lr: float = 1e-3
