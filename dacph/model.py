@@ -124,8 +124,6 @@ class MechanicalPH:
     # --- port-Hamiltonian quantities -----------------------------------------------------
     def momentum(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         """p = M(q) qdot."""
-        if self._crba_full:  # Pinocchio's M, used before any other call can overwrite it
-            return pin.crba(self.model, self.data, np.asarray(q, float)) @ np.asarray(qdot, float)
         return self.mass_matrix(q) @ np.asarray(qdot, float)
 
     def velocity(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:

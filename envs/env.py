@@ -187,7 +187,6 @@ class DACEnv(gym.Env):
         self.plant.reset(qpos, qvel)
         self.lhs.reset()
         self.steps = 0
-        self._ref_x_d = None
         self._update_targets()
         info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
                           diverged=False, violation=self.task.constraint(self._q))
@@ -243,20 +242,12 @@ class DACEnv(gym.Env):
         self._q, self._qdot = q, qdot = d.qpos.copy(), d.qvel.copy()
         self._p = p = self.ph.momentum(q, qdot)
         self._ref = ref = self.task.reference(self.steps * self.control_period)
-        if self.task.tracking:
-            self._p_d = self.ph.mass_matrix(ref.q) @ ref.qdot
-            self._x_d = np.concatenate((ref.q, self._p_d))
-        elif self._ref_x_d is not ref:  # a set point: x_d is fixed for the episode
-            self._p_d = np.zeros(self.n)
-            self._x_d = np.concatenate((ref.q, self._p_d))
-            self._ref_x_d = ref
+        self._p_d = self.ph.mass_matrix(ref.q) @ ref.qdot if ref.moving else np.zeros(self.n)
+        self._x_d = np.concatenate((ref.q, self._p_d))
         self._e_q, self._e_p = q - ref.q, p - self._p_d
         self._pi_c = pi_c = self.lhs.pi_c(q, p, ref, qdot)
         self._u_lhs = lhs_input(pi_c, self.ph.actuation)
         self._u_star = self._oracle(pi_c, qdot)
-
-    def _errors(self):
-        return self._e_q, self._e_p
 
     def _obs(self) -> np.ndarray:
         if self.method == "e2e":
@@ -277,7 +268,7 @@ class DACEnv(gym.Env):
 
     def _info(self, *, u, pi, reward_terms, diverged, violation, stale=False) -> dict:
         info = {
-            "x": np.concatenate((self._q, self._p)), "x_d": self._x_d.copy(), "e_q": self._e_q,
+            "x": np.concatenate((self._q, self._p)), "x_d": self._x_d, "e_q": self._e_q,
             "pi": pi, "u": u, "reward_terms": reward_terms,
             "H": 0.5 * float(self._qdot @ self._p) + self.ph.potential(self._q),
             "constraint_violation": violation, "soft_violation": violation > 0, "diverged": diverged,

@@ -5,9 +5,8 @@ rewards or controllers (dm_control's Physics layer).
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
