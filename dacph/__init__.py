@@ -6,9 +6,9 @@ oracle RHS map. It takes q, qdot, qddot from anywhere, so it runs on a real robo
 from .lhs import (PAPER_GAINS, PAPER_GAINS_FAST, PAPER_K_I, ComputedTorqueLHS, LQRLHS, MomentumLHS,
                   Reference)
 from .model import Actuation, MechanicalPH
-from .rhs import Friction, OracleMap, lhs_input, oracle_input
+from .rhs import Friction, OracleBatch, OracleMap, lhs_input, oracle_input
 
 __all__ = [
-    "Actuation", "ComputedTorqueLHS", "Friction", "LQRLHS", "MechanicalPH", "MomentumLHS", "OracleMap",
+    "Actuation", "ComputedTorqueLHS", "Friction", "LQRLHS", "MechanicalPH", "MomentumLHS", "OracleBatch", "OracleMap",
     "PAPER_GAINS", "PAPER_GAINS_FAST", "PAPER_K_I", "Reference", "lhs_input", "oracle_input",
 ]

@@ -140,6 +140,20 @@ class MomentumLHS:
             out = out + self.K_Ip @ self.z
         return out
 
+    def pi_c_batch(self, Q, P, ref: Reference, QD, Z=None) -> np.ndarray:
+        """:meth:`pi_c` of every row (N, n); ``ref`` holds (N, n) arrays, ``Z`` the (N, 2n)
+        integrator states. Equal to the per-row law to rounding."""
+        if ref.moving:
+            E_p = P - self.model.momentum_batch(ref.q, ref.qdot)
+        else:
+            E_p = P
+        out = self.model.dH_dq_batch(Q, QD) + (Q - ref.q) @ self.K21.T + E_p @ self.K22.T
+        if ref.moving:
+            out = out + np.array([self.pdot_d(Reference(*r)) for r in zip(ref.q, ref.qdot, ref.qddot)])
+        if self.K_Ip is not None:
+            out = out + Z @ self.K_Ip.T
+        return out
+
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         """Integrate zdot = (e_q, e_p) over dt seconds (forward Euler, zero-order hold)."""
         if self.K_Ip is not None:
@@ -166,6 +180,11 @@ class ComputedTorqueLHS:
         qddot = ref.qddot + self.Kp @ (np.asarray(q) - ref.q) + self.Kd @ (qdot - ref.qdot)
         # M qddot + C qdot + g in one RNEA pass (no mass matrix needed)
         return self.model.inverse_dynamics(q, qdot, qddot)
+
+    def pi_c_batch(self, Q, P, ref: Reference, QD, Z=None) -> np.ndarray:
+        """:meth:`pi_c` of every row (N, n), one batched RNEA; ``ref`` holds (N, n) arrays."""
+        qddot = ref.qddot + (Q - ref.q) @ self.Kp.T + (QD - ref.qdot) @ self.Kd.T
+        return self.model.rnea_batch(Q, QD, qddot)
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         pass
@@ -216,6 +235,11 @@ class LQRLHS:
 
     def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         return self.model.B @ self.input(q, p, ref, qdot)
+
+    def pi_c_batch(self, Q, P, ref: Reference, QD, Z=None) -> np.ndarray:
+        """:meth:`pi_c` of every row (N, n); ``ref`` holds (N, n) arrays."""
+        E = np.concatenate([Q - ref.q, QD - ref.qdot], axis=1)
+        return (self.w_eq - E @ self.K.T) @ self.model.B.T
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         pass

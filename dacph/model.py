@@ -79,6 +79,7 @@ class MechanicalPH:
         self.source = source
         self.n = model.nv
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+        self._pool = None  # pinocchio.ModelPool of the batch methods, made on first use
         # Pinocchio 4 returns the whole symmetric M from crba; earlier releases the upper triangle
         M = pin.crba(model, self.data, np.linspace(0.1, 0.7, self.n))
         self._crba_full = bool(np.allclose(M, M.T)) and (self.n == 1 or bool(np.tril(M, -1).any()))
@@ -167,6 +168,41 @@ class MechanicalPH:
         """M(q) qddot + C(q, qdot) qdot + g(q), by RNEA."""
         return pin.rnea(self.model, self.data, np.asarray(q, float), np.asarray(qdot, float),
                         np.asarray(qddot, float)).copy()
+
+    # --- batches: rows are states (N, n); one Pinocchio call for the whole batch ----------
+    def rnea_batch(self, Q: np.ndarray, V: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """RNEA of every row, (N, n) -> (N, n): bitwise :meth:`inverse_dynamics` per row.
+
+        One ``pinocchio.rneaInParallel`` call on one thread (the vector env's hot path).
+        """
+        if self._pool is None:
+            self._pool = pin.ModelPool(self.model, 1)
+        Q = np.asarray(Q, float)
+        out = pin.rneaInParallel(1, self._pool, Q.T, np.asarray(V, float).T, np.asarray(A, float).T)
+        return out.reshape(self.n, len(Q)).T
+
+    def gravity_batch(self, Q: np.ndarray) -> np.ndarray:
+        """g(q) of every row (N, n)."""
+        zero = np.zeros_like(Q, dtype=float)
+        return self.rnea_batch(Q, zero, zero)
+
+    def momentum_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """p = M(q) qdot of every row: RNEA(q, 0, qdot) - g(q), equal to :meth:`momentum` to
+        rounding (about 1e-15), without forming M."""
+        zero = np.zeros_like(Q, dtype=float)
+        return self.rnea_batch(Q, zero, V) - self.rnea_batch(Q, zero, zero)
+
+    def potential_batch(self, Q: np.ndarray) -> np.ndarray:
+        """V(q) of every row (N,) in J."""
+        m, d = self.model, self.data
+        return np.array([pin.computePotentialEnergy(m, d, q) for q in np.asarray(Q, float)])
+
+    def dH_dq_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """dH/dq = g(q) - C(q, qdot)^T qdot of every row (C per row; g batched)."""
+        m, d = self.model, self.data
+        CTv = np.array([pin.computeCoriolisMatrix(m, d, q, v).T @ v
+                        for q, v in zip(np.asarray(Q, float), np.asarray(V, float))])
+        return self.gravity_batch(Q) - CTv
 
     def measured_port(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
         """Pi_p = pdot + dH/dq = M qddot + C qdot + g, by RNEA (DESIGN 3.2).

@@ -125,6 +125,36 @@ class OracleMap:
         return np.minimum(np.maximum(self._G @ rhs, self._lo), self._hi)
 
 
+class OracleBatch:
+    """:class:`OracleMap` for N rows at once, each row with its own friction (set per episode
+    with :meth:`set_row`). Equal to the per-row map to rounding."""
+
+    def __init__(self, actuation: Actuation, frictions):
+        n, N = actuation.B.shape[0], len(frictions)
+        self._Bt = actuation.B_pinv.T
+        self._lo, self._hi = actuation.u_low, actuation.u_high
+        self._c, self._fc, self._bias = np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, n))
+        self._gain = np.ones((N, 1))
+        for i, friction in enumerate(frictions):
+            self.set_row(i, friction)
+
+    def set_row(self, i: int, friction: Friction) -> None:
+        n = self._c.shape[1]
+        self._c[i] = friction.per_dof("viscous", n)
+        self._fc[i] = friction.per_dof("coulomb", n)
+        self._bias[i] = friction.per_dof("bias", n)
+        self._gain[i] = 1.0 + friction.gear_error
+        self._coulomb, self._biased = bool(self._fc.any()), bool(self._bias.any())
+
+    def __call__(self, pi_c: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        rhs = pi_c + self._c * qdot
+        if self._biased:
+            rhs -= self._bias
+        if self._coulomb:
+            rhs += self._fc * np.sign(qdot)
+        return np.minimum(np.maximum((rhs @ self._Bt) / self._gain, self._lo), self._hi)
+
+
 def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:
     """u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped (see :class:`OracleMap`, the
     form to use inside a control loop)."""

@@ -1,12 +1,15 @@
 """MuJoCo plants, tasks and Gymnasium environments of the DAC-pH benchmark.
 
 ``import envs`` registers the ids below; ``TASKS`` maps CLI task names to them.
+``gymnasium.make(id)`` gives one environment, ``gymnasium.make_vec(id, num_envs)`` a
+:class:`DACVectorEnv` that steps num_envs of them as one batch.
 """
 from __future__ import annotations
 
 import gymnasium as gym
 
 from .env import DACEnv, LHS_LAWS, METHODS, RANDOMIZABLE, SYSTEMS
+from .vector import DACVectorEnv
 
 #: task name -> (gymnasium id, fixed keywords, one-line description)
 TASKS = {
@@ -45,7 +48,7 @@ def _register() -> None:
     for env_id, kwargs in specs.items():
         if env_id not in gym.registry:
             gym.register(env_id, entry_point="envs.env:DACEnv", kwargs=kwargs,
-                         disable_env_checker=True)
+                         vector_entry_point="envs.vector:DACVectorEnv", disable_env_checker=True)
 
 
 _register()
@@ -59,4 +62,4 @@ def make(name: str, /, **kwargs) -> gym.Env:
     return gym.make(env_id, **{**fixed, **kwargs})
 
 
-__all__ = ["DACEnv", "KEYWORDS", "METHODS", "SYSTEMS", "TASKS", "make"]
+__all__ = ["DACEnv", "DACVectorEnv", "KEYWORDS", "METHODS", "SYSTEMS", "TASKS", "make"]

@@ -134,6 +134,12 @@ class MujocoPlant:
         a, b, c = self._bad_state
         return a.number + b.number + c.number
 
+    def _row_views(self):
+        """What :class:`PlantBatch` keeps of this plant: model, data and views into the data."""
+        d = self.data
+        return (self.model, d, d.ctrl, d.qacc, d.qpos, d.qvel, tuple(self._bad_state),
+                self._integrate if self._integrate is not None else None)
+
     # --- named accessors -------------------------------------------------------------------
     @property
     def q(self) -> np.ndarray:
@@ -158,3 +164,78 @@ class MujocoPlant:
         """World position (m) and quaternion (w, x, y, z) of a body."""
         body = self.data.body(name)
         return body.xpos.copy(), body.xquat.copy()
+
+
+class PlantBatch:
+    """N plants of one model stepped by one call, for the vector env.
+
+    Each plant keeps its own MjModel (its own friction) and MjData; a period of plant i is
+    exactly ``plant_i.apply(u_i); plant_i.advance()`` (same MuJoCo calls in the same order), but
+    clipping and lag run on the whole batch and the per-plant Python is a handful of calls.
+    ``Q``, ``QD`` hold the batch's state after :meth:`step`; call :meth:`sync_row` after a plant
+    was reset or its friction changed.
+    """
+
+    def __init__(self, plants: list[MujocoPlant]):
+        self.plants = plants
+        N, p0 = len(plants), plants[0]
+        self.substeps = p0.substeps
+        self.Q, self.QD = np.zeros((N, p0.nq)), np.zeros((N, p0.nv))
+        self.U = np.zeros((N, p0.nu))
+        self.u_low, self.u_high = np.zeros((N, p0.nu)), np.zeros((N, p0.nu))
+        self.lag = np.ones((N, 1))
+        self._rows = [p._row_views() for p in plants]
+        for i in range(N):
+            self.sync_row(i)
+
+    def sync_row(self, i: int) -> None:
+        """Read plant i's state, input range and lag (after its reset or set_friction)."""
+        p = self.plants[i]
+        self.Q[i], self.QD[i] = p.data.qpos, p.data.qvel
+        self.U[i] = p._u if hasattr(p, "_u") else 0.0
+        self.u_low[i], self.u_high[i] = p.u_low, p.u_high
+        self.lag[i] = p._lag_alpha
+        self._lagged = bool((self.lag != 1.0).any())
+
+    def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One control period of the given rows (all by default).
+
+        Returns (u applied (N, nu), qacc at the start of the period (N, nv), ok (N,) bool);
+        rows not stepped keep their state and report ok.
+        """
+        u = np.minimum(np.maximum(u_cmd, self.u_low), self.u_high)
+        if self._lagged:
+            u = np.where(self.lag != 1.0, self.U + self.lag * (u - self.U), u)
+        if rows is not None:  # rows left out keep their previous input
+            keep = np.ones(len(u), bool)
+            keep[rows] = False
+            u[keep] = self.U[keep]
+        self.U = u
+        A = np.zeros_like(self.QD)
+        ok = np.ones(len(u), bool)
+        Q, QD, sub = self.Q, self.QD, self.substeps
+        check_pos, check_vel, forward, check_acc, step = (
+            mujoco.mj_checkPos, mujoco.mj_checkVel, mujoco.mj_forward, mujoco.mj_checkAcc,
+            mujoco.mj_step)
+        for i in (range(len(u)) if rows is None else rows):
+            m, d, ctrl, qacc, qpos, qvel, (w1, w2, w3), integrate = self._rows[i]
+            ctrl[:] = u[i]
+            w0 = w1.number + w2.number + w3.number
+            check_pos(m, d)
+            check_vel(m, d)
+            forward(m, d)
+            check_acc(m, d)
+            A[i] = qacc
+            if integrate is not None:
+                integrate(m, d)
+                if sub > 1:
+                    step(m, d, sub - 1)
+            else:
+                w0 = w1.number + w2.number + w3.number
+                step(m, d, sub)
+            Q[i], QD[i] = qpos, qvel
+            ok[i] = w1.number + w2.number + w3.number == w0
+        with np.errstate(invalid="ignore", over="ignore"):
+            ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2
+            ok &= np.isfinite(np.einsum("ij,ij->i", Q, Q))
+        return u, A, ok

@@ -182,5 +182,10 @@ class ArmTask(Task):
     def reference(self, t):
         if not self.tracking:
             return self._hold
-        a, w, s = self.amplitude, self.omega, self.omega * t + self.phase
-        return Reference(self.q_d + a * np.sin(s), a * w * np.cos(s), -a * w**2 * np.sin(s))
+        return Reference(*self.sinusoid(self.q_d, self.phase, t))
+
+    def sinusoid(self, q_d, phase, t):
+        """(q, qdot, qddot) of the tracking reference about q_d with ``phase`` at time t (s);
+        arrays broadcast, so rows of a batch work too."""
+        a, w, s = self.amplitude, self.omega, self.omega * t + phase
+        return q_d + a * np.sin(s), a * w * np.cos(s), -a * w**2 * np.sin(s)

@@ -136,6 +136,38 @@ def env_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 40, seed: i
             "ratio": env_s / raw_s, "median_block_ratio": float(np.median(np.divide(t_env, t_raw)))}
 
 
+def vector_vs_raw(env_id: str, num_envs: int = 64, *, blocks: int = 40, block_steps: int = 10,
+                  seed: int = 0) -> dict:
+    """The vector env's step per sub-environment against raw ``mj_step(nstep=substeps)`` on a
+    twin of each sub-environment's model, looped in Python (the cheapest way to step N plants
+    one period on one thread). Same driving (LHS input), alternation and percentile as
+    :func:`env_vs_raw`; times are per sub-environment."""
+    env = gym.make_vec(env_id, num_envs=num_envs)
+    _, info = env.reset(seed=seed)
+    twins = []
+    for plant in env.unwrapped.plants.plants:
+        d = mujoco.MjData(plant.model)
+        d.qpos[:] = plant.q
+        twins.append((plant.model, d))
+    sub = env.unwrapped.plants.substeps
+    t_env, t_raw = [], []
+    for _ in range(blocks + 2):
+        t0 = time.perf_counter()
+        for _ in range(block_steps):
+            _, _, _, _, info = env.step(info["next_u_lhs"])
+        t1 = time.perf_counter()
+        for _ in range(block_steps):
+            for m, d in twins:
+                mujoco.mj_step(m, d, nstep=sub)
+        t2 = time.perf_counter()
+        t_env.append((t1 - t0) / block_steps / num_envs)
+        t_raw.append((t2 - t1) / block_steps / num_envs)
+    env_s, raw_s = np.percentile(t_env[2:], 10), np.percentile(t_raw[2:], 10)
+    return {"env": f"{env_id} x{num_envs} (make_vec)", "substeps": sub, "env_us": env_s * 1e6,
+            "raw_us": raw_s * 1e6, "ratio": env_s / raw_s,
+            "median_block_ratio": float(np.median(np.divide(t_env, t_raw)))}
+
+
 STEP_TARGET = 1.10  # issue #3: env.step within 10 % of raw mj_step with the same substeps
 
 
@@ -143,9 +175,11 @@ def step_time_table() -> Table:
     t = Table(title=f"env.step vs raw mj_step, same model and substeps (target <= {STEP_TARGET:.2f}x)")
     for col in ("env", "substeps", "env.step (us)", "raw mj_step (us)", "ratio", "median block ratio"):
         t.add_column(col, justify="right" if col != "env" else "left")
-    for env_id in ("dacph/Pendulum-v0", "dacph/Arm2-v0"):
-        r = env_vs_raw(env_id)
-        t.add_row(env_id, str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
+    rows = [env_vs_raw(env_id) for env_id in ("dacph/Pendulum-v0", "dacph/Arm2-v0")]
+    rows += [vector_vs_raw(env_id, num_envs) for env_id, num_envs in
+             (("dacph/Pendulum-v0", 16), ("dacph/Arm2-v0", 64))]
+    for r in rows:
+        t.add_row(r["env"], str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
                   f"{r['ratio']:.3f}x", f"{r['median_block_ratio']:.3f}x")
     return t
 

@@ -1,0 +1,267 @@
+"""N benchmark environments stepped as one batch: ``gymnasium.make_vec("dacph/Arm2-v0", 64)``.
+
+Each sub-environment is a full :class:`~envs.env.DACEnv` (same keywords, spaces, rewards and
+info keys); its episodes match the single env's step for step (a test checks it to rounding).
+What differs is the step's cost: the physics runs plant by plant (:class:`~envs.plant.PlantBatch`),
+but Pi_c, the port, the momentum, the oracle, the reward and the info are computed once for the
+whole batch (one batched Pinocchio RNEA per quantity, numpy on (N, n) arrays), so the Python the
+env adds per sub-environment shrinks as N grows.
+
+Autoreset is gymnasium's default (``AutoresetMode.NEXT_STEP``): the step after an episode
+ends resets that sub-environment and returns its first observation, with reward 0, no
+termination, and the action ignored. ``info`` is a dict of arrays with a leading num_envs axis
+(``reward_terms`` a dict of (num_envs,) arrays that sum to the reward, with ``fall`` and
+``diverged`` always present, zero where they did not happen); every key is set for every
+sub-environment at every step, so there are no ``_key`` masks.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from dacph import OracleBatch, Reference
+
+from .env import DACEnv
+from .plant import PlantBatch
+
+#: info keys whose rows are arrays (everything but reward_terms)
+_ARRAY_KEYS = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "soft_violation",
+               "diverged", "qpos", "qvel", "time", "next_pi_c", "next_u_lhs", "next_u_oracle",
+               "unattainable_e_pi", "pi_c", "e_pi", "u_oracle", "stale_state")
+
+
+class DACVectorEnv(VectorEnv):
+    """``num_envs`` DACEnv sub-environments with one batched step (module docstring).
+
+    num_envs: how many (>= 1); every other keyword goes to each DACEnv unchanged.
+    ``reset(seed=s)`` seeds sub-environment i with s + i (a list gives one seed each).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, system: str = "pendulum", num_envs: int = 8, **kwargs):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.num_envs = N = int(num_envs)
+        self.envs = [DACEnv(system, **kwargs) for _ in range(N)]
+        e0 = self.envs[0]
+        self.single_observation_space = e0.observation_space
+        self.single_action_space = e0.action_space
+        self.observation_space = batch_space(e0.observation_space, N)
+        self.action_space = batch_space(e0.action_space, N)
+        self.ph, self.lhs, self.task, self.method = e0.ph, e0.lhs, e0.task, e0.method
+        self.n, self.Ts, self.max_steps = e0.n, e0.control_period, e0.max_steps
+        self.plants = PlantBatch([e.plant for e in self.envs])
+        self._oracle = OracleBatch(e0.ph.actuation, [e.base_friction for e in self.envs])
+        n = self.n
+        self._Bt = e0.B_pinv.T
+        self._u_lo, self._u_hi = e0.ph.actuation.u_low, e0.ph.actuation.u_high
+        self._a_low, self._a_high = e0._a_low, e0._a_high
+        self._K_I = getattr(self.lhs, "K_Ip", None)
+        self._track = self.task.tracking
+        dofs = self.task.dofs
+        self._dofs = None if self.task._all_dofs else dofs
+        self._soft, self._fall_limit = self.task.soft_limit, self.task.fall_limit
+        self._terminate = self.task.fall == "terminate"
+        self._unactuated = e0.unactuated
+        # batch state: targets, integrator, step counters, per-episode task data
+        self.Z = np.zeros((N, 2 * n))
+        self.steps = np.zeros(N, dtype=np.int64)
+        self.q_target = np.zeros((N, n))
+        self.phase = np.zeros((N, n))
+        self.boundary = np.zeros(N)
+        self._needs_reset = np.zeros(N, bool)
+        self._obs = np.zeros((N,) + e0.observation_space.shape, np.float32)
+        self._x = {}
+
+    # --- reset ----------------------------------------------------------------------------
+    def reset(self, *, seed=None, options: dict | None = None):
+        super().reset(seed=seed)
+        N = self.num_envs
+        if seed is None:
+            seeds = [None] * N
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(N)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != N:
+                raise ValueError(f"reset needs {N} seeds (one per sub-environment), got {len(seeds)}")
+        results = [self.envs[i].reset(seed=seeds[i], options=self._row_options(options, i))
+                   for i in range(N)]
+        for i in range(N):
+            self._load_row(i)
+        self._update_targets()
+        self._needs_reset[:] = False
+        self._obs = obs = self._observation()
+        return obs.copy(), self._stack_reset_infos([r[1] for r in results])
+
+    def _row_options(self, options, i):
+        if not options:
+            return None
+        out = {}
+        for key, value in options.items():
+            arr = np.asarray(value, float)
+            out[key] = arr[i] if arr.ndim == 2 and len(arr) == self.num_envs else arr
+        return out
+
+    def _load_row(self, i: int) -> None:
+        """Take sub-environment i's freshly reset state, friction and episode targets."""
+        env = self.envs[i]
+        self.plants.sync_row(i)
+        self._oracle.set_row(i, env.friction)
+        self.Z[i] = 0.0
+        self.steps[i] = 0
+        self.q_target[i] = env.task.q_d
+        self.phase[i] = getattr(env.task, "phase", 0.0)
+        self.boundary[i] = env.task.boundary_cost()
+
+    def _stack_reset_infos(self, infos: list[dict]) -> dict:
+        out = {k: np.stack([inf[k] for inf in infos]) for k in infos[0] if k != "reward_terms"}
+        out["e_pi"] = np.zeros((self.num_envs, self.n))
+        out["reward_terms"] = {}
+        return out
+
+    # --- the batched step -------------------------------------------------------------------
+    def _update_targets(self) -> None:
+        """State, reference, Pi_c and the baseline inputs of every row (DACEnv._update_targets)."""
+        ph, N = self.ph, self.num_envs
+        Q, QD = self.plants.Q.copy(), self.plants.QD.copy()
+        P = ph.momentum_batch(Q, QD)
+        if self._track:
+            ref = Reference(*self.task.sinusoid(self.q_target, self.phase, (self.steps * self.Ts)[:, None]))
+            P_d = ph.momentum_batch(ref.q, ref.qdot)
+        else:
+            ref = Reference(self.q_target, np.zeros((N, self.n)), np.zeros((N, self.n)))
+            P_d = np.zeros((N, self.n))
+        pi_c = self.lhs.pi_c_batch(Q, P, ref, QD, self.Z)
+        self._x = x = {}  # a new dict: the step still reads the previous one
+        x["q"], x["qdot"], x["p"], x["ref"], x["p_d"] = Q, QD, P, ref, P_d
+        x["e_q"], x["e_p"] = Q - ref.q, P - P_d
+        x["pi_c"] = pi_c
+        x["u_lhs"] = np.minimum(np.maximum(pi_c @ self._Bt, self._u_lo), self._u_hi)
+        x["u_star"] = self._oracle(pi_c, QD)
+
+    def _observation(self) -> np.ndarray:
+        x = self._x
+        if self.method == "e2e":
+            parts = (x["q"], x["p"], x["ref"].q, x["p_d"])
+            if self._track:
+                parts += (x["ref"].qdot, x["ref"].qddot)
+        else:
+            pi_c = x["pi_c"] if self._unactuated.size == 0 else x["pi_c"][:, self.envs[0].actuated]
+            parts = (x["q"], x["p"], pi_c)
+        return np.concatenate(parts, axis=1, dtype=np.float32)
+
+    def _as_action(self, u: np.ndarray) -> np.ndarray:
+        if self.method == "residual":
+            u = u - self._x["u_lhs"]
+        elif self.envs[0]._action_is_ctrlrange:
+            return u.astype(np.float32)
+        return np.minimum(np.maximum(u, self._a_low), self._a_high).astype(np.float32)
+
+    def step(self, actions):
+        if not self._x:
+            raise gym.error.ResetNeeded("call reset() before step() on a DACVectorEnv")
+        N = self.num_envs
+        a = np.asarray(actions, dtype=float)
+        if a.shape != self.action_space.shape:
+            try:
+                a = a.reshape(self.action_space.shape)
+            except ValueError:
+                raise ValueError(f"actions must have shape {self.action_space.shape}, got {a.shape}") from None
+        finite = np.isfinite(a).all(axis=1)
+        if not finite.all():
+            bad = np.flatnonzero(~finite)
+            raise ValueError(f"actions must be finite; sub-environments {bad.tolist()} got "
+                             f"{a[bad].tolist()}; accepted: floats in [{self.single_action_space.low}, "
+                             f"{self.single_action_space.high}]")
+        resetting = np.flatnonzero(self._needs_reset)
+        reset_results = {}
+        for i in resetting:
+            reset_results[i] = self.envs[i].reset()
+            self._load_row(i)
+        rows = None if resetting.size == 0 else np.flatnonzero(~self._needs_reset)
+
+        x0 = self._x
+        u_cmd = (x0["u_lhs"] + np.minimum(np.maximum(a, self._a_low), self._a_high)
+                 if self.method == "residual" else a)
+        u, qacc, ok = self.plants.step(u_cmd, rows)
+        pi = self.ph.rnea_batch(x0["q"], x0["qdot"], qacc)
+        e_pi = pi - x0["pi_c"]
+        if self._K_I is not None:
+            dz = np.concatenate((x0["e_q"], x0["e_p"]), axis=1)
+            if rows is not None:
+                dz[resetting] = 0.0
+            self.Z = self.Z + self.Ts * dz
+        if rows is None:
+            self.steps += 1
+        else:
+            self.steps[rows] += 1
+        remaining = self.max_steps - self.steps
+        diverged = ~ok
+        self._update_targets()
+        x = self._x
+        if diverged.any():  # keep the last finite state of a diverged row (DACEnv does too)
+            for key in ("q", "qdot", "p", "p_d", "e_q", "e_p", "pi_c", "u_lhs", "u_star"):
+                x[key][diverged] = x0[key][diverged]
+            x["ref"] = Reference(*(np.where(diverged[:, None], r, r0) for r, r0 in
+                                   zip((x["ref"].q, x["ref"].qdot, x["ref"].qddot),
+                                       (x0["ref"].q, x0["ref"].qdot, x0["ref"].qddot))))
+
+        # task: soft constraint, fall, reward terms (Task.assess / reward_terms per row)
+        q_lim = np.abs(x["q"] if self._dofs is None else x["q"][:, self._dofs])
+        excess = np.maximum(q_lim - self._soft, 0.0)
+        violation = np.einsum("ij,ij->i", excess, excess)
+        fallen = ((q_lim > self._fall_limit).any(axis=1) & ok if self._terminate
+                  else np.zeros(N, bool))
+        w, mode, live = self.task.w, self.task.reward_mode, ok.astype(float)
+        terms = {}
+        if mode != "port":
+            terms["position"] = -w.q * np.einsum("ij,ij->i", x["e_q"], x["e_q"]) * live
+            terms["momentum"] = -w.p * np.einsum("ij,ij->i", x["e_p"], x["e_p"]) * live
+            terms["effort"] = -w.u * np.einsum("ij,ij->i", u, u) * live
+            terms["constraint"] = -w.constraint * violation * live
+        if mode != "state":
+            terms["port"] = -w.port * np.einsum("ij,ij->i", e_pi, e_pi) * live
+        terms["fall"] = np.where(fallen, -self.boundary * remaining, 0.0)
+        terms["diverged"] = np.where(diverged, -self.boundary * (remaining + 1), 0.0)
+        reward = sum(terms.values())
+        terminated = fallen | diverged
+        truncated = (self.steps >= self.max_steps) & ~terminated
+
+        obs = self._observation()
+        if diverged.any():
+            obs[diverged] = self._obs[diverged]
+        info = {
+            "x": np.concatenate((x["q"], x["p"]), axis=1), "x_d": np.concatenate((x["ref"].q, x["p_d"]), axis=1),
+            "e_q": x["e_q"], "pi": pi, "u": u, "reward_terms": terms,
+            "H": 0.5 * np.einsum("ij,ij->i", x["qdot"], x["p"]) + self.ph.potential_batch(x["q"]),
+            "constraint_violation": violation, "soft_violation": violation > 0, "diverged": diverged,
+            "qpos": x["q"], "qvel": x["qdot"], "time": self.steps * self.Ts,
+            "next_pi_c": x["pi_c"].copy(), "next_u_lhs": self._as_action(x["u_lhs"]),
+            "next_u_oracle": self._as_action(x["u_star"]),
+            "unattainable_e_pi": (np.linalg.norm(e_pi[:, self._unactuated], axis=1)
+                                  if self._unactuated.size else np.zeros(N)),
+            "pi_c": x0["pi_c"], "e_pi": e_pi, "u_oracle": x0["u_star"], "stale_state": diverged,
+        }
+        for i, (obs_i, info_i) in reset_results.items():  # rows reset at this step
+            obs[i] = obs_i
+            reward[i], terminated[i], truncated[i] = 0.0, False, False
+            for key in _ARRAY_KEYS:
+                info[key][i] = info_i.get(key, 0.0)
+            for term in terms.values():
+                term[i] = 0.0
+        self._obs = obs
+        self._needs_reset = terminated | truncated
+        return obs.copy(), reward, terminated, truncated, info
+
+    def close_extras(self, **kwargs):
+        for env in self.envs:
+            env.close()
+
+
+def make_vector(env_id: str, num_envs: int, **kwargs) -> DACVectorEnv:
+    """``gymnasium.make_vec`` for a dacph id (the registered vector entry point)."""
+    return gym.make_vec(env_id, num_envs=num_envs, **kwargs)

@@ -1,0 +1,95 @@
+"""The vector env is N single envs, step for step: same observations, rewards, ends and info."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+from envs.vector import DACVectorEnv
+
+N = 3
+CONFIGS = [
+    ("dacph/Pendulum-v0", dict(episode_seconds=1.0)),  # random torques: falls and time limits
+    ("dacph/Pendulum-v0", dict(method="residual", integrator=True, reward="both", episode_seconds=0.6)),
+    ("dacph/Arm2-v0", dict(method="e2e", task="track", fall="terminate", episode_seconds=0.3,
+                           randomize={"viscous": (0.0, 0.3), "coulomb": (0.0, 0.2),
+                                      "actuator_lag": (0.0, 0.02), "gear_error": (-0.1, 0.1)})),
+    ("dacph/CartPole-v0", dict(reward="both", episode_seconds=0.4)),
+    ("dacph/ArmN-v0", dict(n_links=3, lhs="momentum", friction={"bias": 0.05}, episode_seconds=0.2)),
+]
+COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
+            "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi")
+
+
+def _close(a, b, what):
+    np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-9, atol=1e-9,
+                               err_msg=what)
+
+
+def _run_pair(env_id, kwargs, steps, seed=5, options=None, action_noise=1.0):
+    vec = gym.make_vec(env_id, num_envs=N, **kwargs)
+    singles = [gym.make(env_id, **kwargs).unwrapped for _ in range(N)]
+    obs_v, info_v = vec.reset(seed=seed, options=options)
+    outs = [s.reset(seed=seed + i, options=None if options is None else
+                    {k: np.asarray(v)[i] for k, v in options.items()}) for i, s in enumerate(singles)]
+    done = [False] * N
+    rng = np.random.default_rng(seed)
+    for i, (o, inf) in enumerate(outs):
+        _close(obs_v[i], o, "reset obs")
+        for k in COMPARED:
+            if k in inf:
+                _close(info_v[k][i], inf[k], f"reset info {k}")
+    ends = 0
+    for t in range(steps):
+        low, high = vec.single_action_space.low, vec.single_action_space.high
+        actions = np.clip(info_v["next_u_lhs"] + action_noise * rng.normal(size=vec.action_space.shape)
+                          * (high - low) / 4, low, high).astype(np.float32)
+        obs_v, rew_v, term_v, trunc_v, info_v = vec.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:  # NEXT_STEP autoreset: this step is the reset
+                o, inf = env.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, inf = env.step(actions[i])
+            done[i] = te or tr
+            ends += done[i]
+            where = f"{env_id} step {t} env {i}"
+            _close(obs_v[i], o, f"obs at {where}")
+            assert rew_v[i] == pytest.approx(r, rel=1e-9, abs=1e-9), where
+            assert (term_v[i], trunc_v[i]) == (te, tr), where
+            for k in COMPARED:
+                if k in inf:
+                    _close(info_v[k][i], inf[k], f"info {k} at {where}")
+            assert rew_v[i] == pytest.approx(sum(t_[i] for t_ in info_v["reward_terms"].values()), abs=1e-9)
+    return ends
+
+
+@pytest.mark.parametrize("env_id,kwargs", CONFIGS, ids=[f"{c[0]}-{i}" for i, c in enumerate(CONFIGS)])
+def test_vector_matches_single_envs(env_id, kwargs):
+    ends = _run_pair(env_id, kwargs, steps=45)
+    assert ends >= N, "the run must cover episode ends and autoresets"
+
+
+def test_vector_diverged_row_ends_flagged_like_the_single_env():
+    options = {"qpos": np.zeros((N, 1)), "qvel": np.array([[0.0], [5e3], [0.0]])}  # row 1 too fast
+    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=N)
+    _, info = vec.reset(seed=0, options=options)
+    _, reward, term, _, info = vec.step(info["next_u_lhs"])
+    assert term.tolist() == [False, True, False] and info["diverged"].tolist() == [False, True, False]
+    assert info["reward_terms"]["diverged"][1] < 0 and reward[1] == info["reward_terms"]["diverged"][1]
+    _run_pair("dacph/Pendulum-v0", {}, steps=3, seed=0, options=options)
+
+
+def test_make_vec_uses_the_batched_env_and_checks_its_input():
+    vec = gym.make_vec("dacph/Arm2-v0", num_envs=2)
+    assert isinstance(vec.unwrapped, DACVectorEnv) and vec.observation_space.shape == (2, 6)
+    with pytest.raises(gym.error.ResetNeeded):
+        vec.step(np.zeros((2, 2), np.float32))
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-environments \[1\]"):
+        vec.step(np.array([[0.0, 0.0], [np.nan, 0.0]]))
+    with pytest.raises(ValueError, match="shape"):
+        vec.step(np.zeros(3))
+    with pytest.raises(ValueError, match="num_envs"):
+        DACVectorEnv("arm2", num_envs=0)
+    with pytest.raises(ValueError, match="unknown method"):
+        gym.make_vec("dacph/Arm2-v0", num_envs=2, method="bogus")
