@@ -79,7 +79,8 @@ class MechanicalPH:
         self.source = source
         self.n = model.nv
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
-        self._pool = None  # pinocchio.ModelPool of the batch methods, made on first use
+        self._pool = None  # pinocchio.ModelPools of the batch methods, made on first use
+        self._zero_rows: dict[int, np.ndarray] = {}
         # Pinocchio 4 returns the whole symmetric M from crba; earlier releases the upper triangle
         M = pin.crba(model, self.data, np.linspace(0.1, 0.7, self.n))
         self._crba_full = bool(np.allclose(M, M.T)) and (self.n == 1 or bool(np.tril(M, -1).any()))
@@ -175,22 +176,38 @@ class MechanicalPH:
 
         One ``pinocchio.rneaInParallel`` call on one thread (the vector env's hot path).
         """
+        return self._rnea_pool(self._pools()[0], Q, V, A)
+
+    def _pools(self):
+        """ModelPools of the batch methods: the model, and a copy without gravity (for M qdot)."""
         if self._pool is None:
-            self._pool = pin.ModelPool(self.model, 1)
+            weightless = pin.Model(self.model)
+            weightless.gravity = pin.Motion.Zero()
+            self._pool = (pin.ModelPool(self.model, 1), pin.ModelPool(weightless, 1))
+        return self._pool
+
+    def _rnea_pool(self, pool, Q, V, A) -> np.ndarray:
         Q = np.asarray(Q, float)
-        out = pin.rneaInParallel(1, self._pool, Q.T, np.asarray(V, float).T, np.asarray(A, float).T)
+        out = pin.rneaInParallel(1, pool, Q.T, np.asarray(V, float).T, np.asarray(A, float).T)
         return out.reshape(self.n, len(Q)).T
+
+    def _zeros(self, N: int) -> np.ndarray:
+        """A read-only (N, n) zero array, made once per N."""
+        z = self._zero_rows.get(N)
+        if z is None:
+            z = self._zero_rows[N] = np.zeros((N, self.n))
+            z.setflags(write=False)
+        return z
 
     def gravity_batch(self, Q: np.ndarray) -> np.ndarray:
         """g(q) of every row (N, n)."""
-        zero = np.zeros_like(Q, dtype=float)
+        zero = self._zeros(len(Q))
         return self.rnea_batch(Q, zero, zero)
 
     def momentum_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """p = M(q) qdot of every row: RNEA(q, 0, qdot) - g(q), equal to :meth:`momentum` to
-        rounding (about 1e-15), without forming M."""
-        zero = np.zeros_like(Q, dtype=float)
-        return self.rnea_batch(Q, zero, V) - self.rnea_batch(Q, zero, zero)
+        """p = M(q) qdot of every row: one RNEA pass of the model without gravity at
+        (q, 0, qdot); equal to :meth:`momentum` to rounding (about 1e-15), without forming M."""
+        return self._rnea_pool(self._pools()[1], Q, self._zeros(len(Q)), V)
 
     def potential_batch(self, Q: np.ndarray) -> np.ndarray:
         """V(q) of every row (N,) in J."""

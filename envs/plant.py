@@ -86,14 +86,15 @@ class MujocoPlant:
         self._u = np.zeros(self.nu)
         mujoco.mj_forward(self.model, self.data)
         self._forwarded = False  # ctrl will change before the first period
+        self._warnings0 = self._warning_count()
 
     # --- stepping --------------------------------------------------------------------------
     def apply(self, u_cmd: np.ndarray) -> np.ndarray:
         """Set the input for the next period and return what the actuator delivers (after lag
         and saturation), with qacc updated for that input at the current state.
 
-        This is the first part of MuJoCo's mj_step (state checks, mj_forward, acceleration
-        check); :meth:`advance` integrates from it, so the forward pass is not computed twice.
+        This is the first part of MuJoCo's mj_step (mj_forward, acceleration check);
+        :meth:`advance` integrates from it, so the forward pass is not computed twice.
         """
         u = np.minimum(np.maximum(u_cmd, self.u_low), self.u_high)
         if self._lag_alpha != 1.0:
@@ -101,9 +102,9 @@ class MujocoPlant:
         self._u = u
         m, d = self.model, self.data
         d.ctrl[:] = u
-        self._warnings0 = self._warning_count()
-        mujoco.mj_checkPos(m, d)
-        mujoco.mj_checkVel(m, d)
+        # mj_step's checkPos/checkVel are no-ops here: the previous period's divergence check
+        # (or the reset) leaves a finite, bounded state; a bad state set by hand still warns
+        # through checkAcc (a non-finite qacc), which resets the data as mj_step would.
         mujoco.mj_forward(m, d)
         mujoco.mj_checkAcc(m, d)
         self._forwarded = self._integrate is not None
@@ -123,12 +124,12 @@ class MujocoPlant:
             if self.substeps > 1:
                 mujoco.mj_step(m, d, nstep=self.substeps - 1)
         else:
-            self._warnings0 = self._warning_count()
             mujoco.mj_step(m, d, nstep=self.substeps)
         self._forwarded = False
         v = d.qvel
-        return bool(self._warning_count() == self._warnings0 and v @ v < MAX_SPEED ** 2
-                    and math.isfinite(d.qpos @ d.qpos))
+        warnings = self._warning_count()  # counted since apply (or the last period)
+        fresh, self._warnings0 = warnings == self._warnings0, warnings
+        return bool(fresh and v @ v < MAX_SPEED ** 2 and math.isfinite(d.qpos @ d.qpos))
 
     def _warning_count(self) -> int:
         a, b, c = self._bad_state
@@ -184,6 +185,8 @@ class PlantBatch:
         self.U = np.zeros((N, p0.nu))
         self.u_low, self.u_high = np.zeros((N, p0.nu)), np.zeros((N, p0.nu))
         self.lag = np.ones((N, 1))
+        # bad-state warning counts of each data: after the last step, and before it
+        self._warnings, self._warnings0 = np.zeros(N, np.int64), np.zeros(N, np.int64)
         self._rows = [p._row_views() for p in plants]
         for i in range(N):
             self.sync_row(i)
@@ -196,6 +199,7 @@ class PlantBatch:
         self.u_low[i], self.u_high[i] = p.u_low, p.u_high
         self.lag[i] = p._lag_alpha
         self._lagged = bool((self.lag != 1.0).any())
+        self._warnings[i] = self._warnings0[i] = p._warning_count()
 
     def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of the given rows (all by default).
@@ -212,29 +216,29 @@ class PlantBatch:
             u[keep] = self.U[keep]
         self.U = u
         A = np.zeros_like(self.QD)
-        ok = np.ones(len(u), bool)
-        Q, QD, sub = self.Q, self.QD, self.substeps
-        check_pos, check_vel, forward, check_acc, step = (
-            mujoco.mj_checkPos, mujoco.mj_checkVel, mujoco.mj_forward, mujoco.mj_checkAcc,
-            mujoco.mj_step)
+        Q, QD, W, sub = self.Q, self.QD, self._warnings, self.substeps
+        forward, check_acc, step = mujoco.mj_forward, mujoco.mj_checkAcc, mujoco.mj_step
+        rk4, runge_kutta = _INTEGRATORS[int(mujoco.mjtIntegrator.mjINT_RK4)], mujoco.mj_RungeKutta
         for i in (range(len(u)) if rows is None else rows):
             m, d, ctrl, qacc, qpos, qvel, (w1, w2, w3), integrate = self._rows[i]
             ctrl[:] = u[i]
-            w0 = w1.number + w2.number + w3.number
-            check_pos(m, d)
-            check_vel(m, d)
-            forward(m, d)
+            forward(m, d)  # as MujocoPlant.apply, then .advance
             check_acc(m, d)
             A[i] = qacc
-            if integrate is not None:
+            if integrate is rk4:  # the lambda's body, one Python frame less
+                runge_kutta(m, d, 4)
+                if sub > 1:
+                    step(m, d, sub - 1)
+            elif integrate is not None:
                 integrate(m, d)
                 if sub > 1:
                     step(m, d, sub - 1)
             else:
-                w0 = w1.number + w2.number + w3.number
                 step(m, d, sub)
             Q[i], QD[i] = qpos, qvel
-            ok[i] = w1.number + w2.number + w3.number == w0
+            W[i] = w1.number + w2.number + w3.number  # a bad state warns (and resets the data)
+        ok = W == self._warnings0
+        self._warnings0 = W.copy()
         with np.errstate(invalid="ignore", over="ignore"):
             ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2
             ok &= np.isfinite(np.einsum("ij,ij->i", Q, Q))

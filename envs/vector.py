@@ -70,6 +70,9 @@ class DACVectorEnv(VectorEnv):
         self.Z = np.zeros((N, 2 * n))
         self.steps = np.zeros(N, dtype=np.int64)
         self.q_target = np.zeros((N, n))
+        self._zeros = np.zeros((N, n))
+        self._zeros.setflags(write=False)
+        self._hold = Reference(self.q_target, self._zeros, self._zeros)
         self.phase = np.zeros((N, n))
         self.boundary = np.zeros(N)
         self._needs_reset = np.zeros(N, bool)
@@ -132,9 +135,8 @@ class DACVectorEnv(VectorEnv):
         if self._track:
             ref = Reference(*self.task.sinusoid(self.q_target, self.phase, (self.steps * self.Ts)[:, None]))
             P_d = ph.momentum_batch(ref.q, ref.qdot)
-        else:
-            ref = Reference(self.q_target, np.zeros((N, self.n)), np.zeros((N, self.n)))
-            P_d = np.zeros((N, self.n))
+        else:  # set points: one Reference over q_target (its rows change at resets)
+            ref, P_d = self._hold, self._zeros
         pi_c = self.lhs.pi_c_batch(Q, P, ref, QD, self.Z)
         self._x = x = {}  # a new dict: the step still reads the previous one
         x["q"], x["qdot"], x["p"], x["ref"], x["p_d"] = Q, QD, P, ref, P_d
@@ -205,7 +207,7 @@ class DACVectorEnv(VectorEnv):
         x = self._x
         if diverged.any():  # keep the last finite state of a diverged row (DACEnv does too)
             for key in ("q", "qdot", "p", "p_d", "e_q", "e_p", "pi_c", "u_lhs", "u_star"):
-                x[key][diverged] = x0[key][diverged]
+                x[key] = np.where(diverged[:, None], x0[key], x[key])
             x["ref"] = Reference(*(np.where(diverged[:, None], r, r0) for r, r0 in
                                    zip((x["ref"].q, x["ref"].qdot, x["ref"].qddot),
                                        (x0["ref"].q, x0["ref"].qdot, x0["ref"].qddot))))
