@@ -181,50 +181,60 @@ class PlantBatch:
         self.plants = plants
         N, p0 = len(plants), plants[0]
         self.substeps = p0.substeps
-        self.Q, self.QD = np.zeros((N, p0.nq)), np.zeros((N, p0.nv))
         self.U = np.zeros((N, p0.nu))
         self.u_low, self.u_high = np.zeros((N, p0.nu)), np.zeros((N, p0.nu))
         self.lag = np.ones((N, 1))
-        # bad-state warning counts of each data: after the last step, and before it
-        self._warnings, self._warnings0 = np.zeros(N, np.int64), np.zeros(N, np.int64)
         self._rows = [p._row_views() for p in plants]
+        self._qpos = [row[4] for row in self._rows]
+        self._qvel = [row[5] for row in self._rows]
+        self._warn = [row[6] for row in self._rows]
+        self._warnings0 = np.zeros(N, np.int64)  # bad-state warning counts after the last period
         for i in range(N):
             self.sync_row(i)
+
+    def _gather(self) -> None:
+        """Q, QD: fresh (N, n) copies of every plant's qpos and qvel (never written in place)."""
+        self.Q, self.QD = np.array(self._qpos), np.array(self._qvel)
+
+    def _warning_counts(self) -> np.ndarray:
+        return np.array([w1.number + w2.number + w3.number for w1, w2, w3 in self._warn])
 
     def sync_row(self, i: int) -> None:
         """Read plant i's state, input range and lag (after its reset or set_friction)."""
         p = self.plants[i]
-        self.Q[i], self.QD[i] = p.data.qpos, p.data.qvel
         self.U[i] = p._u if hasattr(p, "_u") else 0.0
         self.u_low[i], self.u_high[i] = p.u_low, p.u_high
         self.lag[i] = p._lag_alpha
         self._lagged = bool((self.lag != 1.0).any())
-        self._warnings[i] = self._warnings0[i] = p._warning_count()
+        self._warnings0[i] = p._warning_count()
+        self._gather()
 
     def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of the given rows (all by default).
 
         Returns (u applied (N, nu), qacc at the start of the period (N, nv), ok (N,) bool);
-        rows not stepped keep their state and report ok.
+        rows not stepped keep their state, input and report ok. ``Q``, ``QD`` are then the new
+        state.
         """
         u = np.minimum(np.maximum(u_cmd, self.u_low), self.u_high)
         if self._lagged:
             u = np.where(self.lag != 1.0, self.U + self.lag * (u - self.U), u)
-        if rows is not None:  # rows left out keep their previous input
+        if rows is None:
+            selected, inputs = self._rows, u
+        else:  # rows left out keep their previous input
             keep = np.ones(len(u), bool)
             keep[rows] = False
             u[keep] = self.U[keep]
+            selected, inputs = [self._rows[i] for i in rows], u[rows]
         self.U = u
-        A = np.zeros_like(self.QD)
-        Q, QD, W, sub = self.Q, self.QD, self._warnings, self.substeps
+        sub, accs = self.substeps, []
         forward, check_acc, step = mujoco.mj_forward, mujoco.mj_checkAcc, mujoco.mj_step
         rk4, runge_kutta = _INTEGRATORS[int(mujoco.mjtIntegrator.mjINT_RK4)], mujoco.mj_RungeKutta
-        for i in (range(len(u)) if rows is None else rows):
-            m, d, ctrl, qacc, qpos, qvel, (w1, w2, w3), integrate = self._rows[i]
-            ctrl[:] = u[i]
+        for (m, d, ctrl, qacc, _, _, _, integrate), u_i in zip(selected, inputs):
+            ctrl[:] = u_i
             forward(m, d)  # as MujocoPlant.apply, then .advance
             check_acc(m, d)
-            A[i] = qacc
+            accs.append(qacc.copy())
             if integrate is rk4:  # the lambda's body, one Python frame less
                 runge_kutta(m, d, 4)
                 if sub > 1:
@@ -235,10 +245,16 @@ class PlantBatch:
                     step(m, d, sub - 1)
             else:
                 step(m, d, sub)
-            Q[i], QD[i] = qpos, qvel
-            W[i] = w1.number + w2.number + w3.number  # a bad state warns (and resets the data)
-        ok = W == self._warnings0
-        self._warnings0 = W.copy()
+        if rows is None:
+            A = np.array(accs)
+        else:
+            A = np.zeros((len(u), self._rows[0][3].size))
+            if len(accs):
+                A[rows] = accs
+        self._gather()
+        W = self._warning_counts()  # a bad state warns (and MuJoCo resets the data)
+        ok, self._warnings0 = W == self._warnings0, W
+        Q, QD = self.Q, self.QD
         with np.errstate(invalid="ignore", over="ignore"):
             ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2
             ok &= np.isfinite(np.einsum("ij,ij->i", Q, Q))

@@ -130,7 +130,7 @@ class DACVectorEnv(VectorEnv):
     def _update_targets(self) -> None:
         """State, reference, Pi_c and the baseline inputs of every row (DACEnv._update_targets)."""
         ph, N = self.ph, self.num_envs
-        Q, QD = self.plants.Q.copy(), self.plants.QD.copy()
+        Q, QD = self.plants.Q, self.plants.QD  # fresh arrays each period, never written in place
         P = ph.momentum_batch(Q, QD)
         if self._track:
             ref = Reference(*self.task.sinusoid(self.q_target, self.phase, (self.steps * self.Ts)[:, None]))
@@ -179,12 +179,12 @@ class DACVectorEnv(VectorEnv):
             raise ValueError(f"actions must be finite; sub-environments {bad.tolist()} got "
                              f"{a[bad].tolist()}; accepted: floats in [{self.single_action_space.low}, "
                              f"{self.single_action_space.high}]")
-        resetting = np.flatnonzero(self._needs_reset)
+        resetting = np.flatnonzero(self._needs_reset) if self._needs_reset.any() else ()
         reset_results = {}
         for i in resetting:
             reset_results[i] = self.envs[i].reset()
             self._load_row(i)
-        rows = None if resetting.size == 0 else np.flatnonzero(~self._needs_reset)
+        rows = None if len(resetting) == 0 else np.flatnonzero(~self._needs_reset)
 
         x0 = self._x
         u_cmd = (x0["u_lhs"] + np.minimum(np.maximum(a, self._a_low), self._a_high)
@@ -205,7 +205,7 @@ class DACVectorEnv(VectorEnv):
         diverged = ~ok
         self._update_targets()
         x = self._x
-        if diverged.any():  # keep the last finite state of a diverged row (DACEnv does too)
+        if not ok.all():  # keep the last finite state of a diverged row (DACEnv does too)
             for key in ("q", "qdot", "p", "p_d", "e_q", "e_p", "pi_c", "u_lhs", "u_star"):
                 x[key] = np.where(diverged[:, None], x0[key], x[key])
             x["ref"] = Reference(*(np.where(diverged[:, None], r, r0) for r, r0 in
@@ -218,23 +218,28 @@ class DACVectorEnv(VectorEnv):
         violation = np.einsum("ij,ij->i", excess, excess)
         fallen = ((q_lim > self._fall_limit).any(axis=1) & ok if self._terminate
                   else np.zeros(N, bool))
-        w, mode, live = self.task.w, self.task.reward_mode, ok.astype(float)
+        w, mode = self.task.w, self.task.reward_mode
         terms = {}
         if mode != "port":
-            terms["position"] = -w.q * np.einsum("ij,ij->i", x["e_q"], x["e_q"]) * live
-            terms["momentum"] = -w.p * np.einsum("ij,ij->i", x["e_p"], x["e_p"]) * live
-            terms["effort"] = -w.u * np.einsum("ij,ij->i", u, u) * live
-            terms["constraint"] = -w.constraint * violation * live
+            terms["position"] = -w.q * np.einsum("ij,ij->i", x["e_q"], x["e_q"])
+            terms["momentum"] = -w.p * np.einsum("ij,ij->i", x["e_p"], x["e_p"])
+            terms["effort"] = -w.u * np.einsum("ij,ij->i", u, u)
+            terms["constraint"] = -w.constraint * violation
         if mode != "state":
-            terms["port"] = -w.port * np.einsum("ij,ij->i", e_pi, e_pi) * live
-        terms["fall"] = np.where(fallen, -self.boundary * remaining, 0.0)
-        terms["diverged"] = np.where(diverged, -self.boundary * (remaining + 1), 0.0)
+            terms["port"] = -w.port * np.einsum("ij,ij->i", e_pi, e_pi)
+        any_diverged = diverged.any()
+        if any_diverged:  # a diverged row pays only its "diverged" term (DACEnv does too)
+            for term in terms.values():
+                term[diverged] = 0.0
+        terms["fall"] = np.where(fallen, -self.boundary * remaining, 0.0) if fallen.any() else np.zeros(N)
+        terms["diverged"] = (np.where(diverged, -self.boundary * (remaining + 1), 0.0) if any_diverged
+                             else np.zeros(N))
         reward = sum(terms.values())
         terminated = fallen | diverged
         truncated = (self.steps >= self.max_steps) & ~terminated
 
         obs = self._observation()
-        if diverged.any():
+        if any_diverged:
             obs[diverged] = self._obs[diverged]
         info = {
             "x": np.concatenate((x["q"], x["p"]), axis=1), "x_d": np.concatenate((x["ref"].q, x["p_d"]), axis=1),

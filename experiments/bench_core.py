@@ -136,7 +136,7 @@ def env_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 40, seed: i
             "ratio": env_s / raw_s, "median_block_ratio": float(np.median(np.divide(t_env, t_raw)))}
 
 
-def vector_vs_raw(env_id: str, num_envs: int = 64, *, blocks: int = 40, block_steps: int = 10,
+def vector_vs_raw(env_id: str, num_envs: int = 64, *, blocks: int = 100, block_steps: int = 2,
                   seed: int = 0) -> dict:
     """The vector env's step per sub-environment against raw ``mj_step(nstep=substeps)`` on a
     twin of each sub-environment's model, looped in Python (the cheapest way to step N plants
@@ -177,7 +177,8 @@ def step_time_table() -> Table:
         t.add_column(col, justify="right" if col != "env" else "left")
     rows = [env_vs_raw(env_id) for env_id in ("dacph/Pendulum-v0", "dacph/Arm2-v0")]
     rows += [vector_vs_raw(env_id, num_envs) for env_id, num_envs in
-             (("dacph/Pendulum-v0", 16), ("dacph/Arm2-v0", 64))]
+             (("dacph/Pendulum-v0", 16), ("dacph/Pendulum-v0", 64), ("dacph/Arm2-v0", 16),
+              ("dacph/Arm2-v0", 64), ("dacph/Arm2-v0", 256))]
     for r in rows:
         t.add_row(r["env"], str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
                   f"{r['ratio']:.3f}x", f"{r['median_block_ratio']:.3f}x")
