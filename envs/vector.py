@@ -9,7 +9,8 @@ env adds per sub-environment shrinks as N grows.
 
 Autoreset is gymnasium's default (``AutoresetMode.NEXT_STEP``): the step after an episode
 ends resets that sub-environment and returns its first observation, with reward 0, no
-termination, and the action ignored. ``info`` is a dict of arrays with a leading num_envs axis
+termination, and the action ignored. ``autoreset_mode=AutoresetMode.DISABLED`` leaves resets to
+the caller, ``reset(options={"reset_mask": mask})``: the mode TorchRL's ``GymWrapper`` wants. ``info`` is a dict of arrays with a leading num_envs axis
 (``reward_terms`` a dict of (num_envs,) arrays that sum to the reward, with ``fall`` and
 ``diverged`` always present, zero where they did not happen); every key is set for every
 sub-environment at every step, so there are no ``_key`` masks.
@@ -40,10 +41,21 @@ class DACVectorEnv(VectorEnv):
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED)
 
-    def __init__(self, system: str = "pendulum", num_envs: int = 8, **kwargs):
+    def __init__(self, system: str = "pendulum", num_envs: int = 8, *,
+                 autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            autoreset_mode = None
+        if autoreset_mode not in self.AUTORESET_MODES:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in self.AUTORESET_MODES]} "
+                             "(DISABLED: reset(options={'reset_mask': mask}) resets the masked rows)")
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
         self.num_envs = N = int(num_envs)
         self.envs = [DACEnv(system, **kwargs) for _ in range(N)]
         e0 = self.envs[0]
@@ -81,8 +93,15 @@ class DACVectorEnv(VectorEnv):
 
     # --- reset ----------------------------------------------------------------------------
     def reset(self, *, seed=None, options: dict | None = None):
+        """Reset every sub-environment, or only those in ``options["reset_mask"]`` (a bool
+        array; the others keep their state and observation, and their info rows are zeros).
+        Other options (``qpos``, ``qvel``) are per row when they have a leading num_envs axis."""
         super().reset(seed=seed)
         N = self.num_envs
+        options = dict(options or {})
+        mask = np.asarray(options.pop("reset_mask", np.ones(N, bool)), bool).reshape(-1)
+        if mask.shape != (N,):
+            raise ValueError(f"reset_mask must have {N} entries (one per sub-environment), got {mask.size}")
         if seed is None:
             seeds = [None] * N
         elif isinstance(seed, (int, np.integer)):
@@ -91,14 +110,19 @@ class DACVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != N:
                 raise ValueError(f"reset needs {N} seeds (one per sub-environment), got {len(seeds)}")
-        results = [self.envs[i].reset(seed=seeds[i], options=self._row_options(options, i))
-                   for i in range(N)]
-        for i in range(N):
+        rows = np.flatnonzero(mask)
+        results = {i: self.envs[i].reset(seed=seeds[i], options=self._row_options(options, i))
+                   for i in rows}
+        for i in rows:
             self._load_row(i)
         self._update_targets()
-        self._needs_reset[:] = False
-        self._obs = obs = self._observation()
-        return obs.copy(), self._stack_reset_infos([r[1] for r in results])
+        self._needs_reset[rows] = False
+        obs = self._observation()
+        if not mask.all():
+            obs[~mask] = self._obs[~mask]
+        self._obs = obs
+        info = self._stack_reset_infos([results[i][1] for i in rows], rows)
+        return obs.copy(), info
 
     def _row_options(self, options, i):
         if not options:
@@ -120,10 +144,18 @@ class DACVectorEnv(VectorEnv):
         self.phase[i] = getattr(env.task, "phase", 0.0)
         self.boundary[i] = env.task.boundary_cost()
 
-    def _stack_reset_infos(self, infos: list[dict]) -> dict:
-        out = {k: np.stack([inf[k] for inf in infos]) for k in infos[0] if k != "reward_terms"}
+    def _stack_reset_infos(self, infos: list[dict], rows) -> dict:
+        """The reset infos of ``rows`` as (num_envs, ...) arrays (zeros in the other rows)."""
+        out = {}
+        for k in infos[0] if infos else ():
+            if k == "reward_terms":
+                continue
+            first = np.asarray(infos[0][k])
+            out[k] = np.zeros((self.num_envs,) + first.shape, first.dtype)
+            out[k][rows] = [inf[k] for inf in infos]
         out["e_pi"] = np.zeros((self.num_envs, self.n))
         out["reward_terms"] = {}
+        out["reset_mask"] = np.isin(np.arange(self.num_envs), rows)
         return out
 
     # --- the batched step -------------------------------------------------------------------
@@ -261,7 +293,8 @@ class DACVectorEnv(VectorEnv):
             for term in terms.values():
                 term[i] = 0.0
         self._obs = obs
-        self._needs_reset = terminated | truncated
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            self._needs_reset = terminated | truncated
         return obs.copy(), reward, terminated, truncated, info
 
     def close_extras(self, **kwargs):

@@ -93,3 +93,39 @@ def test_make_vec_uses_the_batched_env_and_checks_its_input():
         DACVectorEnv("arm2", num_envs=0)
     with pytest.raises(ValueError, match="unknown method"):
         gym.make_vec("dacph/Arm2-v0", num_envs=2, method="bogus")
+
+
+def test_reset_mask_resets_only_the_masked_rows():
+    vec = gym.make_vec("dacph/Arm2-v0", num_envs=N, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    obs0, info = vec.reset(seed=1)
+    for _ in range(5):
+        obs, _, _, _, info = vec.step(info["next_u_lhs"])
+    single = gym.make("dacph/Arm2-v0").unwrapped
+    first, _ = single.reset(seed=1 + 2)
+    obs_r, info_r = vec.reset(seed=1, options={"reset_mask": np.array([False, False, True])})
+    np.testing.assert_array_equal(obs_r[:2], obs[:2])
+    _close(obs_r[2], first, "masked row = a fresh reset")
+    assert info_r["reset_mask"].tolist() == [False, False, True]
+    assert vec.unwrapped.steps.tolist() == [5, 5, 0]
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        gym.make_vec("dacph/Arm2-v0", num_envs=2, autoreset_mode="SameStep")
+
+
+def test_torchrl_wraps_the_vector_env_with_partial_resets():
+    from torchrl.envs import GymWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=4, episode_seconds=0.5,
+                       autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    env = GymWrapper(vec)
+    assert tuple(env.batch_size) == (4,)
+    import torch
+
+    torch.manual_seed(0)
+    env.set_seed(0)
+    check_env_specs(env)
+    td = env.rollout(25, break_when_any_done=False)
+    done = td["next", "done"].squeeze(-1)
+    # 0.5 s episodes last at most 10 steps: TorchRL reset the done rows, which went on
+    assert done.shape == (4, 25) and (done.sum(1) >= 2).all()
+    assert (vec.unwrapped.steps <= 10).all()
