@@ -81,6 +81,9 @@ class MechanicalPH:
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
         self._pool = None  # pinocchio.ModelPools of the batch methods, made on first use
         self._zero_rows: dict[int, np.ndarray] = {}
+        self._weightless = self._weightless_data = None  # the model without gravity (momentum)
+        self._zero = np.zeros(self.n)
+        self._zero.setflags(write=False)
         # Pinocchio 4 returns the whole symmetric M from crba; earlier releases the upper triangle
         M = pin.crba(model, self.data, np.linspace(0.1, 0.7, self.n))
         self._crba_full = bool(np.allclose(M, M.T)) and (self.n == 1 or bool(np.tril(M, -1).any()))
@@ -125,8 +128,15 @@ class MechanicalPH:
 
     # --- port-Hamiltonian quantities -----------------------------------------------------
     def momentum(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
-        """p = M(q) qdot."""
-        return self.mass_matrix(q) @ np.asarray(qdot, float)
+        """p = M(q) qdot, as one RNEA pass of the model without gravity at (q, 0, qdot): equal
+        to ``mass_matrix(q) @ qdot`` to rounding, without forming M, and bitwise the rows of
+        :meth:`momentum_batch`."""
+        if self._weightless is None:
+            self._weightless = pin.Model(self.model)
+            self._weightless.gravity = pin.Motion.Zero()
+            self._weightless_data = self._weightless.createData()
+        return pin.rnea(self._weightless, self._weightless_data, np.asarray(q, float), self._zero,
+                        np.asarray(qdot, float)).copy()
 
     def velocity(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """qdot = dH/dp = M(q)^-1 p."""
@@ -184,6 +194,8 @@ class MechanicalPH:
             weightless = pin.Model(self.model)
             weightless.gravity = pin.Motion.Zero()
             self._pool = (pin.ModelPool(self.model, 1), pin.ModelPool(weightless, 1))
+            # pin.ModelPool copies the model it is given; the pools' RNEA must be bitwise the
+            # per-row one (tests/dacph check it)
         return self._pool
 
     def _rnea_pool(self, pool, Q, V, A) -> np.ndarray:

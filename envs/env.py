@@ -10,6 +10,7 @@ The LHS never reads the plant's friction; only the oracle u* (reported in info) 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import gymnasium as gym
@@ -199,7 +200,7 @@ class DACEnv(gym.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != self._a_shape:
             a = a.reshape(self._a_shape)
-        if not np.isfinite(a).all():
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():  # the sum is the cheap test
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{self.action_space.low}, {self.action_space.high}]")
         if self.method == "residual":
