@@ -187,8 +187,13 @@ class PlantBatch:
         self._rows = [p._row_views() for p in plants]
         self._qpos = [row[4] for row in self._rows]
         self._qvel = [row[5] for row in self._rows]
-        self._warn = [row[6] for row in self._rows]
+        # each data's warning counters (views), and which of them are the bad-state ones
+        self._warn = [p.data.warning.number for p in plants]
+        self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                      mujoco.mjtWarning.mjWARN_BADQACC)]
         self._warnings0 = np.zeros(N, np.int64)  # bad-state warning counts after the last period
+        self._A = np.zeros((N, p0.nv))  # qacc at the start of the period, rows written in place
+        self._A_rows = list(self._A)
         for i in range(N):
             self.sync_row(i)
 
@@ -197,7 +202,7 @@ class PlantBatch:
         self.Q, self.QD = np.array(self._qpos), np.array(self._qvel)
 
     def _warning_counts(self) -> np.ndarray:
-        return np.array([w1.number + w2.number + w3.number for w1, w2, w3 in self._warn])
+        return np.array(self._warn)[:, self._bad].sum(axis=1)
 
     def sync_row(self, i: int) -> None:
         """Read plant i's state, input range and lag (after its reset or set_friction)."""
@@ -212,29 +217,32 @@ class PlantBatch:
     def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of the given rows (all by default).
 
-        Returns (u applied (N, nu), qacc at the start of the period (N, nv), ok (N,) bool);
-        rows not stepped keep their state, input and report ok. ``Q``, ``QD`` are then the new
-        state.
+        Returns (u applied (N, nu), qacc at the start of the period (N, nv; a buffer that the
+        next call overwrites, zeros in rows not stepped), ok (N,) bool); rows not stepped keep
+        their state and input and report ok. ``Q``, ``QD`` are then the new state.
         """
         u = np.minimum(np.maximum(u_cmd, self.u_low), self.u_high)
         if self._lagged:
             u = np.where(self.lag != 1.0, self.U + self.lag * (u - self.U), u)
+        A = self._A
         if rows is None:
-            selected, inputs = self._rows, u
+            selected, inputs, accs = self._rows, u, self._A_rows
         else:  # rows left out keep their previous input
             keep = np.ones(len(u), bool)
             keep[rows] = False
             u[keep] = self.U[keep]
+            A[keep] = 0.0
             selected, inputs = [self._rows[i] for i in rows], u[rows]
+            accs = [self._A_rows[i] for i in rows]
         self.U = u
-        sub, accs = self.substeps, []
+        sub = self.substeps
         forward, check_acc, step = mujoco.mj_forward, mujoco.mj_checkAcc, mujoco.mj_step
         rk4, runge_kutta = _INTEGRATORS[int(mujoco.mjtIntegrator.mjINT_RK4)], mujoco.mj_RungeKutta
-        for (m, d, ctrl, qacc, _, _, _, integrate), u_i in zip(selected, inputs):
+        for (m, d, ctrl, qacc, _, _, _, integrate), u_i, a_i in zip(selected, inputs, accs):
             ctrl[:] = u_i
             forward(m, d)  # as MujocoPlant.apply, then .advance
             check_acc(m, d)
-            accs.append(qacc.copy())
+            a_i[:] = qacc
             if integrate is rk4:  # the lambda's body, one Python frame less
                 runge_kutta(m, d, 4)
                 if sub > 1:
@@ -245,12 +253,6 @@ class PlantBatch:
                     step(m, d, sub - 1)
             else:
                 step(m, d, sub)
-        if rows is None:
-            A = np.array(accs)
-        else:
-            A = np.zeros((len(u), self._rows[0][3].size))
-            if len(accs):
-                A[rows] = accs
         self._gather()
         W = self._warning_counts()  # a bad state warns (and MuJoCo resets the data)
         ok, self._warnings0 = W == self._warnings0, W
