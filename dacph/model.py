@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -223,8 +224,9 @@ class MechanicalPH:
 
     def potential_batch(self, Q: np.ndarray) -> np.ndarray:
         """V(q) of every row (N,) in J."""
-        m, d = self.model, self.data
-        return np.array([pin.computePotentialEnergy(m, d, q) for q in np.asarray(Q, float)])
+        Q = np.asarray(Q, float)
+        return np.fromiter(map(partial(pin.computePotentialEnergy, self.model, self.data), Q),
+                           float, count=len(Q))
 
     def dH_dq_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
         """dH/dq = g(q) - C(q, qdot)^T qdot of every row (C per row; g batched)."""

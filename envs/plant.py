@@ -257,7 +257,6 @@ class PlantBatch:
         W = self._warning_counts()  # a bad state warns (and MuJoCo resets the data)
         ok, self._warnings0 = W == self._warnings0, W
         Q, QD = self.Q, self.QD
-        with np.errstate(invalid="ignore", over="ignore"):
-            ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2
-            ok &= np.isfinite(np.einsum("ij,ij->i", Q, Q))
+        ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2  # NaN compares False, no warning
+        ok &= np.isfinite(np.einsum("ij,ij->i", Q, Q))
         return u, A, ok

@@ -17,6 +17,8 @@ sub-environment at every step, so there are no ``_key`` masks.
 """
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -172,7 +174,7 @@ class DACVectorEnv(VectorEnv):
         pi_c = self.lhs.pi_c_batch(Q, P, ref, QD, self.Z)
         self._x = x = {}  # a new dict: the step still reads the previous one
         x["q"], x["qdot"], x["p"], x["ref"], x["p_d"] = Q, QD, P, ref, P_d
-        x["e_q"], x["e_p"] = Q - ref.q, P - P_d
+        x["e_q"], x["e_p"] = Q - ref.q, (P - P_d if self._track else P)
         x["pi_c"] = pi_c
         x["u_lhs"] = np.minimum(np.maximum(pi_c @ self._Bt, self._u_lo), self._u_hi)
         x["u_star"] = self._oracle(pi_c, QD)
@@ -205,9 +207,8 @@ class DACVectorEnv(VectorEnv):
                 a = a.reshape(self.action_space.shape)
             except ValueError:
                 raise ValueError(f"actions must have shape {self.action_space.shape}, got {a.shape}") from None
-        finite = np.isfinite(a).all(axis=1)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():  # the sum is the cheap test
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
             raise ValueError(f"actions must be finite; sub-environments {bad.tolist()} got "
                              f"{a[bad].tolist()}; accepted: floats in [{self.single_action_space.low}, "
                              f"{self.single_action_space.high}]")
