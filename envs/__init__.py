@@ -62,4 +62,12 @@ def make(name: str, /, **kwargs) -> gym.Env:
     return gym.make(env_id, **{**fixed, **kwargs})
 
 
-__all__ = ["DACEnv", "DACVectorEnv", "KEYWORDS", "METHODS", "SYSTEMS", "TASKS", "make"]
+def make_vec(name: str, /, num_envs: int, **kwargs) -> DACVectorEnv:
+    """``gymnasium.make_vec`` by CLI task name: ``num_envs`` envs stepped as one batch."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; accepted: {sorted(TASKS)}")
+    env_id, fixed, _ = TASKS[name]
+    return gym.make_vec(env_id, num_envs=num_envs, **{**fixed, **kwargs})
+
+
+__all__ = ["DACEnv", "DACVectorEnv", "KEYWORDS", "METHODS", "SYSTEMS", "TASKS", "make", "make_vec"]

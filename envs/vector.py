@@ -302,7 +302,3 @@ class DACVectorEnv(VectorEnv):
         for env in self.envs:
             env.close()
 
-
-def make_vector(env_id: str, num_envs: int, **kwargs) -> DACVectorEnv:
-    """``gymnasium.make_vec`` for a dacph id (the registered vector entry point)."""
-    return gym.make_vec(env_id, num_envs=num_envs, **kwargs)

@@ -93,6 +93,9 @@ def test_make_vec_uses_the_batched_env_and_checks_its_input():
         DACVectorEnv("arm2", num_envs=0)
     with pytest.raises(ValueError, match="unknown method"):
         gym.make_vec("dacph/Arm2-v0", num_envs=2, method="bogus")
+    assert isinstance(envs.make_vec("pendulum", 2), DACVectorEnv)
+    with pytest.raises(ValueError, match="unknown task 'bogus'"):
+        envs.make_vec("bogus", 2)
 
 
 def test_reset_mask_resets_only_the_masked_rows():
