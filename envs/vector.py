@@ -98,7 +98,7 @@ class DACVectorEnv(VectorEnv):
         """Reset every sub-environment, or only those in ``options["reset_mask"]`` (a bool
         array; the others keep their state and observation, and their info rows are zeros).
         Other options (``qpos``, ``qvel``) are per row when they have a leading num_envs axis."""
-        super().reset(seed=seed)
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         N = self.num_envs
         options = dict(options or {})
         mask = np.asarray(options.pop("reset_mask", np.ones(N, bool)), bool).reshape(-1)

@@ -93,6 +93,10 @@ def test_make_vec_uses_the_batched_env_and_checks_its_input():
         DACVectorEnv("arm2", num_envs=0)
     with pytest.raises(ValueError, match="unknown method"):
         gym.make_vec("dacph/Arm2-v0", num_envs=2, method="bogus")
+    obs_list, _ = vec.reset(seed=[7, 3])  # one seed per sub-environment
+    np.testing.assert_array_equal(obs_list[1], gym.make_vec("dacph/Arm2-v0", num_envs=2).reset(seed=2)[0][1])
+    with pytest.raises(ValueError, match="2 seeds"):
+        vec.reset(seed=[1, 2, 3])
     assert isinstance(envs.make_vec("pendulum", 2), DACVectorEnv)
     with pytest.raises(ValueError, match="unknown task 'bogus'"):
         envs.make_vec("bogus", 2)
