@@ -183,7 +183,10 @@ class ComputedTorqueLHS:
 
     def pi_c_batch(self, Q, P, ref: Reference, QD, Z=None) -> np.ndarray:
         """:meth:`pi_c` of every row (N, n), one batched RNEA; ``ref`` holds (N, n) arrays."""
-        qddot = ref.qddot + (Q - ref.q) @ self.Kp.T + (QD - ref.qdot) @ self.Kd.T
+        if ref.moving:
+            qddot = ref.qddot + (Q - ref.q) @ self.Kp.T + (QD - ref.qdot) @ self.Kd.T
+        else:  # set points: the same sum without the zero feed-forward terms
+            qddot = (Q - ref.q) @ self.Kp.T + QD @ self.Kd.T
         return self.model.rnea_batch(Q, QD, qddot)
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:

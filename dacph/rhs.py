@@ -145,6 +145,7 @@ class OracleBatch:
         self._bias[i] = friction.per_dof("bias", n)
         self._gain[i] = 1.0 + friction.gear_error
         self._coulomb, self._biased = bool(self._fc.any()), bool(self._bias.any())
+        self._geared = bool((self._gain != 1.0).any())
 
     def __call__(self, pi_c: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         rhs = pi_c + self._c * qdot
@@ -152,7 +153,10 @@ class OracleBatch:
             rhs -= self._bias
         if self._coulomb:
             rhs += self._fc * np.sign(qdot)
-        return np.minimum(np.maximum((rhs @ self._Bt) / self._gain, self._lo), self._hi)
+        u = rhs @ self._Bt
+        if self._geared:
+            u /= self._gain
+        return np.minimum(np.maximum(u, self._lo), self._hi)
 
 
 def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, friction: Friction) -> np.ndarray:
