@@ -102,91 +102,161 @@ def lhs_vs_mj_step(path, lhs_factory):
     return time_call(lambda: lhs.pi_c(q, p, ref)), time_call(lambda: mujoco.mj_step(m, d))
 
 
-def env_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 40, seed: int = 0) -> dict:
-    """env.step against raw ``mj_step(nstep=substeps)`` on a twin of the env's own MuJoCo model.
+def _replay(twins, controls, substeps: int) -> float:
+    """Seconds to run ``controls`` (steps x plants x nu) through bare mj_step on the twins."""
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for u in controls:
+        for (m, d, ctrl), u_i in zip(twins, u):  # ctrl: a view made once, as a lean loop would
+            ctrl[:] = u_i
+            step(m, d, nstep=substeps)
+    return time.perf_counter() - t0
 
-    The env (made by ``gymnasium.make``, wrappers included) is driven by its LHS input
-    (``info["next_u_lhs"]``) so that episodes run to their time limit instead of falling.
-    Blocks of ``block_steps`` env steps alternate with blocks of raw steps, so both see the same
-    machine load; the 10th percentile of the per-step block times is reported for each (the
-    least-disturbed blocks; a block that contains an env reset counts against the env).
+
+def _timed_against_raw(name, plants, run_block, *, blocks: int, block_steps: int, per: int) -> dict:
+    """Alternate a block of the timed steps with bare mj_step replaying the same simulation.
+
+    ``run_block(k)`` runs k steps and returns the inputs it applied (k x plants x nu). Before
+    each block, a twin MjData of every plant copies that plant's state, so the raw block replays
+    the same states and inputs (the same trajectory up to an episode reset inside the block)
+    with mj_step(nstep=substeps) and a ctrl write per plant: what bare MuJoCo needs for the same
+    simulation. The 10th percentile of each side's per-step block times is reported (the least
+    disturbed blocks), with the median of the paired block ratios; times are per plant.
     """
-    env = gym.make(env_id)
-    _, info = env.reset(seed=seed)
-    plant = env.unwrapped.plant
-    m = plant.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = plant.q
-    sub = plant.substeps
+    twins = [(p.model, d, d.ctrl) for p in plants for d in (mujoco.MjData(p.model),)]
+    sub = plants[0].substeps
     t_env, t_raw = [], []
-    for _ in range(blocks + 2):
+    for _ in range(blocks + 2):  # 2 warm-up blocks
+        for p, (m, d, _) in zip(plants, twins):
+            mujoco.mj_copyData(d, m, p.data)
         t0 = time.perf_counter()
-        for _ in range(block_steps):
-            _, _, term, trunc, info = env.step(info["next_u_lhs"])
-            if term or trunc:
-                _, info = env.reset()
+        controls = run_block(block_steps)
         t1 = time.perf_counter()
-        for _ in range(block_steps):
-            mujoco.mj_step(m, d, nstep=sub)
-        t2 = time.perf_counter()
-        t_env.append((t1 - t0) / block_steps)
-        t_raw.append((t2 - t1) / block_steps)
-    env_s, raw_s = np.percentile(t_env[2:], 10), np.percentile(t_raw[2:], 10)  # 2 warm-up blocks
-    return {"env": env_id, "substeps": sub, "env_us": env_s * 1e6, "raw_us": raw_s * 1e6,
-            "ratio": env_s / raw_s, "median_block_ratio": float(np.median(np.divide(t_env, t_raw)))}
+        t_raw.append(_replay(twins, controls, sub) / block_steps / per)
+        t_env.append((t1 - t0) / block_steps / per)
+    env_s, raw_s = np.percentile(t_env[2:], 10), np.percentile(t_raw[2:], 10)
+    return {"env": name, "substeps": sub, "env_us": env_s * 1e6, "raw_us": raw_s * 1e6,
+            "ratio": env_s / raw_s, "median_block_ratio": float(np.median(np.divide(t_env[2:], t_raw[2:])))}
+
+
+def env_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 40, seed: int = 0) -> dict:
+    """env.step (``gymnasium.make``, wrappers included) against bare mj_step on the same
+    simulation (:func:`_timed_against_raw`). The env is driven by its LHS input
+    (``info["next_u_lhs"]``), so episodes run to their time limit instead of falling; a block
+    that contains an env reset counts against the env."""
+    env = gym.make(env_id)
+    state = {"info": env.reset(seed=seed)[1]}
+
+    def run_block(k):
+        us = []
+        for _ in range(k):
+            _, _, term, trunc, info = env.step(state["info"]["next_u_lhs"])
+            us.append(info["u"][None])
+            state["info"] = env.reset()[1] if term or trunc else info
+        return us
+
+    return _timed_against_raw(env_id, [env.unwrapped.plant], run_block, blocks=blocks,
+                              block_steps=block_steps, per=1)
 
 
 def vector_vs_raw(env_id: str, num_envs: int = 64, *, blocks: int = 100, block_steps: int = 2,
                   seed: int = 0) -> dict:
-    """The vector env's step per sub-environment against raw ``mj_step(nstep=substeps)`` on a
-    twin of each sub-environment's model, looped in Python (the cheapest way to step N plants
-    one period on one thread). Same driving (LHS input), alternation and percentile as
-    :func:`env_vs_raw`; times are per sub-environment."""
+    """The vector env's step (``gymnasium.make_vec``) per sub-environment, against bare mj_step
+    replaying the same simulation on a twin of every sub-environment's plant, looped in Python
+    (the cheapest way to step N plants one period on one thread)."""
     env = gym.make_vec(env_id, num_envs=num_envs)
-    _, info = env.reset(seed=seed)
-    twins = []
-    for plant in env.unwrapped.plants.plants:
-        d = mujoco.MjData(plant.model)
-        d.qpos[:] = plant.q
-        twins.append((plant.model, d))
-    sub = env.unwrapped.plants.substeps
-    t_env, t_raw = [], []
-    for _ in range(blocks + 2):
-        t0 = time.perf_counter()
-        for _ in range(block_steps):
-            _, _, _, _, info = env.step(info["next_u_lhs"])
-        t1 = time.perf_counter()
-        for _ in range(block_steps):
-            for m, d in twins:
-                mujoco.mj_step(m, d, nstep=sub)
-        t2 = time.perf_counter()
-        t_env.append((t1 - t0) / block_steps / num_envs)
-        t_raw.append((t2 - t1) / block_steps / num_envs)
-    env_s, raw_s = np.percentile(t_env[2:], 10), np.percentile(t_raw[2:], 10)
-    return {"env": f"{env_id} x{num_envs} (make_vec)", "substeps": sub, "env_us": env_s * 1e6,
-            "raw_us": raw_s * 1e6, "ratio": env_s / raw_s,
-            "median_block_ratio": float(np.median(np.divide(t_env, t_raw)))}
+    state = {"info": env.reset(seed=seed)[1]}
+
+    def run_block(k):
+        us = []
+        for _ in range(k):
+            _, _, _, _, state["info"] = env.step(state["info"]["next_u_lhs"])
+            us.append(state["info"]["u"])
+        return us
+
+    return _timed_against_raw(f"{env_id} x{num_envs}", env.unwrapped.plants.plants, run_block,
+                              blocks=blocks, block_steps=block_steps, per=num_envs)
+
+
+def minimal_step_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 20) -> dict:
+    """The least a Python step can do for the DAC contract, against bare mj_step: no env.
+
+    Hand-inlined, on the env's own model: set ctrl, MuJoCo's step split (mj_forward,
+    mj_checkAcc, the integrator, mj_step for the other substeps) to read qacc for the port,
+    three RNEA passes (port, momentum, a computed-torque Pi_c), B^+ Pi_c clipped, the float32
+    observation and a three-term reward. No info, no oracle, no checks: a lower bound on what
+    any single-env implementation of the issue's step costs."""
+    import pinocchio as pin
+
+    env = gym.make(env_id).unwrapped
+    plant, ph = env.plant, env.ph
+    m, d = plant.model, plant.data
+    sub, n = plant.substeps, ph.n
+    env.reset(seed=0)
+    ph.momentum(d.qpos, d.qvel)  # builds the gravity-free model
+    pm, pd, wm, wd = ph.model, ph.data, ph._weightless, ph._weightless_data
+    zero, Kp, Kd = np.zeros(n), -16.0 * np.eye(n), -8.0 * np.eye(n)
+    Bp, lo, hi = ph.actuation.B_pinv, ph.actuation.u_low, ph.actuation.u_high
+    q_d = np.zeros(n)
+    state = {"u": np.zeros(m.nu), "q": d.qpos.copy(), "v": d.qvel.copy()}
+    forward, check_acc, step, rk4 = mujoco.mj_forward, mujoco.mj_checkAcc, mujoco.mj_step, mujoco.mj_RungeKutta
+
+    def minimal():
+        d.ctrl[:] = state["u"]
+        forward(m, d)
+        check_acc(m, d)
+        qacc = d.qacc.copy()
+        rk4(m, d, 4)
+        step(m, d, sub - 1)
+        q, v = d.qpos.copy(), d.qvel.copy()
+        pin.rnea(pm, pd, state["q"], state["v"], qacc)  # the measured port
+        p = pin.rnea(wm, wd, q, zero, v)
+        e = q - q_d
+        pi_c = pin.rnea(pm, pd, q, v, Kp @ e + Kd @ v)
+        applied = state["u"]
+        state["u"] = u = np.minimum(np.maximum(Bp @ pi_c, lo), hi)
+        np.concatenate((q, p, pi_c), dtype=np.float32)
+        state["q"], state["v"] = q, v
+        return applied, -(e @ e + 0.1 * (p @ p) + 0.01 * (u @ u))
+
+    def run_block(k):
+        us = [minimal()[0][None] for _ in range(k)]
+        if not np.isfinite(d.qpos).all() or np.abs(d.qpos).max() > 10:
+            env.reset(seed=0)
+            state.update(u=np.zeros(m.nu), q=d.qpos.copy(), v=d.qvel.copy())
+        return us
+
+    return _timed_against_raw(f"{env_id} floor", [plant], run_block, blocks=blocks,
+                              block_steps=block_steps, per=1)
 
 
 STEP_TARGET = 1.10  # issue #3: env.step within 10 % of raw mj_step with the same substeps
 
 
 def step_time_table() -> Table:
-    t = Table(title=f"env.step vs raw mj_step, same model and substeps (target <= {STEP_TARGET:.2f}x)")
-    for col in ("env", "substeps", "env.step (us)", "raw mj_step (us)", "ratio", "median block ratio"):
-        t.add_column(col, justify="right" if col != "env" else "left")
-    rows = [env_vs_raw(env_id) for env_id in ("dacph/Pendulum-v0", "dacph/Arm2-v0")]
-    rows += [vector_vs_raw(env_id, num_envs) for env_id, num_envs in
-             (("dacph/Pendulum-v0", 16), ("dacph/Pendulum-v0", 64), ("dacph/Arm2-v0", 16),
-              ("dacph/Arm2-v0", 64), ("dacph/Arm2-v0", 256))]
-    for r in rows:
-        t.add_row(r["env"], str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
-                  f"{r['ratio']:.3f}x", f"{r['median_block_ratio']:.3f}x")
+    """Single env, the floor of any single env, and the vector env per sub-environment."""
+    t = Table(title=f"env step vs raw mj_step, same model and substeps (target <= {STEP_TARGET:.2f}x)",
+              caption="single: gymnasium.make, one env.step.  floor: the least Python a single-env "
+                      "step needs (minimal_step_vs_raw).  vector xN: gymnasium.make_vec, one step of N "
+                      "envs / N, against N raw mj_steps / N.  10th percentile of alternating blocks.")
+    for col in ("env", "form", "substeps", "step (us)", "raw mj_step (us)", "ratio", "median block ratio",
+                "target"):
+        t.add_column(col, justify="left" if col in ("env", "form") else "right")
+    ids = ("dacph/Pendulum-v0", "dacph/Arm2-v0")
+    rows = [("single", env_vs_raw(i)) for i in ids]
+    rows += [("floor", minimal_step_vs_raw(i)) for i in ids]
+    rows += [(f"vector x{n}", vector_vs_raw(i, n)) for i, n in
+             ((ids[0], 16), (ids[0], 64), (ids[1], 16), (ids[1], 64), (ids[1], 256))]
+    for form, r in rows:
+        env_id = r["env"].split()[0]
+        t.add_row(env_id, form, str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
+                  f"{r['ratio']:.3f}x", f"{r['median_block_ratio']:.3f}x",
+                  "met" if r["ratio"] <= STEP_TARGET else "missed")
     return t
 
 
 def main(step_time_only: bool = False) -> None:
-    c = Console()
+    c = Console(width=max(Console().width, 120))
     if step_time_only:
         c.print(step_time_table())
         return
