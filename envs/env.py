@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
-                   MomentumLHS, OracleMap, lhs_input)
+                   MomentumLHS, OracleMap)
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
@@ -141,6 +141,10 @@ class DACEnv(gym.Env):
         self._action_is_ctrlrange = bool(np.array_equal(self._a_low, act.u_low.astype(np.float32))
                                          and np.array_equal(self._a_high, act.u_high.astype(np.float32)))
         self._oracle = OracleMap(self.ph.actuation, self.base_friction)
+        self._integrating = getattr(self.lhs, "K_Ip", None) is not None
+        self._u_lo, self._u_hi = act.u_low, act.u_high
+        self._zeros_n = np.zeros(n)
+        self._zeros_n.setflags(write=False)
 
     # --- construction helpers -------------------------------------------------------------
     def _make_lhs(self, system, gains, law, integrator):
@@ -200,7 +204,7 @@ class DACEnv(gym.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != self._a_shape:
             a = a.reshape(self._a_shape)
-        if not math.isfinite(a.sum()) and not np.isfinite(a).all():  # the sum is the cheap test
+        if not math.isfinite(a @ a) and not np.isfinite(a).all():  # a @ a is the cheap test
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{self.action_space.low}, {self.action_space.high}]")
         if self.method == "residual":
@@ -210,9 +214,10 @@ class DACEnv(gym.Env):
         q, qdot, p, ref = self._q, self._qdot, self._p, self._ref
         pi_c, u_star = self._pi_c, self._u_star
         u = self.plant.apply(u_cmd)
-        pi = self.ph.measured_port(q, qdot, self.plant.data.qacc)
+        pi = self.ph.measured_port(q, qdot, self.plant.qacc_view)
         e_pi = pi - pi_c
-        self.lhs.advance(q, p, ref, self.control_period)
+        if self._integrating:
+            self.lhs.advance(q, p, ref, self.control_period)
         ok = self.plant.advance()
         self.steps += 1
         remaining = self.max_steps - self.steps
@@ -239,15 +244,19 @@ class DACEnv(gym.Env):
     # --- internals --------------------------------------------------------------------------
     def _update_targets(self) -> None:
         """Read the new state, the reference, Pi_c and the baseline inputs at it."""
-        d = self.plant.data
-        self._q, self._qdot = q, qdot = d.qpos.copy(), d.qvel.copy()
+        plant = self.plant
+        self._q, self._qdot = q, qdot = plant.qpos_view.copy(), plant.qvel_view.copy()
         self._p = p = self.ph.momentum(q, qdot)
         self._ref = ref = self.task.reference(self.steps * self.control_period)
-        self._p_d = self.ph.mass_matrix(ref.q) @ ref.qdot if ref.moving else np.zeros(self.n)
+        if ref.moving:
+            self._p_d = self.ph.momentum(ref.q, ref.qdot)
+            self._e_p = p - self._p_d
+        else:  # a set point: p_d = 0 (read-only zeros), e_p = p
+            self._p_d, self._e_p = self._zeros_n, p
         self._x_d = np.concatenate((ref.q, self._p_d))
-        self._e_q, self._e_p = q - ref.q, p - self._p_d
+        self._e_q = q - ref.q
         self._pi_c = pi_c = self.lhs.pi_c(q, p, ref, qdot)
-        self._u_lhs = lhs_input(pi_c, self.ph.actuation)
+        self._u_lhs = np.minimum(np.maximum(self.B_pinv @ pi_c, self._u_lo), self._u_hi)  # lhs_input
         self._u_star = self._oracle(pi_c, qdot)
 
     def _obs(self) -> np.ndarray:

@@ -39,6 +39,9 @@ class MujocoPlant:
         except ValueError as exc:
             raise ValueError(f"malformed MJCF {xml_path}: {exc}") from exc
         self.data = mujoco.MjData(self.model)
+        # views into the data, made once (each attribute access builds a new numpy view)
+        self.ctrl_view, self.qacc_view = self.data.ctrl, self.data.qacc
+        self.qpos_view, self.qvel_view = self.data.qpos, self.data.qvel
         dt = self.model.opt.timestep
         substeps = control_period / dt
         if not control_period > 0 or abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
@@ -101,7 +104,7 @@ class MujocoPlant:
             u = self._u + self._lag_alpha * (u - self._u)
         self._u = u
         m, d = self.model, self.data
-        d.ctrl[:] = u
+        self.ctrl_view[:] = u
         # mj_step's checkPos/checkVel are no-ops here: the previous period's divergence check
         # (or the reset) leaves a finite, bounded state; a bad state set by hand still warns
         # through checkAcc (a non-finite qacc), which resets the data as mj_step would.
@@ -126,10 +129,10 @@ class MujocoPlant:
         else:
             mujoco.mj_step(m, d, nstep=self.substeps)
         self._forwarded = False
-        v = d.qvel
+        v, q = self.qvel_view, self.qpos_view
         warnings = self._warning_count()  # counted since apply (or the last period)
         fresh, self._warnings0 = warnings == self._warnings0, warnings
-        return bool(fresh and v @ v < MAX_SPEED ** 2 and math.isfinite(d.qpos @ d.qpos))
+        return bool(fresh and v @ v < MAX_SPEED ** 2 and math.isfinite(q @ q))
 
     def _warning_count(self) -> int:
         a, b, c = self._bad_state
@@ -137,9 +140,8 @@ class MujocoPlant:
 
     def _row_views(self):
         """What :class:`PlantBatch` keeps of this plant: model, data and views into the data."""
-        d = self.data
-        return (self.model, d, d.ctrl, d.qacc, d.qpos, d.qvel, tuple(self._bad_state),
-                self._integrate if self._integrate is not None else None)
+        return (self.model, self.data, self.ctrl_view, self.qacc_view, self.qpos_view,
+                self.qvel_view, tuple(self._bad_state), self._integrate)
 
     # --- named accessors -------------------------------------------------------------------
     @property
