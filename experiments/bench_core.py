@@ -238,9 +238,11 @@ def step_time_table() -> Table:
     t = Table(title=f"env step vs raw mj_step, same model and substeps (target <= {STEP_TARGET:.2f}x)",
               caption="single: gymnasium.make, one env.step.  floor: the least Python a single-env "
                       "step needs (minimal_step_vs_raw).  vector xN: gymnasium.make_vec, one step of N "
-                      "envs / N, against N raw mj_steps / N.  10th percentile of alternating blocks.")
-    for col in ("env", "form", "substeps", "step (us)", "raw mj_step (us)", "ratio", "median block ratio",
-                "target"):
+                      "envs / N.  raw: bare mj_step replaying the same states and inputs.  Times: 10th "
+                      "percentile of alternating blocks; the target is judged on the median of the "
+                      "paired block ratios (adjacent blocks see the same machine load).")
+    for col in ("env", "form", "substeps", "step (us)", "raw mj_step (us)", "p10 ratio",
+                "paired median ratio", "target"):
         t.add_column(col, justify="left" if col in ("env", "form") else "right")
     ids = ("dacph/Pendulum-v0", "dacph/Arm2-v0")
     rows = [("single", env_vs_raw(i)) for i in ids]
@@ -251,7 +253,7 @@ def step_time_table() -> Table:
         env_id = r["env"].split()[0]
         t.add_row(env_id, form, str(r["substeps"]), f"{r['env_us']:.1f}", f"{r['raw_us']:.1f}",
                   f"{r['ratio']:.3f}x", f"{r['median_block_ratio']:.3f}x",
-                  "met" if r["ratio"] <= STEP_TARGET else "missed")
+                  "met" if r["median_block_ratio"] <= STEP_TARGET else "missed")
     return t
 
 
