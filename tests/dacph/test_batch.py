@@ -37,10 +37,12 @@ def _ref_rows(ref):
     return [dacph.Reference(q, qd, qdd) for q, qd, qdd in zip(ref.q, ref.qdot, ref.qddot)]
 
 
-@pytest.mark.parametrize("moving", [False, True])
-@pytest.mark.parametrize("path,law", [(Pendulum.path, "momentum"), (Arm2.path, "momentum"),
-                                      (Arm2.path, "computed_torque"), (chain_path(4), "computed_torque"),
-                                      (CartPole.path, "lqr")])
+LAWS = [(Pendulum.path, "momentum"), (Arm2.path, "momentum"), (Arm2.path, "computed_torque"),
+        (chain_path(4), "computed_torque"), (CartPole.path, "lqr")]
+
+
+@pytest.mark.parametrize("path,law,moving", [(p, law, moving) for p, law in LAWS for moving in (False, True)
+                                             if not (law == "lqr" and moving)])  # LQR: set points
 def test_pi_c_batch_is_pi_c_per_row(path, law, moving):
     ph = dacph.MechanicalPH.from_mjcf(path)
     n = ph.n
@@ -49,8 +51,6 @@ def test_pi_c_batch_is_pi_c_per_row(path, law, moving):
     elif law == "computed_torque":
         lhs = dacph.ComputedTorqueLHS(ph, -16.0, -8.0)
     else:
-        if moving:
-            pytest.skip("the cart-pole LQR holds a set point")
         lhs = dacph.LQRLHS(ph, np.eye(2 * n), 0.1)
     Q, V, Z = *_states(ph)[:2], np.random.default_rng(1).normal(size=(N, 2 * n))
     P = ph.momentum_batch(Q, V)
