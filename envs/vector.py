@@ -241,7 +241,7 @@ class DACVectorEnv(VectorEnv):
         if not ok.all():  # keep the last finite state of a diverged row (DACEnv does too)
             for key in ("q", "qdot", "p", "p_d", "e_q", "e_p", "pi_c", "u_lhs", "u_star"):
                 x[key] = np.where(diverged[:, None], x0[key], x[key])
-            x["ref"] = Reference(*(np.where(diverged[:, None], r, r0) for r, r0 in
+            x["ref"] = Reference(*(np.where(diverged[:, None], r0, r) for r, r0 in
                                    zip((x["ref"].q, x["ref"].qdot, x["ref"].qddot),
                                        (x0["ref"].q, x0["ref"].qdot, x0["ref"].qddot))))
 

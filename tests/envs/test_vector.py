@@ -77,6 +77,8 @@ def test_vector_diverged_row_ends_flagged_like_the_single_env():
     assert term.tolist() == [False, True, False] and info["diverged"].tolist() == [False, True, False]
     assert info["reward_terms"]["diverged"][1] < 0 and reward[1] == info["reward_terms"]["diverged"][1]
     _run_pair("dacph/Pendulum-v0", {}, steps=3, seed=0, options=options)
+    arm = {"qpos": np.zeros((N, 2)), "qvel": np.array([[0.0, 0.0], [0.0, 0.0], [4e3, 0.0]])}
+    _run_pair("dacph/Arm2-v0", {"task": "track", "method": "e2e"}, steps=3, seed=0, options=arm)
 
 
 def test_make_vec_uses_the_batched_env_and_checks_its_input():
