@@ -5,7 +5,6 @@ rewards or controllers (dm_control's Physics layer).
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import mujoco
@@ -15,6 +14,8 @@ from dacph import Friction
 
 #: |qvel| above this (rad/s or m/s) counts as a diverged simulation.
 MAX_SPEED = 1e3
+#: |qpos| above this counts as diverged too (MuJoCo's own bad-value bound, mjMAXVAL)
+MAX_QPOS = 1e10
 
 #: the integrator step that mj_step runs after its forward pass, per mjtIntegrator; any other
 #: integrator falls back to a full mj_step (one forward pass more per control period)
@@ -106,8 +107,9 @@ class MujocoPlant:
         m, d = self.model, self.data
         self.ctrl_view[:] = u
         # mj_step's checkPos/checkVel are no-ops here: the previous period's divergence check
-        # (or the reset) leaves a finite, bounded state; a bad state set by hand still warns
-        # through checkAcc (a non-finite qacc), which resets the data as mj_step would.
+        # (or the reset) leaves a finite, bounded state. A bad state set by hand is still
+        # caught: by checkAcc (a non-finite qacc resets the data as mj_step would), by the
+        # next substep's checks, or by advance's own bounds.
         mujoco.mj_forward(m, d)
         mujoco.mj_checkAcc(m, d)
         self._forwarded = self._integrate is not None
@@ -119,7 +121,7 @@ class MujocoPlant:
         The trajectory is bitwise that of ``mj_step(nstep=substeps)``: after :meth:`apply`, the
         first substep runs only the integrator on the forward pass apply computed. Divergence:
         a MuJoCo warning of a bad qpos/qvel/qacc (MuJoCo then resets the data), a non-finite
-        state, or |qvel| above MAX_SPEED.
+        state, |qvel| above MAX_SPEED or |qpos| above MAX_QPOS.
         """
         m, d = self.model, self.data
         if self._forwarded:
@@ -132,7 +134,7 @@ class MujocoPlant:
         v, q = self.qvel_view, self.qpos_view
         warnings = self._warning_count()  # counted since apply (or the last period)
         fresh, self._warnings0 = warnings == self._warnings0, warnings
-        return bool(fresh and v @ v < MAX_SPEED ** 2 and math.isfinite(q @ q))
+        return bool(fresh and v @ v < MAX_SPEED ** 2 and q @ q < MAX_QPOS ** 2)  # NaN fails too
 
     def _warning_count(self) -> int:
         a, b, c = self._bad_state
@@ -260,5 +262,5 @@ class PlantBatch:
         ok, self._warnings0 = W == self._warnings0, W
         Q, QD = self.Q, self.QD
         ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2  # NaN compares False, no warning
-        ok &= np.isfinite(np.einsum("ij,ij->i", Q, Q))
+        ok &= np.einsum("ij,ij->i", Q, Q) < MAX_QPOS ** 2
         return u, A, ok

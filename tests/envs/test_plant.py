@@ -5,7 +5,7 @@ import pytest
 
 import dacph
 from assets import Arm2, CartPole, Pendulum
-from envs.plant import MujocoPlant
+from envs.plant import MujocoPlant, PlantBatch
 
 INTEGRATORS = ("RK4", "Euler", "implicit", "implicitfast")
 
@@ -49,11 +49,20 @@ def test_advance_without_apply_still_steps_the_period():
     assert plant.advance() and plant.time == pytest.approx(0.05)
 
 
-@pytest.mark.parametrize("qpos,qvel", [([np.nan], [0.0]), ([0.1], [np.inf]), ([0.1], [2e3])])
-def test_divergence_is_detected(qpos, qvel):
-    """A NaN/inf state makes MuJoCo reset the data (time does not advance by the period); a
-    finite but absurd speed is over MAX_SPEED. Both count as diverged."""
-    plant = MujocoPlant(Pendulum.path, control_period=0.05, friction=dacph.Friction())
+@pytest.mark.parametrize("qpos,qvel", [([np.nan], [0.0]), ([0.1], [np.inf]), ([0.1], [2e3]),
+                                       ([3e10], [0.0])])
+@pytest.mark.parametrize("control_period", [0.05, 0.001])  # 0.001: one substep, no inner mj_step
+def test_divergence_is_detected(qpos, qvel, control_period):
+    """A NaN/inf state makes MuJoCo warn and reset the data; a finite but absurd speed or
+    position is over MAX_SPEED or MAX_QPOS. All count as diverged, in the plant and the batch."""
+    plant = MujocoPlant(Pendulum.path, control_period=control_period, friction=dacph.Friction())
     plant.reset(np.array(qpos), np.array(qvel))
     plant.apply(np.zeros(1))
     assert not plant.advance()
+    twins = [MujocoPlant(Pendulum.path, control_period=control_period, friction=dacph.Friction())
+             for _ in range(2)]
+    twins[0].reset(np.array([0.1]), np.zeros(1))
+    twins[1].reset(np.array(qpos), np.array(qvel))
+    batch = PlantBatch(twins)
+    _, _, ok = batch.step(np.zeros((2, 1)))
+    assert ok.tolist() == [True, False]
