@@ -52,6 +52,8 @@ def cmd_list() -> None:
             print(f"  {k:<16} {v}")
     print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator on|off, "
           "--friction-scale S, --episodes N")
+    print("\nin Python: gymnasium.make(id, **keywords) for one env; gymnasium.make_vec(id, num_envs, "
+          "**keywords) (or envs.make_vec(task, num_envs)) steps num_envs of them as one batch")
 
 
 # ---------------------------------------------------------------------------- train
