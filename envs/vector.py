@@ -40,6 +40,8 @@ class DACVectorEnv(VectorEnv):
 
     num_envs: how many (>= 1); every other keyword goes to each DACEnv unchanged.
     ``reset(seed=s)`` seeds sub-environment i with s + i (a list gives one seed each).
+    ``envs[i]`` is sub-environment i: its plant, task, friction draws and resets are used, but
+    the batched step keeps the per-step state (``plants.Q``, ``steps``, ``Z``) here, not in it.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
