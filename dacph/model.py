@@ -132,12 +132,17 @@ class MechanicalPH:
         """p = M(q) qdot, as one RNEA pass of the model without gravity at (q, 0, qdot): equal
         to ``mass_matrix(q) @ qdot`` to rounding, without forming M, and bitwise the rows of
         :meth:`momentum_batch`."""
+        if self._weightless_data is None:
+            self._weightless_data = self._weightless_model().createData()
+        return pin.rnea(self._weightless, self._weightless_data, np.asarray(q, float), self._zero,
+                        np.asarray(qdot, float)).copy()
+
+    def _weightless_model(self) -> pin.Model:
+        """A copy of the model without gravity, made once: its RNEA at (q, 0, qdot) is M qdot."""
         if self._weightless is None:
             self._weightless = pin.Model(self.model)
             self._weightless.gravity = pin.Motion.Zero()
-            self._weightless_data = self._weightless.createData()
-        return pin.rnea(self._weightless, self._weightless_data, np.asarray(q, float), self._zero,
-                        np.asarray(qdot, float)).copy()
+        return self._weightless
 
     def velocity(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """qdot = dH/dp = M(q)^-1 p."""
@@ -192,9 +197,7 @@ class MechanicalPH:
     def _pools(self):
         """ModelPools of the batch methods: the model, and a copy without gravity (for M qdot)."""
         if self._pool is None:
-            weightless = pin.Model(self.model)
-            weightless.gravity = pin.Motion.Zero()
-            self._pool = (pin.ModelPool(self.model, 1), pin.ModelPool(weightless, 1))
+            self._pool = (pin.ModelPool(self.model, 1), pin.ModelPool(self._weightless_model(), 1))
             # pin.ModelPool copies the model it is given; the pools' RNEA must be bitwise the
             # per-row one (tests/dacph check it)
         return self._pool

@@ -166,6 +166,8 @@ def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, frict
 
 
 def lhs_input(pi_c: np.ndarray, actuation: Actuation) -> np.ndarray:
-    """u = B^+ Pi_c, clipped: the model-based law with the friction ignored."""
-    return np.minimum(np.maximum(actuation.B_pinv @ np.asarray(pi_c, float), actuation.u_low),
-                      actuation.u_high)
+    """u = B^+ Pi_c, clipped: the model-based law with the friction ignored. ``pi_c`` is one
+    port force (nv,) or a batch of them as rows (N, nv)."""
+    pi_c = np.asarray(pi_c, float)
+    u = actuation.B_pinv @ pi_c if pi_c.ndim == 1 else pi_c @ actuation.B_pinv.T
+    return np.minimum(np.maximum(u, actuation.u_low), actuation.u_high)

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
-                   MomentumLHS, OracleMap)
+                   MomentumLHS, OracleMap, lhs_input)
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
@@ -142,7 +142,6 @@ class DACEnv(gym.Env):
                                          and np.array_equal(self._a_high, act.u_high.astype(np.float32)))
         self._oracle = OracleMap(self.ph.actuation, self.base_friction)
         self._integrating = getattr(self.lhs, "K_Ip", None) is not None
-        self._u_lo, self._u_hi = act.u_low, act.u_high
         self._zeros_n = np.zeros(n)
         self._zeros_n.setflags(write=False)
 
@@ -256,7 +255,7 @@ class DACEnv(gym.Env):
         self._x_d = np.concatenate((ref.q, self._p_d))
         self._e_q = q - ref.q
         self._pi_c = pi_c = self.lhs.pi_c(q, p, ref, qdot)
-        self._u_lhs = np.minimum(np.maximum(self.B_pinv @ pi_c, self._u_lo), self._u_hi)  # lhs_input
+        self._u_lhs = lhs_input(pi_c, self.ph.actuation)
         self._u_star = self._oracle(pi_c, qdot)
 
     def _obs(self) -> np.ndarray:

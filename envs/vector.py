@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from dacph import OracleBatch, Reference
+from dacph import OracleBatch, Reference, lhs_input
 
 from .env import DACEnv
 from .plant import PlantBatch
@@ -72,8 +72,6 @@ class DACVectorEnv(VectorEnv):
         self.plants = PlantBatch([e.plant for e in self.envs])
         self._oracle = OracleBatch(e0.ph.actuation, [e.base_friction for e in self.envs])
         n = self.n
-        self._Bt = e0.B_pinv.T
-        self._u_lo, self._u_hi = e0.ph.actuation.u_low, e0.ph.actuation.u_high
         self._a_low, self._a_high = e0._a_low, e0._a_high
         self._K_I = getattr(self.lhs, "K_Ip", None)
         self._track = self.task.tracking
@@ -178,7 +176,7 @@ class DACVectorEnv(VectorEnv):
         x["q"], x["qdot"], x["p"], x["ref"], x["p_d"] = Q, QD, P, ref, P_d
         x["e_q"], x["e_p"] = Q - ref.q, (P - P_d if self._track else P)
         x["pi_c"] = pi_c
-        x["u_lhs"] = np.minimum(np.maximum(pi_c @ self._Bt, self._u_lo), self._u_hi)
+        x["u_lhs"] = lhs_input(pi_c, ph.actuation)
         x["u_star"] = self._oracle(pi_c, QD)
 
     def _observation(self) -> np.ndarray:
