@@ -143,7 +143,7 @@ class MujocoPlant:
     def _row_views(self):
         """What :class:`PlantBatch` keeps of this plant: model, data and views into the data."""
         return (self.model, self.data, self.ctrl_view, self.qacc_view, self.qpos_view,
-                self.qvel_view, tuple(self._bad_state), self._integrate)
+                self.qvel_view, self._integrate)
 
     # --- named accessors -------------------------------------------------------------------
     @property
@@ -242,7 +242,9 @@ class PlantBatch:
         sub = self.substeps
         forward, check_acc, step = mujoco.mj_forward, mujoco.mj_checkAcc, mujoco.mj_step
         rk4, runge_kutta = _INTEGRATORS[int(mujoco.mjtIntegrator.mjINT_RK4)], mujoco.mj_RungeKutta
-        for (m, d, ctrl, qacc, _, _, _, integrate), u_i, a_i in zip(selected, inputs, accs):
+        # The integrate branches repeat MujocoPlant.advance's inline: a shared helper measured
+        # 0.5-1.5 us per plant more, on a 1.10x budget of about 9 us (Arm2).
+        for (m, d, ctrl, qacc, _, _, integrate), u_i, a_i in zip(selected, inputs, accs):
             ctrl[:] = u_i
             forward(m, d)  # as MujocoPlant.apply, then .advance
             check_acc(m, d)
