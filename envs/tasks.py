@@ -93,6 +93,14 @@ class Task(ABC):
         fallen = self.fall == "terminate" and bool((a > self.fall_limit).any())
         return float(excess @ excess), fallen
 
+    def assess_batch(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`assess` of every row of Q (N, n): f(q) (N,) and fallen (N,) bool."""
+        a = np.abs(Q if self._all_dofs else Q[:, self.dofs])
+        excess = np.maximum(a - self.soft_limit, 0.0)
+        fallen = ((a > self.fall_limit).any(axis=1) if self.fall == "terminate"
+                  else np.zeros(len(Q), bool))
+        return np.einsum("ij,ij->i", excess, excess), fallen
+
     def boundary_cost(self) -> float:
         """Per-step state cost at the fall limit (e_q = limit, e_p = 0, u = 0)."""
         q = np.zeros(self.n)
@@ -113,6 +121,20 @@ class Task(ABC):
                                                    else constraint)
         if self.reward_mode != "state":
             terms["port"] = -w.port * float(e_pi @ e_pi)
+        return terms
+
+    def reward_terms_batch(self, *, e_q, e_p, u, e_pi, constraint) -> dict[str, np.ndarray]:
+        """:meth:`reward_terms` of every row: (N, ...) arrays in, a dict of (N,) arrays out;
+        ``constraint`` is f(q) of every row."""
+        w, terms = self.w, {}
+        rowdot = lambda x: np.einsum("ij,ij->i", x, x)  # noqa: E731
+        if self.reward_mode != "port":
+            terms["position"] = -w.q * rowdot(e_q)
+            terms["momentum"] = -w.p * rowdot(e_p)
+            terms["effort"] = -w.u * rowdot(u)
+            terms["constraint"] = -w.constraint * constraint
+        if self.reward_mode != "state":
+            terms["port"] = -w.port * rowdot(e_pi)
         return terms
 
 

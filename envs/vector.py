@@ -75,10 +75,6 @@ class DACVectorEnv(VectorEnv):
         self._a_low, self._a_high = e0._a_low, e0._a_high
         self._K_I = getattr(self.lhs, "K_Ip", None)
         self._track = self.task.tracking
-        dofs = self.task.dofs
-        self._dofs = None if self.task._all_dofs else dofs
-        self._soft, self._fall_limit = self.task.soft_limit, self.task.fall_limit
-        self._terminate = self.task.fall == "terminate"
         self._unactuated = e0.unactuated
         # batch state: targets, integrator, step counters, per-episode task data
         self.Z = np.zeros((N, 2 * n))
@@ -245,21 +241,10 @@ class DACVectorEnv(VectorEnv):
                                    zip((x["ref"].q, x["ref"].qdot, x["ref"].qddot),
                                        (x0["ref"].q, x0["ref"].qdot, x0["ref"].qddot))))
 
-        # task: soft constraint, fall, reward terms (Task.assess / reward_terms per row)
-        q_lim = np.abs(x["q"] if self._dofs is None else x["q"][:, self._dofs])
-        excess = np.maximum(q_lim - self._soft, 0.0)
-        violation = np.einsum("ij,ij->i", excess, excess)
-        fallen = ((q_lim > self._fall_limit).any(axis=1) & ok if self._terminate
-                  else np.zeros(N, bool))
-        w, mode = self.task.w, self.task.reward_mode
-        terms = {}
-        if mode != "port":
-            terms["position"] = -w.q * np.einsum("ij,ij->i", x["e_q"], x["e_q"])
-            terms["momentum"] = -w.p * np.einsum("ij,ij->i", x["e_p"], x["e_p"])
-            terms["effort"] = -w.u * np.einsum("ij,ij->i", u, u)
-            terms["constraint"] = -w.constraint * violation
-        if mode != "state":
-            terms["port"] = -w.port * np.einsum("ij,ij->i", e_pi, e_pi)
+        violation, fallen = self.task.assess_batch(x["q"])
+        fallen &= ok
+        terms = self.task.reward_terms_batch(e_q=x["e_q"], e_p=x["e_p"], u=u, e_pi=e_pi,
+                                             constraint=violation)
         any_diverged = diverged.any()
         if any_diverged:  # a diverged row pays only its "diverged" term (DACEnv does too)
             for term in terms.values():
