@@ -163,7 +163,7 @@ def cmd_bench_core(step_time_only: bool = False) -> None:
     """Print the core numbers: parity, energy drift, port error, decay rates, step timings.
 
     Args:
-        step_time_only: only the env.step vs raw mj_step table (about 20 s).
+        step_time_only: only the env step vs raw mj_step table (about 45 s).
     """
     from experiments.bench_core import main as bench  # noqa: PLC0415
 
