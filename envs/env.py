@@ -65,8 +65,13 @@ class DACEnv(gym.Env):
              or matrices); cart-pole: (Q diagonal, R) of the LQR. Unstable gains raise ValueError.
       lhs: momentum (the paper's) | computed_torque (fully actuated systems)
       integrator: False | True (the paper's K_I, kron'ed to n dofs) | an explicit K_I matrix
-      reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both;  reward_weights (q, p, u, c[, port])
-      control_period (s), episode_seconds (s), fall: terminate | none
+      reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both | tolerance (bounded, in
+              (0, 1]);  reward_weights (q, p, u, c[, port])
+      control_period (s), episode_seconds (s), fall: terminate | none, fall_limit (rad; the
+             cart-pole: (cart m, pole rad)), tolerance_margin (the state cost at which the
+             tolerance reward is 0.1)
+      info["cost"]: the step's evaluation cost (the task's own, whatever the reward; a fall adds
+             the boundary cost of every remaining step)
       friction: dacph.Friction or dict of its fields (merged onto the system's default)
       friction_scale: multiplies viscous and Coulomb friction (out-of-distribution evaluation)
       randomize: {field: (low, high)} for fields in RANDOMIZABLE, drawn per episode
@@ -78,7 +83,8 @@ class DACEnv(gym.Env):
     def __init__(self, system: str = "pendulum", *, method: str = "dac", n_links: int | None = None,
                  task: str = "reach", gains=None, lhs: str | None = None, integrator=False,
                  reward: str = "state", reward_weights=None, control_period: float | None = None,
-                 episode_seconds: float | None = None, fall: str | None = None, friction=None,
+                 episode_seconds: float | None = None, fall: str | None = None,
+                 fall_limit=None, tolerance_margin: float | None = None, friction=None,
                  friction_scale: float = 1.0, randomize: dict | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
@@ -111,14 +117,19 @@ class DACEnv(gym.Env):
         self.max_steps = int(round(episode_seconds / self.control_period))
 
         kw = dict(reward=reward, weights=reward_weights)
-        if fall is not None:
-            kw["fall"] = fall
+        for key, value in (("fall", fall), ("fall_limit", fall_limit),
+                           ("tolerance_margin", tolerance_margin)):
+            if value is not None:
+                kw[key] = value
+        if system != "cartpole" and fall_limit is not None and np.ndim(fall_limit) != 0:
+            raise ValueError(f"fall_limit must be one angle in rad on the {system}, got {fall_limit!r}")
         if system == "pendulum":
             self.task = PendulumTask(**kw)
         elif system == "cartpole":
             self.task = CartPoleTask(**kw)
         else:
             self.task = ArmTask(n, task=task, **kw)
+        self.task.set_input_range(self.plant.u_low, self.plant.u_high)
         self.lhs = self._make_lhs(system, gains, lhs, integrator)
         self.actuated = self.ph.actuation.actuated_dofs
         self.B_pinv = self.ph.actuation.B_pinv
@@ -194,6 +205,7 @@ class DACEnv(gym.Env):
         self._update_targets()
         info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
                           diverged=False, violation=self.task.constraint(self._q))
+        info["cost"] = np.float64(0.0)
         info["pi_c"], info["u_oracle"] = self._pi_c.copy(), self._u_star.copy()
         return self._obs(), info
 
@@ -220,21 +232,26 @@ class DACEnv(gym.Env):
         ok = self.plant.advance()
         self.steps += 1
         remaining = self.max_steps - self.steps
+        task = self.task
         if not ok:  # diverged: end the episode, keep the last finite observation
             obs_before = self._obs()
-            terms = {"diverged": -self.task.boundary_cost() * (remaining + 1)}
+            terms = {"diverged": -task.fall_charge() * (remaining + 1)}
             info = self._info(u=u, pi=pi, reward_terms=terms, diverged=True, stale=True,
-                              violation=self.task.constraint(q))
-            info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star)
+                              violation=task.constraint(q))
+            info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star,
+                        cost=np.float64(task.boundary_cost() * (remaining + 1)))
             return obs_before, float(sum(terms.values())), True, False, info
         self._update_targets()
-        violation, terminated = self.task.assess(self._q)
-        terms = self.task.reward_terms(e_q=self._e_q, e_p=self._e_p, u=u, q=self._q, e_pi=e_pi,
-                                       constraint=violation)
+        violation, terminated = task.assess(self._q)
+        terms = task.reward_terms(e_q=self._e_q, e_p=self._e_p, u=u, q=self._q, e_pi=e_pi,
+                                  constraint=violation)
+        cost = task.step_cost(e_q=self._e_q, e_p=self._e_p, u=u, constraint=violation)
         if terminated:
-            terms["fall"] = -self.task.boundary_cost() * remaining
+            terms["fall"] = -task.fall_charge() * remaining
+            cost += task.boundary_cost() * remaining
         reward = float(sum(terms.values()))
         info = self._info(u=u, pi=pi, reward_terms=terms, diverged=False, violation=violation)
+        info["cost"] = np.float64(cost)  # a numpy scalar: TorchRL's info reader needs a dtype
         info["pi_c"], info["e_pi"], info["u_oracle"] = pi_c, e_pi, u_star
         if not self._all_actuated:
             info["unattainable_e_pi"] = float(np.linalg.norm(e_pi[self.unactuated]))

@@ -1,9 +1,23 @@
-"""Tasks: initial states, targets, reward terms and termination (dm_control's Task layer).
+"""Tasks: initial states, targets, the evaluation cost, reward terms and termination
+(dm_control's Task layer).
 
 A task sees only the state (q, qdot, p), the references and the inputs; it never touches MuJoCo
-or the controller. Rewards have one shape for every system (DESIGN 4):
-    r = -w_q |e_q|^2 - w_p |e_p|^2 - w_u |u|^2 - w_c f(q)  [- w_pi |Pi - Pi_c|^2]
-with f the soft-constraint penalty (|q| - limit)^2 outside the soft zone.
+or the controller. Every task has one **evaluation cost** per step, fixed by the task whatever
+reward a method trains on (DESIGN 8):
+    c = W_q |e_q|^2 + W_p |e_p|^2 + W_u |u|^2 + W_c f(q)
+with f the soft-constraint penalty (|q| - limit)^2 outside the soft zone and W the task's cost
+weights (the pendulum: the paper's). A fall past the hard limit ends the episode and charges the
+boundary cost for every remaining step. The boundary cost bounds the per-step cost of staying:
+the state cost at the corner of the hard-limit box plus the largest input's effort, so no way of
+failing is ever cheaper than staying.
+
+The training reward is a method setting with the same shape, on weights w (default W):
+    state:     r = -(w_q |e_q|^2 + w_p |e_p|^2 + w_u |u|^2 + w_c f(q)), a fall charged as above
+    port:      r = -w_pi |Pi - Pi_c|^2 (a fall charged as above)
+    both:      the sum of the two
+    tolerance: r = 0.1 ** (c_w / c_margin) in (0, 1], c_w the state cost on w: a bounded reward
+               in the manner of dm_control's ``rewards.tolerance`` (gaussian sigmoid, value 0.1
+               at the margin); a fall earns nothing for the remaining steps, so it needs no charge.
 """
 from __future__ import annotations
 
@@ -11,10 +25,11 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+from dm_control.utils import rewards as dm_rewards
 
 from dacph import Reference
 
-REWARD_MODES = ("state", "port", "both")
+REWARD_MODES = ("state", "port", "both", "tolerance")
 FALL_MODES = ("terminate", "none")
 
 
@@ -28,32 +43,57 @@ class RewardWeights:
     constraint: float = 1.0
     port: float = 1.0
 
+    def __post_init__(self):
+        for name in ("q", "p", "u", "constraint", "port"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ValueError(f"reward weight {name} must be a finite number >= 0, got {v!r}")
+
     @classmethod
-    def coerce(cls, value) -> "RewardWeights":
-        if value is None or isinstance(value, cls):
-            return value or cls()
+    def coerce(cls, value, default: "RewardWeights | None" = None) -> "RewardWeights":
+        if value is None:
+            return default or cls()
+        if isinstance(value, cls):
+            return value
         if isinstance(value, dict):
-            return cls(**value)
-        vals = tuple(float(v) for v in value)
+            unknown = sorted(set(value) - {"q", "p", "u", "constraint", "port"})
+            if unknown:
+                raise ValueError(f"unknown reward weights {unknown}; accepted: q, p, u, constraint, port")
+            return cls(**{k: float(v) for k, v in value.items()})
+        try:
+            vals = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            vals = ()
         if len(vals) not in (4, 5):
             raise ValueError(f"reward_weights needs 4 or 5 numbers (q, p, u, constraint[, port]), got {value!r}")
         return cls(*vals)
+
+    def as_list(self) -> list[float]:
+        return [self.q, self.p, self.u, self.constraint]
 
 
 class Task(ABC):
     """Base task: regulate to a fixed target, soft box constraint |q_i| <= soft_limit.
 
-    fall_limit: |q_i| beyond it ends the episode when fall == "terminate"; the step's reward then
-    also pays the boundary cost (the state cost at the limit) for every remaining step.
+    cost_weights: W of the evaluation cost (fixed per task); weights: w of the training reward
+    (None: W). fall_limit: |q_i| beyond it ends the episode when fall == "terminate"; the
+    episode's cost (and the state reward) then also pays the boundary cost for every remaining
+    step. tolerance_margin: the state cost per step at which the tolerance reward is 0.1.
     """
 
-    def __init__(self, n: int, *, reward: str, weights: RewardWeights, soft_limit, fall_limit,
-                 fall: str, limited_dofs=None):
+    def __init__(self, n: int, *, reward: str, weights, cost_weights: RewardWeights, soft_limit,
+                 fall_limit, fall: str, tolerance_margin: float, limited_dofs=None):
         if reward not in REWARD_MODES:
             raise ValueError(f"unknown reward {reward!r}; accepted: {REWARD_MODES}")
         if fall not in FALL_MODES:
             raise ValueError(f"unknown fall handling {fall!r}; accepted: {FALL_MODES}")
-        self.n, self.reward_mode, self.w, self.fall = n, reward, weights, fall
+        if not (np.isfinite(tolerance_margin) and tolerance_margin > 0):
+            raise ValueError(f"tolerance_margin must be a finite cost > 0, got {tolerance_margin!r}")
+        self.n, self.reward_mode, self.fall = n, reward, fall
+        self.W = cost_weights
+        self.w = RewardWeights.coerce(weights, cost_weights)
+        self.tolerance_margin = float(tolerance_margin)
+        self.u_max_sq = 0.0  # |u|^2 of the largest input; the environment sets it (set_input_range)
         self.dofs = np.arange(n) if limited_dofs is None else np.asarray(limited_dofs)
         self.soft_limit = np.broadcast_to(np.asarray(soft_limit, float), self.dofs.shape)
         self.fall_limit = np.broadcast_to(np.asarray(fall_limit, float), self.dofs.shape)
@@ -101,24 +141,55 @@ class Task(ABC):
                   else np.zeros(len(Q), bool))
         return np.einsum("ij,ij->i", excess, excess), fallen
 
-    def boundary_cost(self) -> float:
-        """Per-step state cost at the fall limit (e_q = limit, e_p = 0, u = 0)."""
+    def set_input_range(self, u_low, u_high) -> None:
+        """The actuator range (physical units): the boundary cost charges its largest effort."""
+        u_max = np.maximum(np.abs(np.asarray(u_low, float)), np.abs(np.asarray(u_high, float)))
+        self.u_max_sq = float(u_max @ u_max)
+
+    def boundary_cost(self, weights: RewardWeights | None = None) -> float:
+        """Per-step cost charged after a fall (default: on the evaluation weights W).
+
+        An upper bound on the per-step cost of staying inside the hard limit at rest: every
+        limited dof at its fall limit, on the side away from its target (the largest |e_q|), the
+        soft-constraint penalty there, plus the effort of the largest input."""
+        w = self.W if weights is None else weights
         q = np.zeros(self.n)
-        q[self.dofs] = self.fall_limit
+        q[self.dofs] = np.where(self.q_d[self.dofs] > 0, -1.0, 1.0) * self.fall_limit
         e_q = q - self.q_d
-        return self.w.q * float(e_q @ e_q) + self.w.constraint * self.constraint(q)
+        return (w.q * float(e_q @ e_q) + w.constraint * self.constraint(q) + w.u * self.u_max_sq)
+
+    def fall_charge(self) -> float:
+        """Per remaining step, what the training reward charges after a fall (0 for the bounded
+        tolerance reward, whose fall simply earns nothing more)."""
+        return 0.0 if self.reward_mode == "tolerance" else self.boundary_cost(self.w)
+
+    # --- evaluation cost -------------------------------------------------------------------
+    def step_cost(self, *, e_q, e_p, u, constraint: float) -> float:
+        """The task's evaluation cost of one step (the W-weighted state cost)."""
+        W = self.W
+        return (W.q * float(e_q @ e_q) + W.p * float(e_p @ e_p) + W.u * float(u @ u)
+                + W.constraint * constraint)
+
+    def step_cost_batch(self, *, e_q, e_p, u, constraint) -> np.ndarray:
+        """:meth:`step_cost` of every row: (N, ...) arrays in, (N,) out."""
+        W, rowdot = self.W, _rowdot
+        return W.q * rowdot(e_q) + W.p * rowdot(e_p) + W.u * rowdot(u) + W.constraint * constraint
 
     # --- reward ----------------------------------------------------------------------------
     def reward_terms(self, *, e_q, e_p, u, q, e_pi, constraint: float | None = None
                      ) -> dict[str, float]:
         """The reward's terms (they sum to the reward); ``constraint`` is f(q) if known."""
         w, terms = self.w, {}
+        f = self.constraint(q) if constraint is None else constraint
+        if self.reward_mode == "tolerance":
+            c = (w.q * float(e_q @ e_q) + w.p * float(e_p @ e_p) + w.u * float(u @ u)
+                 + w.constraint * f)
+            return {"tolerance": float(self._tolerance(c))}
         if self.reward_mode != "port":
             terms["position"] = -w.q * float(e_q @ e_q)
             terms["momentum"] = -w.p * float(e_p @ e_p)
             terms["effort"] = -w.u * float(u @ u)
-            terms["constraint"] = -w.constraint * (self.constraint(q) if constraint is None
-                                                   else constraint)
+            terms["constraint"] = -w.constraint * f
         if self.reward_mode != "state":
             terms["port"] = -w.port * float(e_pi @ e_pi)
         return terms
@@ -126,8 +197,10 @@ class Task(ABC):
     def reward_terms_batch(self, *, e_q, e_p, u, e_pi, constraint) -> dict[str, np.ndarray]:
         """:meth:`reward_terms` of every row: (N, ...) arrays in, a dict of (N,) arrays out;
         ``constraint`` is f(q) of every row."""
-        w, terms = self.w, {}
-        rowdot = lambda x: np.einsum("ij,ij->i", x, x)  # noqa: E731
+        w, terms, rowdot = self.w, {}, _rowdot
+        if self.reward_mode == "tolerance":
+            c = w.q * rowdot(e_q) + w.p * rowdot(e_p) + w.u * rowdot(u) + w.constraint * constraint
+            return {"tolerance": self._tolerance(c)}
         if self.reward_mode != "port":
             terms["position"] = -w.q * rowdot(e_q)
             terms["momentum"] = -w.p * rowdot(e_p)
@@ -137,15 +210,29 @@ class Task(ABC):
             terms["port"] = -w.port * rowdot(e_pi)
         return terms
 
+    def _tolerance(self, cost):
+        """dm_control's gaussian tolerance of sqrt(cost) with margin sqrt(tolerance_margin):
+        1 at zero cost, 0.1 at the margin."""
+        return dm_rewards.tolerance(np.sqrt(cost), bounds=(0.0, 0.0),
+                                    margin=np.sqrt(self.tolerance_margin), sigmoid="gaussian",
+                                    value_at_margin=0.1)
+
+
+def _rowdot(x: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", x, x)
+
 
 class PendulumTask(Task):
     """The paper's task: regulate the inverted pendulum to x = 0 from q0 ~ U[-pi/4, pi/4], p0 = 0,
-    soft constraint |q| <= pi/4."""
+    soft constraint |q| <= pi/4. Its evaluation cost is the paper's state cost."""
+
+    COST = RewardWeights(1.0, 0.1, 0.1, 1.0)
 
     def __init__(self, *, reward="state", weights=None, init_range=np.pi / 4, soft_limit=np.pi / 4,
-                 fall_limit=np.pi / 2, fall="terminate"):
-        super().__init__(1, reward=reward, weights=RewardWeights.coerce(weights),
-                         soft_limit=soft_limit, fall_limit=fall_limit, fall=fall)
+                 fall_limit=np.pi / 2, fall="terminate", tolerance_margin=(np.pi / 4) ** 2):
+        super().__init__(1, reward=reward, weights=weights, cost_weights=self.COST,
+                         soft_limit=soft_limit, fall_limit=fall_limit, fall=fall,
+                         tolerance_margin=tolerance_margin)
         self.init_range = init_range
 
     def initial_state(self, rng):
@@ -155,24 +242,21 @@ class PendulumTask(Task):
 class CartPoleTask(Task):
     """Balance the pole upright with the cart near 0, starting near upright.
 
-    Soft constraint on the cart position (|x| <= 1 m); the episode ends when the pole falls past
-    fall_limit (rad) or the cart leaves |x| > 2.4 m.
+    Soft constraint on the cart position (|x| <= 1 m); the episode ends when the cart leaves
+    |x| > 2.4 m or the pole falls past 0.8 rad (fall_limit = (cart m, pole rad)).
     """
 
+    COST = RewardWeights(1.0, 0.1, 0.01, 1.0)
+
     def __init__(self, *, reward="state", weights=None, init_range=(0.2, 0.15), soft_limit=1.0,
-                 fall_limit=(2.4, 0.8), fall="terminate"):
-        w = RewardWeights.coerce(weights if weights is not None else (1.0, 0.1, 0.01, 1.0))
-        super().__init__(2, reward=reward, weights=w, soft_limit=(soft_limit, np.inf),
-                         fall_limit=fall_limit, fall=fall)
+                 fall_limit=(2.4, 0.8), fall="terminate", tolerance_margin=0.5):
+        super().__init__(2, reward=reward, weights=weights, cost_weights=self.COST,
+                         soft_limit=(soft_limit, np.inf), fall_limit=fall_limit, fall=fall,
+                         tolerance_margin=tolerance_margin)
         self.init_range = np.asarray(init_range, float)
 
     def initial_state(self, rng):
         return rng.uniform(-self.init_range, self.init_range), np.zeros(2)
-
-    def boundary_cost(self):
-        # The pole's fall limit, cart at rest at the origin: a fallen pole, not a lost cart.
-        q = np.array([0.0, self.fall_limit[1]])
-        return self.w.q * float(q @ q)
 
 
 class ArmTask(Task):
@@ -181,14 +265,16 @@ class ArmTask(Task):
 
     MODES = ("reach", "track")
 
+    COST = RewardWeights(1.0, 0.1, 0.01, 1.0)
+
     def __init__(self, n: int, *, task="reach", reward="state", weights=None, init_range=np.pi / 4,
                  target_range=np.pi / 4, soft_limit=np.pi / 2, fall_limit=np.pi, fall="none",
-                 track_amplitude=0.3, track_frequency=0.25):
+                 track_amplitude=0.3, track_frequency=0.25, tolerance_margin=None):
         if task not in self.MODES:
             raise ValueError(f"unknown arm task {task!r}; accepted: {self.MODES}")
-        w = RewardWeights.coerce(weights if weights is not None else (1.0, 0.1, 0.01, 1.0))
-        super().__init__(n, reward=reward, weights=w, soft_limit=soft_limit, fall_limit=fall_limit,
-                         fall=fall)
+        super().__init__(n, reward=reward, weights=weights, cost_weights=self.COST,
+                         soft_limit=soft_limit, fall_limit=fall_limit, fall=fall,
+                         tolerance_margin=0.5 * n if tolerance_margin is None else tolerance_margin)
         self.mode, self.tracking = task, task == "track"
         self.init_range, self.target_range = init_range, target_range
         self.amplitude, self.omega = track_amplitude, 2 * np.pi * track_frequency

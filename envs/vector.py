@@ -32,7 +32,7 @@ from .plant import PlantBatch
 #: info keys whose rows are arrays (everything but reward_terms)
 _ARRAY_KEYS = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "soft_violation",
                "diverged", "qpos", "qvel", "time", "next_pi_c", "next_u_lhs", "next_u_oracle",
-               "unattainable_e_pi", "pi_c", "e_pi", "u_oracle", "stale_state")
+               "unattainable_e_pi", "pi_c", "e_pi", "u_oracle", "stale_state", "cost")
 
 
 class DACVectorEnv(VectorEnv):
@@ -84,7 +84,8 @@ class DACVectorEnv(VectorEnv):
         self._zeros.setflags(write=False)
         self._hold = Reference(self.q_target, self._zeros, self._zeros)
         self.phase = np.zeros((N, n))
-        self.boundary = np.zeros(N)
+        self.boundary = np.zeros(N)  # per-step evaluation cost after a fall
+        self.charge = np.zeros(N)    # per-step reward charge after a fall
         self._needs_reset = np.zeros(N, bool)
         self._obs = np.zeros((N,) + e0.observation_space.shape, np.float32)
         self._x = {}
@@ -141,6 +142,7 @@ class DACVectorEnv(VectorEnv):
         self.q_target[i] = env.task.q_d
         self.phase[i] = getattr(env.task, "phase", 0.0)
         self.boundary[i] = env.task.boundary_cost()
+        self.charge[i] = env.task.fall_charge()
 
     def _stack_reset_infos(self, infos: list[dict], rows) -> dict:
         """The reset infos of ``rows`` as (num_envs, ...) arrays (zeros in the other rows)."""
@@ -249,9 +251,17 @@ class DACVectorEnv(VectorEnv):
         if any_diverged:  # a diverged row pays only its "diverged" term (DACEnv does too)
             for term in terms.values():
                 term[diverged] = 0.0
-        terms["fall"] = np.where(fallen, -self.boundary * remaining, 0.0) if fallen.any() else np.zeros(N)
-        terms["diverged"] = (np.where(diverged, -self.boundary * (remaining + 1), 0.0) if any_diverged
-                             else np.zeros(N))
+        cost = self.task.step_cost_batch(e_q=x["e_q"], e_p=x["e_p"], u=u, constraint=violation)
+        if fallen.any():
+            terms["fall"] = np.where(fallen, -self.charge * remaining, 0.0)
+            cost = np.where(fallen, cost + self.boundary * remaining, cost)
+        else:
+            terms["fall"] = np.zeros(N)
+        if any_diverged:
+            terms["diverged"] = np.where(diverged, -self.charge * (remaining + 1), 0.0)
+            cost = np.where(diverged, self.boundary * (remaining + 1), cost)
+        else:
+            terms["diverged"] = np.zeros(N)
         reward = sum(terms.values())
         terminated = fallen | diverged
         truncated = (self.steps >= self.max_steps) & ~terminated
@@ -270,6 +280,7 @@ class DACVectorEnv(VectorEnv):
             "unattainable_e_pi": (np.linalg.norm(e_pi[:, self._unactuated], axis=1)
                                   if self._unactuated.size else np.zeros(N)),
             "pi_c": x0["pi_c"], "e_pi": e_pi, "u_oracle": x0["u_star"], "stale_state": diverged,
+            "cost": cost,
         }
         for i, (obs_i, info_i) in reset_results.items():  # rows reset at this step
             obs[i] = obs_i

@@ -5,6 +5,8 @@
     dacph train --method dac --seeds 0-4           several seeds in turn, then a table
     dacph train --resume RUN_DIR                   continue an interrupted run
     dacph eval RUN_DIR [--friction-scale 2 ...]    re-evaluate a trained run
+    dacph compare --task T [--quick]               every method on one task, IQM with CIs
+    dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/rundir.py for their layout.
@@ -32,10 +34,25 @@ def cmd_list() -> None:
     tasks = ev.task_table()
     import envs  # noqa: PLC0415
 
-    print("tasks (--task):")
-    for name, (env_id, fixed, desc) in tasks.items():
-        extra = f" {fixed}" if fixed else ""
-        print(f"  {name:<10} {env_id}{extra}: {desc}")
+    print("tasks (--task): each task's design is the same for every method; cost = the task's "
+          "evaluation cost\n(info['cost'], whatever the training reward), mean over its 10 fixed "
+          "evaluation states")
+    print(f"  {'task':<14} {'budget':>6} {'steps':>5} {'Ts [s]':>6} {'reward':<9} "
+          f"{'lhs cost':>9} {'oracle':>9} {'lhs/oracle':>10}  friction")
+    for name, spec in tasks.items():
+        env = ev.make_env(name, "dac").unwrapped
+        f = env.base_friction
+        fr = (f"viscous {_short(f.viscous)}" + (f", coulomb {_short(f.coulomb)}" if any(
+            _as_list(f.coulomb)) else "") + (f", gear error {f.gear_error:+g}" if f.gear_error
+                                              else ""))
+        ref = spec.reference
+        ratio = (f"{ref['lhs'] / ref['oracle']:.2f}" if ref.get("oracle") else "-")
+        print(f"  {name:<14} {spec.episodes:>6} {env.max_steps:>5} {env.control_period:>6g} "
+              f"{env.task.reward_mode:<9} {ref.get('lhs', float('nan')):>9.4g} "
+              f"{ref.get('oracle', float('nan')):>9.4g} {ratio:>10}  {fr}")
+        print(f"  {'':<14} {spec.env_id}: {spec.description}; cost weights "
+              f"(q, p, u, c) = {env.task.W.as_list()}, fall {env.task.fall}, boundary cost "
+              f"{env.task.boundary_cost():.4g}/step")
     print("\nmethods (--method):")
     desc = {
         "dac": "SAC on (x, Pi_c) -> u: the paper's data-assisted control",
@@ -54,6 +71,14 @@ def cmd_list() -> None:
           "--friction-scale S, --episodes N")
     print("\nin Python: gymnasium.make(id, **keywords) for one env; gymnasium.make_vec(id, num_envs, "
           "**keywords) (or envs.make_vec(task, num_envs)) steps num_envs of them as one batch")
+
+
+def _as_list(v) -> list:
+    return list(v) if isinstance(v, (list, tuple)) else [v]
+
+
+def _short(v) -> str:
+    return ",".join(f"{x:g}" for x in _as_list(v))
 
 
 # ---------------------------------------------------------------------------- train
@@ -173,13 +198,15 @@ def cmd_bench_core(step_time_only: bool = False) -> None:
 # ---------------------------------------------------------------------------- main
 from experiments.compare import CompareConfig, run_compare  # noqa: E402
 from experiments.paper import PaperConfig, run_paper  # noqa: E402
+from experiments.suite import SuiteConfig, run_suite  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
-    "compare": CompareConfig, "view": cmd_view, "demo": cmd_demo, "bench-core": cmd_bench_core,
+    "compare": CompareConfig, "suite": SuiteConfig, "view": cmd_view, "demo": cmd_demo,
+    "bench-core": cmd_bench_core,
 }
-_RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare}
+_RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite}
 
 
 def main(argv: list[str] | None = None) -> int:

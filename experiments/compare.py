@@ -84,8 +84,9 @@ class CompareConfig:
     """Methods to compare: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
     seeds: int | None = None
     """Number of seeds 0..N-1 per method (None: 10; 3 with --quick)."""
-    episodes: int = 45
-    """Training budget in episodes, the same for every method (the paper: 45)."""
+    episodes: int | None = None
+    """Training budget in episodes, the same for every method (None: the task's own budget,
+    ``dacph list``; the pendulum's is the paper's 45)."""
     env: tuple[str, ...] = ()
     """Extra environment keywords KEY=VALUE for every method, e.g. ``fall=none`` or
     ``reward=port`` (see ``dacph list``)."""
@@ -109,6 +110,10 @@ class CompareConfig:
     def resolved_sac(self) -> SACConfig:
         return quick_sac(self.sac) if self.quick else self.sac
 
+    def resolved_episodes(self) -> int:
+        ev.check_task(self.task)
+        return self.episodes if self.episodes is not None else ev.task_table()[self.task].episodes
+
     def train_configs(self) -> list[TrainConfig]:
         """One TrainConfig per (method, seed), learned methods first (they take longest)."""
         for m in self.methods:
@@ -118,8 +123,12 @@ class CompareConfig:
         proto = dict(QUICK_TRAIN if self.quick else FULL_TRAIN)
         if self.eval_episodes is not None:
             proto["eval_episodes"] = self.eval_episodes
+        if self.resolved_episodes() < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if self.resolved_seeds() < 1:
+            raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
-        return [TrainConfig(task=self.task, method=m, seed=s, episodes=self.episodes,
+        return [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
                             env=tuple(self.env), sac=self.resolved_sac(), progress=False, **proto)
                 for m in order for s in range(self.resolved_seeds())]
@@ -194,7 +203,8 @@ def _run_task(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
     return str(run), reused, time.perf_counter() - t0
 
 
-def run_all(cfgs: list[TrainConfig], *, workers: int | None, progress: bool) -> list[dict[str, Any]]:
+def run_all(cfgs: list[TrainConfig], *, workers: int | None, progress: bool,
+            desc: str = "compare") -> list[dict[str, Any]]:
     """Run every config in a spawn-context process pool; one dict per run, in ``cfgs`` order.
 
     A failing run does not stop the others; after all have ended, the failures are raised
@@ -204,7 +214,7 @@ def run_all(cfgs: list[TrainConfig], *, workers: int | None, progress: bool) -> 
     workers = max(1, min(workers or os.cpu_count() or 1, len(cfgs)))
     results: dict[int, dict[str, Any]] = {}
     failed: list[str] = []
-    bar = tqdm(total=len(cfgs), unit="run", desc="compare", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress, dynamic_ncols=True)
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                   initializer=_init_worker)
     try:
@@ -215,10 +225,11 @@ def run_all(cfgs: list[TrainConfig], *, workers: int | None, progress: bool) -> 
                 run, reused, wall = fut.result()
             except Exception as e:  # noqa: BLE001 - reported below with the run's name
                 failed.append(f"{cfgs[i].name}: {type(e).__name__}: {e}")
-                bar.set_postfix_str(f"{cfgs[i].method}/s{cfgs[i].seed} FAILED")
+                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed} FAILED")
             else:
                 results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
-                bar.set_postfix_str(f"{cfgs[i].method}/s{cfgs[i].seed}" + (" (reused)" if reused else ""))
+                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed}"
+                                    + (" (reused)" if reused else ""))
             bar.update(1)
     except BaseException:
         # interrupted (Ctrl-C) or broken pool: stop the workers now; runs are atomic and resume
@@ -302,7 +313,10 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
     """The task settings a report must state: reward, weights, fall handling, friction, timing."""
     env = ev.make_env(task, "dac", env_kwargs).unwrapped
     t = env.task
+    spec = ev.task_table()[task]
     return {"reward": t.reward_mode, "weights": [t.w.q, t.w.p, t.w.u, t.w.constraint],
+            "cost_weights": t.W.as_list(), "tolerance_margin": t.tolerance_margin,
+            "design": spec.reason, "task_kwargs": spec.kwargs,
             "fall": t.fall, "fall_limit": float(np.max(t.fall_limit)),
             "soft_limit": float(np.max(t.soft_limit)), "boundary_cost": float(t.boundary_cost()),
             "viscous": np.asarray(env.base_friction.viscous).tolist(),
@@ -327,14 +341,20 @@ def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
     _init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
-    out = Path(cfg.out)
-    for sub in ("runs", rd.FIGURES, rd.ROLLOUTS):
-        (out / sub).mkdir(parents=True, exist_ok=True)
     cfgs = cfg.train_configs()
     for c in cfgs:  # fail before starting anything if out/runs holds other runs
         run_state(c)
     done = run_all(cfgs, workers=cfg.workers, progress=cfg.progress)
-    t_runs = time.perf_counter() - t0
+    return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
+
+
+def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[str, Any]], *,
+                   t_runs: float, t0: float) -> Path:
+    """The compare report of finished runs (``run_all``'s results for ``cfgs``) into
+    ``cfg.out``: statistics, figures, recordings, summary.json and report.md."""
+    out = Path(cfg.out)
+    for sub in ("runs", rd.FIGURES, rd.ROLLOUTS):
+        (out / sub).mkdir(parents=True, exist_ok=True)
     runs = [(c, d["run"]) for c, d in zip(cfgs, done)]
     results = [run_result(run, c) | {"reused": d["reused"], "wall_s": d["wall_s"]}
                for (c, run), d in zip(runs, done)]
@@ -357,22 +377,29 @@ def run_compare(cfg: CompareConfig) -> Path:
 
     # --- final-policy rollouts of every method (seed 0) from the same evaluation states: the
     # one farthest from the target among the first five first (the figure shows it), then others
-    from experiments.recording import save_rollout  # noqa: PLC0415
+    from experiments.recording import save_comparison, save_rollout  # noqa: PLC0415
 
     env_kw = cfgs[0].env_kwargs()
     show = showcase_seeds(cfg.task, env_kw, max(cfg.record, 1))
-    traces, rrd = {}, []
+    traces, rrd, side_by_side = {}, [], {}
     for m in methods:
         c, run = next((c, r) for c, r in runs if c.method == m)
         policy, _ = load_run_policy(run)
         env = ev.make_env(cfg.task, m, env_kw)
         rolls = ev.evaluate(env, policy, show, keep_traces=len(show))
+        r0 = rolls[0]
+        side_by_side[m] = {"qpos": r0.qpos, "times": r0.times, "infos": r0.infos,
+                           "reset_info": r0.reset_info}
         if env.unwrapped.n == 1:
             traces[m] = plots.Trace.from_rollout(rolls[0])
         for i, r in enumerate(rolls[: cfg.record]):
             rrd.append(save_rollout(out / rd.ROLLOUTS / f"{m}_seed{c.seed}_eval{i:02d}_seed{r.seed}.rrd",
                                     env.unwrapped.mj_model, qpos=r.qpos, times=r.times,
                                     infos=r.infos, episode=i, reset_info=r.reset_info))
+    # every method's final policy (seed 0) from the same initial state, side by side in one file
+    rrd.insert(0, save_comparison(out / rd.ROLLOUTS / f"comparison_{cfg.task}_seed{show[0]}.rrd",
+                                  env.unwrapped.mj_model, side_by_side,
+                                  recording_name=f"{cfg.task}: every method from state {show[0]}"))
 
     # --- figures
     fdir, n_seeds = out / rd.FIGURES, cfg.resolved_seeds()
@@ -406,7 +433,7 @@ def run_compare(cfg: CompareConfig) -> Path:
     wall = time.perf_counter() - t0
     env_desc = env_description(env_kw, cfg.task)
     summary = {
-        "task": cfg.task, "methods": methods, "seeds": n_seeds, "episodes": cfg.episodes,
+        "task": cfg.task, "methods": methods, "seeds": n_seeds, "episodes": cfg.resolved_episodes(),
         "quick": cfg.quick, "sac": cfg.resolved_sac().to_dict(),
         "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
                                                        "eval_episodes")},
@@ -472,11 +499,17 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"- Methods: {', '.join(s['methods'])}; {s['seeds']} seeds (0..{s['seeds'] - 1}) each, "
           f"{s['episodes']} training episodes each, the same training initial states per seed and "
           f"the same fixed evaluation states for every method.",
-          f"- Reward: `{env['reward']}` (weights w_q, w_p, w_u, w_constraint = {env['weights']}), "
-          f"soft limit |q| <= {env['soft_limit']:.4f} rad.",
+          f"- Task design ({cfg.task}): {env['design']}; keywords {env['task_kwargs'] or 'none'}.",
+          f"- Evaluation cost (the task's own, the same for every method whatever its training "
+          f"reward): sum over steps of W_q |e_q|^2 + W_p |e_p|^2 + W_u |u|^2 + W_c f(q), W = "
+          f"{env['cost_weights']}, plus the boundary cost for every step after a fall.",
+          f"- Training reward: `{env['reward']}` (weights w_q, w_p, w_u, w_constraint = {env['weights']}"
+          + (f", 0.1 at a state cost of {env['tolerance_margin']:.4g} per step" if env["reward"] == "tolerance" else "")
+          + f"), soft limit |q| <= {env['soft_limit']:.4f}.",
           f"- Fall handling: `fall={env['fall']}`"
-          + (f": an episode ends when |q| > {env['fall_limit']:.4f} rad and the boundary cost "
-             f"{env['boundary_cost']:.4f} per step is charged for every remaining step."
+          + (f": an episode ends when |q| > {env['fall_limit']:.4f} and the boundary cost "
+             f"{env['boundary_cost']:.4f} per step (the state cost at the hard-limit corner plus "
+             f"the largest input's effort) is charged for every remaining step."
              if env["fall"] == "terminate" else ": episodes never end early."),
           f"- Plant: viscous {env['viscous']}, Coulomb {env['coulomb']}, Ts {env['control_period']} s, "
           f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
@@ -509,13 +542,13 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
               "(budget + 1).", ""]
 
     L += ["## Reading the numbers", "",
-          f"- The oracle u* = B^+(Pi_c - tau_f) knows the plant's true friction. Under the "
-          f"`{env['reward']}` reward " + (
-              "it is the optimum of the port reward, so its cost is the physical limit there."
-              if env["reward"] == "port" else
-              "it is **not** optimal: it pays input effort the reward penalizes, so a learned "
-              "policy can have a lower cost (cost ratio < 1). The oracle is a reference, not a "
-              "lower bound; RMS |u - u*| is the direct measure of how well the RHS map was learned."),
+          "- The oracle u* = B^+(Pi_c - tau_f) knows the plant's true friction and follows the "
+          "LHS design exactly. It is **not** optimal for the task's cost: it pays input effort "
+          "the cost penalizes and regulates at the design's pace, so a learned policy can have a "
+          "lower cost (cost ratio < 1). The oracle is a reference, not a lower bound"
+          + (" (it is the optimum of the port reward these policies trained on, not of the "
+             "cost they are scored on)" if env["reward"] in ("port", "both") else "")
+          + "; RMS |u - u*| is the direct measure of how well the RHS map was learned.",
           "- `lhs` is u = B^+ Pi_c with friction ignored: the gap between it and the oracle is what "
           "there is for learning to recover.", ""]
     lm = [m for m in learned if np.isfinite(table["eval_cost"][m].point)]
@@ -542,7 +575,8 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     L += ["", "## Files", ""] + [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs] + [
           "- `summary.json` (IQM table, protocol), `results.csv` (one row per run), `curves.csv` "
           "(learning curves), `runs/*/` (each run's config, metrics, eval, checkpoints)",
-          f"- `rollouts/*.rrd`: final-policy rollouts per method (seed 0; `dacph view FILE`)", "",
+          f"- `rollouts/comparison_*.rrd`: every method's final policy (seed 0) from the same "
+          f"initial state, side by side; `rollouts/*.rrd`: one per method (`dacph view FILE`)", "",
           f"Wall time: {s['wall_time_s']['total']:.0f} s in all ({s['wall_time_s']['runs']:.0f} s "
           f"of runs on {s['workers']} worker processes; {s['runs_reused']} of {s['runs']} runs "
           f"reused from an earlier compare). Run wall = the training loop's own wall time "

@@ -30,8 +30,8 @@ def eval_seeds(n: int) -> list[int]:
 
 
 # ---------------------------------------------------------------------------- environments
-def task_table() -> dict[str, tuple[str, dict[str, Any], str]]:
-    """``envs.TASKS``: task name -> (gymnasium id, fixed keywords, description)."""
+def task_table() -> dict[str, Any]:
+    """``envs.TASKS``: task name -> ``envs.TaskSpec``."""
     import envs  # registers the ids
 
     return envs.TASKS
@@ -57,8 +57,8 @@ def check_task(task: str) -> None:
 def make_env(task: str, method: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
     """``gymnasium.make`` of ``task`` with the method's semantics and extra keywords."""
     check_task(task)
-    env_id, fixed, _ = task_table()[task]
-    return gym.make(env_id, **{**fixed, **(env_kwargs or {}), "method": env_method(method)})
+    spec = task_table()[task]
+    return gym.make(spec.env_id, **spec.env_kwargs({**(env_kwargs or {}), "method": env_method(method)}))
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -66,6 +66,8 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
                     control_period: float) -> dict[str, Any]:
     """DESIGN 7 metrics of one episode from its per-step rewards and post-step infos.
 
+    cost: the task's evaluation cost (the sum of ``info["cost"]``: the task's own state cost and
+    boundary charges, whatever reward the policy was trained on); return: the training reward's.
     rmse_eq: sqrt(mean_t |e_q|^2) (rad); steady_state_error: mean |e_q| over the last 10 % of
     steps (rad); rms_e_pi: sqrt(mean_t |Pi - Pi_c|^2) (N.m); rms_u_minus_oracle:
     sqrt(mean_t |u - u*|^2) (N.m); control_energy: sum_t |u|^2 Ts (N^2.m^2.s);
@@ -81,7 +83,7 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
     u_err = [float(np.sum(np.square(np.asarray(i["u"]) - np.asarray(i["u_oracle"])))) for i in infos]
     return {
         "return": ret,
-        "cost": -ret,
+        "cost": float(sum(float(i["cost"]) for i in infos)),
         "length": T,
         "rmse_eq": float(np.sqrt(e_q2.mean())),
         "steady_state_error": float(np.sqrt(e_q2[-tail:]).mean()),
@@ -152,9 +154,11 @@ def summarize(rollouts: list[Rollout], prefix: str = "") -> dict[str, float]:
 
 
 def cost_ratio(cost: float, oracle_cost: float) -> float:
-    """cost / oracle cost (inf when the oracle's cost is 0 and the policy's is not)."""
-    if oracle_cost == 0:
-        return 1.0 if cost == 0 else math.inf
+    """cost / oracle cost. Both are the task's evaluation cost, a sum of positive state costs
+    over episodes that start away from the target, so the oracle's is never about zero; a
+    ratio over a cost below 1e-9 is refused (nan) rather than printed as a huge number."""
+    if not oracle_cost > 1e-9:
+        return math.nan
     return cost / oracle_cost
 
 

@@ -252,3 +252,46 @@ def methods_rollout_figure(traces: Mapping[str, Trace], path: Path, *, title: st
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def performance_profile_figure(taus: np.ndarray, profiles: Mapping[str, np.ndarray], path: Path,
+                               *, title: str, target: float | None = None) -> Path:
+    """rliable-style performance profiles: fraction of runs with normalized score > tau."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for m, prof in profiles.items():
+        ax.plot(taus, prof, label=m, lw=2)
+    if target is not None:
+        ax.axvline(target, color="0.4", ls=":", lw=1, label=f"cost = {1 / target:.2g} x oracle")
+    ax.axvline(1.0, color="k", ls="--", lw=1, label="oracle's cost")
+    ax.set(xlabel=r"normalized score $\tau$ (oracle cost / cost)",
+           ylabel=r"fraction of runs with score $> \tau$", title=title, ylim=(-0.02, 1.02))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def suite_scores_figure(per_task: Mapping[str, Mapping[str, Any]], aggregate: Mapping[str, Any],
+                        path: Path, *, title: str) -> Path:
+    """Per-task and aggregate normalized scores: IQM points with 95 % CI bars per method."""
+    tasks = list(per_task) + ["aggregate"]
+    methods = list(aggregate)
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.9 * len(tasks) + 2), 4.2))
+    width = 0.8 / max(len(methods), 1)
+    for k, m in enumerate(methods):
+        xs, ys, lo, hi = [], [], [], []
+        for j, t in enumerate(tasks):
+            e = aggregate[m] if t == "aggregate" else per_task[t][m]
+            if not np.isfinite(e.point):
+                continue
+            xs.append(j - 0.4 + width * (k + 0.5))
+            ys.append(e.point)
+            lo.append(e.point - e.lo)
+            hi.append(e.hi - e.point)
+        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", capsize=3, label=m)
+    ax.axhline(1.0, color="k", ls="--", lw=1)
+    ax.set_xticks(range(len(tasks)), tasks, rotation=30, ha="right")
+    ax.set(ylabel="oracle cost / cost", title=title)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    return _save(fig, path)

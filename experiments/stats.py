@@ -169,3 +169,13 @@ def monotonic_fraction(x: np.ndarray) -> float:
     if x.size < 2:
         return 1.0
     return float(np.mean(np.diff(x) >= 0))
+
+
+def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """Fraction of runs whose score exceeds each tau (``scores`` [runs, tasks], nan dropped):
+    rliable's score distribution (``create_performance_profile``) for one method."""
+    s = np.asarray(scores, dtype=float).ravel()
+    s = s[np.isfinite(s)]
+    if s.size == 0:
+        return np.full(len(taus), np.nan)
+    return np.array([float(np.mean(s > t)) for t in np.asarray(taus, float)])

@@ -58,8 +58,9 @@ class TrainConfig:
     """dac | e2e | residual (SAC) or lhs | oracle (no learning)."""
     seed: int = 0
     """Seed of network initialization, exploration and the training initial states."""
-    episodes: int = 45
-    """Training budget in episodes (the paper: 45)."""
+    episodes: int | None = None
+    """Training budget in episodes (None: the task's own budget, ``dacph list``; the pendulum's
+    is the paper's 45)."""
     out: Path = Path("runs")
     """Parent folder of the run directory."""
     name: str | None = None
@@ -83,6 +84,10 @@ class TrainConfig:
     """Final-evaluation episodes saved as Rerun recordings (if experiments.recording exists)."""
     progress: bool = True
     """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        if self.episodes is None and self.task in ev.task_table():
+            object.__setattr__(self, "episodes", ev.task_table()[self.task].episodes)
 
     def env_kwargs(self) -> dict[str, Any]:
         return parse_env_kwargs(self.env)
@@ -172,7 +177,8 @@ def make_training_env(cfg: TrainConfig) -> tuple[GymWrapper, SeededResets]:
     act_shape = env.action_spec.shape
     keys = ["u", "u_oracle"] + (list(BASELINES.values()) if cfg.method in BASELINES else [])
     spec = Composite({k: Unbounded(shape=act_shape, dtype=torch.float32) for k in keys})
-    env.set_info_dict_reader(default_info_dict_reader(keys, spec=spec))
+    spec["cost"] = Unbounded(shape=(), dtype=torch.float64)  # the task's evaluation cost
+    env.set_info_dict_reader(default_info_dict_reader(keys + ["cost"], spec=spec))
     return env, seeded
 
 
@@ -250,7 +256,8 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     agent = None
     if learned:
         agent = SACAgent(cfg.sac, observation_spec=env.observation_spec["observation"],
-                         action_spec=env.action_spec, name=cfg.method)
+                         action_spec=env.action_spec, name=cfg.method,
+                         zero_initial_action=cfg.method == "residual")
     prog = _Progress()
     if checkpoint is not None:
         if learned:
@@ -277,13 +284,14 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     policy = agent if learned else make_baseline(cfg.method)
 
     bar = _progress_bar(cfg, prog.episode)
-    ep_return, ep_len, u_err2, losses_sum, n_loss = 0.0, 0, 0.0, {}, 0
+    ep_return, ep_cost, ep_len, u_err2, losses_sum, n_loss = 0.0, 0.0, 0, 0.0, {}, 0
     t0 = time.perf_counter()
     try:
         if prog.episode < cfg.episodes and (stop_after is None or prog.episode < stop_after):
             for data in collector:
                 nxt = data.get("next")
                 ep_return += float(nxt["reward"].sum())
+                ep_cost += float(nxt["cost"].sum())
                 ep_len += 1
                 u_err2 += float(((nxt["u"] - nxt["u_oracle"]) ** 2).sum())
                 prog.env_steps += 1
@@ -301,7 +309,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                 row: dict[str, Any] = {
                     "episode": prog.episode, "env_steps": prog.env_steps,
                     "updates": agent.updates if learned else 0,
-                    "return": ep_return, "cost": -ep_return, "length": ep_len,
+                    "return": ep_return, "cost": ep_cost, "length": ep_len,
                     "terminated": bool(nxt["terminated"].any()),
                     "train_rms_u_minus_oracle": math.sqrt(u_err2 / ep_len),
                     "next_reset_seed": seeded.last_seed,
@@ -325,7 +333,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                     bar.update(1)
                     bar.set_postfix(ret=f"{ep_return:.1f}", eval=_fmt(row.get("eval_cost")),
                                     ratio=_fmt(row.get("eval_cost_ratio"), 2))
-                ep_return, ep_len, u_err2, losses_sum, n_loss = 0.0, 0, 0.0, {}, 0
+                ep_return, ep_cost, ep_len, u_err2, losses_sum, n_loss = 0.0, 0.0, 0, 0.0, {}, 0
                 if done or (stop_after is not None and prog.episode >= stop_after):
                     break
                 t0 = time.perf_counter()

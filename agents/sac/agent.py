@@ -40,10 +40,14 @@ class SACAgent:
         config: hyperparameters.
         observation_spec: spec of the flat float observation, shape [obs_dim].
         action_spec: bounded spec of the action in physical units, shape [act_dim].
+        zero_initial_action: start from the deterministic action at the middle of the box (the
+            residual method's start: du = 0, i.e. the LHS law). A property of the method, not a
+            hyperparameter: the SACConfig stays the same for every method.
     """
 
     def __init__(self, config: SACConfig, *, observation_spec: TensorSpec,
-                 action_spec: TensorSpec, name: str = "sac") -> None:
+                 action_spec: TensorSpec, name: str = "sac",
+                 zero_initial_action: bool = False) -> None:
         self.name = name
         self.config = config
         self.obs_dim = int(observation_spec.shape[-1])
@@ -54,7 +58,8 @@ class SACAgent:
             raise ValueError(f"SAC needs a bounded action space, got low={low}, high={high}")
 
         self.normalizer = make_normalizer_module(self.obs_dim, config)
-        self.actor = make_actor(self.obs_dim, action_spec, config)
+        self.actor = make_actor(self.obs_dim, action_spec, config,
+                                zero_initial_action=zero_initial_action)
         self.critic = make_critic(self.obs_dim, action_spec, config)
         self._actor_net = self.actor.module[0].module  # obs_n -> (loc, scale)
         #: the evaluation policy's network: a Polyak average of the actor (or the actor itself)

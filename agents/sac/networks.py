@@ -67,10 +67,22 @@ def make_normalizer_module(obs_dim: int, config: SACConfig) -> TensorDictModule:
                             in_keys=[OBS], out_keys=[OBS_N])
 
 
-def make_actor(obs_dim: int, action_spec: TensorSpec, config: SACConfig) -> ProbabilisticActor:
-    """Gaussian policy squashed by tanh into the action box [low, high] (physical units)."""
+def make_actor(obs_dim: int, action_spec: TensorSpec, config: SACConfig, *,
+               zero_initial_action: bool = False) -> ProbabilisticActor:
+    """Gaussian policy squashed by tanh into the action box [low, high] (physical units).
+
+    ``zero_initial_action``: the output layer's mean rows start at zero, so the initial
+    deterministic action is the middle of the box (residual policy learning's start: du = 0 on
+    a symmetric box). The scale rows keep their random initialization, and the zero rows still
+    get gradients (the hidden activations are not zero), so learning is unchanged otherwise."""
     act_dim = int(action_spec.shape[-1])
-    net = nn.Sequential(_mlp(obs_dim, 2 * act_dim, config),
+    mlp = _mlp(obs_dim, 2 * act_dim, config)
+    if zero_initial_action:
+        last = [m for m in mlp.modules() if isinstance(m, nn.Linear)][-1]
+        with torch.no_grad():
+            last.weight[:act_dim].zero_()
+            last.bias[:act_dim].zero_()
+    net = nn.Sequential(mlp,
                         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4))
     module = TensorDictModule(net, in_keys=[OBS_N], out_keys=["loc", "scale"])
     return ProbabilisticActor(

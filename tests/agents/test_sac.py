@@ -142,3 +142,21 @@ def test_learning_rate_half_life_is_a_function_of_the_update_count():
     agent.update(1)  # the rate used by update number 20 is lr0 * 0.5 ** (20 / 10)
     assert agent.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(1e-3 / 4)
     assert agent.optimizers["critic"].param_groups[0]["lr"] == pytest.approx(2e-3 / 4)
+
+
+def test_zero_initial_action_starts_the_residual_at_the_lhs_law():
+    """residual (u = B^+ Pi_c + du) starts from du = 0 on any observation; without the zero
+    output layer the first deterministic action is not zero."""
+    import gymnasium as gym  # noqa: PLC0415
+    from torchrl.envs import GymWrapper  # noqa: PLC0415
+
+    import envs  # noqa: F401, PLC0415
+
+    env = GymWrapper(gym.make("dacph/CartPole-v0", method="residual"))
+    spec_o, spec_a = env.observation_spec["observation"], env.action_spec
+    cfg = SACConfig(hidden_sizes=(16, 16), batch_size=16)
+    obs = np.random.default_rng(0).normal(size=(32, spec_o.shape[-1])) * 5
+    zero = SACAgent(cfg, observation_spec=spec_o, action_spec=spec_a, zero_initial_action=True)
+    assert np.abs(zero.act(obs)).max() < 1e-6
+    plain = SACAgent(cfg, observation_spec=spec_o, action_spec=spec_a)
+    assert np.abs(plain.act(obs)).max() > 1e-3

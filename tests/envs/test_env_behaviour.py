@@ -102,7 +102,7 @@ def test_bad_keywords_are_named(kwargs, match):
 
 
 def test_unknown_task_lists_the_valid_ones():
-    with pytest.raises(ValueError, match=r"unknown task 'hopper'; accepted: \['arm2', 'armN', 'cartpole', 'pendulum'\]"):
+    with pytest.raises(ValueError, match=r"unknown task 'hopper'; known tasks: pendulum, pendulum-hard, cartpole"):
         envs.make("hopper")
     with pytest.raises(ValueError, match="unknown arm task"):
         gym.make("dacph/Arm2-v0", task="juggle")

@@ -8,7 +8,7 @@ from gymnasium.utils.env_checker import check_env
 
 import envs
 
-IDS = [spec[0] for spec in envs.TASKS.values()]
+IDS = sorted({spec.env_id for spec in envs.TASKS.values()})
 REQUIRED = {"x", "x_d", "pi_c", "pi", "u", "u_oracle", "reward_terms", "constraint_violation", "diverged"}
 
 

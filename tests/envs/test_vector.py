@@ -14,10 +14,15 @@ CONFIGS = [
                            randomize={"viscous": (0.0, 0.3), "coulomb": (0.0, 0.2),
                                       "actuator_lag": (0.0, 0.02), "gear_error": (-0.1, 0.1)})),
     ("dacph/CartPole-v0", dict(reward="both", episode_seconds=0.4)),
+    ("dacph/CartPole-v0", dict(reward="tolerance", friction={"coulomb": [0.5, 0.0]},
+                               episode_seconds=0.4)),
+    ("dacph/Arm2-v0", dict(reward="tolerance", fall="terminate", fall_limit=0.9,
+                           episode_seconds=0.3)),
     ("dacph/ArmN-v0", dict(n_links=3, lhs="momentum", friction={"bias": 0.05}, episode_seconds=0.2)),
 ]
 COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
-            "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi")
+            "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi",
+            "cost")
 
 
 def _close(a, b, what):

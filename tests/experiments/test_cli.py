@@ -25,8 +25,16 @@ def test_every_verb_has_help(verb, capsys):
 def test_list_names_tasks_methods_and_keywords(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    for word in ("pendulum", "cartpole", "arm2", "armN", "dac", "e2e", "residual", "lhs",
-                 "oracle", "friction_scale", "--friction-scale"):
+    import envs  # noqa: PLC0415
+
+    lines = out.splitlines()
+    for name, spec in envs.TASKS.items():  # each task's row: budget and reference costs
+        row = next(line for line in lines if line.split()[:1] == [name])
+        cells = row.split()
+        assert int(cells[1]) == spec.episodes
+        assert float(cells[5]) == pytest.approx(spec.reference["lhs"], rel=1e-3)
+        assert float(cells[6]) == pytest.approx(spec.reference["oracle"], rel=1e-3)
+    for word in ("dac", "e2e", "residual", "lhs", "oracle", "friction_scale", "tolerance_margin"):
         assert word in out, word
 
 

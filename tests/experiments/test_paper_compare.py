@@ -132,7 +132,12 @@ def test_compare_writes_every_promised_file(compare_out: Path, compare_cfg: Comp
                                            "learning_curves_train_return.png",
                                            "final_metrics_iqm.png", "final_rollouts.png"])
     rrds = sorted((compare_out / "rollouts").glob("*.rrd"))
-    assert {p.name.split("_seed")[0] for p in rrds} == set(compare_cfg.methods)
+    per_method = [p for p in rrds if not p.name.startswith("comparison_")]
+    assert {p.name.split("_seed")[0] for p in per_method} == set(compare_cfg.methods)
+    side = [p for p in rrds if p.name.startswith("comparison_pendulum_seed")]
+    assert len(side) == 1
+    counts = read_recording(side[0])
+    assert all(any(k.startswith(f"world/{m}/") for k in counts) for m in compare_cfg.methods)
     _assert_recordings(rrds)
     results = rd.read_csv(compare_out / "results.csv")
     assert sorted(r["method"] for r in results) == sorted(compare_cfg.methods)
@@ -152,7 +157,7 @@ def test_compare_report_has_the_iqm_table(compare_out: Path, compare_cfg: Compar
         row = _table_row(report, m)
         vals = _finite_numbers(row) + [float(x) for x in re.findall(r"\| (\d+) \[", row)]
         assert len(vals) >= 4 and all(math.isfinite(v) for v in vals), row
-    assert "fall=terminate" in report and "Reward: `state`" in report
+    assert "fall=terminate" in report and "Training reward: `state`" in report
     assert "not a lower bound" in report and "is a lower bound" not in report
     s = json.loads((compare_out / "summary.json").read_text())
     for key in ("eval_cost", "cost_ratio", "rms_u_minus_oracle", "steady_state_error",

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+import rerun as rr
 from rerun.chunk import RrdReader
 
+import envs  # noqa: F401  (registers the dacph/ ids)
 from experiments import recording
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
@@ -66,7 +69,8 @@ def test_every_geom_is_logged_once_as_static_geometry(saved):
     model, _, path, counts = saved
     geoms = {recording.geom_entity(model, g) for g in range(model.ngeom)}
     assert "world/world/base" in geoms  # world-body geoms sit under world/world/
-    assert geoms == {e for e in counts if e.startswith("world/") and e.count("/") == 2}
+    robot = {e for e in counts if e.startswith("world/") and not e.startswith("world/target/")}
+    assert geoms == {e for e in robot if e.count("/") == 2}
     assert geoms <= recording.static_entities(path)
     assert all(counts[g] == 1 for g in geoms)
 
@@ -232,3 +236,254 @@ def test_each_geom_type_gets_its_rerun_primitive(tmp_path):
     assert archetypes["/world/thing/geom_5"] == {"Ellipsoids3D"}  # unnamed sphere
     assert recording.read_recording(path)["world/thing"] == 3
     assert not any(e.startswith("signals/") for e in recording.read_recording(path))
+
+
+# --------------------------------------------------------------------------------------------
+# Target ghost, framing, default timeline, comparison
+# --------------------------------------------------------------------------------------------
+
+ENV_STEPS = 20
+HALF_FOV = np.radians(55.0) / 2  # Rerun's vertical field of view of the 3D eye, halved
+
+
+def env_rollout(env_id: str, n_steps: int = ENV_STEPS, policy: str = "oracle", **kwargs):
+    """A real rollout of ``env_id`` from ``reset(seed=0)``, shaped as save_rollout takes it."""
+    env = gym.make(env_id, **kwargs)
+    _, info = env.reset(seed=0)
+    reset_info = {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v
+                  for k, v in info.items()}
+    qpos, times, infos = [np.array(info["qpos"])], [info["time"]], []
+    for _ in range(n_steps):
+        action = info["next_u_oracle"] if policy == "oracle" else np.zeros(env.action_space.shape)
+        _, _, terminated, truncated, info = env.step(action)
+        infos.append({k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v
+                      for k, v in info.items()})
+        qpos.append(np.array(info["qpos"]))
+        times.append(info["time"])
+        assert not (terminated or truncated)
+    rollout = {"qpos": np.array(qpos), "times": np.array(times), "infos": infos,
+               "reset_info": reset_info}
+    return env.unwrapped.mj_model, rollout
+
+
+def entity_column(path: Path, entity: str, column: str) -> list:
+    """Values of ``column`` at ``entity``, ordered by step (over all its chunks)."""
+    rows = []
+    for chunk in RrdReader(path).stream().to_chunks():
+        if chunk.entity_path == "/" + entity:
+            batch = chunk.to_record_batch()
+            if column in batch.schema.names:
+                steps = batch.column("step").to_pylist() if "step" in batch.schema.names else [0]
+                rows += list(zip(steps, batch.column(column).to_pylist()))
+    return [value for _, value in sorted(rows, key=lambda r: r[0])]
+
+
+def views(path: Path) -> dict[str, dict]:
+    """Blueprint views by display name: class, contents queries and eye controls."""
+    bp = recording.read_blueprint(path)
+    out = {}
+    for entity, components in bp.items():
+        if "ViewBlueprint:display_name" in components:
+            (name,) = components["ViewBlueprint:display_name"]
+            out[name] = {
+                "class": components["ViewBlueprint:class_identifier"][0],
+                "contents": bp.get(f"{entity}/ViewContents", {}).get("ViewContents:query", []),
+                "eye": bp.get(f"{entity}/EyeControls3D", {}),
+            }
+    return out
+
+
+def sampled_geom_points(model: mujoco.MjModel, n: int = 13) -> np.ndarray:
+    """Surface-ish points of every non-plane geom over a grid of joint angles (m, world)."""
+    grid = np.linspace(-np.pi, np.pi, n)
+    mesh = np.meshgrid(*[grid if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else [0.0]
+                         for j in range(model.njnt)])
+    data, points = mujoco.MjData(model), []
+    for q in np.stack([m.ravel() for m in mesh], axis=1):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for g in range(model.ngeom):
+            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+                continue
+            rot, size = data.geom_xmat[g].reshape(3, 3), model.geom_size[g]
+            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                for corner in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T:
+                    points.append(data.geom_xpos[g] + rot @ (corner * size))
+                continue
+            axial = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER)}
+            half = size[1] if int(model.geom_type[g]) in axial else 0.0
+            for end in (-half, half):  # the x-z outline of each end (radius size[0])
+                centre = data.geom_xpos[g] + rot[:, 2] * end
+                points += [centre + size[0] * np.array(d, dtype=float)
+                           for d in ([1, 0, 0], [-1, 0, 0], [0, 0, 1], [0, 0, -1])]
+    return np.array(points)
+
+
+def view_angles(eye: dict, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal and vertical angles (rad) of ``points`` off the eye's axis, for an eye that
+    looks along +y with +z up (asserted)."""
+    (position,), (target,) = eye["EyeControls3D:position"], eye["EyeControls3D:look_target"]
+    position, target = np.array(position), np.array(target)
+    assert eye["EyeControls3D:eye_up"] == [[0.0, 0.0, 1.0]]
+    np.testing.assert_allclose(position[[0, 2]], target[[0, 2]], atol=1e-6)  # along y
+    assert target[1] > position[1]  # from the -y side: +x to the right, +z up
+    rel = points - position
+    assert np.all(rel[:, 1] > 0), "geometry behind the eye"
+    return np.arctan2(np.abs(rel[:, 0]), rel[:, 1]), np.arctan2(np.abs(rel[:, 2]), rel[:, 1])
+
+
+@pytest.fixture(scope="module")
+def tracking(tmp_path_factory):
+    model, rollout = env_rollout("dacph/Arm2-v0", task="track")
+    path = recording.save_rollout(tmp_path_factory.mktemp("track") / "track.rrd", model, **rollout)
+    return model, rollout, path
+
+
+def test_target_ghost_has_a_pose_per_step_at_q_d(tracking):
+    model, rollout, path = tracking
+    counts, static = recording.read_recording(path), recording.static_entities(path)
+    assert recording.target_root(model) == "world/target"
+    for body in ("link1", "link2"):  # reset row + one per step, like the signals
+        assert counts[f"world/target/{body}"] == ENV_STEPS + 1
+        assert f"world/target/{body}" not in static
+        assert f"world/target/{body}/{body}" in static  # the ghost's translucent capsule
+    assert counts["world/target/tip"] == ENV_STEPS + 1
+    assert "world/target/world" not in counts  # the fixed base has no ghost
+    # the logged tip is the arm's "tip" site at qpos = q_d, from an independent FK of each row
+    logged = np.array([row[0] for row in entity_column(path, "world/target/tip",
+                                                       "Points3D:positions")])
+    data, expected = mujoco.MjData(model), []
+    for info in [rollout["reset_info"], *rollout["infos"]]:
+        data.qpos[:] = info["x_d"][: model.nv]
+        mujoco.mj_kinematics(model, data)
+        expected.append(data.site_xpos[model.site("tip").id].copy())
+    np.testing.assert_allclose(logged, expected, atol=1e-5)
+    assert np.linalg.norm(logged[-1] - logged[0]) > 1e-3  # the tracking target moves
+    # and the ghost is the target, not the robot: the arm's own tip lags behind it
+    data.qpos[:] = rollout["qpos"][-1]
+    mujoco.mj_kinematics(model, data)
+    assert np.linalg.norm(data.site_xpos[model.site("tip").id] - logged[-1]) > 1e-3
+
+
+def test_ghost_geometry_is_translucent_and_solid(tracking):
+    _, _, path = tracking
+    ((color,),) = entity_column(path, "world/target/link2/link2", "Capsules3D:colors")
+    assert 0 < (color & 0xFF) < 255  # packed RGBA: alpha in the low byte
+    ((fill,),) = entity_column(path, "world/target/link2/link2", "Capsules3D:fill_mode")
+    assert fill == int(rr.components.FillMode.Solid.value)  # Rerun blends solid fills only
+    ((robot,),) = entity_column(path, "world/link2/link2", "Capsules3D:colors")
+    assert robot & 0xFF == 255 and robot != color  # the robot itself stays opaque, own colour
+
+
+@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/CartPole-v0"])
+def test_upright_tasks_show_the_target_upright_at_the_origin(env_id, tmp_path):
+    model, rollout = env_rollout(env_id, n_steps=3)
+    path = recording.save_rollout(tmp_path / "r.rrd", model, **rollout)
+    tips = entity_column(path, "world/target/tip", "Points3D:positions")
+    assert len(tips) == 4
+    np.testing.assert_allclose(np.array(tips).reshape(-1, 3), [[0.0, 0.0, 1.0]] * 4, atol=1e-6)
+    assert not np.allclose(rollout["qpos"][0], 0.0)  # the robot itself starts elsewhere
+
+
+def test_blueprint_opens_on_sim_time(saved):
+    _, _, path, _ = saved
+    bp = recording.read_blueprint(path)
+    assert bp["time_panel"]["TimePanelBlueprint:timeline"] == ["sim_time"]
+    assert {"3D", "TimeSeries"} <= {v["class"] for v in views(path).values()}
+
+
+@pytest.mark.parametrize("xml", ["pendulum.xml", "arm2.xml", "cartpole.xml"])
+def test_3d_eye_frames_every_reachable_pose(xml, tmp_path):
+    model, rollout = simulate(xml, n_steps=2)
+    path = recording.save_rollout(tmp_path / "r.rrd", model, **rollout)
+    horizontal, vertical = view_angles(views(path)["MuJoCo"]["eye"], sampled_geom_points(model))
+    assert vertical.max() < HALF_FOV and horizontal.max() < HALF_FOV  # square view assumed
+    assert max(vertical.max(), horizontal.max()) > 0.5 * HALF_FOV  # and not a speck
+
+
+@pytest.fixture(scope="module")
+def comparison(tmp_path_factory):
+    model, oracle = env_rollout("dacph/Arm2-v0")
+    _, idle = env_rollout("dacph/Arm2-v0", n_steps=12, policy="zero")
+    rollouts = {"oracle": oracle, "zero torque": idle}
+    folder = tmp_path_factory.mktemp("compare")
+    path = recording.save_comparison(folder / "cmp.rrd", model, rollouts)
+    return model, rollouts, path
+
+
+def test_comparison_holds_every_method_under_its_own_root(comparison):
+    model, rollouts, path = comparison
+    counts, static = recording.read_recording(path), recording.static_entities(path)
+    for method, rollout in rollouts.items():
+        m, rows = recording._esc(method), len(rollout["qpos"])
+        assert rows in (ENV_STEPS + 1, 13)
+        assert counts[f"world/{m}/link2"] == counts[f"world/{m}/target/link2"] == rows
+        assert counts[f"world/{m}/target/tip"] == rows
+        # one row per step (the reset included) and the static legend name (SeriesLines)
+        assert counts[f"signals/{m}/state/q/1"] == counts[f"signals/{m}/energy/H"] == rows + 1
+        assert f"signals/{m}/state/q/1" not in static
+        assert {f"world/{m}/world/base", f"world/{m}/link1/link1", f"world/{m}"} <= static
+        assert entity_column(path, f"world/{m}", "Points3D:labels") == [[method]]
+        (name,) = entity_column(path, f"signals/{m}/control/u/0", "SeriesLines:names")
+        assert name == [f"{method} control/u/0"]
+    assert not any(e.startswith(("world/link", "world/target", "signals/state")) for e in counts)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["cmp.rrd"]
+
+
+def test_comparison_places_robots_side_by_side_with_their_own_poses(comparison):
+    model, rollouts, path = comparison
+    offsets = [entity_column(path, f"world/{recording._esc(m)}", "Transform3D:translation")[0][0]
+               for m in rollouts]
+    assert offsets[0] == [0.0, 0.0, 0.0] and offsets[1][1:] == [0.0, 0.0]
+    assert offsets[1][0] > 2 * 1.0 + 0.05  # two 0.5 m links either way: the arms never overlap
+    data, b = mujoco.MjData(model), model.body("link2").id
+    last = []
+    for method, rollout in rollouts.items():
+        data.qpos[:] = rollout["qpos"][-1]
+        mujoco.mj_kinematics(model, data)
+        logged = entity_column(path, f"world/{recording._esc(method)}/link2",
+                               "Transform3D:translation")[-1][0]
+        np.testing.assert_allclose(logged, data.xpos[b], atol=1e-6)
+        last.append(data.xpos[b].copy())
+    assert np.linalg.norm(last[0] - last[1]) > 1e-3  # the methods really differ
+
+
+def test_comparison_blueprint_compares_methods_and_frames_all_robots(comparison):
+    model, rollouts, path = comparison
+    bp, vs = recording.read_blueprint(path), views(path)
+    assert bp["time_panel"]["TimePanelBlueprint:timeline"] == ["sim_time"]
+    series = {name: v["contents"] for name, v in vs.items() if v["class"] == "TimeSeries"}
+    assert len(series) == len(recording.COMPARISON_SERIES)
+    for contents in series.values():
+        for method in rollouts:
+            assert any(f"signals/{recording._esc(method)}/" in c for c in contents)
+    offsets = [entity_column(path, f"world/{recording._esc(m)}", "Transform3D:translation")[0][0]
+               for m in rollouts]
+    points = np.concatenate([sampled_geom_points(model) + o for o in offsets])
+    horizontal, vertical = view_angles(vs["MuJoCo"]["eye"], points)
+    assert vertical.max() < HALF_FOV
+    assert horizontal.max() < np.arctan(recording.COMPARISON_VIEW_ASPECT * np.tan(HALF_FOV))
+
+
+def test_comparison_rejects_bad_input_and_leaves_no_file(tmp_path):
+    model, rollout = simulate("arm2.xml", n_steps=3)
+    with pytest.raises(ValueError, match="at least one"):
+        recording.save_comparison(tmp_path / "c.rrd", model, {})
+    bad = dict(rollout, qpos=rollout["qpos"][:-1])
+    with pytest.raises(ValueError, match="'b'.*qpos needs 4 rows"):
+        recording.save_comparison(tmp_path / "c.rrd", model, {"a": rollout, "b": bad})
+    with pytest.raises(ValueError, match="lacks"):
+        recording.save_comparison(tmp_path / "c.rrd", model, {"a": {"qpos": rollout["qpos"]}})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_short_x_d_raises_and_rows_without_x_d_get_no_ghost(tmp_path):
+    model, rollout = simulate("arm2.xml", n_steps=4)
+    rollout["infos"][1]["x_d"] = np.zeros(1)
+    with pytest.raises(ValueError, match="x_d must hold at least nv=2"):
+        recording.save_rollout(tmp_path / "r.rrd", model, **rollout)
+    assert list(tmp_path.iterdir()) == []
+    del rollout["infos"][1]["x_d"]
+    counts = recording.read_recording(recording.save_rollout(tmp_path / "r.rrd", model, **rollout))
+    assert counts["world/target/link2"] == counts["world/target/tip"] == 3
+    assert counts["world/link2"] == 5

@@ -1,0 +1,116 @@
+"""The task registry: every benchmark task by name, with its design (DESIGN 8).
+
+A task is a Gymnasium id plus the keywords that make its design: reward shape, fall and limit
+handling, timing, friction, initial states and targets. It also owns its training budget and
+the reference costs of the two non-learning methods on its fixed evaluation states, so a
+reader knows what a score means before running anything. Every method (dac, e2e, residual,
+lhs, oracle) runs on the same design; a method's own setting (``reward=port``, for example) is
+an extra keyword on top, and the evaluation cost stays the task's (``info["cost"]``).
+
+The ``-hard`` variants add Coulomb friction and an actuator gear error the LHS does not know,
+so that ``lhs`` costs at least 1.5x the oracle and learning the RHS map matters.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+#: the hard limit of the arms' joints (rad): past it an arm is "fallen" (3 pi / 4)
+ARM_FALL_LIMIT = 2.356
+_ARM = {"fall": "terminate", "fall_limit": ARM_FALL_LIMIT}
+#: the bounded reward the cart-pole and the arms train on (see TaskSpec.reason)
+_BOUNDED = {"reward": "tolerance"}
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One benchmark task.
+
+    name: the CLI name (``--task``); env_id: the Gymnasium id; kwargs: the design's keywords;
+    episodes: the training budget (episodes); description: one line; reason: why the design
+    is what it is (reports print it); reference: the evaluation cost of ``lhs`` and ``oracle``
+    on the task's 10 fixed evaluation states (reproduced by a test); tags: for filtering.
+    """
+
+    name: str
+    env_id: str
+    kwargs: dict[str, Any]
+    episodes: int
+    description: str
+    reason: str
+    reference: dict[str, float] = field(default_factory=dict)
+    tags: tuple[str, ...] = ()
+
+    def env_kwargs(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The design's keywords with a method's or user's overrides on top."""
+        return {**self.kwargs, **(overrides or {})}
+
+
+_PENDULUM_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}
+_CARTPOLE_HARD = {"friction": {"viscous": [0.1, 0.01], "coulomb": [1.0, 0.0], "gear_error": -0.3}}
+_ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}
+
+_SPECS = [
+    TaskSpec("pendulum", "dacph/Pendulum-v0", {}, 45,
+             "the paper's inverted pendulum (Sec. 4): regulate to upright",
+             "the paper's parameters, reward, Ts 0.05 s and 45 episodes; a fall past pi/2 ends "
+             "the episode and is charged the boundary cost",
+             tags=("paper", "pendulum")),
+    TaskSpec("pendulum-hard", "dacph/Pendulum-v0", _PENDULUM_HARD, 45,
+             "the paper's pendulum with Coulomb friction 0.5 N.m and a -20 % gear error",
+             "the RHS the LHS does not know is large enough that lhs costs several times the "
+             "oracle",
+             tags=("hard", "pendulum")),
+    TaskSpec("cartpole", "dacph/CartPole-v0", _BOUNDED, 45,
+             "underactuated cart-pole: balance upright, cart near 0 (LQR LHS)",
+             "bounded tolerance reward (the state reward's fall charge makes SAC learn to fall "
+             "early); the cart leaving |x| > 2.4 m or the pole past 0.8 rad ends the episode",
+             tags=("cartpole", "underactuated")),
+    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED, **_CARTPOLE_HARD}, 45,
+             "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
+             "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
+             tags=("cartpole", "underactuated", "hard")),
+    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_BOUNDED, **_ARM}, 45,
+             "planar 2-link arm: reach and hold random joint targets (computed-torque LHS)",
+             "bounded tolerance reward; a joint past 3 pi / 4 ends the episode (unbounded "
+             "spinning made the quadratic cost reach 1e5-1e8)",
+             tags=("arm",)),
+    TaskSpec("arm2-track", "dacph/Arm2-v0", {**_BOUNDED, **_ARM, "task": "track"}, 45,
+             "planar 2-link arm: track smooth sinusoidal joint references",
+             "as arm2-reach, with a moving reference", tags=("arm", "tracking")),
+    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED, **_ARM, **_ARM2_HARD}, 45,
+             "arm2-reach with Coulomb friction 0.5 N.m per joint and a -20 % gear error",
+             "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
+             tags=("arm", "hard")),
+    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_BOUNDED, **_ARM, "n_links": 3}, 45,
+             "generated planar 3-link chain: reach and hold random joint targets",
+             "as arm2-reach", tags=("arm", "chain")),
+    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_BOUNDED, **_ARM, "n_links": 5}, 45,
+             "generated planar 5-link chain: reach and hold random joint targets",
+             "as arm2-reach", tags=("arm", "chain")),
+]
+
+#: measured: the mean evaluation cost of lhs and oracle on each task's 10 evaluation states
+#: (tests/envs/test_registry.py reproduces them; rerun it after changing a design)
+_REFERENCE = {
+    "pendulum": {"lhs": 47.5127355, "oracle": 45.65033077},
+    "pendulum-hard": {"lhs": 1823.984765, "oracle": 102.2023832},
+    "cartpole": {"lhs": 1.319218017, "oracle": 1.318224858},
+    "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
+    "arm2-reach": {"lhs": 83.90723367, "oracle": 78.14422595},
+    "arm2-track": {"lhs": 115.1150689, "oracle": 108.7236181},
+    "arm2-hard": {"lhs": 319.2542059, "oracle": 105.5572883},
+    "chain3-reach": {"lhs": 56.82689486, "oracle": 42.18117829},
+    "chain5-reach": {"lhs": 223.4320833, "oracle": 207.5231264},
+}
+
+#: task name -> TaskSpec
+TASKS: dict[str, TaskSpec] = {s.name: replace(s, reference=_REFERENCE[s.name]) for s in _SPECS}
+
+
+def get(name: str) -> TaskSpec:
+    """The task ``name``; a ValueError listing the known tasks otherwise."""
+    try:
+        return TASKS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}") from None

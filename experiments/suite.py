@@ -1,0 +1,222 @@
+"""``dacph suite``: every task x every method x seeds, one resumable leaderboard.
+
+Each task is a ``dacph compare`` of its own (``out/TASK/``: report.md, figures, summary.json,
+runs/), with the same methods, seeds, SAC settings and protocol for every task; the task's own
+budget and design come from the registry (``dacph list``). All runs of all tasks go to one
+worker pool, so the cores stay busy across tasks; an interrupted suite reuses finished runs and
+resumes unfinished ones when started again with the same ``--out``.
+
+Across tasks the score of a run is its **normalized score** oracle cost / cost on the task's
+own evaluation cost (1 = the oracle's cost, above 1 = cheaper than the oracle, towards 0 =
+far worse). It never divides by a cost that can be about zero: the oracle's cost on every task
+is a sum of positive state costs over episodes that start away from the target (the registry
+states it). The aggregate is rliable's IQM over runs x tasks with stratified-bootstrap 95 %
+CIs, and a performance profile (the fraction of runs whose score exceeds tau).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents import SACConfig
+from experiments import compare as cmp
+from experiments import evaluate as ev
+from experiments import plots
+from experiments import rundir as rd
+from experiments import stats
+
+#: --quick: per-task budget capped at this many episodes (the quick SAC of compare --quick)
+QUICK_EPISODES = 20
+QUICK_SEEDS = 2
+FULL_SEEDS = 5
+#: the score thresholds at which the leaderboard counts runs (score >= 1 / 1.2: within 1.2x)
+TARGET_RATIO = 1.2
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """``dacph suite``: every task x method x seed, per-task reports and one leaderboard."""
+
+    tasks: tuple[str, ...] = ()
+    """Tasks to run (default: every registered task, ``dacph list``)."""
+    out: Path = Path("runs/suite")
+    """Output folder: leaderboard.md, summary.json, scores.csv, figures/, and one compare
+    folder per task (``out/TASK/``)."""
+    quick: bool = False
+    """Quick protocol: 2 seeds, each task's budget capped at 20 episodes, and compare --quick's
+    SAC and evaluation (a smoke-level leaderboard, not the benchmark's)."""
+    methods: tuple[str, ...] = ev.ALL_METHODS
+    """Methods: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
+    seeds: int | None = None
+    """Seeds 0..N-1 per method and task (None: 5; 2 with --quick)."""
+    episodes: int | None = None
+    """Training budget for every task (None: each task's own; capped at 20 with --quick)."""
+    env: tuple[str, ...] = ()
+    """Extra environment keywords KEY=VALUE for every task and method (e.g. ``reward=port``)."""
+    sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
+    """SAC hyperparameters, the same for every task and learned method."""
+    workers: int | None = None
+    """Parallel worker processes (None: os.cpu_count())."""
+    record: int = 1
+    """Per task: final-policy rollouts per method saved as .rrd (seed 0)."""
+    bootstrap_reps: int = 2000
+    """Bootstrap replications of the confidence intervals."""
+    progress: bool = True
+    """Show a progress bar over finished runs."""
+
+    def resolved_tasks(self) -> tuple[str, ...]:
+        known = ev.task_table()
+        tasks = self.tasks or tuple(known)
+        bad = [t for t in tasks if t not in known]
+        if bad:
+            raise ValueError(f"unknown task(s) {bad} in --tasks; known tasks: {', '.join(known)}")
+        if len(set(tasks)) != len(tasks):
+            raise ValueError(f"--tasks names a task twice: {list(tasks)}")
+        return tasks
+
+    def compare_config(self, task: str) -> cmp.CompareConfig:
+        episodes = self.episodes
+        if self.quick:
+            budget = ev.task_table()[task].episodes if episodes is None else episodes
+            episodes = min(budget, QUICK_EPISODES)
+        seeds = self.seeds if self.seeds is not None else (QUICK_SEEDS if self.quick else FULL_SEEDS)
+        return cmp.CompareConfig(task=task, out=Path(self.out) / task, quick=self.quick,
+                                 methods=self.methods, seeds=seeds, episodes=episodes,
+                                 env=self.env, sac=self.sac, workers=self.workers,
+                                 record=self.record, bootstrap_reps=self.bootstrap_reps,
+                                 progress=False)
+
+
+def run_suite(cfg: SuiteConfig) -> Path:
+    """Run or reuse every task's compare, then write the leaderboard; returns leaderboard.md."""
+    cmp._init_worker()
+    t0 = time.perf_counter()
+    tasks = cfg.resolved_tasks()
+    if "oracle" not in cfg.methods:
+        raise ValueError("the suite's normalized score needs the oracle: keep 'oracle' in --methods")
+    compares = {t: cfg.compare_config(t) for t in tasks}
+    plan = {t: c.train_configs() for t, c in compares.items()}  # validates before anything runs
+    for cfgs in plan.values():
+        for c in cfgs:
+            cmp.run_state(c)
+    flat = [c for t in tasks for c in plan[t]]
+    done = cmp.run_all(flat, workers=cfg.workers, progress=cfg.progress, desc="suite")
+    t_runs = time.perf_counter() - t0
+    by_task, i = {}, 0
+    for t in tasks:
+        by_task[t] = done[i: i + len(plan[t])]
+        i += len(plan[t])
+    reports = {}
+    for t in tasks:
+        t1 = time.perf_counter()
+        reports[t] = cmp.report_compare(compares[t], plan[t], by_task[t], t_runs=t_runs, t0=t1)
+    return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
+
+
+# ---------------------------------------------------------------------------- leaderboard
+def _scores(tasks, compares) -> tuple[list[dict[str, Any]], list[str]]:
+    """One row per (task, method, seed) from each task's results.csv, with its score."""
+    rows = []
+    for t in tasks:
+        for r in rd.read_csv(Path(compares[t].out) / "results.csv"):
+            cost, oracle = cmp._f(r["eval_cost"]), cmp._f(r["oracle_cost"])
+            rows.append({"task": t, "method": r["method"], "seed": int(r["seed"]),
+                         "eval_cost": cost, "oracle_cost": oracle,
+                         "cost_ratio": cmp._f(r["cost_ratio"]),
+                         "score": oracle / cost if cost > 0 else math.nan,
+                         "rms_u_minus_oracle": cmp._f(r["rms_u_minus_oracle"]),
+                         "falls": int(r["falls"]),
+                         "episodes_to_threshold": r["episodes_to_threshold"] or None})
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    return rows, methods
+
+
+def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t0: float) -> Path:
+    out = Path(cfg.out)
+    (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
+    rows, methods = _scores(tasks, compares)
+    n_seeds = compares[tasks[0]].resolved_seeds()
+    # [seeds, tasks] per method (rliable's layout)
+    mat = {m: np.array([[next((r["score"] for r in rows if r["task"] == t and r["method"] == m
+                                and r["seed"] == s), math.nan) for t in tasks]
+                        for s in range(n_seeds)]) for m in methods}
+    agg = stats.interval_estimates(mat, reps=cfg.bootstrap_reps)
+    per_task = {t: stats.interval_estimates(
+        {m: mat[m][:, j] for m in methods}, reps=cfg.bootstrap_reps) for j, t in enumerate(tasks)}
+    taus = np.linspace(0.0, 1.5, 61)
+    profiles = {m: stats.performance_profile(mat[m], taus) for m in methods}
+    fig = plots.performance_profile_figure(
+        taus, profiles, out / rd.FIGURES / "performance_profile.png",
+        title=f"dacph suite: {len(tasks)} tasks x {n_seeds} seeds", target=1 / TARGET_RATIO)
+    bars = plots.suite_scores_figure(per_task, agg, out / rd.FIGURES / "scores_by_task.png",
+                                     title="normalized score (oracle cost / cost), IQM and 95 % CI")
+    within = {(t, m): sum(r["cost_ratio"] <= TARGET_RATIO for r in rows
+                          if r["task"] == t and r["method"] == m) for t in tasks for m in methods}
+    rd.write_csv(out / "scores.csv", rows)
+    summary = {
+        "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "quick": cfg.quick,
+        "episodes": {t: compares[t].resolved_episodes() for t in tasks},
+        "sac": compares[tasks[0]].resolved_sac().to_dict(), "env": list(cfg.env),
+        "score": "oracle cost / cost (task's evaluation cost)",
+        "aggregate_iqm": {m: vars(e) for m, e in agg.items()},
+        "per_task_iqm": {t: {m: vars(e) for m, e in v.items()} for t, v in per_task.items()},
+        "within_target": {f"{t}/{m}": k for (t, m), k in within.items()},
+        "target_ratio": TARGET_RATIO, "bootstrap": stats.bootstrap_backend(),
+        "wall_time_s": {"runs": t_runs, "total": time.perf_counter() - t0},
+        "reports": {t: str(p) for t, p in reports.items()},
+        "figures": [str(fig), str(bars)],
+    }
+    rd.write_json(out / "summary.json", cmp.jsonable(summary))
+    path = out / "leaderboard.md"
+    rd.atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
+                                         within, compares, [fig, bars]))
+    return path
+
+
+def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, compares, figs) -> str:
+    L = ["# dacph suite: leaderboard", "",
+         f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds (0..{n_seeds - 1})"
+         + (" (**--quick**: budgets capped at "
+            f"{QUICK_EPISODES} episodes, 64x64 SAC; a smoke-level leaderboard)" if cfg.quick else "")
+         + ". Every method of a task runs on the task's design, budget and evaluation states.", "",
+         "Score of a run: oracle cost / cost, both on the task's own evaluation cost "
+         "(1 = the oracle's cost; above 1 = cheaper than the oracle, which is a reference, not a "
+         f"bound). 'within {TARGET_RATIO}x': seeds whose final cost is at most {TARGET_RATIO}x the "
+         "oracle's. IQM over seeds (over seeds x tasks for the aggregate) with 95 % stratified "
+         f"bootstrap CIs ({s['bootstrap']}). IQM at fewer than 4 runs is the plain mean.", "",
+         "## Aggregate over tasks", "",
+         cmp.md_row(["method", "normalized score IQM [95 % CI]", f"runs within {TARGET_RATIO}x"]),
+         "|---|---|---|"]
+    for m in methods:
+        k = sum(within[(t, m)] for t in tasks)
+        L.append(cmp.md_row([m, agg[m].fmt(".3g"), f"{k}/{n_seeds * len(tasks)}"]))
+    L += ["", "## Per task", "",
+          cmp.md_row(["task", "budget [episodes]", *methods]), "|---" * (len(methods) + 2) + "|"]
+    for t in tasks:
+        cells = [f"{per_task[t][m].fmt('.3g')} ({within[(t, m)]}/{n_seeds})" for m in methods]
+        L.append(cmp.md_row([t, s["episodes"][t], *cells]))
+    L += ["", "Cells: normalized score IQM [95 % CI] (seeds within "
+          f"{TARGET_RATIO}x of the oracle's cost). Each task's report (cost ratios, RMS |u - u*|, "
+          "episodes to 1.1x, falls, learning curves) is linked below.", "",
+          "## Files", ""]
+    L += [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs]
+    L += [f"- `{t}/report.md`: {ev.task_table()[t].description}" for t in tasks]
+    L += ["- `scores.csv` (one row per task, method and seed), `summary.json`", "",
+          f"Wall time: {s['wall_time_s']['total']:.0f} s ({s['wall_time_s']['runs']:.0f} s of runs).",
+          ""]
+    return "\n".join(L)
+
+
+def main() -> None:
+    import tyro  # noqa: PLC0415
+
+    print(run_suite(tyro.cli(SuiteConfig)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""The task registry: names, designs and the reference costs it states."""
+import numpy as np
+import pytest
+
+import envs
+from agents import make_baseline
+from experiments import evaluate as ev
+
+REQUIRED = ("pendulum", "cartpole", "arm2-reach", "arm2-track", "chain3-reach", "chain5-reach",
+            "pendulum-hard", "cartpole-hard", "arm2-hard")
+
+
+def test_every_required_task_is_registered():
+    assert set(REQUIRED) <= set(envs.TASKS)
+    for spec in envs.TASKS.values():
+        assert spec.episodes >= 1 and spec.description and spec.reason
+
+
+def _reference(name):
+    out = {}
+    for m in ("lhs", "oracle"):
+        env = ev.make_env(name, m)
+        out[m] = ev.mean_cost(ev.evaluate(env, make_baseline(m), ev.eval_seeds(10)))
+    return out
+
+
+@pytest.mark.parametrize("name", list(envs.TASKS))
+def test_reference_costs_are_reproduced(name):
+    """`dacph list` prints the registry's lhs and oracle costs: they must be what running the
+    two baselines on the task's 10 evaluation states gives today."""
+    spec = envs.TASKS[name]
+    got = _reference(name)
+    assert spec.reference, f"{name} has no reference costs"
+    for m in ("lhs", "oracle"):
+        assert got[m] == pytest.approx(spec.reference[m], rel=1e-6), (name, m, got[m])
+    assert got["oracle"] > 1e-3  # a score divides by it: never about zero
+
+
+@pytest.mark.parametrize("name", [n for n in envs.TASKS if n.endswith("-hard")])
+def test_hard_variants_make_learning_the_rhs_matter(name):
+    ref = envs.TASKS[name].reference
+    assert ref["lhs"] >= 1.5 * ref["oracle"], (name, ref)
+
+
+def test_unknown_task_lists_the_known_ones():
+    with pytest.raises(ValueError, match="unknown task 'hopper'; known tasks: pendulum, pendulum-hard"):
+        envs.make("hopper")
+    with pytest.raises(ValueError, match="known tasks: .*arm2-reach"):
+        envs.make_vec("arm2", 4)
+
+
+def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
+    env = envs.make("arm2-hard").unwrapped
+    assert env.task.fall == "terminate" and env.task.reward_mode == "tolerance"
+    assert env.base_friction.coulomb == 0.5 and env.base_friction.gear_error == pytest.approx(-0.2)
+    assert envs.make("arm2-hard", reward="port").unwrapped.task.reward_mode == "port"
+    chain = envs.make("chain5-reach").unwrapped
+    assert chain.n == 5 and np.all(chain.task.fall_limit == envs.registry.ARM_FALL_LIMIT)

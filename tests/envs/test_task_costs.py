@@ -1,0 +1,127 @@
+"""The task's evaluation cost, the boundary cost and the bounded reward, on every registered task."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+
+TASK_NAMES = list(envs.TASKS)
+
+
+def _corner_states(task, rng, k=200):
+    """Random rest states inside the hard-limit box (and a few on its faces)."""
+    lim = np.zeros(task.n)
+    lim[task.dofs] = task.fall_limit
+    lim[lim == 0] = 1.0  # dofs without a limit: any moderate value
+    q = rng.uniform(-1, 1, size=(k, task.n)) * lim
+    q[: k // 4] = np.sign(q[: k // 4]) * lim  # on the faces and corners
+    return q
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_no_way_of_failing_is_cheaper_than_staying(name):
+    """Holding any state inside the hard limit with any admissible input costs at most the
+    boundary cost a fall is charged per remaining step (the issue: falls were cheaper)."""
+    env = envs.make(name).unwrapped
+    env.reset(seed=3)
+    task, rng = env.task, np.random.default_rng(0)
+    lo, hi = env.plant.u_low, env.plant.u_high
+    boundary = task.boundary_cost()
+    worst = 0.0
+    for q in _corner_states(task, rng):
+        u = np.where(rng.random(lo.shape) < 0.5, lo, hi)  # the largest inputs
+        f, fallen = task.assess(q * 0.999)
+        assert not fallen
+        c = task.step_cost(e_q=q * 0.999 - task.q_d, e_p=np.zeros(task.n), u=u, constraint=f)
+        worst = max(worst, c)
+    assert worst <= boundary + 1e-9, (name, worst, boundary)
+    assert worst > 0.5 * boundary  # the bound is tight enough to mean something
+
+
+def test_the_paper_pendulum_falls_no_cheaper_than_holding_near_its_limit():
+    """Holding the paper's pendulum just inside |q| = pi/2 needs about m g l = 9.81 N.m: its
+    effort alone (w_u u^2 = 9.6 per step) exceeded the old boundary cost of 3.08."""
+    env = envs.make("pendulum").unwrapped
+    env.reset(seed=0)
+    hold = env.ph.gravity(np.array([np.pi / 2 - 1e-3]))  # the static holding torque
+    t = env.task
+    c = t.step_cost(e_q=np.array([np.pi / 2]), e_p=np.zeros(1), u=hold,
+                    constraint=t.constraint(np.array([np.pi / 2])))
+    assert c > 9.0 and t.boundary_cost() > c
+
+
+@pytest.mark.parametrize("reward", ["port", "both", "tolerance"])
+def test_the_evaluation_cost_does_not_depend_on_the_training_reward(reward):
+    """Same states and inputs under another training reward: the same info['cost'] per step,
+    while the rewards differ."""
+    costs, rewards = {}, {}
+    for mode in ("state", reward):
+        env = envs.make("cartpole", reward=mode, method="dac")
+        obs, info = env.reset(seed=7)
+        rng = np.random.default_rng(1)
+        cs, rs = [], []
+        for _ in range(60):
+            a = np.clip(info["next_u_lhs"] + rng.normal(0, 3, size=1), -20, 20).astype(np.float32)
+            obs, r, term, trunc, info = env.step(a)
+            cs.append(info["cost"])
+            rs.append(r)
+            if term or trunc:
+                break
+        costs[mode], rewards[mode] = np.array(cs), np.array(rs)
+    np.testing.assert_allclose(costs[reward], costs["state"], rtol=1e-12, atol=1e-15)
+    assert not np.allclose(rewards[reward], rewards["state"])
+    assert np.all(costs["state"] > 0)
+
+
+def test_cost_is_minus_the_state_reward_and_charges_a_fall():
+    env = envs.make("pendulum")
+    env.reset(seed=1, options={"qpos": [1.4]})
+    total_cost, total_ret = 0.0, 0.0
+    for _ in range(100):
+        _, r, term, trunc, info = env.step(np.array([15.0], np.float32))  # pushes it over
+        total_cost += info["cost"]
+        total_ret += r
+        if term or trunc:
+            break
+    assert term and info["reward_terms"]["fall"] < 0
+    remaining = env.unwrapped.max_steps - env.unwrapped.steps
+    assert info["cost"] >= env.unwrapped.task.boundary_cost() * remaining
+    assert total_cost == pytest.approx(-total_ret, rel=1e-12)
+
+
+def test_tolerance_reward_is_bounded_one_at_the_target_and_tenth_at_the_margin():
+    env = envs.make("arm2-reach").unwrapped
+    env.reset(seed=0)
+    t, n = env.task, env.n
+    zero = np.zeros(n)
+    at = t.reward_terms(e_q=zero, e_p=zero, u=zero, q=t.q_d, e_pi=zero, constraint=0.0)
+    assert at == {"tolerance": pytest.approx(1.0)}
+    e = np.full(n, np.sqrt(t.tolerance_margin / (t.w.q * n)))  # state cost == margin
+    m = t.reward_terms(e_q=e, e_p=zero, u=zero, q=t.q_d + e, e_pi=zero, constraint=0.0)
+    assert m["tolerance"] == pytest.approx(0.1, rel=1e-6)
+    far = t.reward_terms(e_q=10 * e, e_p=zero, u=zero, q=t.q_d, e_pi=zero, constraint=0.0)
+    assert 0.0 <= far["tolerance"] < 1e-6
+
+
+def test_a_fall_under_the_tolerance_reward_earns_nothing_but_costs_the_boundary():
+    env = envs.make("arm2-reach", fall_limit=0.9)
+    env.reset(seed=0, options={"qpos": [0.85, 0.0]})
+    for _ in range(200):
+        _, r, term, trunc, info = env.step(np.array([30.0, 30.0], np.float32))
+        if term:
+            break
+    assert term
+    assert info["reward_terms"].get("fall", 0.0) == 0.0 and 0.0 <= r <= 1.0
+    assert info["cost"] > env.unwrapped.task.boundary_cost() * 100
+
+
+@pytest.mark.parametrize("bad,match", [
+    ({"reward_weights": [float("nan"), 1, 1, 1]}, "reward weight q"),
+    ({"reward_weights": [1, -1, 1, 1]}, "reward weight p"),
+    ({"reward": "bounded"}, "accepted: .*tolerance"),
+    ({"tolerance_margin": 0.0}, "tolerance_margin"),
+    ({"fall_limit": [1.0, 2.0]}, "fall_limit"),
+])
+def test_bad_task_keywords_are_refused(bad, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("dacph/Pendulum-v0", **bad)

@@ -1,0 +1,90 @@
+"""``dacph suite`` end to end on every system (pendulum, cart-pole, arm, chain) with tiny budgets,
+and its bad-input errors. Real libraries throughout; only the budgets are tiny."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from agents import SACConfig
+from experiments import rundir as rd
+from experiments.cli import main as cli_main
+from experiments.recording import read_recording
+from experiments.suite import SuiteConfig, run_suite
+
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
+                     min_updates_per_episode=20)
+#: one task per system: pendulum, cart-pole, 2-link arm (tracking), generated chain
+TASKS = ("pendulum-hard", "cartpole", "arm2-track", "chain3-reach")
+
+
+@pytest.fixture(scope="module")
+def suite_out(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("suite")
+    run_suite(SuiteConfig(tasks=TASKS, out=out, seeds=1, episodes=2, sac=TINY_SAC,
+                          env=("episode_seconds=0.3",), workers=2, progress=False,
+                          bootstrap_reps=100))
+    return out
+
+
+def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
+    s = json.loads((suite_out / "summary.json").read_text())
+    assert s["tasks"] == list(TASKS)
+    assert set(s["methods"]) == {"dac", "e2e", "residual", "lhs", "oracle"}
+    rows = rd.read_csv(suite_out / "scores.csv")
+    assert len(rows) == len(TASKS) * 5
+    for r in rows:
+        cost, oracle, score = float(r["eval_cost"]), float(r["oracle_cost"]), float(r["score"])
+        assert cost > 0 and oracle > 0
+        assert score == pytest.approx(oracle / cost, rel=1e-9)
+    oracle = [float(r["score"]) for r in rows if r["method"] == "oracle"]
+    assert oracle == pytest.approx([1.0] * len(TASKS), rel=1e-9)  # deterministic baselines
+    board = (suite_out / "leaderboard.md").read_text()
+    for t in TASKS:
+        assert f"| {t} | 2 |" in board
+    for fig in s["figures"]:
+        assert Path(fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_each_task_has_its_compare_report_and_a_side_by_side_recording(suite_out):
+    for t in TASKS:
+        folder = suite_out / t
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["task"] == t and summary["episodes"] == 2
+        comps = list((folder / rd.ROLLOUTS).glob("comparison_*.rrd"))
+        assert len(comps) == 1
+        counts = read_recording(comps[0])
+        for m in ("dac", "e2e", "residual", "lhs", "oracle"):
+            assert any(k.startswith(f"world/{m}/") for k in counts), (t, m)
+            assert any(k.startswith(f"signals/{m}/") for k in counts), (t, m)
+
+
+def test_suite_is_resumable_and_reuses_finished_runs(suite_out):
+    s0 = json.loads((suite_out / "summary.json").read_text())
+    run_suite(SuiteConfig(tasks=TASKS[:1], out=suite_out, seeds=1, episodes=2, sac=TINY_SAC,
+                          env=("episode_seconds=0.3",), workers=1, progress=False,
+                          bootstrap_reps=100))
+    task_summary = json.loads((suite_out / TASKS[0] / "summary.json").read_text())
+    assert task_summary["runs_reused"] == task_summary["runs"] == 5
+    s1 = json.loads((suite_out / "summary.json").read_text())
+    a0 = s0["per_task_iqm"][TASKS[0]]["dac"]["point"]
+    a1 = s1["per_task_iqm"][TASKS[0]]["dac"]["point"]
+    assert math.isclose(a0, a1, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["suite", "--tasks", "pendulum", "hopper"], "unknown task.*'hopper'.*known tasks: pendulum"),
+    (["compare", "--task", "hopper"], "unknown task 'hopper'; known tasks: pendulum"),
+    (["train", "--task", "arm2"], "unknown task 'arm2'; known tasks: .*arm2-reach"),
+    (["suite", "--methods", "dac", "lhs"], "needs the oracle"),
+])
+def test_bad_task_names_fail_before_anything_is_written(tmp_path, capsys, argv, match):
+    out = tmp_path / "out"
+    rc = cli_main(argv + ["--out", str(out)])
+    assert rc == 2
+    import re  # noqa: PLC0415
+
+    assert re.search(match, capsys.readouterr().err)
+    assert not out.exists() or not any(p.is_file() for p in out.rglob("*"))
