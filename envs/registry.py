@@ -18,8 +18,11 @@ from typing import Any
 #: the hard limit of the arms' joints (rad): past it an arm is "fallen" (3 pi / 4)
 ARM_FALL_LIMIT = 2.356
 _ARM = {"fall": "terminate", "fall_limit": ARM_FALL_LIMIT}
-#: the bounded reward the cart-pole and the arms train on (see TaskSpec.reason)
+#: the bounded reward the cart-pole and the arms train on (see TaskSpec.reason); the arms' omits
+#: the effort term (the evaluation cost keeps it: holding an arm against gravity costs about
+#: 1 per step of W_u |u|^2, which flattened the bounded reward and the arms fell)
 _BOUNDED = {"reward": "tolerance"}
+_BOUNDED_ARM = {"reward": "tolerance", "reward_weights": [1.0, 0.1, 0.0, 1.0]}
 
 
 @dataclass(frozen=True)
@@ -63,29 +66,33 @@ _SPECS = [
              tags=("hard", "pendulum")),
     TaskSpec("cartpole", "dacph/CartPole-v0", _BOUNDED, 45,
              "underactuated cart-pole: balance upright, cart near 0 (LQR LHS)",
-             "bounded tolerance reward (the state reward's fall charge makes SAC learn to fall "
-             "early); the cart leaving |x| > 2.4 m or the pole past 0.8 rad ends the episode",
+             "bounded tolerance reward, 0.1 at a state cost of 0.1 per step (with the state "
+             "reward SAC never balanced in 40 episodes, 3500x the oracle; margins 0.5, 0.05 "
+             "and 0.02 did worse than 0.1); the cart leaving |x| > 2.4 m or the pole past 0.8 "
+             "rad ends the episode",
              tags=("cartpole", "underactuated")),
     TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED, **_CARTPOLE_HARD}, 45,
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("cartpole", "underactuated", "hard")),
-    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_BOUNDED, **_ARM}, 45,
+    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM}, 45,
              "planar 2-link arm: reach and hold random joint targets (computed-torque LHS)",
-             "bounded tolerance reward; a joint past 3 pi / 4 ends the episode (unbounded "
-             "spinning made the quadratic cost reach 1e5-1e8)",
+             "bounded tolerance reward without the effort term, 0.1 at a state cost of 0.125 n "
+             "per step (with effort, or with the state reward, DAC fell: 50-250x the oracle "
+             "at 30 episodes); a joint past 3 pi / 4 ends the episode (unbounded spinning "
+             "made the quadratic cost reach 1e5-1e8)",
              tags=("arm",)),
-    TaskSpec("arm2-track", "dacph/Arm2-v0", {**_BOUNDED, **_ARM, "task": "track"}, 45,
+    TaskSpec("arm2-track", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
              "as arm2-reach, with a moving reference", tags=("arm", "tracking")),
-    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED, **_ARM, **_ARM2_HARD}, 45,
+    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2_HARD}, 45,
              "arm2-reach with Coulomb friction 0.5 N.m per joint and a -20 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("arm", "hard")),
-    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_BOUNDED, **_ARM, "n_links": 3}, 45,
+    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets",
              "as arm2-reach", tags=("arm", "chain")),
-    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_BOUNDED, **_ARM, "n_links": 5}, 45,
+    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
              "as arm2-reach", tags=("arm", "chain")),
 ]

@@ -249,7 +249,7 @@ class CartPoleTask(Task):
     COST = RewardWeights(1.0, 0.1, 0.01, 1.0)
 
     def __init__(self, *, reward="state", weights=None, init_range=(0.2, 0.15), soft_limit=1.0,
-                 fall_limit=(2.4, 0.8), fall="terminate", tolerance_margin=0.5):
+                 fall_limit=(2.4, 0.8), fall="terminate", tolerance_margin=0.1):
         super().__init__(2, reward=reward, weights=weights, cost_weights=self.COST,
                          soft_limit=(soft_limit, np.inf), fall_limit=fall_limit, fall=fall,
                          tolerance_margin=tolerance_margin)
@@ -274,7 +274,7 @@ class ArmTask(Task):
             raise ValueError(f"unknown arm task {task!r}; accepted: {self.MODES}")
         super().__init__(n, reward=reward, weights=weights, cost_weights=self.COST,
                          soft_limit=soft_limit, fall_limit=fall_limit, fall=fall,
-                         tolerance_margin=0.5 * n if tolerance_margin is None else tolerance_margin)
+                         tolerance_margin=0.125 * n if tolerance_margin is None else tolerance_margin)
         self.mode, self.tracking = task, task == "track"
         self.init_range, self.target_range = init_range, target_range
         self.amplitude, self.omega = track_amplitude, 2 * np.pi * track_frequency
