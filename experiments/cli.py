@@ -9,7 +9,7 @@
     dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
-last part); see experiments/rundir.py for their layout.
+last part); see experiments/runs.py for their layout. The verbs' code: experiments/protocols/.
 """
 from __future__ import annotations
 
@@ -22,8 +22,9 @@ from typing import Annotated, Callable, Literal
 import tyro
 
 from experiments import evaluate as ev
-from experiments import rundir as rd
-from experiments.train import TrainConfig, evaluate_run, resume as resume_run, train
+from experiments import runs as rd
+from experiments.protocols.evaluate import evaluate_run
+from experiments.protocols.train import TrainConfig, resume as resume_run, train
 
 __all__ = ["main", "VERBS"]
 
@@ -196,9 +197,9 @@ def cmd_bench_core(step_time_only: bool = False) -> None:
 
 
 # ---------------------------------------------------------------------------- main
-from experiments.compare import CompareConfig, run_compare  # noqa: E402
-from experiments.paper import PaperConfig, run_paper  # noqa: E402
-from experiments.suite import SuiteConfig, run_suite  # noqa: E402
+from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E402
+from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
+from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {

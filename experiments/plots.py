@@ -1,10 +1,12 @@
-"""Matplotlib figures of ``dacph paper`` and ``dacph compare`` (Agg backend, PNG files).
+"""Matplotlib figures of ``dacph train``, ``dacph paper``, ``dacph compare`` and ``dacph suite``
+(Agg backend, PNG files).
 
-Every figure takes plain arrays (or :class:`Trace`) and a path; nothing here runs a policy or
-reads a run directory. Units: q in rad, p in kg.m^2/s, tau and Pi_c in N.m, time in s.
+Every figure takes plain arrays (or :class:`Trace`, or rows) and a path; nothing here runs a
+policy or reads a run directory. Units: q in rad, p in kg.m^2/s, tau and Pi_c in N.m, time in s.
 """
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -15,6 +17,8 @@ import matplotlib.ticker
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from experiments.runs import atomic_write_bytes  # noqa: E402
 
 DPI = 130
 #: one color per method, fixed so every figure agrees
@@ -73,6 +77,38 @@ def _held(ax, t, values, **kw):
 def _soft_band(ax, limit=np.pi / 4):
     for s in (-1, 1):
         ax.axhline(s * limit, color="tab:red", lw=0.8, ls=":", alpha=0.7)
+
+
+# ---------------------------------------------------------------------------- a run's figure
+def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: str,
+                          threshold: float) -> Path:
+    """A run's learning curve from its metrics.csv rows: training cost and evaluation cost ratio
+    per episode. Written like every file of a run directory (fsync'ed, renamed)."""
+    ep = [r["episode"] for r in rows]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    a1.plot(ep, [max(r["cost"], 1e-9) for r in rows], ".-", label="training episode cost")
+    ev = [(r["episode"], r["eval_cost"], r["oracle_cost"]) for r in rows
+          if r.get("eval_cost") is not None]
+    if ev:
+        a1.plot([e for e, _, _ in ev], [c for _, c, _ in ev], "o-", label="eval cost")
+        a1.plot([e for e, _, _ in ev], [o for _, _, o in ev], "k--", label="oracle (eval states)")
+        a2.plot([e for e, _, _ in ev], [c / o if o else float("nan") for _, c, o in ev], "o-")
+    a2.axhline(threshold, color="g", ls=":", label=f"{threshold:g} x oracle")
+    a2.axhline(1.0, color="k", ls="--", lw=0.8)
+    a1.set_yscale("log")
+    a2.set_yscale("log")
+    a1.set_ylabel("cost = -return")
+    a2.set_ylabel("eval cost / oracle cost")
+    a2.set_xlabel("training episode")
+    a1.legend(fontsize=8)
+    a2.legend(fontsize=8)
+    a1.set_title(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(Path(path), buf.getvalue())
+    return Path(path)
 
 
 # ---------------------------------------------------------------------------- paper figures

@@ -14,7 +14,7 @@ OBS_DIM, ACT_LOW, ACT_HIGH = 3, -15.0, 15.0
 
 @pytest.fixture(autouse=True, scope="module")
 def one_thread():
-    """Training runs on one torch thread (as experiments/train.py does); tiny networks on
+    """Training runs on one torch thread (as experiments/protocols/train.py does); tiny networks on
     several threads of a loaded machine are 20x slower."""
     n = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from experiments import rundir as rd
+from experiments import runs as rd
 from experiments.cli import VERBS, main, parse_seeds
 
 TINY = ["--episodes", "2", "--curve-eval-episodes", "1", "--eval-episodes", "1",

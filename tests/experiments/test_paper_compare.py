@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from agents import SACConfig
-from experiments import rundir as rd
+from experiments import runs as rd
 from experiments import stats
-from experiments.compare import CompareConfig, run_compare
-from experiments.paper import PaperConfig, run_paper, settling_time
+from experiments.protocols.compare import CompareConfig, run_compare
+from experiments.protocols.paper import PaperConfig, run_paper, settling_time
 from experiments.recording import read_recording
-from experiments.train import train
+from experiments.protocols.train import train
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=1.0,
                      min_updates_per_episode=50)

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from agents import SACConfig
-from experiments import rundir as rd
+from experiments import runs as rd
 from experiments.cli import main as cli_main
 from experiments.recording import read_recording
-from experiments.suite import SuiteConfig, run_suite
+from experiments.protocols.suite import SuiteConfig, run_suite
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)

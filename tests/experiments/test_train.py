@@ -13,8 +13,9 @@ from pathlib import Path
 import pytest
 
 from agents import SACConfig
-from experiments import rundir as rd
-from experiments.train import TrainConfig, evaluate_run, resume, train
+from experiments import runs as rd
+from experiments.protocols.evaluate import evaluate_run
+from experiments.protocols.train import TrainConfig, resume, train
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=0.5,
                      min_updates_per_episode=5)

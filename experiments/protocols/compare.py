@@ -3,9 +3,10 @@
 Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
 ``oracle`` (no learning, run through the same training loop so their rows come from the same
 training initial states). Each (method, seed) is one training run in its own run directory
-``out/runs/{task}__{method}__{seed}``; the runs go to a ``ProcessPoolExecutor`` (spawn context,
-``max_workers = os.cpu_count()``, one torch thread per worker). A finished run already in
-``out/runs`` is reused and an interrupted one resumed, so an interrupted compare continues.
+``out/runs/{task}__{method}__{seed}``; the runs go to the worker pool of
+:func:`experiments.runs.run_all` (spawn context, ``max_workers = os.cpu_count()``, one torch
+thread per worker) with the train protocol's job. A finished run already in ``out/runs`` is
+reused and an interrupted one resumed, so an interrupted compare continues.
 
 Across seeds: interquartile mean with 95 % stratified-bootstrap confidence intervals (rliable,
 see :mod:`experiments.stats`) of the final evaluation cost, the cost ratio to the oracle,
@@ -14,14 +15,14 @@ RMS |u - u*|, the steady-state error and the episodes to within 10 % of the orac
 Writes ``report.md``, ``summary.json``, ``results.csv`` (one row per run), ``curves.csv``,
 ``figures/*.png`` and ``rollouts/*.rrd`` (each method's final policy, seed 0, first evaluation
 state) into ``out``.
+
+The SAC and the quick protocol defined here (``DEFAULT_SAC``, ``quick_sac``, ``QUICK_TRAIN``,
+``SAC_REASONS``) are also those of ``dacph paper`` and ``dacph suite``.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
-import multiprocessing as mp
 import os
-import shutil
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,9 +33,11 @@ import numpy as np
 from agents import SACConfig
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import rundir as rd
+from experiments import runs as rd
 from experiments import stats
-from experiments.train import TrainConfig, load_policy, parse_env_kwargs, resume, train
+from experiments.protocols.evaluate import load_run_policy
+from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_job
+from experiments.report import env_description, fmt_range, jsonable, md_row, sac_changes
 
 #: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
 #: learned method, DESIGN 3.5).
@@ -62,10 +65,6 @@ SAC_REASONS = {k: "wall time (--quick)" for k in ("hidden_sizes", "batch_size", 
 QUICK_TRAIN = dict(eval_every=3, curve_eval_episodes=3, eval_episodes=5, record_episodes=0)
 #: Full protocol: TrainConfig's defaults (every episode, 5 curve states, 10 final states).
 FULL_TRAIN: dict[str, Any] = dict(record_episodes=0)
-
-#: config keys that do not change a run's results (ignored when reusing a run)
-_NOT_RESULT_KEYS = ("out", "name", "progress")
-
 
 @dataclass(frozen=True)
 class CompareConfig:
@@ -134,135 +133,16 @@ class CompareConfig:
                 for m in order for s in range(self.resolved_seeds())]
 
 
-# ---------------------------------------------------------------------------- runs
-def _result_config(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
-
-
-def run_state(cfg: TrainConfig) -> str:
-    """What ``cfg.out / cfg.name`` holds: ``"new"`` (nothing usable), ``"finished"`` or
-    ``"interrupted"``. Raises RunDirError when it holds something else or another configuration's
-    run (never mixes two runs)."""
-    run = Path(cfg.out) / cfg.name
-    if not run.exists():
-        return "new"
-    if not (run / rd.CONFIG).is_file():
-        if any(p.is_file() for p in run.rglob("*")):
-            raise rd.RunDirError(f"{run} exists but is not a run directory (no {rd.CONFIG}); "
-                                 "move it away or choose another --out")
-        return "new"  # only empty folders: a run killed before it wrote its config
-    diff = rd.config_diff(_result_config(rd.read_config(run)), _result_config(cfg.to_dict()))
-    if diff:
-        raise rd.RunDirError(f"{run} holds a run with another configuration ("
-                             + "; ".join(diff[:4]) + "); choose another --out or delete it")
-    return "finished" if rd.is_finished(run) else "interrupted"
-
-
-def train_or_reuse(cfg: TrainConfig) -> Path:
-    """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
-    trained otherwise (see :func:`run_state`)."""
-    run = Path(cfg.out) / cfg.name
-    state = run_state(cfg)
-    if state == "finished":
-        return run
-    if state == "interrupted":
-        return resume(run)
-    if run.exists():
-        shutil.rmtree(run)  # empty folders only (checked by run_state)
-    return train(cfg)
-
-
-def load_run_policy(run: Path):
-    """(policy, checkpoint episode) of a finished run: the SAC agent of its newest checkpoint,
-    or the baseline of an lhs / oracle run (episode None)."""
-    cfg = TrainConfig.from_dict(rd.read_config(rd.require_run_dir(run)))
-    return load_policy(Path(run), cfg)
-
-
-def _init_worker() -> None:
-    """One torch thread per worker; TorchRL's info logging off (it would break the progress bar)."""
-    import logging  # noqa: PLC0415
-
-    import torch  # noqa: PLC0415
-
-    torch.set_num_threads(1)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:  # only settable before the first parallel work of the process
-        pass
-    logging.getLogger("torchrl").setLevel(logging.WARNING)
-
-
-def _run_task(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
-    """Worker: (run directory, reused?, wall seconds) of one TrainConfig."""
-    cfg = TrainConfig.from_dict(cfg_dict)
-    t0 = time.perf_counter()
-    run = Path(cfg.out) / cfg.name
-    reused = rd.is_finished(run)
-    run = train_or_reuse(cfg)
-    return str(run), reused, time.perf_counter() - t0
-
-
-def run_all(cfgs: list[TrainConfig], *, workers: int | None, progress: bool,
-            desc: str = "compare") -> list[dict[str, Any]]:
-    """Run every config in a spawn-context process pool; one dict per run, in ``cfgs`` order.
-
-    A failing run does not stop the others; after all have ended, the failures are raised
-    together (the finished runs stay on disk, so the next compare reuses them)."""
-    from tqdm.auto import tqdm  # noqa: PLC0415
-
-    workers = max(1, min(workers or os.cpu_count() or 1, len(cfgs)))
-    results: dict[int, dict[str, Any]] = {}
-    failed: list[str] = []
-    bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress, dynamic_ncols=True)
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                  initializer=_init_worker)
-    try:
-        futures = {pool.submit(_run_task, c.to_dict()): i for i, c in enumerate(cfgs)}
-        for fut in cf.as_completed(futures):
-            i = futures[fut]
-            try:
-                run, reused, wall = fut.result()
-            except Exception as e:  # noqa: BLE001 - reported below with the run's name
-                failed.append(f"{cfgs[i].name}: {type(e).__name__}: {e}")
-                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed} FAILED")
-            else:
-                results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
-                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed}"
-                                    + (" (reused)" if reused else ""))
-            bar.update(1)
-    except BaseException:
-        # interrupted (Ctrl-C) or broken pool: stop the workers now; runs are atomic and resume
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        raise
-    finally:
-        bar.close()
-    pool.shutdown(wait=True)
-    if failed:
-        raise RuntimeError(f"{len(failed)} of {len(cfgs)} runs failed (the others are finished "
-                           "and will be reused):\n  " + "\n  ".join(failed))
-    return [results[i] for i in range(len(cfgs))]
-
-
 # ---------------------------------------------------------------------------- reading runs
-def _f(v) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
     """Final metrics (from eval.csv) and learning statistics (from metrics.csv) of one run."""
     evals = rd.read_csv(run / rd.EVAL)
     mine = [r for r in evals if r["policy"] == cfg.method]
     oracle = [r for r in evals if r["policy"] == "oracle"]
-    mean = lambda rows, k: float(np.mean([_f(r[k]) for r in rows]))  # noqa: E731
+    mean = lambda rows, k: float(np.mean([rd.csv_float(r[k]) for r in rows]))  # noqa: E731
     cost, o_cost = mean(mine, "cost"), mean(oracle, "cost")
     rows = rd.read_csv(run / rd.METRICS)
-    curve = [(int(r["episode"]), _f(r["eval_cost_ratio"])) for r in rows
+    curve = [(int(r["episode"]), rd.csv_float(r["eval_cost_ratio"])) for r in rows
              if r.get("eval_cost_ratio") not in (None, "")]
     ls = ev.learning_stats(curve)
     reached = ls["episodes_to_threshold"]
@@ -276,7 +156,7 @@ def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
         # never reached: censored at budget + 1 so the IQM does not silently drop the run
         "episodes_to_threshold_censored": reached if reached is not None else cfg.episodes + 1,
         "relapses": ls["relapses"], "final_curve_ratio": ls["final_cost_ratio"],
-        "train_wall_s": _f(rows[-1].get("wall_time_s")) if rows else math.nan,
+        "train_wall_s": rd.csv_float(rows[-1].get("wall_time_s")) if rows else math.nan,
         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
         "train_falls": int(sum(r.get("terminated") == "True" for r in rows)),
     }
@@ -288,7 +168,7 @@ def _curves(runs: list[tuple[TrainConfig, Path]], key: str) -> dict[str, tuple[n
     for cfg, run in runs:
         rows = [r for r in rd.read_csv(run / rd.METRICS) if r.get(key) not in (None, "")]
         eps = np.array([int(r["episode"]) for r in rows])
-        vals = np.array([_f(r[key]) for r in rows])
+        vals = np.array([rd.csv_float(r[key]) for r in rows])
         prev = out.setdefault(cfg.method, (eps, []))
         full = np.full(prev[0].size, np.nan)
         idx = {e: i for i, e in enumerate(prev[0])}
@@ -309,24 +189,6 @@ def showcase_seeds(task: str, env_kwargs: dict[str, Any], n: int, *, among: int 
     return [first] + [s for s in pool if s != first][: n - 1]
 
 
-def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[str, Any]:
-    """The task settings a report must state: reward, weights, fall handling, friction, timing."""
-    env = ev.make_env(task, "dac", env_kwargs).unwrapped
-    t = env.task
-    spec = ev.task_table()[task]
-    return {"reward": t.reward_mode, "weights": [t.w.q, t.w.p, t.w.u, t.w.constraint],
-            "cost_weights": t.W.as_list(), "tolerance_margin": t.tolerance_margin,
-            "design": spec.reason, "task_kwargs": spec.kwargs,
-            "fall": t.fall, "fall_limit": float(np.max(t.fall_limit)),
-            "soft_limit": float(np.max(t.soft_limit)), "boundary_cost": float(t.boundary_cost()),
-            "viscous": np.asarray(env.base_friction.viscous).tolist(),
-            "coulomb": np.asarray(env.base_friction.coulomb).tolist(),
-            "control_period": float(env.control_period),
-            "episode_seconds": float(env.max_steps * env.control_period),
-            "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
-            "kwargs": dict(env_kwargs)}
-
-
 # ---------------------------------------------------------------------------- the command
 FINAL_METRICS = (
     ("eval_cost", "final eval cost (-return)"),
@@ -339,12 +201,12 @@ FINAL_METRICS = (
 
 def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
-    _init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
+    rd.init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
     cfgs = cfg.train_configs()
     for c in cfgs:  # fail before starting anything if out/runs holds other runs
-        run_state(c)
-    done = run_all(cfgs, workers=cfg.workers, progress=cfg.progress)
+        rd.run_state(c)
+    done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress)
     return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
 
 
@@ -452,44 +314,6 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     return report
 
 
-def jsonable(o: Any) -> Any:
-    """``o`` with complex numbers as {re, im}, numpy scalars as Python numbers and non-finite
-    floats as None, so summary.json is strict JSON."""
-    if isinstance(o, dict):
-        return {str(k): jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [jsonable(v) for v in o]
-    if isinstance(o, complex):
-        return {"re": jsonable(o.real), "im": jsonable(o.imag)}
-    if isinstance(o, (np.floating, np.integer, np.bool_)):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, Path):
-        return str(o)
-    return o
-
-
-def sac_changes(used: dict[str, Any]) -> list[str]:
-    """Report lines naming every SAC setting that differs from ``SACConfig()``, and why."""
-    default = SACConfig().to_dict()
-    diff = [f"`{k}` {default[k]} -> {v}" + (f" ({SAC_REASONS[k]})" if k in SAC_REASONS else "")
-            for k, v in used.items() if default.get(k) != v]
-    if not diff:
-        return ["- SAC: the defaults of `SACConfig()`."]
-    return ["- SAC settings that differ from `SACConfig()` (the same for every learned method): "
-            + "; ".join(diff) + "."]
-
-
-def md_row(cells) -> str:
-    """A markdown table row; '|' inside a cell (as in |u - u*|) is escaped."""
-    return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
-
-
-def fmt_range(lo, hi) -> str:
-    return ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(np.ravel(lo), np.ravel(hi)))
-
-
 # ---------------------------------------------------------------------------- report
 def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     env = s["env"]
@@ -515,7 +339,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
           f"extra env keywords {env['kwargs'] or 'none'}.",
           f"- SAC (identical for {', '.join(learned) or 'no learned method'}): {s['sac']}."]
-    L += sac_changes(s["sac"])
+    L += sac_changes(s["sac"], SAC_REASONS)
     if cfg.quick:
         t = TrainConfig()
         L.append(f"- **Quick protocol**, identical for every method: a learning-curve point every "
@@ -585,7 +409,8 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
 
 
 def main() -> None:
-    """``python -m experiments.compare [--quick] --task pendulum --out DIR`` (also ``dacph compare``)."""
+    """``python -m experiments.protocols.compare [--quick] --task pendulum --out DIR`` (also
+    ``dacph compare``)."""
     import tyro  # noqa: PLC0415
 
     print(run_compare(tyro.cli(CompareConfig)))

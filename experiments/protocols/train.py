@@ -19,6 +19,10 @@ SAC update (about 9 ms at batch 128).
 
 Learning-curve evaluation (every ``eval_every`` episodes) and the final evaluation step the raw
 Gymnasium env with the deterministic policy on the fixed evaluation states (experiments/evaluate.py).
+
+For the protocols that reuse runs (compare, paper, suite): ``train_or_reuse`` trains, resumes or
+reuses the run at its place in ``out``, and ``train_job`` is that as the job they hand the worker
+pool (``experiments.runs.run_all``).
 """
 from __future__ import annotations
 
@@ -26,6 +30,7 @@ import dataclasses
 import json
 import math
 import random
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +48,9 @@ from torchrl.envs.gym_like import default_info_dict_reader
 from agents import BASELINES, SACAgent, SACConfig, make_baseline
 from agents.sac import CheckpointMismatch
 from experiments import evaluate as ev
-from experiments import rundir as rd
+from experiments import plots
+from experiments import runs as rd
+from experiments.report import write_run_report
 
 TRAIN_RESET_STREAM = 1  # SeedSequence key of the training reset seeds (eval uses fixed seeds)
 
@@ -246,6 +253,31 @@ def resume(run: Path, *, stop_after: int | None = None) -> Path:
     return _run(run, cfg, checkpoint=ckpt, stop_after=stop_after)
 
 
+def train_or_reuse(cfg: TrainConfig) -> Path:
+    """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
+    trained otherwise (see :func:`experiments.runs.run_state`)."""
+    run = Path(cfg.out) / cfg.name
+    state = rd.run_state(cfg)
+    if state == "finished":
+        return run
+    if state == "interrupted":
+        return resume(run)
+    if run.exists():
+        shutil.rmtree(run)  # empty folders only (checked by run_state)
+    return train(cfg)
+
+
+def train_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
+    """The worker pool's job (``experiments.runs.run_all``): (run directory, reused?, wall
+    seconds) of one TrainConfig, given as its dict."""
+    cfg = TrainConfig.from_dict(cfg_dict)
+    t0 = time.perf_counter()
+    run = Path(cfg.out) / cfg.name
+    reused = rd.is_finished(run)
+    run = train_or_reuse(cfg)
+    return str(run), reused, time.perf_counter() - t0
+
+
 def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: int | None) -> Path:
     torch.set_num_threads(1)
     if checkpoint is None:
@@ -370,9 +402,10 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress) -> dict[str, A
         "sac": cfg.sac.to_dict() if cfg.method in ev.LEARNED_METHODS else None,
         **ev.learning_stats(curve),
     }
-    rd.write_learning_curve(run, prog.rows, threshold=ev.SUCCESS_RATIO,
-                            title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}")
-    rd.write_report(run, summary)
+    plots.learning_curve_figure(prog.rows, run / rd.FIGURES / "learning_curve.png",
+                                threshold=ev.SUCCESS_RATIO,
+                                title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}")
+    write_run_report(run, summary)
     written, why = ev.save_recordings(run / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
     summary["rollouts"] = [str(Path(p).relative_to(run)) for p in written]
     if why:
@@ -407,75 +440,3 @@ def _progress_bar(cfg: TrainConfig, initial: int):
 
 def _fmt(v: float | None, digits: int = 1) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
-
-
-def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=None):
-    """The run's policy from its newest checkpoint (a baseline for lhs / oracle runs)."""
-    if cfg.method not in ev.LEARNED_METHODS:
-        return make_baseline(cfg.method), None
-    latest = rd.latest_checkpoint(run)
-    if latest is None:
-        raise rd.RunDirError(f"run {run} has no checkpoint in {run / rd.CHECKPOINTS}")
-    ckpt = rd.load_checkpoint(latest[1])
-    if ckpt.get("agent") is None:
-        raise rd.RunDirError(f"checkpoint {latest[1]} holds no agent (method {cfg.method})")
-    if observation_spec is None:
-        env, _ = make_training_env(cfg)
-        observation_spec, action_spec = env.observation_spec["observation"], env.action_spec
-        env.close()
-    agent = SACAgent(cfg.sac, observation_spec=observation_spec, action_spec=action_spec,
-                     name=cfg.method)
-    try:
-        agent.load_state_dict(ckpt["agent"])
-    except CheckpointMismatch as e:
-        raise rd.RunDirError(f"checkpoint {latest[1]} does not fit {run / rd.CONFIG}: {e}") from e
-    return agent, latest[0]
-
-
-def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
-                 episodes: int | None = None, out: Path | None = None, record: int = 0
-                 ) -> tuple[dict[str, Any], Path]:
-    """Evaluate a run's newest checkpoint (optionally under other env keywords).
-
-    Writes eval.csv and summary.json to ``out`` (default ``RUN/evals/<tag>``, the tag naming
-    the overrides, ``default`` for none); returns (summary, folder)."""
-    torch.set_num_threads(1)
-    run = rd.require_run_dir(Path(run_dir))
-    cfg = TrainConfig.from_dict(rd.read_config(run))
-    overrides = dict(env_overrides or {})
-    if "gains" in overrides:
-        overrides["gains"] = tuple(overrides["gains"])
-    env_kwargs = {**cfg.env_kwargs(), **overrides}
-    n = cfg.eval_episodes if episodes is None else int(episodes)
-    if n < 1:
-        raise ValueError(f"--episodes must be >= 1, got {n}")
-    latest = rd.latest_checkpoint(run)
-    policy, ckpt_episode = load_policy(run, cfg)
-    if ckpt_episode is None and latest is not None:
-        ckpt_episode = latest[0]
-    rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy, episodes=n,
-                                            env_kwargs=env_kwargs, keep_traces=record)
-    tag_items = [f"{k}={_tag(v)}" for k, v in sorted(overrides.items())]
-    if episodes is not None:
-        tag_items.append(f"episodes={n}")
-    folder = Path(out) if out is not None else run / "evals" / ("__".join(tag_items) or "default")
-    rd.write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
-    summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed,
-               "episodes": ckpt_episode, "checkpoint_episode": ckpt_episode,
-               "run": str(run), "overrides": overrides, "env_kwargs": env_kwargs,
-               **ev.eval_summary(rolls, oracle), "eval_seeds": ev.eval_seeds(n)}
-    if record:
-        written, why = ev.save_recordings(folder / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
-        summary["rollouts"] = [str(Path(p).relative_to(folder)) for p in written]
-        if why:
-            summary["rollouts_note"] = why
-    rd.write_json(folder / rd.SUMMARY, summary)
-    return summary, folder
-
-
-def _tag(v: Any) -> str:
-    if isinstance(v, bool):
-        return "on" if v else "off"
-    if isinstance(v, (list, tuple)):
-        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v)
-    return f"{v:g}" if isinstance(v, float) else str(v)

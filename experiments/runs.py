@@ -1,4 +1,4 @@
-"""Run directories (DESIGN 5): layout, atomic files, checkpoints, and the errors users see.
+"""Run directories (DESIGN 5): layout, atomic files, checkpoints, reuse, and the worker pool.
 
     RUN/
       config.json        TrainConfig (everything needed to rerun or resume)
@@ -13,18 +13,26 @@
 Every file is written to a temporary name in the same folder, flushed, fsync'ed and renamed, so a
 run killed at any instant (SIGKILL included) leaves each file either complete or absent.
 A run is *finished* when ``summary.json`` exists.
+
+Reuse: :func:`run_state` says whether a run's place holds nothing, a finished run or an
+interrupted one of the same configuration. The worker pool :func:`run_all` runs the job
+function it is handed on each configuration; it knows nothing of training (the protocols pass
+their own job, e.g. ``protocols.train.train_job``).
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import csv
 import io
 import json
+import math
+import multiprocessing as mp
 import os
 import re
 import tempfile
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable, Sequence
 
 import torch
 
@@ -83,6 +91,14 @@ def write_csv(path: Path, rows: list[dict[str, Any]], columns: Iterable[str] | N
 def read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def csv_float(v) -> float:
+    """A CSV cell as a float; nan when it is empty or not a number."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def atomic_torch_save(path: Path, obj: Any) -> None:
@@ -206,67 +222,88 @@ def config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = ""
     return out
 
 
-# ---------------------------------------------------------------------------- figures, report
-def write_learning_curve(run: Path, rows: list[dict[str, Any]], *, title: str,
-                         threshold: float) -> Path:
-    """figures/learning_curve.png: training cost and evaluation cost ratio per episode."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    ep = [r["episode"] for r in rows]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    a1.plot(ep, [max(r["cost"], 1e-9) for r in rows], ".-", label="training episode cost")
-    ev = [(r["episode"], r["eval_cost"], r["oracle_cost"]) for r in rows
-          if r.get("eval_cost") is not None]
-    if ev:
-        a1.plot([e for e, _, _ in ev], [c for _, c, _ in ev], "o-", label="eval cost")
-        a1.plot([e for e, _, _ in ev], [o for _, _, o in ev], "k--", label="oracle (eval states)")
-        a2.plot([e for e, _, _ in ev], [c / o if o else float("nan") for _, c, o in ev], "o-")
-    a2.axhline(threshold, color="g", ls=":", label=f"{threshold:g} x oracle")
-    a2.axhline(1.0, color="k", ls="--", lw=0.8)
-    a1.set_yscale("log")
-    a2.set_yscale("log")
-    a1.set_ylabel("cost = -return")
-    a2.set_ylabel("eval cost / oracle cost")
-    a2.set_xlabel("training episode")
-    a1.legend(fontsize=8)
-    a2.legend(fontsize=8)
-    a1.set_title(title)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    path = Path(run) / FIGURES / "learning_curve.png"
-    atomic_write_bytes(path, buf.getvalue())
-    return path
+# ---------------------------------------------------------------------------- reuse
+#: config keys that do not change a run's results (ignored when reusing a run)
+_NOT_RESULT_KEYS = ("out", "name", "progress")
 
 
-def write_report(run: Path, summary: dict[str, Any]) -> None:
-    """report.md: what was run and the headline numbers, in a few lines."""
-    s = summary
-    lines = [
-        f"# {s['task']} / {s['method']} / seed {s['seed']}",
-        "",
-        f"- training: {s['episodes']} episodes, {s.get('env_steps', '?')} env steps, "
-        f"{s.get('train_time_s', float('nan')):.1f} s training "
-        f"({s.get('train_steps_per_s', float('nan')):.0f} steps/s incl. updates), "
-        f"{s.get('eval_time_s', float('nan')):.1f} s learning-curve evaluation",
-        f"- environment keywords: `{json.dumps(s.get('env_kwargs', {}))}` "
-        f"(fall handling: `{s.get('env_kwargs', {}).get('fall', 'env default (terminate)')}`, "
-        f"reward: `{s.get('env_kwargs', {}).get('reward', 'env default (state)')}`)",
-        f"- evaluation: {s['eval_episodes']} fixed initial states (reset seeds "
-        f"{s.get('eval_seeds', '?')}), deterministic policy",
-        f"- **cost ratio {s['cost_ratio']:.3f}** (eval cost {s['eval_cost_mean']:.2f} vs "
-        f"oracle {s['oracle_cost_mean']:.2f}); RMS |u - u*| {s.get('eval_rms_u_minus_oracle_mean', float('nan')):.3f} N.m",
-        "- note: under the state reward the oracle u* is not optimal (it pays torque the reward "
-        "penalizes), so a ratio below 1 is possible; under the port reward it is the optimum.",
-    ]
-    if s.get("episodes_to_threshold") is not None or "threshold" in s:
-        lines.append(f"- first episode within {s.get('threshold', 1.1):g} x oracle: "
-                     f"{s.get('episodes_to_threshold')}; relapses above "
-                     f"{s.get('relapse_ratio', 1.5):g} x afterwards: {s.get('relapses')}")
-    lines += ["", "Figures: `figures/learning_curve.png`. Per-episode numbers: `metrics.csv`, "
-              "`eval.csv`."]
-    atomic_write_text(Path(run) / REPORT, "\n".join(lines) + "\n")
+def _result_config(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
+
+
+def run_state(cfg) -> str:
+    """What ``cfg.out / cfg.name`` holds (``cfg``: a TrainConfig): ``"new"`` (nothing usable),
+    ``"finished"`` or ``"interrupted"``. Raises RunDirError when it holds something else or
+    another configuration's run (never mixes two runs)."""
+    run = Path(cfg.out) / cfg.name
+    if not run.exists():
+        return "new"
+    if not (run / CONFIG).is_file():
+        if any(p.is_file() for p in run.rglob("*")):
+            raise RunDirError(f"{run} exists but is not a run directory (no {CONFIG}); "
+                              "move it away or choose another --out")
+        return "new"  # only empty folders: a run killed before it wrote its config
+    diff = config_diff(_result_config(read_config(run)), _result_config(cfg.to_dict()))
+    if diff:
+        raise RunDirError(f"{run} holds a run with another configuration ("
+                          + "; ".join(diff[:4]) + "); choose another --out or delete it")
+    return "finished" if is_finished(run) else "interrupted"
+
+
+# ---------------------------------------------------------------------------- worker pool
+def init_worker() -> None:
+    """One torch thread per worker; TorchRL's info logging off (it would break the progress bar)."""
+    import logging  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # only settable before the first parallel work of the process
+        pass
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
+def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool, float]], *,
+            workers: int | None, progress: bool, desc: str = "compare") -> list[dict[str, Any]]:
+    """Run ``job(cfg.to_dict())`` for every config (a TrainConfig: ``to_dict``, ``name``,
+    ``task``, ``method``, ``seed``) in a spawn-context process pool; one dict per run, in
+    ``cfgs`` order. ``job`` is a module-level function (the workers import it by name) that
+    returns (run directory, reused?, wall seconds).
+
+    A failing run does not stop the others; after all have ended, the failures are raised
+    together (the finished runs stay on disk, so the next compare reuses them)."""
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    workers = max(1, min(workers or os.cpu_count() or 1, len(cfgs)))
+    results: dict[int, dict[str, Any]] = {}
+    failed: list[str] = []
+    bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress, dynamic_ncols=True)
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                  initializer=init_worker)
+    try:
+        futures = {pool.submit(job, c.to_dict()): i for i, c in enumerate(cfgs)}
+        for fut in cf.as_completed(futures):
+            i = futures[fut]
+            try:
+                run, reused, wall = fut.result()
+            except Exception as e:  # noqa: BLE001 - reported below with the run's name
+                failed.append(f"{cfgs[i].name}: {type(e).__name__}: {e}")
+                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed} FAILED")
+            else:
+                results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
+                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed}"
+                                    + (" (reused)" if reused else ""))
+            bar.update(1)
+    except BaseException:
+        # interrupted (Ctrl-C) or broken pool: stop the workers now; runs are atomic and resume
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
+    finally:
+        bar.close()
+    pool.shutdown(wait=True)
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {len(cfgs)} runs failed (the others are finished "
+                           "and will be reused):\n  " + "\n  ".join(failed))
+    return [results[i] for i in range(len(cfgs))]

@@ -24,11 +24,13 @@ from typing import Any
 import numpy as np
 
 from agents import SACConfig
-from experiments import compare as cmp
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import rundir as rd
+from experiments import runs as rd
 from experiments import stats
+from experiments.protocols import compare as cmp
+from experiments.protocols.train import train_job
+from experiments.report import jsonable, md_row
 
 #: --quick: per-task budget capped at this many episodes (the quick SAC of compare --quick)
 QUICK_EPISODES = 20
@@ -94,7 +96,7 @@ class SuiteConfig:
 
 def run_suite(cfg: SuiteConfig) -> Path:
     """Run or reuse every task's compare, then write the leaderboard; returns leaderboard.md."""
-    cmp._init_worker()
+    rd.init_worker()
     t0 = time.perf_counter()
     tasks = cfg.resolved_tasks()
     if "oracle" not in cfg.methods:
@@ -103,9 +105,9 @@ def run_suite(cfg: SuiteConfig) -> Path:
     plan = {t: c.train_configs() for t, c in compares.items()}  # validates before anything runs
     for cfgs in plan.values():
         for c in cfgs:
-            cmp.run_state(c)
+            rd.run_state(c)
     flat = [c for t in tasks for c in plan[t]]
-    done = cmp.run_all(flat, workers=cfg.workers, progress=cfg.progress, desc="suite")
+    done = rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite")
     t_runs = time.perf_counter() - t0
     by_task, i = {}, 0
     for t in tasks:
@@ -124,12 +126,12 @@ def _scores(tasks, compares) -> tuple[list[dict[str, Any]], list[str]]:
     rows = []
     for t in tasks:
         for r in rd.read_csv(Path(compares[t].out) / "results.csv"):
-            cost, oracle = cmp._f(r["eval_cost"]), cmp._f(r["oracle_cost"])
+            cost, oracle = rd.csv_float(r["eval_cost"]), rd.csv_float(r["oracle_cost"])
             rows.append({"task": t, "method": r["method"], "seed": int(r["seed"]),
                          "eval_cost": cost, "oracle_cost": oracle,
-                         "cost_ratio": cmp._f(r["cost_ratio"]),
+                         "cost_ratio": rd.csv_float(r["cost_ratio"]),
                          "score": oracle / cost if cost > 0 else math.nan,
-                         "rms_u_minus_oracle": cmp._f(r["rms_u_minus_oracle"]),
+                         "rms_u_minus_oracle": rd.csv_float(r["rms_u_minus_oracle"]),
                          "falls": int(r["falls"]),
                          "episodes_to_threshold": r["episodes_to_threshold"] or None})
     methods = list(dict.fromkeys(r["method"] for r in rows))
@@ -171,7 +173,7 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         "reports": {t: str(p) for t, p in reports.items()},
         "figures": [str(fig), str(bars)],
     }
-    rd.write_json(out / "summary.json", cmp.jsonable(summary))
+    rd.write_json(out / "summary.json", jsonable(summary))
     path = out / "leaderboard.md"
     rd.atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
                                          within, compares, [fig, bars]))
@@ -190,16 +192,16 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, compares, 
          "oracle's. IQM over seeds (over seeds x tasks for the aggregate) with 95 % stratified "
          f"bootstrap CIs ({s['bootstrap']}). IQM at fewer than 4 runs is the plain mean.", "",
          "## Aggregate over tasks", "",
-         cmp.md_row(["method", "normalized score IQM [95 % CI]", f"runs within {TARGET_RATIO}x"]),
+         md_row(["method", "normalized score IQM [95 % CI]", f"runs within {TARGET_RATIO}x"]),
          "|---|---|---|"]
     for m in methods:
         k = sum(within[(t, m)] for t in tasks)
-        L.append(cmp.md_row([m, agg[m].fmt(".3g"), f"{k}/{n_seeds * len(tasks)}"]))
+        L.append(md_row([m, agg[m].fmt(".3g"), f"{k}/{n_seeds * len(tasks)}"]))
     L += ["", "## Per task", "",
-          cmp.md_row(["task", "budget [episodes]", *methods]), "|---" * (len(methods) + 2) + "|"]
+          md_row(["task", "budget [episodes]", *methods]), "|---" * (len(methods) + 2) + "|"]
     for t in tasks:
         cells = [f"{per_task[t][m].fmt('.3g')} ({within[(t, m)]}/{n_seeds})" for m in methods]
-        L.append(cmp.md_row([t, s["episodes"][t], *cells]))
+        L.append(md_row([t, s["episodes"][t], *cells]))
     L += ["", "Cells: normalized score IQM [95 % CI] (seeds within "
           f"{TARGET_RATIO}x of the oracle's cost). Each task's report (cost ratios, RMS |u - u*|, "
           "episodes to 1.1x, falls, learning curves) is linked below.", "",

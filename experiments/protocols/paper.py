@@ -30,12 +30,12 @@ from agents import SACConfig, make_baseline
 from dacph import PAPER_GAINS, PAPER_GAINS_FAST
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import rundir as rd
+from experiments import runs as rd
 from experiments import stats
-from experiments.compare import (DEFAULT_SAC, QUICK_TRAIN, env_description, fmt_range,
-                                 jsonable, load_run_policy, md_row, quick_sac, sac_changes,
-                                 train_or_reuse)
-from experiments.train import TrainConfig, parse_env_kwargs
+from experiments.protocols.compare import DEFAULT_SAC, QUICK_TRAIN, SAC_REASONS, quick_sac
+from experiments.protocols.evaluate import load_run_policy
+from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_or_reuse
+from experiments.report import env_description, fmt_range, jsonable, md_row, sac_changes
 
 TASK = "pendulum"
 #: what the paper states (Sec. 4), for the report's comparison column
@@ -345,7 +345,7 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
              f"{env['boundary_cost']:.4f} is charged for every remaining step."
              if env["fall"] == "terminate" else ": no termination, the pendulum may fall and spin."),
           f"- SAC: {tcfg.sac.to_dict()}",
-          *sac_changes(tcfg.sac.to_dict()),
+          *sac_changes(tcfg.sac.to_dict(), SAC_REASONS),
           f"- Gains: (k21, k2) = {g} in training, (a), (b); {ga} in (c). K_I = [[-2, -1.5], "
           "[-1.5, -2]] in (b): only its p-row acts (no input produces a q-row force).", ""]
 
@@ -470,7 +470,7 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
 
 
 def main() -> None:
-    """``python -m experiments.paper [--quick] --out DIR`` (also ``dacph paper``)."""
+    """``python -m experiments.protocols.paper [--quick] --out DIR`` (also ``dacph paper``)."""
     import tyro  # noqa: PLC0415
 
     print(run_paper(tyro.cli(PaperConfig)))

@@ -1,0 +1,99 @@
+"""``dacph eval``: a trained run's policy evaluated again, optionally under conditions that need
+no retraining (gains, integrator, friction scale), on the fixed evaluation states.
+
+Loads the policy of a run directory's newest checkpoint (the baseline itself for lhs / oracle
+runs) and writes eval.csv and summary.json to ``RUN/evals/<overrides>/`` (or ``--out``); the
+run's own files are never touched. The metrics are those of training's final evaluation
+(experiments/evaluate.py).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from agents import SACAgent, make_baseline
+from agents.sac import CheckpointMismatch
+from experiments import evaluate as ev
+from experiments import runs as rd
+from experiments.protocols.train import TrainConfig, make_training_env
+
+
+def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=None):
+    """The run's policy from its newest checkpoint (a baseline for lhs / oracle runs)."""
+    if cfg.method not in ev.LEARNED_METHODS:
+        return make_baseline(cfg.method), None
+    latest = rd.latest_checkpoint(run)
+    if latest is None:
+        raise rd.RunDirError(f"run {run} has no checkpoint in {run / rd.CHECKPOINTS}")
+    ckpt = rd.load_checkpoint(latest[1])
+    if ckpt.get("agent") is None:
+        raise rd.RunDirError(f"checkpoint {latest[1]} holds no agent (method {cfg.method})")
+    if observation_spec is None:
+        env, _ = make_training_env(cfg)
+        observation_spec, action_spec = env.observation_spec["observation"], env.action_spec
+        env.close()
+    agent = SACAgent(cfg.sac, observation_spec=observation_spec, action_spec=action_spec,
+                     name=cfg.method)
+    try:
+        agent.load_state_dict(ckpt["agent"])
+    except CheckpointMismatch as e:
+        raise rd.RunDirError(f"checkpoint {latest[1]} does not fit {run / rd.CONFIG}: {e}") from e
+    return agent, latest[0]
+
+
+def load_run_policy(run: Path):
+    """(policy, checkpoint episode) of a finished run: the SAC agent of its newest checkpoint,
+    or the baseline of an lhs / oracle run (episode None)."""
+    cfg = TrainConfig.from_dict(rd.read_config(rd.require_run_dir(run)))
+    return load_policy(Path(run), cfg)
+
+
+def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
+                 episodes: int | None = None, out: Path | None = None, record: int = 0
+                 ) -> tuple[dict[str, Any], Path]:
+    """Evaluate a run's newest checkpoint (optionally under other env keywords).
+
+    Writes eval.csv and summary.json to ``out`` (default ``RUN/evals/<tag>``, the tag naming
+    the overrides, ``default`` for none); returns (summary, folder)."""
+    torch.set_num_threads(1)
+    run = rd.require_run_dir(Path(run_dir))
+    cfg = TrainConfig.from_dict(rd.read_config(run))
+    overrides = dict(env_overrides or {})
+    if "gains" in overrides:
+        overrides["gains"] = tuple(overrides["gains"])
+    env_kwargs = {**cfg.env_kwargs(), **overrides}
+    n = cfg.eval_episodes if episodes is None else int(episodes)
+    if n < 1:
+        raise ValueError(f"--episodes must be >= 1, got {n}")
+    latest = rd.latest_checkpoint(run)
+    policy, ckpt_episode = load_policy(run, cfg)
+    if ckpt_episode is None and latest is not None:
+        ckpt_episode = latest[0]
+    rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy, episodes=n,
+                                            env_kwargs=env_kwargs, keep_traces=record)
+    tag_items = [f"{k}={_tag(v)}" for k, v in sorted(overrides.items())]
+    if episodes is not None:
+        tag_items.append(f"episodes={n}")
+    folder = Path(out) if out is not None else run / "evals" / ("__".join(tag_items) or "default")
+    rd.write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
+    summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed,
+               "episodes": ckpt_episode, "checkpoint_episode": ckpt_episode,
+               "run": str(run), "overrides": overrides, "env_kwargs": env_kwargs,
+               **ev.eval_summary(rolls, oracle), "eval_seeds": ev.eval_seeds(n)}
+    if record:
+        written, why = ev.save_recordings(folder / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
+        summary["rollouts"] = [str(Path(p).relative_to(folder)) for p in written]
+        if why:
+            summary["rollouts_note"] = why
+    rd.write_json(folder / rd.SUMMARY, summary)
+    return summary, folder
+
+
+def _tag(v: Any) -> str:
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    if isinstance(v, (list, tuple)):
+        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v)
+    return f"{v:g}" if isinstance(v, float) else str(v)

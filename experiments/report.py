@@ -1,0 +1,107 @@
+"""Report assembly: markdown pieces, strict JSON, the task settings a report states, and a run's
+own ``report.md``.
+
+Everything here prints what it is handed: a protocol passes its own numbers, settings and
+reasons (e.g. why a SAC setting differs from the defaults); nothing here imports a protocol.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from agents import SACConfig
+from experiments import evaluate as ev
+from experiments import runs
+
+
+# ---------------------------------------------------------------------------- pieces
+def jsonable(o: Any) -> Any:
+    """``o`` with complex numbers as {re, im}, numpy scalars as Python numbers and non-finite
+    floats as None, so summary.json is strict JSON."""
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, complex):
+        return {"re": jsonable(o.real), "im": jsonable(o.imag)}
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def md_row(cells) -> str:
+    """A markdown table row; '|' inside a cell (as in |u - u*|) is escaped."""
+    return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+
+
+def fmt_range(lo, hi) -> str:
+    return ", ".join(f"[{a:g}, {b:g}]" for a, b in zip(np.ravel(lo), np.ravel(hi)))
+
+
+def sac_changes(used: dict[str, Any], reasons: Mapping[str, str]) -> list[str]:
+    """Report lines naming every SAC setting in ``used`` that differs from ``SACConfig()``, with
+    the reason ``reasons`` gives for it (setting -> why)."""
+    default = SACConfig().to_dict()
+    diff = [f"`{k}` {default[k]} -> {v}" + (f" ({reasons[k]})" if k in reasons else "")
+            for k, v in used.items() if default.get(k) != v]
+    if not diff:
+        return ["- SAC: the defaults of `SACConfig()`."]
+    return ["- SAC settings that differ from `SACConfig()` (the same for every learned method): "
+            + "; ".join(diff) + "."]
+
+
+def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[str, Any]:
+    """The task settings a report must state: reward, weights, fall handling, friction, timing."""
+    env = ev.make_env(task, "dac", env_kwargs).unwrapped
+    t = env.task
+    spec = ev.task_table()[task]
+    return {"reward": t.reward_mode, "weights": [t.w.q, t.w.p, t.w.u, t.w.constraint],
+            "cost_weights": t.W.as_list(), "tolerance_margin": t.tolerance_margin,
+            "design": spec.reason, "task_kwargs": spec.kwargs,
+            "fall": t.fall, "fall_limit": float(np.max(t.fall_limit)),
+            "soft_limit": float(np.max(t.soft_limit)), "boundary_cost": float(t.boundary_cost()),
+            "viscous": np.asarray(env.base_friction.viscous).tolist(),
+            "coulomb": np.asarray(env.base_friction.coulomb).tolist(),
+            "control_period": float(env.control_period),
+            "episode_seconds": float(env.max_steps * env.control_period),
+            "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
+            "kwargs": dict(env_kwargs)}
+
+
+# ---------------------------------------------------------------------------- a run's report
+def write_run_report(run: Path, summary: dict[str, Any]) -> None:
+    """RUN/report.md: what was run and the headline numbers (a run's summary.json), in a few
+    lines."""
+    s = summary
+    lines = [
+        f"# {s['task']} / {s['method']} / seed {s['seed']}",
+        "",
+        f"- training: {s['episodes']} episodes, {s.get('env_steps', '?')} env steps, "
+        f"{s.get('train_time_s', float('nan')):.1f} s training "
+        f"({s.get('train_steps_per_s', float('nan')):.0f} steps/s incl. updates), "
+        f"{s.get('eval_time_s', float('nan')):.1f} s learning-curve evaluation",
+        f"- environment keywords: `{json.dumps(s.get('env_kwargs', {}))}` "
+        f"(fall handling: `{s.get('env_kwargs', {}).get('fall', 'env default (terminate)')}`, "
+        f"reward: `{s.get('env_kwargs', {}).get('reward', 'env default (state)')}`)",
+        f"- evaluation: {s['eval_episodes']} fixed initial states (reset seeds "
+        f"{s.get('eval_seeds', '?')}), deterministic policy",
+        f"- **cost ratio {s['cost_ratio']:.3f}** (eval cost {s['eval_cost_mean']:.2f} vs "
+        f"oracle {s['oracle_cost_mean']:.2f}); RMS |u - u*| {s.get('eval_rms_u_minus_oracle_mean', float('nan')):.3f} N.m",
+        "- note: under the state reward the oracle u* is not optimal (it pays torque the reward "
+        "penalizes), so a ratio below 1 is possible; under the port reward it is the optimum.",
+    ]
+    if s.get("episodes_to_threshold") is not None or "threshold" in s:
+        lines.append(f"- first episode within {s.get('threshold', 1.1):g} x oracle: "
+                     f"{s.get('episodes_to_threshold')}; relapses above "
+                     f"{s.get('relapse_ratio', 1.5):g} x afterwards: {s.get('relapses')}")
+    lines += ["", "Figures: `figures/learning_curve.png`. Per-episode numbers: `metrics.csv`, "
+              "`eval.csv`."]
+    runs.atomic_write_text(Path(run) / runs.REPORT, "\n".join(lines) + "\n")
