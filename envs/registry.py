@@ -59,10 +59,12 @@ _SPECS = [
              "the paper's parameters, reward, Ts 0.05 s and 45 episodes; a fall past pi/2 ends "
              "the episode and is charged the boundary cost",
              tags=("paper", "pendulum")),
-    TaskSpec("pendulum-hard", "dacph/Pendulum-v0", _PENDULUM_HARD, 45,
+    TaskSpec("pendulum-hard", "dacph/Pendulum-v0", {**_BOUNDED, **_PENDULUM_HARD}, 45,
              "the paper's pendulum with Coulomb friction 0.5 N.m and a -20 % gear error",
-             "the RHS the LHS does not know is large enough that lhs costs several times the "
-             "oracle",
+             "an RHS the LHS does not know that makes lhs fall (18x the oracle); bounded "
+             "tolerance reward, 0.1 at the cost of the largest initial error (with the paper's "
+             "state reward DAC stayed at 5-11x the oracle over 45 episodes, with this one "
+             "0.5-1.6x from episode 30, seed 0)",
              tags=("hard", "pendulum")),
     TaskSpec("cartpole", "dacph/CartPole-v0", _BOUNDED, 45,
              "underactuated cart-pole: balance upright, cart near 0 (LQR LHS)",

@@ -82,7 +82,9 @@ class CompareConfig:
     methods: tuple[str, ...] = ev.ALL_METHODS
     """Methods to compare: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
     seeds: int | None = None
-    """Number of seeds 0..N-1 per method (None: 10; 3 with --quick)."""
+    """Number of seeds per method, first_seed..first_seed+N-1 (None: 10; 3 with --quick)."""
+    first_seed: int = 0
+    """The first seed (``dacph suite`` reports on seeds from 10: never used to tune a task)."""
     episodes: int | None = None
     """Training budget in episodes, the same for every method (None: the task's own budget,
     ``dacph list``; the pendulum's is the paper's 45)."""
@@ -106,6 +108,9 @@ class CompareConfig:
     def resolved_seeds(self) -> int:
         return self.seeds if self.seeds is not None else (3 if self.quick else 10)
 
+    def seed_list(self) -> list[int]:
+        return list(range(self.first_seed, self.first_seed + self.resolved_seeds()))
+
     def resolved_sac(self) -> SACConfig:
         return quick_sac(self.sac) if self.quick else self.sac
 
@@ -126,11 +131,13 @@ class CompareConfig:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         if self.resolved_seeds() < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+        if self.first_seed < 0:
+            raise ValueError(f"first_seed must be >= 0, got {self.first_seed}")
         order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
         return [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
                             env=tuple(self.env), sac=self.resolved_sac(), progress=False, **proto)
-                for m in order for s in range(self.resolved_seeds())]
+                for m in order for s in self.seed_list()]
 
 
 # ---------------------------------------------------------------------------- reading runs
@@ -289,13 +296,15 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     for m, (e, v) in curves_cost.items():
         for s, row in enumerate(v):
             for ep, val in zip(e, row):
-                curve_rows.append({"method": m, "seed": s, "episode": int(ep), "eval_cost": val})
+                curve_rows.append({"method": m, "seed": cfg.seed_list()[s], "episode": int(ep),
+                                   "eval_cost": val})
     rd.write_csv(out / "curves.csv", curve_rows)
     rd.write_csv(out / "results.csv", results)
     wall = time.perf_counter() - t0
     env_desc = env_description(env_kw, cfg.task)
     summary = {
-        "task": cfg.task, "methods": methods, "seeds": n_seeds, "episodes": cfg.resolved_episodes(),
+        "task": cfg.task, "methods": methods, "seeds": n_seeds, "seed_list": cfg.seed_list(),
+        "episodes": cfg.resolved_episodes(),
         "quick": cfg.quick, "sac": cfg.resolved_sac().to_dict(),
         "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
                                                        "eval_episodes")},
@@ -320,7 +329,8 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     learned = [m for m in s["methods"] if m in ev.LEARNED_METHODS]
     L = [f"# dacph compare: {cfg.task}", ""]
     L += ["## Protocol", "",
-          f"- Methods: {', '.join(s['methods'])}; {s['seeds']} seeds (0..{s['seeds'] - 1}) each, "
+          f"- Methods: {', '.join(s['methods'])}; {s['seeds']} seeds ({s['seed_list'][0]}.."
+          f"{s['seed_list'][-1]}) each, "
           f"{s['episodes']} training episodes each, the same training initial states per seed and "
           f"the same fixed evaluation states for every method.",
           f"- Task design ({cfg.task}): {env['design']}; keywords {env['task_kwargs'] or 'none'}.",

@@ -38,6 +38,8 @@ QUICK_SEEDS = 2
 FULL_SEEDS = 5
 #: the score thresholds at which the leaderboard counts runs (score >= 1 / 1.2: within 1.2x)
 TARGET_RATIO = 1.2
+#: seeds 0-4 were used to choose task designs and SAC defaults; the suite reports from 10 on
+FIRST_FRESH_SEED = 10
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,10 @@ class SuiteConfig:
     methods: tuple[str, ...] = ev.ALL_METHODS
     """Methods: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
     seeds: int | None = None
-    """Seeds 0..N-1 per method and task (None: 5; 2 with --quick)."""
+    """Seeds per method and task, first_seed..first_seed+N-1 (None: 5; 2 with --quick)."""
+    first_seed: int = FIRST_FRESH_SEED
+    """The first seed: 10 by default, above every seed used to tune a task's design or the
+    SAC defaults (0-4), so the leaderboard reports on fresh seeds."""
     episodes: int | None = None
     """Training budget for every task (None: each task's own; capped at 20 with --quick)."""
     env: tuple[str, ...] = ()
@@ -88,7 +93,8 @@ class SuiteConfig:
             episodes = min(budget, QUICK_EPISODES)
         seeds = self.seeds if self.seeds is not None else (QUICK_SEEDS if self.quick else FULL_SEEDS)
         return cmp.CompareConfig(task=task, out=Path(self.out) / task, quick=self.quick,
-                                 methods=self.methods, seeds=seeds, episodes=episodes,
+                                 methods=self.methods, seeds=seeds, first_seed=self.first_seed,
+                                 episodes=episodes,
                                  env=self.env, sac=self.sac, workers=self.workers,
                                  record=self.record, bootstrap_reps=self.bootstrap_reps,
                                  progress=False)
@@ -142,15 +148,17 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     rows, methods = _scores(tasks, compares)
-    n_seeds = compares[tasks[0]].resolved_seeds()
+    seeds = compares[tasks[0]].seed_list()
+    n_seeds = len(seeds)
     # [seeds, tasks] per method (rliable's layout)
     mat = {m: np.array([[next((r["score"] for r in rows if r["task"] == t and r["method"] == m
                                 and r["seed"] == s), math.nan) for t in tasks]
-                        for s in range(n_seeds)]) for m in methods}
+                        for s in seeds]) for m in methods}
     agg = stats.interval_estimates(mat, reps=cfg.bootstrap_reps)
     per_task = {t: stats.interval_estimates(
         {m: mat[m][:, j] for m in methods}, reps=cfg.bootstrap_reps) for j, t in enumerate(tasks)}
-    taus = np.linspace(0.0, 1.5, 61)
+    top = max([1.5] + [float(np.nanmax(v)) * 1.05 for v in mat.values() if np.isfinite(v).any()])
+    taus = np.linspace(0.0, top, 121)
     profiles = {m: stats.performance_profile(mat[m], taus) for m in methods}
     fig = plots.performance_profile_figure(
         taus, profiles, out / rd.FIGURES / "performance_profile.png",
@@ -161,7 +169,8 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
                           if r["task"] == t and r["method"] == m) for t in tasks for m in methods}
     rd.write_csv(out / "scores.csv", rows)
     summary = {
-        "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "quick": cfg.quick,
+        "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "seed_list": seeds,
+        "quick": cfg.quick,
         "episodes": {t: compares[t].resolved_episodes() for t in tasks},
         "sac": compares[tasks[0]].resolved_sac().to_dict(), "env": list(cfg.env),
         "score": "oracle cost / cost (task's evaluation cost)",
@@ -182,7 +191,9 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
 
 def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, compares, figs) -> str:
     L = ["# dacph suite: leaderboard", "",
-         f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds (0..{n_seeds - 1})"
+         f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds ({s['seed_list'][0]}.."
+         f"{s['seed_list'][-1]}" + (", none used to tune a task)" if s["seed_list"][0] >= FIRST_FRESH_SEED
+                                    else "; seeds below 10 were used to tune task designs)")
          + (" (**--quick**: budgets capped at "
             f"{QUICK_EPISODES} episodes, 64x64 SAC; a smoke-level leaderboard)" if cfg.quick else "")
          + ". Every method of a task runs on the task's design, budget and evaluation states.", "",

@@ -35,6 +35,7 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     assert set(s["methods"]) == {"dac", "e2e", "residual", "lhs", "oracle"}
     rows = rd.read_csv(suite_out / "scores.csv")
     assert len(rows) == len(TASKS) * 5
+    assert {int(r["seed"]) for r in rows} == {10}  # reported on a fresh seed by default
     for r in rows:
         cost, oracle, score = float(r["eval_cost"]), float(r["oracle_cost"]), float(r["score"])
         assert cost > 0 and oracle > 0
