@@ -184,12 +184,22 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     }
     rd.write_json(out / "summary.json", jsonable(summary))
     path = out / "leaderboard.md"
+    falls = {(t, m): sum(r["falls"] for r in rows if r["task"] == t and r["method"] == m)
+             for t in tasks for m in methods}
     rd.atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
-                                         within, compares, [fig, bars]))
+                                         within, falls, compares, [fig, bars]))
     return path
 
 
-def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, compares, figs) -> str:
+def _fmt_estimate(e: dict | None) -> str:
+    if not e or e.get("point") is None:
+        return "-"
+    nan = lambda v: math.nan if v is None else float(v)  # noqa: E731 - JSON has no nan
+    return stats.Estimate(nan(e["point"]), nan(e["lo"]), nan(e["hi"])).fmt(".3g")
+
+
+def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, compares,
+              figs) -> str:
     L = ["# dacph suite: leaderboard", "",
          f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds ({s['seed_list'][0]}.."
          f"{s['seed_list'][-1]}" + (", none used to tune a task)" if s["seed_list"][0] >= FIRST_FRESH_SEED
@@ -214,9 +224,21 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, compares, 
         cells = [f"{per_task[t][m].fmt('.3g')} ({within[(t, m)]}/{n_seeds})" for m in methods]
         L.append(md_row([t, s["episodes"][t], *cells]))
     L += ["", "Cells: normalized score IQM [95 % CI] (seeds within "
-          f"{TARGET_RATIO}x of the oracle's cost). Each task's report (cost ratios, RMS |u - u*|, "
-          "episodes to 1.1x, falls, learning curves) is linked below.", "",
-          "## Files", ""]
+          f"{TARGET_RATIO}x of the oracle's cost).", "",
+          "## Per task: cost / oracle, RMS |u - u*|, episodes to 1.1x the oracle, falls", "",
+          "IQM [95 % CI] over seeds, from each task's compare report (linked below, with its "
+          "learning curves). Episodes to 1.1x: first learning-curve point within 10 % of the "
+          "oracle's cost (budget + 1 when never); falls: evaluation episodes ended by a fall, "
+          "summed over seeds.", "",
+          cmp.md_row(["task", "method", "cost / oracle", "RMS |u - u*|", "episodes to 1.1x",
+                      "falls"]), "|---|---|---|---|---|---|"]
+    for t in tasks:
+        iqm = rd.read_json(Path(compares[t].out) / "summary.json")["iqm"]
+        for m in methods:
+            cell = lambda k: _fmt_estimate(iqm.get(k, {}).get(m))  # noqa: E731
+            L.append(cmp.md_row([t, m, cell("cost_ratio"), cell("rms_u_minus_oracle"),
+                                 cell("episodes_to_threshold_censored"), falls[(t, m)]]))
+    L += ["", "## Files", ""]
     L += [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs]
     L += [f"- `{t}/report.md`: {ev.task_table()[t].description}" for t in tasks]
     L += ["- `scores.csv` (one row per task, method and seed), `summary.json`", "",
