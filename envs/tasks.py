@@ -96,7 +96,13 @@ class Task(ABC):
         self.u_max_sq = 0.0  # |u|^2 of the largest input; the environment sets it (set_input_range)
         self.dofs = np.arange(n) if limited_dofs is None else np.asarray(limited_dofs)
         self.soft_limit = np.broadcast_to(np.asarray(soft_limit, float), self.dofs.shape)
-        self.fall_limit = np.broadcast_to(np.asarray(fall_limit, float), self.dofs.shape)
+        try:
+            self.fall_limit = np.broadcast_to(np.asarray(fall_limit, float), self.dofs.shape)
+        except ValueError:
+            raise ValueError(f"fall_limit needs one value or {self.dofs.size} (one per limited "
+                             f"dof), got {fall_limit!r}") from None
+        if not np.all(self.fall_limit > 0):  # also refuses nan
+            raise ValueError(f"fall_limit must be > 0, got {fall_limit!r}")
         self._all_dofs = np.array_equal(self.dofs, np.arange(n))
         self.set_target(np.zeros(n))
         self.tracking = False

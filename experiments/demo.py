@@ -7,22 +7,24 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 from tqdm import tqdm
 
-import envs
+import envs  # noqa: F401 - registers the ids
 
-#: (label, task name, keywords) of the demo systems; friction adds Coulomb so (b) visibly stalls.
+#: (label, Gymnasium id, keywords) of the demo systems: the plain ids with their state reward
+#: (the registered tasks add designs for learning); Coulomb friction makes (b) visibly stall.
 DEMO_SYSTEMS = (
-    ("pendulum (paper)", "pendulum", {}),
-    ("pendulum + Coulomb 0.5", "pendulum", {"friction": {"coulomb": 0.5}}),
-    ("cart-pole (LQR)", "cartpole", {}),
-    ("arm2 reach", "arm2", {}),
-    ("arm2 track", "arm2", {"task": "track"}),
-    ("chain n=5", "armN", {"n_links": 5}),
-    ("chain n=10", "armN", {"n_links": 10}),
+    ("pendulum (paper)", "dacph/Pendulum-v0", {}),
+    ("pendulum + Coulomb 0.5", "dacph/Pendulum-v0", {"friction": {"coulomb": 0.5}}),
+    ("cart-pole (LQR)", "dacph/CartPole-v0", {}),
+    ("arm2 reach", "dacph/Arm2-v0", {}),
+    ("arm2 track", "dacph/Arm2-v0", {"task": "track"}),
+    ("chain n=5", "dacph/ArmN-v0", {"n_links": 5}),
+    ("chain n=10", "dacph/ArmN-v0", {"n_links": 10}),
 )
 BASELINES = {"oracle": "next_u_oracle", "lhs": "next_u_lhs"}
 
@@ -47,9 +49,9 @@ def settling_time(errors: np.ndarray, dt: float, band: float) -> float:
     return float((outside[-1] + 1) * dt)
 
 
-def run_episode(task: str, kwargs: dict, rhs: str, seed: int = 0):
+def run_episode(env_id: str, kwargs: dict, rhs: str, seed: int = 0):
     """One episode; returns (initial |e_q|, |e_q| per step, |e_pi| per step, return, Ts)."""
-    env = envs.make(task, **kwargs)
+    env = gym.make(env_id, **kwargs)
     _, info = env.reset(seed=seed)
     e0 = max(np.abs(info["e_q"]).max(), 1e-3)
     errs, e_pi, ret = [], [], 0.0

@@ -121,7 +121,15 @@ def test_a_fall_under_the_tolerance_reward_earns_nothing_but_costs_the_boundary(
     ({"reward": "bounded"}, "accepted: .*tolerance"),
     ({"tolerance_margin": 0.0}, "tolerance_margin"),
     ({"fall_limit": [1.0, 2.0]}, "fall_limit"),
+    ({"fall_limit": -1.0}, "fall_limit must be > 0"),
+    ({"fall_limit": float("nan")}, "fall_limit must be > 0"),
 ])
 def test_bad_task_keywords_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
         gym.make("dacph/Pendulum-v0", **bad)
+
+
+def test_the_cart_pole_fall_limit_takes_one_value_per_limited_dof():
+    assert gym.make("dacph/CartPole-v0", fall_limit=[1.5, 0.5]).unwrapped.task.fall_limit.tolist() == [1.5, 0.5]
+    with pytest.raises(ValueError, match="fall_limit needs one value or 2"):
+        gym.make("dacph/CartPole-v0", fall_limit=[1.5, 0.5, 0.1])
