@@ -129,7 +129,7 @@ class DACEnv(gym.Env):
             self.task = CartPoleTask(**kw)
         else:
             self.task = ArmTask(n, task=task, **kw)
-        self.task.set_input_range(self.plant.u_low, self.plant.u_high)
+        self.task.set_holding_effort(self._holding_effort())
         self.lhs = self._make_lhs(system, gains, lhs, integrator)
         self.actuated = self.ph.actuation.actuated_dofs
         self.B_pinv = self.ph.actuation.B_pinv
@@ -157,6 +157,14 @@ class DACEnv(gym.Env):
         self._zeros_n.setflags(write=False)
 
     # --- construction helpers -------------------------------------------------------------
+    def _holding_effort(self) -> float:
+        """max |u|^2 over rest states spanning the hard-limit box, u = B^+ g(q) clipped to the
+        actuator range (what holding still there takes; 0 on unactuated directions)."""
+        Q = self.task.box_states(np.random.default_rng(0))
+        U = np.clip(self.ph.gravity_batch(Q) @ self.ph.actuation.B_pinv.T,
+                    self.plant.u_low, self.plant.u_high)
+        return float(np.max(np.einsum("ij,ij->i", U, U)))
+
     def _make_lhs(self, system, gains, law, integrator):
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]

@@ -61,7 +61,7 @@ _SPECS = [
              tags=("paper", "pendulum")),
     TaskSpec("pendulum-hard", "dacph/Pendulum-v0", {**_BOUNDED, **_PENDULUM_HARD}, 45,
              "the paper's pendulum with Coulomb friction 0.5 N.m and a -20 % gear error",
-             "an RHS the LHS does not know that makes lhs fall (18x the oracle); bounded "
+             "an RHS the LHS does not know that makes lhs fall (10x the oracle); bounded "
              "tolerance reward, 0.1 at the cost of the largest initial error (with the paper's "
              "state reward DAC stayed at 5-11x the oracle over 45 episodes, with this one "
              "0.5-1.6x from episode 30, seed 0)",
@@ -103,7 +103,7 @@ _SPECS = [
 #: (tests/envs/test_registry.py reproduces them; rerun it after changing a design)
 _REFERENCE = {
     "pendulum": {"lhs": 47.5127355, "oracle": 45.65033077},
-    "pendulum-hard": {"lhs": 1823.984765, "oracle": 102.2023832},
+    "pendulum-hard": {"lhs": 1059.127199, "oracle": 102.2023832},
     "cartpole": {"lhs": 1.319218017, "oracle": 1.318224858},
     "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
     "arm2-reach": {"lhs": 83.90723367, "oracle": 78.14422595},

@@ -8,8 +8,8 @@ reward a method trains on (DESIGN 8):
 with f the soft-constraint penalty (|q| - limit)^2 outside the soft zone and W the task's cost
 weights (the pendulum: the paper's). A fall past the hard limit ends the episode and charges the
 boundary cost for every remaining step. The boundary cost bounds the per-step cost of staying:
-the state cost at the corner of the hard-limit box plus the largest input's effort, so no way of
-failing is ever cheaper than staying.
+the state cost at the corner of the hard-limit box plus the largest effort that holds the system
+at rest inside it, so no way of failing is ever cheaper than holding still.
 
 The training reward is a method setting with the same shape, on weights w (default W):
     state:     r = -(w_q |e_q|^2 + w_p |e_p|^2 + w_u |u|^2 + w_c f(q)), a fall charged as above
@@ -93,7 +93,7 @@ class Task(ABC):
         self.W = cost_weights
         self.w = RewardWeights.coerce(weights, cost_weights)
         self.tolerance_margin = float(tolerance_margin)
-        self.u_max_sq = 0.0  # |u|^2 of the largest input; the environment sets it (set_input_range)
+        self.u_hold_sq = 0.0  # largest holding effort |u|^2; the environment sets it
         self.dofs = np.arange(n) if limited_dofs is None else np.asarray(limited_dofs)
         self.soft_limit = np.broadcast_to(np.asarray(soft_limit, float), self.dofs.shape)
         try:
@@ -147,22 +147,45 @@ class Task(ABC):
                   else np.zeros(len(Q), bool))
         return np.einsum("ij,ij->i", excess, excess), fallen
 
-    def set_input_range(self, u_low, u_high) -> None:
-        """The actuator range (physical units): the boundary cost charges its largest effort."""
-        u_max = np.maximum(np.abs(np.asarray(u_low, float)), np.abs(np.asarray(u_high, float)))
-        self.u_max_sq = float(u_max @ u_max)
+    def set_holding_effort(self, u_sq: float) -> None:
+        """The largest |u|^2 that holds the system at rest inside the hard limit (the
+        environment computes it from the model's gravity; the boundary cost charges it)."""
+        if not (np.isfinite(u_sq) and u_sq >= 0):
+            raise ValueError(f"holding effort must be finite and >= 0, got {u_sq!r}")
+        self.u_hold_sq = float(u_sq)
+
+    def box_states(self, rng: np.random.Generator, k: int = 2048) -> np.ndarray:
+        """Rest configurations that span the hard-limit box (k random ones, its corners where
+        there are few, and every single dof at +-pi/2 and at its limit); unlimited dofs at 0."""
+        lim = np.zeros(self.n)
+        lim[self.dofs] = self.fall_limit
+        Q = rng.uniform(-1.0, 1.0, size=(k, self.n)) * lim
+        extra = [np.zeros(self.n)]
+        for i in self.dofs:
+            for v in (np.pi / 2, lim[i]):
+                for sgn in (-1.0, 1.0):
+                    q = np.zeros(self.n)
+                    q[i] = sgn * min(v, lim[i])
+                    extra.append(q)
+        if len(self.dofs) <= 6:
+            signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * len(self.dofs))).reshape(len(self.dofs), -1).T
+            corners = np.zeros((len(signs), self.n))
+            corners[:, self.dofs] = signs * lim[self.dofs]
+            extra += list(corners)
+        return np.vstack([Q, np.array(extra)])
 
     def boundary_cost(self, weights: RewardWeights | None = None) -> float:
         """Per-step cost charged after a fall (default: on the evaluation weights W).
 
-        An upper bound on the per-step cost of staying inside the hard limit at rest: every
-        limited dof at its fall limit, on the side away from its target (the largest |e_q|), the
-        soft-constraint penalty there, plus the effort of the largest input."""
+        What staying costs at worst: every limited dof at its fall limit, on the side away from
+        its target (the largest |e_q|), with the soft-constraint penalty there, plus the largest
+        effort that holds the system at rest inside the limit (``set_holding_effort``). So a fall
+        is never cheaper than holding still anywhere inside the hard limit."""
         w = self.W if weights is None else weights
         q = np.zeros(self.n)
         q[self.dofs] = np.where(self.q_d[self.dofs] > 0, -1.0, 1.0) * self.fall_limit
         e_q = q - self.q_d
-        return (w.q * float(e_q @ e_q) + w.constraint * self.constraint(q) + w.u * self.u_max_sq)
+        return (w.q * float(e_q @ e_q) + w.constraint * self.constraint(q) + w.u * self.u_hold_sq)
 
     def fall_charge(self) -> float:
         """Per remaining step, what the training reward charges after a fall (0 for the bounded

@@ -20,19 +20,19 @@ def _corner_states(task, rng, k=200):
 
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_no_way_of_failing_is_cheaper_than_staying(name):
-    """Holding any state inside the hard limit with any admissible input costs at most the
-    boundary cost a fall is charged per remaining step (the issue: falls were cheaper)."""
+    """Holding still anywhere inside the hard limit (u = B^+ g(q), the torque that holds the
+    state) costs at most the boundary cost a fall is charged per remaining step (the issue:
+    falls were cheaper). Checked on random rest states, independent of the task's own grid."""
     env = envs.make(name).unwrapped
     env.reset(seed=3)
-    task, rng = env.task, np.random.default_rng(0)
-    lo, hi = env.plant.u_low, env.plant.u_high
+    task, rng = env.task, np.random.default_rng(12345)
     boundary = task.boundary_cost()
     worst = 0.0
-    for q in _corner_states(task, rng):
-        u = np.where(rng.random(lo.shape) < 0.5, lo, hi)  # the largest inputs
-        f, fallen = task.assess(q * 0.999)
+    for q in _corner_states(task, rng) * 0.999:
+        f, fallen = task.assess(q)
         assert not fallen
-        c = task.step_cost(e_q=q * 0.999 - task.q_d, e_p=np.zeros(task.n), u=u, constraint=f)
+        u = np.clip(env.ph.actuation.B_pinv @ env.ph.gravity(q), env.plant.u_low, env.plant.u_high)
+        c = task.step_cost(e_q=q - task.q_d, e_p=np.zeros(task.n), u=u, constraint=f)
         worst = max(worst, c)
     assert worst <= boundary + 1e-9, (name, worst, boundary)
     assert worst > 0.5 * boundary  # the bound is tight enough to mean something
