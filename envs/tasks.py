@@ -174,23 +174,34 @@ class Task(ABC):
             extra += list(corners)
         return np.vstack([Q, np.array(extra)])
 
-    def boundary_cost(self, weights: RewardWeights | None = None) -> float:
+    def boundary_cost(self, weights: RewardWeights | None = None, *,
+                      holding: bool = True) -> float:
         """Per-step cost charged after a fall (default: on the evaluation weights W).
 
         What staying costs at worst: every limited dof at its fall limit, on the side away from
         its target (the largest |e_q|), with the soft-constraint penalty there, plus the largest
         effort that holds the system at rest inside the limit (``set_holding_effort``). So a fall
-        is never cheaper than holding still anywhere inside the hard limit."""
+        is never cheaper than holding still anywhere inside the hard limit. ``holding=False``
+        leaves the effort out (the training reward's charge, see :meth:`fall_charge`)."""
         w = self.W if weights is None else weights
         q = np.zeros(self.n)
         q[self.dofs] = np.where(self.q_d[self.dofs] > 0, -1.0, 1.0) * self.fall_limit
         e_q = q - self.q_d
-        return (w.q * float(e_q @ e_q) + w.constraint * self.constraint(q) + w.u * self.u_hold_sq)
+        effort = w.u * self.u_hold_sq if holding else 0.0
+        return w.q * float(e_q @ e_q) + w.constraint * self.constraint(q) + effort
 
     def fall_charge(self) -> float:
-        """Per remaining step, what the training reward charges after a fall (0 for the bounded
-        tolerance reward, whose fall simply earns nothing more)."""
-        return 0.0 if self.reward_mode == "tolerance" else self.boundary_cost(self.w)
+        """Per remaining step, what the training reward charges after a fall: nothing for the
+        bounded tolerance reward (a fall simply earns nothing more); for the state and port
+        rewards the state cost at the limit on the training weights, without the holding
+        effort. Measured on the paper's pendulum (make bench, 3 seeds, quick SAC): with the
+        holding effort in the charge (12.7 per step instead of 3.08) DAC learned to hold the
+        pendulum 0.4-0.6 rad off target in 2 of 3 seeds (cost 7.7x and 17x the oracle), with
+        the largest input's effort (25.6) in 3 of 3. The evaluation cost charges the full
+        :meth:`boundary_cost`, so no policy scores better by falling."""
+        if self.reward_mode == "tolerance":
+            return 0.0
+        return self.boundary_cost(self.w, holding=False)
 
     # --- evaluation cost -------------------------------------------------------------------
     def step_cost(self, *, e_q, e_p, u, constraint: float) -> float:

@@ -73,20 +73,25 @@ def test_the_evaluation_cost_does_not_depend_on_the_training_reward(reward):
     assert np.all(costs["state"] > 0)
 
 
-def test_cost_is_minus_the_state_reward_and_charges_a_fall():
+def test_cost_is_minus_the_state_reward_until_a_fall_and_charges_the_fall_in_full():
     env = envs.make("pendulum")
     env.reset(seed=1, options={"qpos": [1.4]})
-    total_cost, total_ret = 0.0, 0.0
+    costs, rets = [], []
     for _ in range(100):
         _, r, term, trunc, info = env.step(np.array([15.0], np.float32))  # pushes it over
-        total_cost += info["cost"]
-        total_ret += r
+        costs.append(info["cost"])
+        rets.append(r)
         if term or trunc:
             break
     assert term and info["reward_terms"]["fall"] < 0
-    remaining = env.unwrapped.max_steps - env.unwrapped.steps
-    assert info["cost"] >= env.unwrapped.task.boundary_cost() * remaining
-    assert total_cost == pytest.approx(-total_ret, rel=1e-12)
+    np.testing.assert_allclose(costs[:-1], -np.array(rets[:-1]), rtol=1e-12)
+    task, remaining = env.unwrapped.task, env.unwrapped.max_steps - env.unwrapped.steps
+    # the evaluation cost charges the boundary cost (holding effort included) for every
+    # remaining step; the training reward charges the state cost at the limit only
+    assert info["reward_terms"]["fall"] == pytest.approx(-task.fall_charge() * remaining)
+    assert costs[-1] - (-rets[-1]) == pytest.approx(
+        (task.boundary_cost() - task.fall_charge()) * remaining, rel=1e-9)
+    assert task.boundary_cost() > task.fall_charge() + 9.0  # the holding effort, about 9.6
 
 
 def test_tolerance_reward_is_bounded_one_at_the_target_and_tenth_at_the_margin():
