@@ -198,7 +198,7 @@ def showcase_seeds(task: str, env_kwargs: dict[str, Any], n: int, *, among: int 
 
 # ---------------------------------------------------------------------------- the command
 FINAL_METRICS = (
-    ("eval_cost", "final eval cost (-return)"),
+    ("eval_cost", "final eval cost (task cost)"),
     ("cost_ratio", "cost / oracle cost"),
     ("rms_u_minus_oracle", "RMS |u - u*| [N.m]"),
     ("steady_state_error", "steady-state error [rad]"),
@@ -274,7 +274,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     fdir, n_seeds = out / rd.FIGURES, cfg.resolved_seeds()
     figs = [
         plots.learning_curves_figure(band_cost, fdir / "learning_curves_eval_cost.png",
-                                     ylabel="evaluation cost (-return, fixed states)",
+                                     ylabel="evaluation cost (the task's, fixed states)",
                                      title=f"{cfg.task}: learning curves", hlines=ref,
                                      n_seeds=n_seeds),
         plots.learning_curves_figure(band_ret, fdir / "learning_curves_train_return.png",

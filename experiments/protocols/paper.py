@@ -362,7 +362,7 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
           "Means over the rollouts; *end* = mean over the last 10 % of the episode; steady-state "
           "error = mean |e_q| over the last 10 % (rad); tau* = Pi_c + c x2 is the oracle input.", "",
           "| quantity | (a) no integrator | (b) with K_I | (c) gains " + f"{ga} |", "|---|---|---|---|"]
-    rows = [("cost (-return)", "cost", ".3f"), ("oracle cost, same states", "oracle_cost", ".3f"),
+    rows = [("cost (the task's)", "cost", ".3f"), ("oracle cost, same states", "oracle_cost", ".3f"),
             ("steady-state error [rad]", "steady_state_error", ".5f"),
             ("oracle steady-state error [rad]", "oracle_steady_state_error", ".5f"),
             ("x1 at the end [rad]", "x1_end", "+.5f"), ("|x1| at the end [rad]", "abs_x1_end", ".5f"),
