@@ -206,14 +206,11 @@ class Task(ABC):
     # --- evaluation cost -------------------------------------------------------------------
     def step_cost(self, *, e_q, e_p, u, constraint: float) -> float:
         """The task's evaluation cost of one step (the W-weighted state cost)."""
-        W = self.W
-        return (W.q * float(e_q @ e_q) + W.p * float(e_p @ e_p) + W.u * float(u @ u)
-                + W.constraint * constraint)
+        return _state_cost(self.W, e_q, e_p, u, constraint)
 
     def step_cost_batch(self, *, e_q, e_p, u, constraint) -> np.ndarray:
         """:meth:`step_cost` of every row: (N, ...) arrays in, (N,) out."""
-        W, rowdot = self.W, _rowdot
-        return W.q * rowdot(e_q) + W.p * rowdot(e_p) + W.u * rowdot(u) + W.constraint * constraint
+        return _state_cost_batch(self.W, e_q, e_p, u, constraint)
 
     # --- reward ----------------------------------------------------------------------------
     def reward_terms(self, *, e_q, e_p, u, q, e_pi, constraint: float | None = None
@@ -222,9 +219,7 @@ class Task(ABC):
         w, terms = self.w, {}
         f = self.constraint(q) if constraint is None else constraint
         if self.reward_mode == "tolerance":
-            c = (w.q * float(e_q @ e_q) + w.p * float(e_p @ e_p) + w.u * float(u @ u)
-                 + w.constraint * f)
-            return {"tolerance": float(self._tolerance(c))}
+            return {"tolerance": float(self._tolerance(_state_cost(w, e_q, e_p, u, f)))}
         if self.reward_mode != "port":
             terms["position"] = -w.q * float(e_q @ e_q)
             terms["momentum"] = -w.p * float(e_p @ e_p)
@@ -239,8 +234,7 @@ class Task(ABC):
         ``constraint`` is f(q) of every row."""
         w, terms, rowdot = self.w, {}, _rowdot
         if self.reward_mode == "tolerance":
-            c = w.q * rowdot(e_q) + w.p * rowdot(e_p) + w.u * rowdot(u) + w.constraint * constraint
-            return {"tolerance": self._tolerance(c)}
+            return {"tolerance": self._tolerance(_state_cost_batch(w, e_q, e_p, u, constraint))}
         if self.reward_mode != "port":
             terms["position"] = -w.q * rowdot(e_q)
             terms["momentum"] = -w.p * rowdot(e_p)
@@ -260,6 +254,19 @@ class Task(ABC):
 
 def _rowdot(x: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", x, x)
+
+
+def _state_cost(w: RewardWeights, e_q, e_p, u, constraint: float) -> float:
+    """w_q |e_q|^2 + w_p |e_p|^2 + w_u |u|^2 + w_c f(q): the evaluation cost on W, and the
+    state cost the tolerance reward bounds on the training weights w."""
+    return (w.q * float(e_q @ e_q) + w.p * float(e_p @ e_p) + w.u * float(u @ u)
+            + w.constraint * constraint)
+
+
+def _state_cost_batch(w: RewardWeights, e_q, e_p, u, constraint) -> np.ndarray:
+    """:func:`_state_cost` of every row: (N, ...) arrays in, (N,) out."""
+    return (w.q * _rowdot(e_q) + w.p * _rowdot(e_p) + w.u * _rowdot(u)
+            + w.constraint * constraint)
 
 
 class PendulumTask(Task):
