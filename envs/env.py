@@ -42,6 +42,10 @@ _DEFAULT_GAINS = {"pendulum": PAPER_GAINS, "arm2": (-16.0, -8.0), "chain": (-16.
                   "cartpole": ((10.0, 50.0, 1.0, 1.0), 0.1)}
 
 
+#: (model file, limited dofs, hard limit, input range) -> the largest holding effort |u|^2
+_HOLDING_EFFORT: dict[tuple, float] = {}
+
+
 def _friction(system: str, friction) -> Friction:
     base = _DEFAULT_FRICTION[system]
     if friction is None:
@@ -99,7 +103,7 @@ class DACEnv(gym.Env):
         if not episode_seconds > 0:
             raise ValueError(f"episode_seconds must be > 0, got {episode_seconds!r}")
         self.system, self.method = system, method
-        path = model_path(system, n_links=n_links)
+        path = self._model_path = model_path(system, n_links=n_links)
         self.ph = MechanicalPH.from_mjcf(path)
         n = self.n = self.ph.n
         self.base_friction = _friction(system, friction).scaled(float(friction_scale))
@@ -159,11 +163,18 @@ class DACEnv(gym.Env):
     # --- construction helpers -------------------------------------------------------------
     def _holding_effort(self) -> float:
         """max |u|^2 over rest states spanning the hard-limit box, u = B^+ g(q) clipped to the
-        actuator range (what holding still there takes; 0 on unactuated directions)."""
-        Q = self.task.box_states(np.random.default_rng(0))
-        U = np.clip(self.ph.gravity_batch(Q) @ self.ph.actuation.B_pinv.T,
-                    self.plant.u_low, self.plant.u_high)
-        return float(np.max(np.einsum("ij,ij->i", U, U)))
+        actuator range (what holding still there takes; 0 on unactuated directions).
+
+        A function of the model file, the box and the range only, so it is computed once per
+        process for each of them (a vector env's sub-envs share it)."""
+        key = (str(self._model_path), tuple(self.task.dofs), tuple(self.task.fall_limit),
+               tuple(self.plant.u_low), tuple(self.plant.u_high))
+        if key not in _HOLDING_EFFORT:
+            Q = self.task.box_states(np.random.default_rng(0))
+            U = np.clip(self.ph.gravity_batch(Q) @ self.ph.actuation.B_pinv.T,
+                        self.plant.u_low, self.plant.u_high)
+            _HOLDING_EFFORT[key] = float(np.max(np.einsum("ij,ij->i", U, U)))
+        return _HOLDING_EFFORT[key]
 
     def _make_lhs(self, system, gains, law, integrator):
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
