@@ -68,6 +68,7 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
             "design": spec.reason, "task_kwargs": spec.kwargs,
             "fall": t.fall, "fall_limit": float(np.max(t.fall_limit)),
             "soft_limit": float(np.max(t.soft_limit)), "boundary_cost": float(t.boundary_cost()),
+            "fall_charge": float(t.fall_charge()),
             "viscous": np.asarray(env.base_friction.viscous).tolist(),
             "coulomb": np.asarray(env.base_friction.coulomb).tolist(),
             "control_period": float(env.control_period),
@@ -105,3 +106,14 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
     lines += ["", "Figures: `figures/learning_curve.png`. Per-episode numbers: `metrics.csv`, "
               "`eval.csv`."]
     runs.atomic_write_text(Path(run) / runs.REPORT, "\n".join(lines) + "\n")
+
+
+def fall_text(env: dict[str, Any], *, otherwise: str) -> str:
+    """The report line's words on fall handling, from :func:`env_description`'s dict."""
+    if env["fall"] != "terminate":
+        return f"`fall={env['fall']}`: {otherwise}"
+    return (f"`fall=terminate`: an episode ends when |q| > {env['fall_limit']:.4f}; the "
+            f"evaluation cost charges the boundary cost {env['boundary_cost']:.4f} per remaining "
+            f"step (the state cost at the hard-limit corner plus the largest effort that holds "
+            f"the system still inside it), the training reward {env['fall_charge']:.4f} per "
+            f"remaining step.")

@@ -37,7 +37,8 @@ from experiments import runs as rd
 from experiments import stats
 from experiments.protocols.evaluate import load_run_policy
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_job
-from experiments.report import env_description, fmt_range, jsonable, md_row, sac_changes
+from experiments.report import (env_description, fall_text, fmt_range, jsonable, md_row,
+                                sac_changes)
 
 #: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
 #: learned method, DESIGN 3.5).
@@ -340,11 +341,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"- Training reward: `{env['reward']}` (weights w_q, w_p, w_u, w_constraint = {env['weights']}"
           + (f", 0.1 at a state cost of {env['tolerance_margin']:.4g} per step" if env["reward"] == "tolerance" else "")
           + f"), soft limit |q| <= {env['soft_limit']:.4f}.",
-          f"- Fall handling: `fall={env['fall']}`"
-          + (f": an episode ends when |q| > {env['fall_limit']:.4f} and the boundary cost "
-             f"{env['boundary_cost']:.4f} per step (the state cost at the hard-limit corner plus "
-             f"the largest input's effort) is charged for every remaining step."
-             if env["fall"] == "terminate" else ": episodes never end early."),
+          f"- Fall handling: {fall_text(env, otherwise='episodes never end early.')}",
           f"- Plant: viscous {env['viscous']}, Coulomb {env['coulomb']}, Ts {env['control_period']} s, "
           f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
           f"extra env keywords {env['kwargs'] or 'none'}.",

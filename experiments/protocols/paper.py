@@ -35,7 +35,8 @@ from experiments import stats
 from experiments.protocols.compare import DEFAULT_SAC, QUICK_TRAIN, SAC_REASONS, quick_sac
 from experiments.protocols.evaluate import load_run_policy
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_or_reuse
-from experiments.report import env_description, fmt_range, jsonable, md_row, sac_changes
+from experiments.report import (env_description, fall_text, fmt_range, jsonable, md_row,
+                                sac_changes)
 
 TASK = "pendulum"
 #: what the paper states (Sec. 4), for the report's comparison column
@@ -340,10 +341,8 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
           f"(unknown to the LHS), Ts = {env['control_period']} s, rollouts of {env['episode_seconds']} s, "
           f"torque range {fmt_range(env['u_low'], env['u_high'])} N.m.",
           f"- Reward: `{env['reward']}` (the paper's), weights (w1..w4) = {env['weights']}.",
-          f"- Fall handling: `fall={env['fall']}`"
-          + (f": an episode ends when |q| > {env['fall_limit']:.4f} rad and the boundary cost "
-             f"{env['boundary_cost']:.4f} is charged for every remaining step."
-             if env["fall"] == "terminate" else ": no termination, the pendulum may fall and spin."),
+          "- Fall handling: "
+          + fall_text(env, otherwise="no termination, the pendulum may fall and spin."),
           f"- SAC: {tcfg.sac.to_dict()}",
           *sac_changes(tcfg.sac.to_dict(), SAC_REASONS),
           f"- Gains: (k21, k2) = {g} in training, (a), (b); {ga} in (c). K_I = [[-2, -1.5], "
