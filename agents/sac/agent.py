@@ -1,11 +1,17 @@
-"""SACAgent: TorchRL's SACLoss, SoftUpdate and a tensor replay buffer around the networks.
+"""SACAgent: twin-critic SAC on TorchRL's networks and SACLoss, with a fast update path.
 
-The agent receives environment *specs* (it builds no environment). A training loop hands it the
-transitions a collector gathered (``observe``); the agent stores them and runs the gradient
-updates the update-to-data ratio makes due. Everything that changes during training
-(networks, targets, optimizers, log-alpha, observation statistics, replay buffer, counters) is in
-``state_dict``, so a run resumes exactly; RNG states are the caller's business (one process, one
-global torch generator).
+The agent receives environment *specs* (it builds no environment). A training loop hands it each
+transition (``observe``); the agent stores it and runs the gradient updates the update-to-data
+ratio makes due. ``explore`` is the collection policy (uniform random for the first
+``init_random_frames``, then a sample of the actor), ``act`` the deterministic evaluation policy.
+
+The parameters live in TorchRL's ``SACLoss`` (twin critics stacked, target critics, log-alpha)
+and the actor module. An update computes the losses either with ``SACLoss`` itself
+(``implementation="torchrl"``) or with the plain tensor code of agents/sac/fast.py over the same
+parameters (``"fast"``, the default); both then take the same Adam steps and the same Polyak
+updates. Everything that changes during training (networks, targets, optimizers, log-alpha,
+observation statistics, replay buffer, counters) is in ``state_dict``, so a run resumes exactly;
+RNG states are the caller's business (one process, one global torch generator).
 """
 from __future__ import annotations
 
@@ -18,15 +24,19 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer, TensorSpec
-from torchrl.data.replay_buffers import RandomSampler
+from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from agents.sac.config import SACConfig
-from agents.sac.networks import OBS, make_actor, make_critic, make_normalizer_module
+from agents.sac.fast import TANH_MAX, SACLosses, maybe_compile
+from agents.sac.networks import OBS, OBS_N, make_actor, make_critic, make_normalizer_module
+from agents.sac.replay import Replay
 
 __all__ = ["SACAgent", "CheckpointMismatch"]
+
+#: checkpoint layout version (2: the replay buffer is agents/sac/replay.py's)
+FORMAT = 2
 
 
 class CheckpointMismatch(ValueError):
@@ -76,17 +86,31 @@ class SACAgent:
             fixed_alpha=config.fixed_alpha, action_spec=action_spec,
             target_entropy="auto" if config.target_entropy is None else config.target_entropy,
             delay_actor=False, delay_qvalue=True)
-        self.loss.make_value_estimator(gamma=config.gamma)
         self.target_updater = SoftUpdate(self.loss, tau=config.tau)
+        self.loss.make_value_estimator(gamma=config.gamma)
+        qp, tp = self.loss.qvalue_network_params, self.loss.target_qvalue_network_params
+        keys = list(qp.keys(include_nested=True, leaves_only=True))
+        #: Polyak pairs (target, online) of the critics, by key (what SoftUpdate pairs); the
+        #: fast path lerps them in one foreach call, the torchrl path steps SoftUpdate
+        self._polyak = ([tp.get(k) for k in keys], [qp.get(k).detach() for k in keys])
         self.optimizers = {
             "actor": _adam(_trainable(self.loss.actor_network_params), config.actor_lr),
             "critic": _adam(_trainable(self.loss.qvalue_network_params), config.critic_lr),
         }
         if not config.fixed_alpha:
             self.optimizers["alpha"] = _adam([self.loss.log_alpha], config.alpha_lr)
-        self.replay_buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(config.buffer_size), sampler=RandomSampler(),
-            batch_size=config.batch_size)
+        self._losses = SACLosses(
+            actor_net=self._actor_net, critic_template=self.critic.module.mlp,
+            qvalue_params=qp, target_params=tp, log_alpha=self.loss.log_alpha,
+            target_entropy=float(self.loss.target_entropy), gamma=config.gamma,
+            a_mid=self._a_mid, a_half=self._a_half, min_log_alpha=self.loss.min_log_alpha,
+            max_log_alpha=self.loss.max_log_alpha)
+        self._loss_fn = maybe_compile(self._losses, config.compile)
+        self.replay = Replay(config.buffer_size, self.obs_dim, self.act_dim)
+        self._ema = ([p.detach() for p in self._eval_net.parameters()],
+                     [p.detach() for p in self._actor_net.parameters()])
+        self._base_lr = {"actor": config.actor_lr, "critic": config.critic_lr,
+                         "alpha": config.alpha_lr}
         self.frames = 0    # transitions observed
         self.updates = 0   # gradient updates done
         self._utd_updates = 0  # of which owed to the update-to-data ratio
@@ -125,18 +149,37 @@ class SACAgent:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             return self.policy(td)["action"].numpy()
 
-    # ---------------------------------------------------------------- learning
-    def observe(self, transitions: TensorDictBase) -> dict[str, float]:
-        """Store ``transitions`` (flat batch from a collector) and run the updates now due.
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray) -> np.ndarray:
+        """The collection policy on ``obs`` [obs_dim] or [batch, obs_dim]: a uniform random
+        action while fewer than ``init_random_frames`` transitions were observed, then a sample
+        of the actor's squashed Gaussian (TorchRL's TanhNormal: mid + half * tanh(loc + scale
+        * eps), eps ~ N(0, 1))."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        shape = (*x.shape[:-1], self.act_dim)
+        if self.frames < self.config.init_random_frames:
+            return (self._a_mid + self._a_half * (2 * torch.rand(shape) - 1)).numpy()
+        loc, scale = self._actor_net(self.normalizer.module(x))
+        pre = loc + scale * torch.empty(shape).normal_()
+        return (self._a_mid + self._a_half * torch.tanh(pre).clamp(-TANH_MAX, TANH_MAX)).numpy()
 
-        Returns the mean losses of those updates (empty when none ran).
-        """
-        transitions = transitions.reshape(-1)
-        self.replay_buffer.extend(transitions)
-        self.frames += transitions.numel()
+    # ---------------------------------------------------------------- learning
+    def observe(self, obs, action, reward, next_obs, terminated, done) -> dict[str, float]:
+        """Store transitions (one, or a batch along the first axis: observation, action in
+        physical units, reward, next observation, terminated, done = terminated or truncated)
+        and run the updates now due. Returns the mean losses of those updates (empty when none
+        ran)."""
+        obs = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(-1, self.obs_dim)
+        n = obs.shape[0]
+        self.replay.extend(
+            obs=obs, action=torch.as_tensor(np.asarray(action, np.float32)).reshape(n, -1),
+            reward=torch.as_tensor(np.asarray(reward, np.float32)).reshape(n),
+            next_obs=torch.as_tensor(np.asarray(next_obs, np.float32)).reshape(n, -1),
+            terminated=torch.as_tensor(np.asarray(terminated, np.float32)).reshape(n))
+        self.frames += n
         due = self.updates_due()
         self._utd_updates += due
-        episode_end = bool(transitions.get(("next", "done")).any())
+        episode_end = bool(np.any(np.asarray(done)))
         if episode_end and self.frames >= self.learning_starts:
             due = max(due, self.config.min_updates_per_episode - self.episode_updates)
         out = self.update(due) if due else {}
@@ -153,54 +196,72 @@ class SACAgent:
 
     def update(self, num_updates: int) -> dict[str, float]:
         """Run ``num_updates`` SAC gradient steps on minibatches from the replay buffer."""
-        if len(self.replay_buffer) == 0:
+        if len(self.replay) == 0:
             raise RuntimeError("SACAgent.update called with an empty replay buffer")
         norm = self.normalizer.module
         if norm.enabled and not bool(norm.fitted):
-            norm.fit(self.replay_buffer.storage[: len(self.replay_buffer)][OBS])
-        sums: dict[str, float] = {}
-        base_lr = {"actor": self.config.actor_lr, "critic": self.config.critic_lr,
-                   "alpha": self.config.alpha_lr}
+            norm.fit(self.replay.observations())
+        sums = torch.zeros(5)
         for _ in range(num_updates):
             if self.config.lr_half_life is not None:
                 decay = 0.5 ** (self.updates / self.config.lr_half_life)
                 for k, opt in self.optimizers.items():
                     for g in opt.param_groups:
-                        g["lr"] = base_lr[k] * decay
-            batch = self.replay_buffer.sample()
-            self.normalizer(batch)
-            self.normalizer(batch.get("next"))
-            if self.config.reward_scale != 1.0:
-                key = ("next", "reward")
-                batch.set(key, batch.get(key) * self.config.reward_scale)
-            losses = self.loss(batch)
-            total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+                        g["lr"] = self._base_lr[k] * decay
+            sums += self.update_on(self.replay.sample(self.config.batch_size))
+        if not num_updates:
+            return {}
+        keys = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
+        return dict(zip(keys, (sums / num_updates).tolist()))
+
+    def update_on(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """One gradient step on ``batch`` (``Replay.sample``'s fields, raw observations and
+        unscaled rewards); returns (actor, critic, alpha loss, alpha, entropy) as a tensor."""
+        cfg = self.config
+        norm = self.normalizer.module
+        obs_n, next_n = norm(batch["obs"]), norm(batch["next_obs"])
+        reward = batch["reward"] * cfg.reward_scale if cfg.reward_scale != 1.0 else batch["reward"]
+        if cfg.implementation == "fast":
+            # the noise of a' ~ pi(s') first, then of a~ ~ pi(s): SACLoss's order of draws
+            shape = (obs_n.shape[0], self.act_dim)
+            eps_next, eps_cur = torch.empty(shape).normal_(), torch.empty(shape).normal_()
+            loss_q, loss_actor, loss_alpha, entropy = self._loss_fn(
+                obs_n, batch["action"], reward, next_n, batch["terminated"], eps_next, eps_cur)
+        else:
+            done = batch["terminated"].bool().unsqueeze(-1)
+            td = TensorDict({OBS_N: obs_n, "action": batch["action"], "next": {
+                OBS_N: next_n, "reward": reward.unsqueeze(-1), "done": done, "terminated": done,
+            }}, batch_size=[obs_n.shape[0]])
+            out = self.loss(td)
+            loss_q, loss_actor, loss_alpha, entropy = (
+                out["loss_qvalue"], out["loss_actor"], out["loss_alpha"], out["entropy"])
+        for opt in self.optimizers.values():
+            opt.zero_grad(set_to_none=True)
+        (loss_q + loss_actor + loss_alpha).backward()
+        if cfg.max_grad_norm is not None:
             for opt in self.optimizers.values():
-                opt.zero_grad(set_to_none=True)
-            total.backward()
-            if self.config.max_grad_norm is not None:
-                for opt in self.optimizers.values():
-                    params = [p for g in opt.param_groups for p in g["params"]]
-                    nn.utils.clip_grad_norm_(params, self.config.max_grad_norm)
-            for opt in self.optimizers.values():
-                opt.step()
-            self.target_updater.step()
+                params = [p for g in opt.param_groups for p in g["params"]]
+                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+        for opt in self.optimizers.values():
+            opt.step()
+        with torch.no_grad():
+            if cfg.implementation == "fast":
+                torch._foreach_lerp_(self._polyak[0], self._polyak[1], cfg.tau)
+            else:
+                self.target_updater.step()
             if self._eval_net is not self._actor_net:
-                with torch.no_grad():
-                    for p_e, p in zip(self._eval_net.parameters(), self._actor_net.parameters()):
-                        p_e.lerp_(p, self.config.eval_ema)
-            self.updates += 1
-            self.episode_updates += 1
-            for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
-                sums[k] = sums.get(k, 0.0) + float(losses[k].detach())
-        return {k: v / num_updates for k, v in sums.items()} if num_updates else {}
+                torch._foreach_lerp_(self._ema[0], self._ema[1], cfg.eval_ema)
+        self.updates += 1
+        self.episode_updates += 1
+        return torch.stack([loss_actor.detach(), loss_q.detach(), loss_alpha.detach(),
+                            self.loss.log_alpha.detach().exp(), entropy.detach()])
 
     # ------------------------------------------------------------- persistence
     def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
         """A snapshot (deep copy) of everything needed to continue training exactly (RNG states
         excluded). A copy, not references: optimizers update their state in place."""
         state: dict[str, Any] = {
-            "format": 1,
+            "format": FORMAT,
             "config": self.config.to_dict(),
             "obs_dim": self.obs_dim,
             "action_low": self.action_spec.space.low.clone(),
@@ -216,13 +277,7 @@ class SACAgent:
             "episode_updates": self.episode_updates,
         }
         if include_buffer:
-            n = len(self.replay_buffer)
-            rb = self.replay_buffer
-            state["buffer"] = {
-                "data": rb.storage[:n].clone() if n else None,
-                "writer": rb._writer.state_dict(),
-                "sampler": rb._sampler.state_dict(),
-            }
+            state["buffer"] = self.replay.state_dict()
         return copy.deepcopy(state)
 
     def load_state_dict(self, state: dict[str, Any], *, strict_config: bool = True) -> None:
@@ -238,20 +293,15 @@ class SACAgent:
         self.updates = int(state["updates"])
         self._utd_updates = int(state["utd_updates"])
         self.episode_updates = int(state["episode_updates"])
-        buf = state.get("buffer")
-        if buf is not None:
-            rb = self.replay_buffer
-            rb.empty()
-            if buf["data"] is not None:
-                rb.extend(buf["data"])
-            rb._writer.load_state_dict(buf["writer"])
-            rb._sampler.load_state_dict(buf["sampler"])
+        if state.get("buffer") is not None:
+            self.replay.load_state_dict(state["buffer"])
 
     def check_compatible(self, state: dict[str, Any], *, strict_config: bool = True) -> None:
         """Raise ``CheckpointMismatch`` if ``state`` was saved by a differently built agent."""
         problems = []
-        if state.get("format") != 1:
-            problems.append(f"format {state.get('format')!r} (expected 1)")
+        if state.get("format") != FORMAT:
+            problems.append(f"format {state.get('format')!r} (expected {FORMAT}: saved by an "
+                            "older dacph whose replay buffer this one cannot read; retrain)")
         if state.get("obs_dim") != self.obs_dim:
             problems.append(f"observation size {state.get('obs_dim')} (this agent: {self.obs_dim})")
         for key, mine in (("action_low", self.action_spec.space.low),

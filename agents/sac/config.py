@@ -66,6 +66,13 @@ class SACConfig:
     """Standardize observations with mean/std frozen from the initial random frames."""
     max_grad_norm: float | None = None
     """Clip each network's gradient norm to this value (None: no clipping)."""
+    implementation: Literal["fast", "torchrl"] = "fast"
+    """How an update computes the losses. ``fast``: plain tensor code over SACLoss's parameters
+    (agents/sac/fast.py), twin critics as batched matmuls. ``torchrl``: TorchRL's SACLoss itself,
+    the reference (a test checks that both give the same losses and parameters on a batch)."""
+    compile: bool = False
+    """``torch.compile`` the fast losses (inductor, CPU). Off by default: measured slower than
+    the eager fast path on one CPU thread (see ``dacph bench-sac``)."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -89,6 +96,12 @@ class SACConfig:
             problems.append(f"utd_ratio, init_random_frames and min_updates_per_episode must be "
                             f">= 0, got {self.utd_ratio}, {self.init_random_frames}, "
                             f"{self.min_updates_per_episode}")
+        if self.implementation not in ("fast", "torchrl"):
+            problems.append(f"implementation must be 'fast' or 'torchrl', got "
+                            f"{self.implementation!r}")
+        elif self.compile and self.implementation != "fast":
+            problems.append("compile applies to implementation='fast' only (TorchRL's SACLoss "
+                            "runs eager here)")
         if problems:
             raise ValueError("invalid SACConfig: " + "; ".join(problems))
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))

@@ -17,7 +17,7 @@ from agents import SACAgent, make_baseline
 from agents.sac import CheckpointMismatch
 from experiments import evaluate as ev
 from experiments import runs as rd
-from experiments.protocols.train import TrainConfig, make_training_env
+from experiments.protocols.train import TrainConfig, agent_specs, make_training_env
 
 
 def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=None):
@@ -31,8 +31,8 @@ def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=
     if ckpt.get("agent") is None:
         raise rd.RunDirError(f"checkpoint {latest[1]} holds no agent (method {cfg.method})")
     if observation_spec is None:
-        env, _ = make_training_env(cfg)
-        observation_spec, action_spec = env.observation_spec["observation"], env.action_spec
+        env = make_training_env(cfg)
+        observation_spec, action_spec = agent_specs(env)
         env.close()
     agent = SACAgent(cfg.sac, observation_spec=observation_spec, action_spec=action_spec,
                      name=cfg.method)

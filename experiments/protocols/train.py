@@ -1,4 +1,4 @@
-"""Training: one loop for every method, a TorchRL ``Collector`` feeding the agent, exact resume.
+"""Training: one loop for every method, stepping the Gymnasium env and feeding the agent, exact resume.
 
 Learned methods (dac, e2e, residual) are SAC on their own environment semantics; the baselines
 (lhs, oracle) drive the ``dac`` environment with the input the environment computed for them, so
@@ -8,14 +8,14 @@ Exact resume. Checkpoints are taken at episode boundaries and hold the agent (ne
 optimizers, log-alpha, observation statistics, replay buffer, counters), the torch / numpy /
 python RNG states, the reset-seed stream of the training environment and the metrics rows.
 Every training episode starts from ``reset(seed=s)`` with ``s`` drawn from that stream, so the
-environment's state at a boundary is a function of saved numbers; on resume the collector is
-rebuilt and reset with the saved seed. With one torch thread on CPU a resumed run reproduces the
+environment's state at a boundary is a function of saved numbers; on resume the environment is
+reset with the saved seed. With one torch thread on CPU a resumed run reproduces the
 uninterrupted run's rows bit for bit (wall-clock columns excepted).
 
-The collector yields one transition per iteration (``frames_per_batch=1``), so an episode end is
-always a batch end and nothing of the next episode has been collected when a checkpoint is
-written; its per-step overhead (about 1.4 ms on this machine's CPU) is small beside a 256x256
-SAC update (about 9 ms at batch 128).
+The loop steps the env itself and hands each transition to ``SACAgent.observe``, whose
+``explore`` is the collection policy (uniform random for the first ``init_random_frames``, then a
+sample of the actor). TorchRL's ``Collector`` did this at about 1.5 ms a step on this machine's
+CPU (TensorDict building, spec checks, info reading): as long as a whole 64x64 SAC update.
 
 Learning-curve evaluation (every ``eval_every`` episodes) and the final evaluation step the raw
 Gymnasium env with the deterministic policy on the fixed evaluation states (experiments/evaluate.py).
@@ -39,13 +39,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from tensordict.nn import TensorDictModule
-from torchrl.collectors import Collector
-from torchrl.data import Composite, Unbounded
-from torchrl.envs import GymWrapper
-from torchrl.envs.gym_like import default_info_dict_reader
+from torchrl.data import Bounded, Unbounded
 
-from agents import BASELINES, SACAgent, SACConfig, make_baseline
+from agents import SACAgent, SACConfig, make_baseline
 from agents.sac import CheckpointMismatch
 from experiments import evaluate as ev
 from experiments import plots
@@ -177,21 +173,19 @@ class SeededResets(gym.Wrapper):
         self._replay = state["last_seed"]
 
 
-def make_training_env(cfg: TrainConfig) -> tuple[GymWrapper, SeededResets]:
+def make_training_env(cfg: TrainConfig) -> SeededResets:
+    """The task's Gymnasium env for ``cfg.method``, its resets drawn from the run's seed stream."""
     raw = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
-    seeded = SeededResets(raw, np.random.default_rng([cfg.seed, TRAIN_RESET_STREAM]))
-    env = GymWrapper(seeded)
-    act_shape = env.action_spec.shape
-    keys = ["u", "u_oracle"] + (list(BASELINES.values()) if cfg.method in BASELINES else [])
-    spec = Composite({k: Unbounded(shape=act_shape, dtype=torch.float32) for k in keys})
-    spec["cost"] = Unbounded(shape=(), dtype=torch.float64)  # the task's evaluation cost
-    env.set_info_dict_reader(default_info_dict_reader(keys + ["cost"], spec=spec))
-    return env, seeded
+    return SeededResets(raw, np.random.default_rng([cfg.seed, TRAIN_RESET_STREAM]))
 
 
-def _baseline_module(method: str) -> TensorDictModule:
-    key = BASELINES[method]
-    return TensorDictModule(lambda a: a.clone(), in_keys=[key], out_keys=["action"])
+def agent_specs(env: gym.Env) -> tuple[Unbounded, Bounded]:
+    """TorchRL specs of the env's flat observation and bounded action (what SACAgent takes)."""
+    box = env.action_space
+    return (Unbounded(shape=env.observation_space.shape, dtype=torch.float32),
+            Bounded(low=torch.as_tensor(box.low, dtype=torch.float32),
+                    high=torch.as_tensor(box.high, dtype=torch.float32), shape=box.shape,
+                    dtype=torch.float32))
 
 
 # ---------------------------------------------------------------------------- state
@@ -283,13 +277,13 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     if checkpoint is None:
         _seed_everything(cfg.seed)
         (run / rd.METRICS).unlink(missing_ok=True)  # rows of a session killed before checkpoint 1
-    env, seeded = make_training_env(cfg)
+    env = seeded = make_training_env(cfg)
     learned = cfg.method in ev.LEARNED_METHODS
     agent = None
     if learned:
-        agent = SACAgent(cfg.sac, observation_spec=env.observation_spec["observation"],
-                         action_spec=env.action_spec, name=cfg.method,
-                         zero_initial_action=cfg.method == "residual")
+        obs_spec, act_spec = agent_specs(env)
+        agent = SACAgent(cfg.sac, observation_spec=obs_spec, action_spec=act_spec,
+                         name=cfg.method, zero_initial_action=cfg.method == "residual")
     prog = _Progress()
     if checkpoint is not None:
         if learned:
@@ -300,13 +294,8 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
         prog = _Progress(**checkpoint["progress"])
         # rows a killed session wrote after this checkpoint are dropped here and recomputed
         rd.write_csv(run / rd.METRICS, prog.rows)
-    frames_random = max(cfg.sac.init_random_frames - prog.env_steps, 0) if learned else 0
-    collector = Collector(env, agent.policy if learned else _baseline_module(cfg.method),
-                          frames_per_batch=1, total_frames=-1, init_random_frames=frames_random,
-                          auto_register_policy_transforms=False)
     if checkpoint is not None:
         seeded.restore(checkpoint["reset_stream"])
-        collector.reset()
         _set_rng_state(checkpoint["rng"])
 
     eval_env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
@@ -320,29 +309,35 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     t0 = time.perf_counter()
     try:
         if prog.episode < cfg.episodes and (stop_after is None or prog.episode < stop_after):
-            for data in collector:
-                nxt = data.get("next")
-                ep_return += float(nxt["reward"].sum())
-                ep_cost += float(nxt["cost"].sum())
+            obs, info = env.reset()
+            while True:
+                action = agent.explore(obs) if learned else policy.act(obs, info)
+                next_obs, reward, terminated, truncated, info = env.step(action)
+                ep_return += float(reward)
+                ep_cost += float(info["cost"])
                 ep_len += 1
-                u_err2 += float(((nxt["u"] - nxt["u_oracle"]) ** 2).sum())
+                u_err2 += float(np.sum(np.square(info["u"] - info["u_oracle"])))
                 prog.env_steps += 1
                 if learned:
-                    losses = agent.observe(data)
+                    losses = agent.observe(obs, action, reward, next_obs, terminated,
+                                           terminated or truncated)
                     if losses:
                         for k, v in losses.items():
                             losses_sum[k] = losses_sum.get(k, 0.0) + v
                         n_loss += 1
-                if not bool(nxt["done"].any()):
+                obs = next_obs
+                if not (terminated or truncated):
                     continue
-                # ---- episode boundary
+                # ---- episode boundary (the next episode's reset seed is drawn before the
+                # checkpoint, so a resume replays it)
+                obs, info = env.reset()
                 prog.episode += 1
                 prog.train_time_s += time.perf_counter() - t0
                 row: dict[str, Any] = {
                     "episode": prog.episode, "env_steps": prog.env_steps,
                     "updates": agent.updates if learned else 0,
                     "return": ep_return, "cost": ep_cost, "length": ep_len,
-                    "terminated": bool(nxt["terminated"].any()),
+                    "terminated": bool(terminated),
                     "train_rms_u_minus_oracle": math.sqrt(u_err2 / ep_len),
                     "next_reset_seed": seeded.last_seed,
                 }
@@ -372,7 +367,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     finally:
         if bar is not None:
             bar.close()
-        collector.shutdown(close_env=True)
+        env.close()
     if prog.episode < cfg.episodes:
         return run  # interrupted on purpose (stop_after); `resume` continues
     if rd.latest_checkpoint(run) is None or rd.latest_checkpoint(run)[0] < prog.episode:

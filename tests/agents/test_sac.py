@@ -4,7 +4,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.data import Bounded, Unbounded
 
 from agents import BASELINES, CheckpointMismatch, SACAgent, SACConfig, make_baseline
@@ -34,18 +33,16 @@ def _agent(**kw) -> SACAgent:
     return SACAgent(cfg, observation_spec=obs_spec, action_spec=act_spec)
 
 
-def _transitions(n: int, *, done_last: bool = False, seed: int = 0) -> TensorDict:
+def _transitions(n: int, *, done_last: bool = False, seed: int = 0) -> dict[str, torch.Tensor]:
+    """``n`` synthetic transitions, as keywords of ``SACAgent.observe``."""
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(n, OBS_DIM, generator=g) * torch.tensor([0.5, 2.0, 8.0])
-    done = torch.zeros(n, 1, dtype=torch.bool)
+    done = torch.zeros(n, dtype=torch.bool)
     if done_last:
         done[-1] = True
-    nxt = {"observation": obs + 0.1, "reward": -obs[:, :1] ** 2, "done": done.clone(),
-           "terminated": done.clone(), "truncated": torch.zeros(n, 1, dtype=torch.bool)}
-    return TensorDict({"observation": obs, "action": torch.rand(n, 1, generator=g) * 30 - 15,
-                       "done": torch.zeros(n, 1, dtype=torch.bool),
-                       "terminated": torch.zeros(n, 1, dtype=torch.bool),
-                       "truncated": torch.zeros(n, 1, dtype=torch.bool), "next": nxt}, [n])
+    return {"obs": obs, "action": torch.rand(n, 1, generator=g) * 30 - 15,
+            "reward": -obs[:, 0] ** 2, "next_obs": obs + 0.1, "terminated": done.clone(),
+            "done": done}
 
 
 def test_config_rejects_bad_values_and_names_them():
@@ -74,13 +71,13 @@ def test_deterministic_action_matches_torchrl_and_respects_the_bounds():
 
 def test_update_to_data_ratio_and_episode_top_up():
     agent = _agent(utd_ratio=0.5, min_updates_per_episode=10)
-    assert agent.observe(_transitions(3)) == {}          # before learning_starts (4 frames)
+    assert agent.observe(**_transitions(3)) == {}          # before learning_starts (4 frames)
     assert agent.updates == 0
-    losses = agent.observe(_transitions(5))              # frames 4..8: 5 frames * 0.5 -> 2
+    losses = agent.observe(**_transitions(5))              # frames 4..8: 5 frames * 0.5 -> 2
     assert agent.updates == 2 and set(losses) >= {"loss_actor", "loss_qvalue", "alpha"}
-    agent.observe(_transitions(2, done_last=True))       # episode end: topped up to 10 in total
+    agent.observe(**_transitions(2, done_last=True))       # episode end: topped up to 10 in total
     assert agent.updates == 10
-    agent.observe(_transitions(4))                       # new episode: ratio only
+    agent.observe(**_transitions(4))                       # new episode: ratio only
     assert agent.updates == 10 + (5 - 3)                 # 14 frames: 5 owed, 3 of them done
     assert agent.normalizer.module.fitted  # observation statistics frozen at the first update
 
@@ -89,7 +86,7 @@ def test_updates_change_the_policy_and_its_average_follows():
     agent = _agent(eval_ema=0.1)
     obs = np.random.default_rng(1).normal(size=(20, OBS_DIM)).astype(np.float32)
     before = agent.act(obs).copy()
-    agent.observe(_transitions(64))
+    agent.observe(**_transitions(64))
     agent.update(30)
     online, averaged = agent.act_online(obs), agent.act(obs)
     assert np.array_equal(online, agent.act_tensordict(obs))
@@ -102,18 +99,18 @@ def test_updates_change_the_policy_and_its_average_follows():
 
 def test_state_dict_round_trip_continues_bit_for_bit():
     a = _agent(utd_ratio=1.0)
-    a.observe(_transitions(20))
+    a.observe(**_transitions(20))
     state = a.state_dict()
     rng = torch.get_rng_state()
-    a.observe(_transitions(10, seed=1))
+    a.observe(**_transitions(10, seed=1))
     after_a = a.act(np.ones((4, OBS_DIM), np.float32))
 
     b = _agent(utd_ratio=1.0)
     torch.manual_seed(123)  # b's own init is overwritten by the load
     b.load_state_dict(state)
-    assert len(b.replay_buffer) == 20 and b.updates == a.updates - 10
+    assert len(b.replay) == 20 and b.updates == a.updates - 10
     torch.set_rng_state(rng)
-    b.observe(_transitions(10, seed=1))
+    b.observe(**_transitions(10, seed=1))
     assert np.array_equal(after_a, b.act(np.ones((4, OBS_DIM), np.float32)))
 
 
@@ -137,7 +134,7 @@ def test_baselines_read_their_action_from_info():
 
 def test_learning_rate_half_life_is_a_function_of_the_update_count():
     agent = _agent(lr_half_life=10, actor_lr=1e-3, critic_lr=2e-3)
-    agent.observe(_transitions(8))
+    agent.observe(**_transitions(8))
     agent.update(20 - agent.updates)
     agent.update(1)  # the rate used by update number 20 is lr0 * 0.5 ** (20 / 10)
     assert agent.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(1e-3 / 4)
