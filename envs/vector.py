@@ -10,7 +10,11 @@ env adds per sub-environment shrinks as N grows.
 Autoreset is gymnasium's default (``AutoresetMode.NEXT_STEP``): the step after an episode
 ends resets that sub-environment and returns its first observation, with reward 0, no
 termination, and the action ignored. ``autoreset_mode=AutoresetMode.DISABLED`` leaves resets to
-the caller, ``reset(options={"reset_mask": mask})``: the mode TorchRL's ``GymWrapper`` wants. ``info`` is a dict of arrays with a leading num_envs axis
+the caller, ``reset(options={"reset_mask": mask})``: the mode TorchRL's ``GymWrapper`` wants. In
+it a sub-environment whose episode ended stays as it ended until it is reset: later steps leave
+it unsimulated (its action ignored) and give its last observation, reward 0, cost 0 and no
+termination or truncation (its other info entries are not meaningful): experiments/evaluate.py
+runs its batch of evaluation episodes, which end at different times, so. ``info`` is a dict of arrays with a leading num_envs axis
 (``reward_terms`` a dict of (num_envs,) arrays that sum to the reward, with ``fall`` and
 ``diverged`` always present, zero where they did not happen); every key is set for every
 sub-environment at every step, so there are no ``_key`` masks.
@@ -87,6 +91,7 @@ class DACVectorEnv(VectorEnv):
         self.boundary = np.zeros(N)  # per-step evaluation cost after a fall
         self.charge = np.zeros(N)    # per-step reward charge after a fall
         self._needs_reset = np.zeros(N, bool)
+        self._ended = np.zeros(N, bool)  # DISABLED mode: ended, not reset yet (left unstepped)
         self._obs = np.zeros((N,) + e0.observation_space.shape, np.float32)
         self._x = {}
 
@@ -116,6 +121,7 @@ class DACVectorEnv(VectorEnv):
             self._load_row(i)
         self._update_targets()
         self._needs_reset[rows] = False
+        self._ended[rows] = False
         obs = self._observation()
         if not mask.all():
             obs[~mask] = self._obs[~mask]
@@ -215,7 +221,9 @@ class DACVectorEnv(VectorEnv):
         for i in resetting:
             reset_results[i] = self.envs[i].reset()
             self._load_row(i)
-        rows = None if len(resetting) == 0 else np.flatnonzero(~self._needs_reset)
+        idle = np.flatnonzero(self._ended) if self._ended.any() else ()
+        skipped = self._needs_reset | self._ended
+        rows = None if len(resetting) == 0 and len(idle) == 0 else np.flatnonzero(~skipped)
 
         x0 = self._x
         u_cmd = (x0["u_lhs"] + np.minimum(np.maximum(a, self._a_low), self._a_high)
@@ -226,7 +234,7 @@ class DACVectorEnv(VectorEnv):
         if self._K_I is not None:
             dz = np.concatenate((x0["e_q"], x0["e_p"]), axis=1)
             if rows is not None:
-                dz[resetting] = 0.0
+                dz[skipped] = 0.0
             self.Z = self.Z + self.Ts * dz
         if rows is None:
             self.steps += 1
@@ -289,9 +297,16 @@ class DACVectorEnv(VectorEnv):
                 info[key][i] = info_i.get(key, 0.0)
             for term in terms.values():
                 term[i] = 0.0
+        if len(idle):  # ended rows left as they ended (DISABLED mode)
+            obs[idle] = self._obs[idle]
+            reward[idle], cost[idle], terminated[idle], truncated[idle] = 0.0, 0.0, False, False
+            for term in terms.values():
+                term[idle] = 0.0
         self._obs = obs
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._needs_reset = terminated | truncated
+        else:
+            self._ended |= terminated | truncated
         return obs.copy(), reward, terminated, truncated, info
 
     def close_extras(self, **kwargs):

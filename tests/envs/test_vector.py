@@ -143,3 +143,41 @@ def test_torchrl_wraps_the_vector_env_with_partial_resets():
     # 0.5 s episodes last at most 10 steps: TorchRL reset the done rows, which went on
     assert done.shape == (4, 25) and (done.sum(1) >= 2).all()
     assert (vec.unwrapped.steps <= 10).all()
+
+
+def test_disabled_autoreset_leaves_ended_rows_as_they_ended():
+    """Without autoreset a row whose episode ended is not simulated until it is reset: its
+    observation stays, reward and cost are 0, it does not end again; the other rows still
+    match their single envs, and a masked reset starts the row afresh."""
+    kwargs = dict(episode_seconds=2.0)  # 40 steps
+    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=N, autoreset_mode=gym.vector.AutoresetMode.DISABLED,
+                       **kwargs)
+    singles = [gym.make("dacph/Pendulum-v0", **kwargs).unwrapped for _ in range(N)]
+    obs_v, info_v = vec.reset(seed=[3, 4, 5])
+    outs = [s.reset(seed=3 + i) for i, s in enumerate(singles)]
+    weight = np.array([[1.0], [0.0], [0.0]], np.float32)  # row 0 holds, rows 1 and 2 fall
+    ended, ended_at, last_obs = np.zeros(N, bool), [None] * N, [None] * N
+    for t in range(30):
+        # an ended row's action (5 N.m) must be ignored
+        action = np.where(ended[:, None], np.float32(5.0), info_v["next_u_lhs"] * weight)
+        obs_v, rew_v, term_v, trunc_v, info_v = vec.step(action)
+        for i, env in enumerate(singles):
+            if ended[i]:
+                np.testing.assert_array_equal(obs_v[i], last_obs[i])
+                assert rew_v[i] == 0.0 and info_v["cost"][i] == 0.0 and not (term_v[i] or trunc_v[i])
+                assert vec.unwrapped.steps[i] == ended_at[i]
+                continue
+            o, r, te, tr, inf = env.step(action[i])
+            _close(obs_v[i], o, f"obs step {t} env {i}")
+            assert rew_v[i] == pytest.approx(r, rel=1e-9, abs=1e-9) and (term_v[i], trunc_v[i]) == (te, tr)
+            _close(info_v["cost"][i], inf["cost"], f"cost step {t} env {i}")
+            if te or tr:
+                ended[i], ended_at[i], last_obs[i] = True, t + 1, obs_v[i].copy()
+    assert ended.tolist() == [False, True, True], ended  # rows 1, 2 fell, row 0 runs on
+    mask = ended.copy()
+    obs_r, _ = vec.reset(seed=[3, 4, 5], options={"reset_mask": mask})
+    i = int(np.flatnonzero(mask)[0])
+    _close(obs_r[i], singles[i].reset(seed=3 + i)[0], "a reset row starts afresh")
+    assert vec.unwrapped.steps[i] == 0
+    _, rew_v, _, _, info_v = vec.step(np.zeros((N, 1), np.float32))
+    assert info_v["cost"][i] > 0.0, "a reset row is simulated again"
