@@ -20,7 +20,11 @@ __all__ = ["BASELINES", "InfoKeyPolicy", "make_baseline"]
 
 
 class InfoKeyPolicy:
-    """A policy that returns ``info[key]``: the action a model-based law would take now."""
+    """A policy that returns ``info[key]``: the action a model-based law would take now.
+
+    Takes batches (``batched``): from a vector env's info, ``info[key]`` is [N, act_dim]."""
+
+    batched = True
 
     def __init__(self, name: str, key: str) -> None:
         self.name = name
@@ -30,7 +34,8 @@ class InfoKeyPolicy:
         if self.key not in info:
             raise KeyError(f"baseline {self.name!r} needs info[{self.key!r}] from the environment; "
                            f"info has {sorted(info)}")
-        return np.asarray(info[self.key], dtype=np.float32).reshape(-1)
+        a = np.asarray(info[self.key], dtype=np.float32)
+        return a if a.ndim == 2 else a.reshape(-1)
 
     def __repr__(self) -> str:
         return f"InfoKeyPolicy(name={self.name!r}, key={self.key!r})"
