@@ -13,11 +13,13 @@ termination, and the action ignored. ``autoreset_mode=AutoresetMode.DISABLED`` l
 the caller, ``reset(options={"reset_mask": mask})``: the mode TorchRL's ``GymWrapper`` wants. In
 it a sub-environment whose episode ended stays as it ended until it is reset: later steps leave
 it unsimulated (its action ignored) and give its last observation, reward 0, cost 0 and no
-termination or truncation (its other info entries are not meaningful): experiments/evaluate.py
-runs its batch of evaluation episodes, which end at different times, so. ``info`` is a dict of arrays with a leading num_envs axis
-(``reward_terms`` a dict of (num_envs,) arrays that sum to the reward, with ``fall`` and
-``diverged`` always present, zero where they did not happen); every key is set for every
-sub-environment at every step, so there are no ``_key`` masks.
+termination or truncation (its other info entries are not meaningful); batched evaluation
+(experiments/evaluate.py) runs episodes that end at different steps this way.
+
+``info`` is a dict of arrays with a leading num_envs axis (``reward_terms`` a dict of
+(num_envs,) arrays that sum to the reward, with ``fall`` and ``diverged`` always present, zero
+where they did not happen); every key is set for every sub-environment at every step, so there
+are no ``_key`` masks.
 """
 from __future__ import annotations
 
