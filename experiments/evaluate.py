@@ -4,17 +4,32 @@ Evaluation steps the raw Gymnasium environment (so every ``info`` key is at hand
 ``act(obs, info) -> action``. The evaluation states are ``reset(seed=EVAL_SEED_BASE + i)``,
 i = 0..n-1: the same for every method, run and seed, and disjoint from the training resets
 (drawn from [2**20, 2**31)). Baselines (``lhs``, ``oracle``) run on the ``method="dac"`` env.
+
+By default the states run as one batch: a vector env (``envs.make_vec``) with one row per
+state, each row reset with its own seed (the single env's initial state, friction draw and
+target), the policy called once per step on the [N, obs_dim] batch (``agents.policy.act_batch``:
+per row for a policy that takes no batch), and a row's episode over at its own fall or time
+limit, exactly as one after another (``batched=False``). The numbers are the sequential ones
+(tests/experiments/test_batched_eval.py): for the baselines and any policy called per row to
+rounding (costs bit for bit; the vector env's batched Pinocchio calls move a few metrics by
+1e-15 relative). A SAC network rounds a batch's float32 matmul differently from one row's (an
+ulp of the action), and a rollout carries that on: costs agree to a few 1e-6 relative or
+better. Episodes kept with their trajectories (``keep_traces``, for recordings and figures) run
+on the single env one after another.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import gymnasium as gym
 import numpy as np
 
-from agents.policy import Policy
+from agents.policy import Policy, act_batch
+
+if TYPE_CHECKING:
+    from envs import DACVectorEnv
 
 EVAL_SEED_BASE = 10_000
 LEARNED_METHODS = ("dac", "e2e", "residual")
@@ -74,26 +89,38 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
     soft_zone_fraction: share of steps in the soft-constraint zone; hard_violation: the episode
     ended by a fall past the hard limit; diverged: the simulation diverged.
     """
+    col = lambda key: np.array([np.asarray(i[key], float).reshape(-1) for i in infos])  # noqa: E731
+    return metrics_from_arrays(
+        rewards=np.asarray(rewards, float), costs=np.array([float(i["cost"]) for i in infos]),
+        e_q=col("e_q"), e_pi=col("e_pi"), u=col("u"), u_oracle=col("u_oracle"),
+        soft=np.array([bool(i["soft_violation"]) for i in infos]), terminated=terminated,
+        diverged=bool(infos[-1].get("diverged", False)) if infos else False,
+        control_period=control_period)
+
+
+def metrics_from_arrays(*, rewards: np.ndarray, costs: np.ndarray, e_q: np.ndarray,
+                        e_pi: np.ndarray, u: np.ndarray, u_oracle: np.ndarray, soft: np.ndarray,
+                        terminated: bool, diverged: bool, control_period: float
+                        ) -> dict[str, Any]:
+    """``episode_metrics`` from one episode's per-step arrays: rewards, costs, soft [T];
+    e_q, e_pi [T, n]; u, u_oracle [T, m] (post-step values); ``diverged``: the last step's."""
     T = len(rewards)
-    ret = float(np.sum(rewards))
-    sq = lambda key: np.array([float(np.sum(np.square(i[key]))) for i in infos])  # noqa: E731
-    e_q2 = sq("e_q")
+    sq = lambda a: np.sum(np.square(a), axis=1)  # noqa: E731
+    e_q2 = sq(e_q)
     tail = max(1, math.ceil(0.1 * T))
-    diverged = bool(infos[-1].get("diverged", False)) if infos else False
-    u_err = [float(np.sum(np.square(np.asarray(i["u"]) - np.asarray(i["u_oracle"])))) for i in infos]
     return {
-        "return": ret,
-        "cost": float(sum(float(i["cost"]) for i in infos)),
+        "return": float(np.sum(rewards)),
+        "cost": float(np.sum(costs)),
         "length": T,
         "rmse_eq": float(np.sqrt(e_q2.mean())),
         "steady_state_error": float(np.sqrt(e_q2[-tail:]).mean()),
-        "rms_e_pi": float(np.sqrt(sq("e_pi").mean())),
-        "rms_u_minus_oracle": float(np.sqrt(np.mean(u_err))),
-        "control_energy": float(sq("u").sum() * control_period),
-        "soft_zone_fraction": float(np.mean([bool(i["soft_violation"]) for i in infos])),
+        "rms_e_pi": float(np.sqrt(sq(e_pi).mean())),
+        "rms_u_minus_oracle": float(np.sqrt(np.mean(sq(u - u_oracle)))),
+        "control_energy": float(sq(u).sum() * control_period),
+        "soft_zone_fraction": float(np.mean(soft)),
         "hard_violation": bool(terminated and not diverged),
         "terminated": bool(terminated),
-        "diverged": diverged,
+        "diverged": bool(diverged),
     }
 
 
@@ -131,14 +158,101 @@ def run_episode(env: gym.Env, policy: Policy, *, seed: int, keep_trace: bool = F
 
 
 def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int = 0,
-             on_episode: Callable[[int], None] | None = None) -> list[Rollout]:
-    """``run_episode`` on each seed; the first ``keep_traces`` keep their trajectories."""
+             on_episode: Callable[[int], None] | None = None, batched: bool = True,
+             vec: DACVectorEnv | None = None) -> list[Rollout]:
+    """``policy`` from each seed's state of ``env``; one Rollout per seed, in order.
+
+    The first ``keep_traces`` keep their trajectories and run on ``env`` one after another
+    (``run_episode``). The others run as one batch (``evaluate_batch``) on ``vec``, or on a
+    vector env with ``env``'s id and keywords built here (``vector_like``); ``batched=False``
+    runs them one after another on ``env`` too. ``on_episode(i)`` follows episode i's end.
+    """
+    seeds = list(seeds)
+    k = min(max(int(keep_traces), 0), len(seeds))
     out = []
-    for i, s in enumerate(seeds):
+    for i, s in enumerate(seeds[:k] if batched else seeds):
         out.append(run_episode(env, policy, seed=s, keep_trace=i < keep_traces))
         if on_episode is not None:
             on_episode(i)
+    if batched and k < len(seeds):
+        rest = seeds[k:]
+        out += evaluate_batch(vector_like(env, len(rest)) if vec is None else vec, policy, rest)
+        if on_episode is not None:
+            for i in range(k, len(seeds)):
+                on_episode(i)
     return out
+
+
+# ---------------------------------------------------------------------------- batched evaluation
+def make_vec_env(task: str, method: str, num_envs: int,
+                 env_kwargs: dict[str, Any] | None = None) -> DACVectorEnv:
+    """``envs.make_vec`` of ``task`` with the method's semantics, ``make_env``'s batch twin
+    (autoreset disabled, as ``vector_like``)."""
+    check_task(task)
+    import envs  # noqa: PLC0415
+
+    return envs.make_vec(task, num_envs, **{**(env_kwargs or {}), "method": env_method(method)},
+                         autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
+def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv:
+    """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
+    disabled: a row whose episode ended is left unsimulated until reset)."""
+    spec = env.spec if env.spec is not None else env.unwrapped.spec
+    if spec is None:
+        raise ValueError("vector_like needs an env made by gymnasium.make (it reads env.spec)")
+    return gym.make_vec(spec.id, num_envs=num_envs, **spec.kwargs,
+                        autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
+def evaluate_batch(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[Rollout]:
+    """``run_episode`` of every seed at once: rows of ``vec`` reset with one seed each, stepped
+    together until every row's episode has ended; a row stops counting at its own end (its
+    later steps are not read; with autoreset disabled they are not simulated). ``vec`` must
+    have the id and keywords the sequential env would have (``vector_like``, ``make_vec_env``).
+    More seeds than rows run in turns of ``vec.num_envs``; a short last turn repeats its last
+    seed in the spare rows."""
+    vec = vec.unwrapped
+    N, seeds = vec.num_envs, list(seeds)
+    out: list[Rollout] = []
+    for start in range(0, len(seeds), N):
+        turn = seeds[start:start + N]
+        out += _batch_rollout(vec, policy, turn + [turn[-1]] * (N - len(turn)))[:len(turn)]
+    return out
+
+
+def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[Rollout]:
+    N = vec.num_envs
+    space = vec.single_action_space
+    fill = ((space.low + space.high) / 2).astype(np.float32)  # actions of finished rows
+    obs, info = vec.reset(seed=seeds)
+    live = np.ones(N, bool)
+    length = np.zeros(N, np.int64)
+    terminated = np.zeros(N, bool)
+    keys = ("cost", "e_q", "e_pi", "u", "u_oracle", "soft_violation", "diverged")
+    trace: dict[str, list[np.ndarray]] = {k: [] for k in ("reward", *keys)}
+    while live.any():
+        action = act_batch(policy, obs, info, rows=np.flatnonzero(live), fill=fill)
+        obs, reward, term, trunc, info = vec.step(action)
+        trace["reward"].append(np.array(reward, float))
+        for k in keys:
+            trace[k].append(np.array(info[k]))
+        length += live
+        terminated |= live & term
+        live &= ~(term | trunc)
+    arr = {k: np.stack(v) for k, v in trace.items()}  # [T, N, ...]
+    Ts = float(vec.Ts)
+    rolls = []
+    for i, seed in enumerate(seeds):
+        L = int(length[i])
+        row = {k: np.ascontiguousarray(a[:L, i]) for k, a in arr.items()}
+        flat = lambda a: a.reshape(L, -1).astype(float)  # noqa: E731
+        rolls.append(Rollout(int(seed), metrics_from_arrays(
+            rewards=row["reward"], costs=row["cost"].astype(float), e_q=flat(row["e_q"]),
+            e_pi=flat(row["e_pi"]), u=flat(row["u"]), u_oracle=flat(row["u_oracle"]),
+            soft=row["soft_violation"].astype(bool), terminated=bool(terminated[i]),
+            diverged=bool(row["diverged"][-1]), control_period=Ts)))
+    return rolls
 
 
 def mean_cost(rollouts: list[Rollout]) -> float:
@@ -195,8 +309,9 @@ def learning_stats(curve: list[tuple[int, float]], *, threshold: float = SUCCESS
 # ---------------------------------------------------------------------------- a run's evaluation
 def evaluate_policy(task: str, method: str, policy: Policy, *, episodes: int,
                     env_kwargs: dict[str, Any] | None = None, keep_traces: int = 0,
-                    ) -> tuple[list[Rollout], list[Rollout], gym.Env]:
-    """``policy`` and the oracle on the same ``episodes`` evaluation states.
+                    batched: bool = True) -> tuple[list[Rollout], list[Rollout], gym.Env]:
+    """``policy`` and the oracle on the same ``episodes`` evaluation states (``evaluate``: as
+    one batch, the ``keep_traces`` traced episodes one after another on the single env).
 
     Returns (policy rollouts, oracle rollouts, the policy's env, for recordings)."""
     env = make_env(task, method, env_kwargs)
@@ -204,8 +319,9 @@ def evaluate_policy(task: str, method: str, policy: Policy, *, episodes: int,
     seeds = eval_seeds(episodes)
     from agents import make_baseline  # noqa: PLC0415
 
-    rolls = evaluate(env, policy, seeds, keep_traces=keep_traces)
-    oracle = rolls if method == "oracle" else evaluate(oracle_env, make_baseline("oracle"), seeds)
+    rolls = evaluate(env, policy, seeds, keep_traces=keep_traces, batched=batched)
+    oracle = rolls if method == "oracle" else evaluate(oracle_env, make_baseline("oracle"), seeds,
+                                                       batched=batched)
     return rolls, oracle, env
 
 
