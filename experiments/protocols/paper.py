@@ -156,8 +156,8 @@ def _scenario(env_kwargs: dict[str, Any], policy, seeds: list[int], name: str
     """Roll ``policy`` (and the oracle, as a reference) out on ``seeds`` in one env variant."""
     env = ev.make_env(TASK, "dac", env_kwargs)
     rolls = ev.evaluate(env, policy, seeds, keep_traces=len(seeds))
-    oracle = ev.evaluate(ev.make_env(TASK, "oracle", env_kwargs), make_baseline("oracle"), seeds,
-                         keep_traces=len(seeds))
+    # the oracle's metrics only (no trace): its episodes run as one batch
+    oracle = ev.evaluate(ev.make_env(TASK, "oracle", env_kwargs), make_baseline("oracle"), seeds)
     traces = [plots.Trace.from_rollout(r) for r in rolls]
     lhs, ph = env.unwrapped.lhs, env.unwrapped.ph
     rows = []

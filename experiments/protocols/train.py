@@ -17,8 +17,9 @@ The loop steps the env itself and hands each transition to ``SACAgent.observe``,
 sample of the actor). TorchRL's ``Collector`` did this at about 1.5 ms a step on this machine's
 CPU (TensorDict building, spec checks, info reading): as long as a whole 64x64 SAC update.
 
-Learning-curve evaluation (every ``eval_every`` episodes) and the final evaluation step the raw
-Gymnasium env with the deterministic policy on the fixed evaluation states (experiments/evaluate.py).
+Learning-curve evaluation (every ``eval_every`` episodes) and the final evaluation run the
+deterministic policy on the fixed evaluation states as one vector-env batch; the final
+evaluation's recorded episodes step the single env (experiments/evaluate.py).
 
 For the protocols that reuse runs (compare, paper, suite): ``train_or_reuse`` trains, resumes or
 reuses the run at its place in ``out``, and ``train_job`` is that as the job they hand the worker
@@ -301,6 +302,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     eval_env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
     oracle_env = ev.make_env(cfg.task, "oracle", cfg.env_kwargs())
     curve_seeds = ev.eval_seeds(cfg.curve_eval_episodes)
+    eval_vec = ev.vector_like(eval_env, len(curve_seeds))  # the curve's states as one batch
     oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
     policy = agent if learned else make_baseline(cfg.method)
 
@@ -346,7 +348,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                 if cfg.eval_every and (prog.episode % cfg.eval_every == 0
                                        or prog.episode == cfg.episodes):
                     t_eval = time.perf_counter()
-                    c = ev.mean_cost(ev.evaluate(eval_env, policy, curve_seeds))
+                    c = ev.mean_cost(ev.evaluate(eval_env, policy, curve_seeds, vec=eval_vec))
                     prog.eval_time_s += time.perf_counter() - t_eval
                     row.update(eval_cost=c, oracle_cost=oracle_curve_cost,
                                eval_cost_ratio=ev.cost_ratio(c, oracle_curve_cost))
