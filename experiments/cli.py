@@ -196,6 +196,21 @@ def cmd_bench_core(step_time_only: bool = False) -> None:
     bench(step_time_only=step_time_only)
 
 
+def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
+                  compile: bool = False) -> None:
+    """SAC env steps/s of this project (fast and TorchRL-loss updates) beside stable-baselines3's
+    (the optional ``bench`` extra), with the compute limit of the update's matmuls.
+
+    Args:
+        steps: environment steps per measurement (the first 100 random, without updates).
+        sizes: network widths; each runs with batch size = width (64x64/64, 256x256/256).
+        compile: also measure the fast update under torch.compile (adds its compile time).
+    """
+    from experiments.bench_sac import main as bench  # noqa: PLC0415
+
+    bench(steps=steps, sizes=sizes, compile=compile)
+
+
 # ---------------------------------------------------------------------------- main
 from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E402
 from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
@@ -205,7 +220,7 @@ from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "view": cmd_view, "demo": cmd_demo,
-    "bench-core": cmd_bench_core,
+    "bench-core": cmd_bench_core, "bench-sac": cmd_bench_sac,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite}
 

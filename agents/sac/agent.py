@@ -29,7 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from agents.sac.config import SACConfig
-from agents.sac.fast import TANH_MAX, SACLosses, maybe_compile
+from agents.sac.fast import TANH_MAX, FastSAC, maybe_compile
 from agents.sac.networks import OBS, OBS_N, make_actor, make_critic, make_normalizer_module
 from agents.sac.replay import Replay
 
@@ -93,19 +93,24 @@ class SACAgent:
         #: Polyak pairs (target, online) of the critics, by key (what SoftUpdate pairs); the
         #: fast path lerps them in one foreach call, the torchrl path steps SoftUpdate
         self._polyak = ([tp.get(k) for k in keys], [qp.get(k).detach() for k in keys])
-        self.optimizers = {
-            "actor": _adam(_trainable(self.loss.actor_network_params), config.actor_lr),
-            "critic": _adam(_trainable(self.loss.qvalue_network_params), config.critic_lr),
-        }
+        #: one Adam, a parameter group per network ("name": actor, critic, alpha): one step
+        #: call instead of three (each costs about 0.1 ms of Python on this CPU)
+        groups = [{"name": "actor", "params": _trainable(self.loss.actor_network_params),
+                   "lr": config.actor_lr},
+                  {"name": "critic", "params": _trainable(self.loss.qvalue_network_params),
+                   "lr": config.critic_lr}]
         if not config.fixed_alpha:
-            self.optimizers["alpha"] = _adam([self.loss.log_alpha], config.alpha_lr)
-        self._losses = SACLosses(
+            groups.append({"name": "alpha", "params": [self.loss.log_alpha],
+                           "lr": config.alpha_lr})
+        # fused: one kernel per group instead of a loop over tensors
+        self.optimizer = torch.optim.Adam(groups, fused=True)
+        self._fast = FastSAC(
             actor_net=self._actor_net, critic_template=self.critic.module.mlp,
             qvalue_params=qp, target_params=tp, log_alpha=self.loss.log_alpha,
             target_entropy=float(self.loss.target_entropy), gamma=config.gamma,
             a_mid=self._a_mid, a_half=self._a_half, min_log_alpha=self.loss.min_log_alpha,
-            max_log_alpha=self.loss.max_log_alpha)
-        self._loss_fn = maybe_compile(self._losses, config.compile)
+            max_log_alpha=self.loss.max_log_alpha, fixed_alpha=config.fixed_alpha)
+        self._fast_step = maybe_compile(self._fast.step, config.compile)
         self.replay = Replay(config.buffer_size, self.obs_dim, self.act_dim)
         self._ema = ([p.detach() for p in self._eval_net.parameters()],
                      [p.detach() for p in self._actor_net.parameters()])
@@ -159,7 +164,7 @@ class SACAgent:
         shape = (*x.shape[:-1], self.act_dim)
         if self.frames < self.config.init_random_frames:
             return (self._a_mid + self._a_half * (2 * torch.rand(shape) - 1)).numpy()
-        loc, scale = self._actor_net(self.normalizer.module(x))
+        loc, scale, _ = self._fast.actor(self.normalizer.module(x))
         pre = loc + scale * torch.empty(shape).normal_()
         return (self._a_mid + self._a_half * torch.tanh(pre).clamp(-TANH_MAX, TANH_MAX)).numpy()
 
@@ -205,9 +210,8 @@ class SACAgent:
         for _ in range(num_updates):
             if self.config.lr_half_life is not None:
                 decay = 0.5 ** (self.updates / self.config.lr_half_life)
-                for k, opt in self.optimizers.items():
-                    for g in opt.param_groups:
-                        g["lr"] = self._base_lr[k] * decay
+                for g in self.optimizer.param_groups:
+                    g["lr"] = self._base_lr[g["name"]] * decay
             sums += self.update_on(self.replay.sample(self.config.batch_size))
         if not num_updates:
             return {}
@@ -225,25 +229,22 @@ class SACAgent:
             # the noise of a' ~ pi(s') first, then of a~ ~ pi(s): SACLoss's order of draws
             shape = (obs_n.shape[0], self.act_dim)
             eps_next, eps_cur = torch.empty(shape).normal_(), torch.empty(shape).normal_()
-            loss_q, loss_actor, loss_alpha, entropy = self._loss_fn(
-                obs_n, batch["action"], reward, next_n, batch["terminated"], eps_next, eps_cur)
+            out = self._fast_step(obs_n, batch["action"], reward, next_n, batch["terminated"],
+                                  eps_next, eps_cur)  # writes every gradient
         else:
             done = batch["terminated"].bool().unsqueeze(-1)
             td = TensorDict({OBS_N: obs_n, "action": batch["action"], "next": {
                 OBS_N: next_n, "reward": reward.unsqueeze(-1), "done": done, "terminated": done,
             }}, batch_size=[obs_n.shape[0]])
-            out = self.loss(td)
-            loss_q, loss_actor, loss_alpha, entropy = (
-                out["loss_qvalue"], out["loss_actor"], out["loss_alpha"], out["entropy"])
-        for opt in self.optimizers.values():
-            opt.zero_grad(set_to_none=True)
-        (loss_q + loss_actor + loss_alpha).backward()
+            losses = self.loss(td)
+            self.optimizer.zero_grad(set_to_none=True)
+            (losses["loss_qvalue"] + losses["loss_actor"] + losses["loss_alpha"]).backward()
+            out = torch.stack([losses[k].detach() for k in (
+                "loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")])
         if cfg.max_grad_norm is not None:
-            for opt in self.optimizers.values():
-                params = [p for g in opt.param_groups for p in g["params"]]
-                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-        for opt in self.optimizers.values():
-            opt.step()
+            for g in self.optimizer.param_groups:  # each network's norm on its own
+                nn.utils.clip_grad_norm_(g["params"], cfg.max_grad_norm)
+        self.optimizer.step()
         with torch.no_grad():
             if cfg.implementation == "fast":
                 torch._foreach_lerp_(self._polyak[0], self._polyak[1], cfg.tau)
@@ -253,13 +254,12 @@ class SACAgent:
                 torch._foreach_lerp_(self._ema[0], self._ema[1], cfg.eval_ema)
         self.updates += 1
         self.episode_updates += 1
-        return torch.stack([loss_actor.detach(), loss_q.detach(), loss_alpha.detach(),
-                            self.loss.log_alpha.detach().exp(), entropy.detach()])
+        return out
 
     # ------------------------------------------------------------- persistence
     def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
         """A snapshot (deep copy) of everything needed to continue training exactly (RNG states
-        excluded). A copy, not references: optimizers update their state in place."""
+        excluded). A copy, not references: the optimizer updates its state in place."""
         state: dict[str, Any] = {
             "format": FORMAT,
             "config": self.config.to_dict(),
@@ -270,7 +270,7 @@ class SACAgent:
             "actor": self.actor.state_dict(),
             "eval_net": self._eval_net.state_dict(),
             "loss": self.loss.state_dict(),
-            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "optimizer": self.optimizer.state_dict(),
             "frames": self.frames,
             "updates": self.updates,
             "utd_updates": self._utd_updates,
@@ -287,8 +287,7 @@ class SACAgent:
         self.loss.load_state_dict(state["loss"])
         self.actor.load_state_dict(state["actor"])
         self._eval_net.load_state_dict(state["eval_net"])
-        for k, opt in self.optimizers.items():
-            opt.load_state_dict(state["optimizers"][k])
+        self.optimizer.load_state_dict(state["optimizer"])
         self.frames = int(state["frames"])
         self.updates = int(state["updates"])
         self._utd_updates = int(state["utd_updates"])
@@ -319,11 +318,6 @@ class SACAgent:
                 problems.append(f"sac.{k} = {saved.get(k)!r} (this agent: {mine_cfg[k]!r})")
         if problems:
             raise CheckpointMismatch("checkpoint does not match the agent: " + "; ".join(problems))
-
-
-def _adam(params: list[torch.Tensor], lr: float) -> torch.optim.Adam:
-    # fused: one kernel per step instead of a loop over tensors (about 1 ms per update on CPU)
-    return torch.optim.Adam(params, lr=lr, fused=True)
 
 
 def _trainable(params: TensorDictBase) -> list[torch.Tensor]:

@@ -137,8 +137,8 @@ def test_learning_rate_half_life_is_a_function_of_the_update_count():
     agent.observe(**_transitions(8))
     agent.update(20 - agent.updates)
     agent.update(1)  # the rate used by update number 20 is lr0 * 0.5 ** (20 / 10)
-    assert agent.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(1e-3 / 4)
-    assert agent.optimizers["critic"].param_groups[0]["lr"] == pytest.approx(2e-3 / 4)
+    lr = {g["name"]: g["lr"] for g in agent.optimizer.param_groups}
+    assert lr["actor"] == pytest.approx(1e-3 / 4) and lr["critic"] == pytest.approx(2e-3 / 4)
 
 
 def test_zero_initial_action_starts_the_residual_at_the_lhs_law():
@@ -157,3 +157,95 @@ def test_zero_initial_action_starts_the_residual_at_the_lhs_law():
     assert np.abs(zero.act(obs)).max() < 1e-6
     plain = SACAgent(cfg, observation_spec=spec_o, action_spec=spec_a)
     assert np.abs(plain.act(obs)).max() > 1e-3
+
+
+def _fixed_batch(n: int = 16, seed: int = 1) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {"obs": torch.randn(n, OBS_DIM, generator=g) * 3,
+            "action": torch.rand(n, 1, generator=g) * 30 - 15,
+            "reward": torch.randn(n, generator=g),
+            "next_obs": torch.randn(n, OBS_DIM, generator=g) * 3,
+            "terminated": (torch.rand(n, generator=g) < 0.3).float()}
+
+
+def _params(agent: SACAgent) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in agent.loss.parameters()]
+                     + [b.flatten() for b in agent.loss.buffers()])
+
+
+@pytest.mark.parametrize("kw", [dict(critic_layer_norm=True), dict(critic_layer_norm=False),
+                                dict(activation="tanh", fixed_alpha=True),
+                                dict(activation="elu", hidden_sizes=(16, 8, 8))])
+def test_fast_update_matches_torchrl_sacloss(kw):
+    """The hand-written gradients of the fast path against TorchRL's SACLoss with autograd:
+    same losses, same parameters (actor, both critics, targets, log-alpha) after 3 updates on
+    a fixed batch, from the same initial weights and noise."""
+    batch = _fixed_batch()
+    out, params = {}, {}
+    for impl in ("torchrl", "fast"):
+        agent = _agent(implementation=impl, batch_size=16, **kw)
+        before = _params(agent)
+        torch.manual_seed(5)
+        out[impl] = torch.stack([agent.update_on(batch) for _ in range(3)])
+        params[impl] = _params(agent)
+        assert (params[impl] - before).abs().max() > 1e-4  # the updates moved the weights
+    torch.testing.assert_close(out["fast"], out["torchrl"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(params["fast"], params["torchrl"], rtol=1e-5, atol=1e-6)
+
+
+def test_compiled_update_matches_eager():
+    batch = _fixed_batch()
+    out, params = {}, {}
+    for compiled in (False, True):
+        agent = _agent(compile=compiled, batch_size=16)
+        torch.manual_seed(5)
+        out[compiled] = torch.stack([agent.update_on(batch) for _ in range(2)])
+        params[compiled] = _params(agent)
+    torch.testing.assert_close(out[True], out[False], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(params[True], params[False], rtol=1e-5, atol=1e-6)
+
+
+def test_config_refuses_compile_without_the_fast_path():
+    with pytest.raises(ValueError, match="compile applies to implementation='fast'"):
+        SACConfig(implementation="torchrl", compile=True)
+    with pytest.raises(ValueError, match="implementation must be"):
+        SACConfig(implementation="jax")
+
+
+def test_replay_wraps_around_and_samples_only_stored_rows():
+    from agents.sac.replay import Replay  # noqa: PLC0415
+
+    rb = Replay(5, obs_dim=2, act_dim=1)
+    rows = lambda lo, hi: {  # noqa: E731 - transition i has obs (i, -i), reward i
+        "obs": torch.tensor([[i, -i] for i in range(lo, hi)], dtype=torch.float32),
+        "action": torch.zeros(hi - lo, 1), "reward": torch.arange(lo, hi, dtype=torch.float32),
+        "next_obs": torch.zeros(hi - lo, 2), "terminated": torch.zeros(hi - lo)}
+    rb.extend(**rows(0, 3))
+    assert len(rb) == 3 and set(rb.sample(200)["reward"].tolist()) == {0.0, 1.0, 2.0}
+    rb.extend(**rows(3, 7))  # 7 transitions in 5 rows: 0 and 1 are overwritten
+    assert len(rb) == 5 and sorted(rb.observations()[:, 0].tolist()) == [2, 3, 4, 5, 6]
+    s = rb.sample(500)
+    assert set(s["reward"].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
+    assert torch.equal(s["obs"][:, 0], s["reward"]) and torch.equal(s["obs"][:, 1], -s["reward"])
+    copy = Replay(5, obs_dim=2, act_dim=1)
+    copy.load_state_dict(rb.state_dict())
+    torch.manual_seed(3)
+    a = rb.sample(8)
+    torch.manual_seed(3)
+    assert all(torch.equal(a[k], v) for k, v in copy.sample(8).items())
+    with pytest.raises(ValueError, match="exactly the fields"):
+        rb.extend(obs=torch.zeros(1, 2))
+
+
+def test_explore_is_uniform_first_then_samples_the_actor_within_bounds():
+    agent = _agent(init_random_frames=4)
+    obs = np.zeros((2000, OBS_DIM), np.float32)
+    random = agent.explore(obs)
+    assert random.shape == (2000, 1) and (np.abs(random) <= ACT_HIGH).all()
+    assert abs(random.std() - 30 / np.sqrt(12)) < 0.5  # uniform on [-15, 15]
+    agent.observe(**_transitions(4))
+    sampled = agent.explore(obs)
+    assert (np.abs(sampled) <= ACT_HIGH).all()
+    mean = agent.act_online(obs[:1])[0, 0]
+    # the actor's initial scale is about 1 (pre-tanh), so samples spread around tanh(loc)
+    assert 0.5 < sampled.std() < 14 and abs(np.median(sampled) - mean) < 3
