@@ -16,8 +16,9 @@ A run is *finished* when ``summary.json`` exists.
 
 Reuse: :func:`run_state` says whether a run's place holds nothing, a finished run or an
 interrupted one of the same configuration. The worker pool :func:`run_all` runs the job
-function it is handed on each configuration; it knows nothing of training (the protocols pass
-their own job, e.g. ``protocols.train.train_job``).
+function it is handed on each configuration, on a process pool here or on Ray
+(``backend="ray"``, :mod:`experiments.ray_backend`); it knows nothing of training (the
+protocols pass their own job, e.g. ``protocols.train.train_job``).
 """
 from __future__ import annotations
 
@@ -263,21 +264,99 @@ def init_worker() -> None:
     logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 
+#: the worker backends of :func:`run_all` (``--backend``)
+BACKENDS = ("process", "ray")
+
+
+class BackendError(ValueError):
+    """A backend that cannot run: unknown, misconfigured, not installed or not reachable."""
+
+
+def check_backend(backend: str, address: str | None) -> None:
+    """Refuse a bad ``--backend`` / ``--address`` before anything runs or is written: an unknown
+    backend, ``--address`` without Ray, Ray not installed, or an address that is not HOST:PORT
+    (whether it answers is checked when :func:`run_all` connects, also before any run)."""
+    if backend not in BACKENDS:
+        raise BackendError(f"unknown backend {backend!r}; known backends: {', '.join(BACKENDS)}")
+    if backend == "process":
+        if address is not None:
+            raise BackendError(f"--address {address} joins a Ray cluster and needs --backend ray; "
+                               "the process backend runs on this machine only")
+        return
+    from experiments import ray_backend  # noqa: PLC0415
+
+    ray_backend.require_ray()
+    if address is not None:
+        ray_backend.parse_address(address)
+
+
+def backend_description(backend: str, address: str | None, workers: int | None,
+                        runs: int) -> str:
+    """Where the runs ran, for the reports."""
+    if backend == "ray" and address is not None:
+        return f"the Ray cluster at {address} (one CPU per run)"
+    n = max(1, min(workers or os.cpu_count() or 1, runs))
+    return f"a local Ray, {n} CPUs" if backend == "ray" else f"{n} worker processes"
+
+
+class RunTally:
+    """Progress bar, results and failures of :func:`run_all`, the same for every backend."""
+
+    def __init__(self, cfgs: Sequence[Any], *, progress: bool, desc: str) -> None:
+        from tqdm.auto import tqdm  # noqa: PLC0415
+
+        self.cfgs = cfgs
+        self.results: dict[int, dict[str, Any]] = {}
+        self.failed: list[str] = []
+        self.bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress,
+                        dynamic_ncols=True)
+
+    def done(self, i: int, run: str | Path, reused: bool, wall: float) -> None:
+        c = self.cfgs[i]
+        self.results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
+        self.bar.set_postfix_str(f"{c.task}/{c.method}/s{c.seed}" + (" (reused)" if reused else ""))
+        self.bar.update(1)
+
+    def fail(self, i: int, e: BaseException) -> None:
+        c = self.cfgs[i]
+        self.failed.append(f"{c.name}: {type(e).__name__}: {e}")
+        self.bar.set_postfix_str(f"{c.task}/{c.method}/s{c.seed} FAILED")
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+    def outcome(self) -> list[dict[str, Any]]:
+        """One dict per run in ``cfgs`` order, or every failure raised together."""
+        if self.failed:
+            raise RuntimeError(f"{len(self.failed)} of {len(self.cfgs)} runs failed (the others "
+                               "are finished and will be reused):\n  " + "\n  ".join(self.failed))
+        return [self.results[i] for i in range(len(self.cfgs))]
+
+
 def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool, float]], *,
-            workers: int | None, progress: bool, desc: str = "compare") -> list[dict[str, Any]]:
+            workers: int | None, progress: bool, desc: str = "compare",
+            backend: str = "process", address: str | None = None) -> list[dict[str, Any]]:
     """Run ``job(cfg.to_dict())`` for every config (a TrainConfig: ``to_dict``, ``name``,
-    ``task``, ``method``, ``seed``) in a spawn-context process pool; one dict per run, in
-    ``cfgs`` order. ``job`` is a module-level function (the workers import it by name) that
-    returns (run directory, reused?, wall seconds).
+    ``task``, ``method``, ``seed``); one dict per run, in ``cfgs`` order. ``job`` is a
+    module-level function (the workers import it by name) that returns (run directory, reused?,
+    wall seconds).
+
+    ``backend="process"``: a spawn-context process pool of ``workers`` processes (default
+    ``os.cpu_count()``) on this machine. ``backend="ray"``: one Ray task per run (one CPU each,
+    retried from its checkpoint when its worker dies), on a local Ray of ``workers`` CPUs or,
+    with ``address``, on that cluster (:mod:`experiments.ray_backend`).
 
     A failing run does not stop the others; after all have ended, the failures are raised
     together (the finished runs stay on disk, so the next compare reuses them)."""
-    from tqdm.auto import tqdm  # noqa: PLC0415
+    check_backend(backend, address)
+    if backend == "ray":
+        from experiments import ray_backend  # noqa: PLC0415
 
+        return ray_backend.run_all(cfgs, job, workers=workers, progress=progress, desc=desc,
+                                   address=address)
     workers = max(1, min(workers or os.cpu_count() or 1, len(cfgs)))
-    results: dict[int, dict[str, Any]] = {}
-    failed: list[str] = []
-    bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress, dynamic_ncols=True)
+    tally = RunTally(cfgs, progress=progress, desc=desc)
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                   initializer=init_worker)
     try:
@@ -287,13 +366,9 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
             try:
                 run, reused, wall = fut.result()
             except Exception as e:  # noqa: BLE001 - reported below with the run's name
-                failed.append(f"{cfgs[i].name}: {type(e).__name__}: {e}")
-                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed} FAILED")
+                tally.fail(i, e)
             else:
-                results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
-                bar.set_postfix_str(f"{cfgs[i].task}/{cfgs[i].method}/s{cfgs[i].seed}"
-                                    + (" (reused)" if reused else ""))
-            bar.update(1)
+                tally.done(i, run, reused, wall)
     except BaseException:
         # interrupted (Ctrl-C) or broken pool: stop the workers now; runs are atomic and resume
         pool.shutdown(wait=False, cancel_futures=True)
@@ -301,9 +376,6 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
             proc.terminate()
         raise
     finally:
-        bar.close()
+        tally.close()
     pool.shutdown(wait=True)
-    if failed:
-        raise RuntimeError(f"{len(failed)} of {len(cfgs)} runs failed (the others are finished "
-                           "and will be reused):\n  " + "\n  ".join(failed))
-    return [results[i] for i in range(len(cfgs))]
+    return tally.outcome()

@@ -26,7 +26,7 @@ import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -98,7 +98,14 @@ class CompareConfig:
     eval_episodes: int | None = None
     """Final-evaluation states per run (None: 10; 5 with --quick)."""
     workers: int | None = None
-    """Parallel worker processes (None: os.cpu_count())."""
+    """Parallel runs on this machine: worker processes, or the CPUs of a local Ray (None:
+    os.cpu_count())."""
+    backend: Literal["process", "ray"] = "process"
+    """Where the runs go: ``process``, a process pool on this machine; ``ray``, one Ray task
+    per run (a local Ray, or the cluster at --address; the ray extra)."""
+    address: str | None = None
+    """With --backend ray: HOST:PORT of a running Ray cluster's head (``ray start --head``)
+    to run on; --out must be on a filesystem every node sees (README)."""
     record: int = 1
     """Final-policy rollouts per method saved as .rrd (seed 0, the first evaluation states)."""
     bootstrap_reps: int = 2000
@@ -211,10 +218,12 @@ def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
     rd.init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
+    rd.check_backend(cfg.backend, cfg.address)
     cfgs = cfg.train_configs()
     for c in cfgs:  # fail before starting anything if out/runs holds other runs
         rd.run_state(c)
-    done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress)
+    done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+                      backend=cfg.backend, address=cfg.address)
     return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
 
 
@@ -315,6 +324,8 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),
         "run_wall_s_sum": float(np.nansum([r["train_wall_s"] for r in results])),
         "workers": max(1, min(cfg.workers or os.cpu_count() or 1, len(cfgs))),
+        "backend": cfg.backend, "address": cfg.address,
+        "ran_on": rd.backend_description(cfg.backend, cfg.address, cfg.workers, len(cfgs)),
         "wall_time_s": {"runs": t_runs, "total": wall},
         "files": {"figures": [str(p) for p in figs], "rollouts": [str(p) for p in rrd]},
     }
@@ -409,7 +420,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"- `rollouts/comparison_*.rrd`: every method's final policy (seed 0) from the same "
           f"initial state, side by side; `rollouts/*.rrd`: one per method (`dacph view FILE`)", "",
           f"Wall time: {s['wall_time_s']['total']:.0f} s in all ({s['wall_time_s']['runs']:.0f} s "
-          f"of runs on {s['workers']} worker processes; {s['runs_reused']} of {s['runs']} runs "
+          f"of runs on {s['ran_on']}; {s['runs_reused']} of {s['runs']} runs "
           f"reused from an earlier compare). Run wall = the training loop's own wall time "
           f"(metrics.csv), {s['run_wall_s_sum']:.0f} s summed over runs.", ""]
     return "\n".join(L)

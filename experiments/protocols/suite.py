@@ -19,7 +19,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -68,7 +68,14 @@ class SuiteConfig:
     sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
     """SAC hyperparameters, the same for every task and learned method."""
     workers: int | None = None
-    """Parallel worker processes (None: os.cpu_count())."""
+    """Parallel runs on this machine: worker processes, or the CPUs of a local Ray (None:
+    os.cpu_count())."""
+    backend: Literal["process", "ray"] = "process"
+    """Where the runs go: ``process``, a process pool on this machine; ``ray``, one Ray task
+    per run (a local Ray, or the cluster at --address; the ray extra)."""
+    address: str | None = None
+    """With --backend ray: HOST:PORT of a running Ray cluster's head (``ray start --head``)
+    to run on; --out must be on a filesystem every node sees (README)."""
     record: int = 1
     """Per task: final-policy rollouts per method saved as .rrd (seed 0)."""
     bootstrap_reps: int = 2000
@@ -96,6 +103,7 @@ class SuiteConfig:
                                  methods=self.methods, seeds=seeds, first_seed=self.first_seed,
                                  episodes=episodes,
                                  env=self.env, sac=self.sac, workers=self.workers,
+                                 backend=self.backend, address=self.address,
                                  record=self.record, bootstrap_reps=self.bootstrap_reps,
                                  progress=False)
 
@@ -104,6 +112,7 @@ def run_suite(cfg: SuiteConfig) -> Path:
     """Run or reuse every task's compare, then write the leaderboard; returns leaderboard.md."""
     rd.init_worker()
     t0 = time.perf_counter()
+    rd.check_backend(cfg.backend, cfg.address)
     tasks = cfg.resolved_tasks()
     if "oracle" not in cfg.methods:
         raise ValueError("the suite's normalized score needs the oracle: keep 'oracle' in --methods")
@@ -113,7 +122,8 @@ def run_suite(cfg: SuiteConfig) -> Path:
         for c in cfgs:
             rd.run_state(c)
     flat = [c for t in tasks for c in plan[t]]
-    done = rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite")
+    done = rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
+                      backend=cfg.backend, address=cfg.address)
     t_runs = time.perf_counter() - t0
     by_task, i = {}, 0
     for t in tasks:
@@ -179,6 +189,9 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         "within_target": {f"{t}/{m}": k for (t, m), k in within.items()},
         "target_ratio": TARGET_RATIO, "bootstrap": stats.bootstrap_backend(),
         "wall_time_s": {"runs": t_runs, "total": time.perf_counter() - t0},
+        "backend": cfg.backend, "address": cfg.address,
+        "ran_on": rd.backend_description(cfg.backend, cfg.address, cfg.workers,
+                                         sum(len(compares[t].train_configs()) for t in tasks)),
         "reports": {t: str(p) for t, p in reports.items()},
         "figures": [str(fig), str(bars)],
     }
@@ -242,7 +255,8 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
     L += [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs]
     L += [f"- `{t}/report.md`: {ev.task_table()[t].description}" for t in tasks]
     L += ["- `scores.csv` (one row per task, method and seed), `summary.json`", "",
-          f"Wall time: {s['wall_time_s']['total']:.0f} s ({s['wall_time_s']['runs']:.0f} s of runs).",
+          f"Wall time: {s['wall_time_s']['total']:.0f} s ({s['wall_time_s']['runs']:.0f} s "
+          f"of runs on {s['ran_on']}).",
           ""]
     return "\n".join(L)
 

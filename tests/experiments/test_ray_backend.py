@@ -1,0 +1,178 @@
+"""``--backend ray`` of compare and suite, on a real local Ray (2 CPUs): the same results as the
+process pool, a killed worker's run retried and resumed from its checkpoint, and the bad-input
+errors (before any run starts or any file is written). Only the budgets are tiny."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import ray
+
+from agents import SACConfig
+from experiments import runs as rd
+from experiments.cli import main as cli_main
+from experiments.protocols.compare import CompareConfig, run_compare
+from experiments.protocols.train import TrainConfig, train_job
+
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
+                     min_updates_per_episode=20)
+#: fields that say where and how long, not what was computed
+WALL_CLOCK = {"wall_time_s", "run_wall_s_sum", "train_wall_s", "wall_s", "train_time_s",
+              "eval_time_s", "train_steps_per_s", "backend", "address", "ran_on", "files", "run"}
+
+
+def _results(obj, path=""):
+    """Every computed (non wall-clock) leaf of a summary, keyed by its path."""
+    if isinstance(obj, dict):
+        return {k2: v2 for k, v in obj.items() if k not in WALL_CLOCK
+                for k2, v2 in _results(v, f"{path}/{k}").items()}
+    if isinstance(obj, list):
+        return {k2: v2 for i, v in enumerate(obj) for k2, v2 in _results(v, f"{path}[{i}]").items()}
+    return {path: obj}
+
+
+def _compare(out: Path, backend: str) -> CompareConfig:
+    return CompareConfig(out=out, methods=("dac", "oracle"), seeds=2, episodes=2,
+                         env=("episode_seconds=0.5",), sac=TINY_SAC, eval_episodes=2, record=0,
+                         bootstrap_reps=100, workers=2, backend=backend, progress=False)
+
+
+def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path):
+    by = {}
+    for backend in ("process", "ray"):
+        run_compare(_compare(tmp_path / backend, backend))
+        by[backend] = json.loads((tmp_path / backend / "summary.json").read_text())
+    assert not ray.is_initialized()  # the local Ray it started is shut down
+    assert by["ray"]["ran_on"] == "a local Ray, 2 CPUs"
+    assert by["process"]["ran_on"] == "2 worker processes"
+    a, b = _results(by["process"]), _results(by["ray"])
+    assert len(a) > 50 and "/iqm/cost_ratio/dac/point" in a
+    assert a == b  # bit for bit: every IQM, CI bound, count and protocol field
+    rows = {k: [{c: v for c, v in r.items() if c not in WALL_CLOCK}
+                for r in rd.read_csv(tmp_path / k / "results.csv")] for k in by}
+    assert rows["process"] == rows["ray"] and len(rows["ray"]) == 4
+
+
+# ---------------------------------------------------------------------------- kill and retry
+def _ray_task_pids(name: str) -> list[int]:
+    """Pids of the Ray workers running the task named ``name`` (title ``ray::NAME``)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                title = (d / "cmdline").read_bytes().split(b"\0")[0]
+            except OSError:
+                continue
+            if title == f"ray::{name}".encode():
+                pids.append(int(d.name))
+    return pids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]) not in "ZX"
+    except OSError:
+        return False
+
+
+def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the_end(tmp_path):
+    """SIGKILL the worker of one run after its first checkpoint; Ray runs the task again, the
+    job resumes the run directory, and the run ends with the rows of an uninterrupted twin. A
+    third run that raises (its place holds a stray file) is reported after the others ended."""
+    base = dict(task="pendulum", method="dac", seed=3, episodes=3, out=tmp_path, sac=TINY_SAC,
+                checkpoint_every=1, keep_checkpoints=10, curve_eval_episodes=2, eval_episodes=2,
+                record_episodes=0, progress=False)
+    victim, twin = TrainConfig(name="victim", **base), TrainConfig(name="twin", **base)
+    broken = TrainConfig(name="broken", **(base | dict(method="lhs")))
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "notes.txt").write_text("not a run")
+    run = tmp_path / "victim"
+    first = rd.checkpoint_path(run, 1)
+    seen: dict = {}
+
+    def kill_after_first_checkpoint():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not first.exists():
+            time.sleep(0.005)
+        pids = _ray_task_pids("victim")
+        seen.update(pids=pids, ckpt=first.stat(), finished=rd.is_finished(run),
+                    rows=len(rd.read_csv(run / rd.METRICS)))
+        for pid in pids:
+            os.kill(pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_after_first_checkpoint, daemon=True)
+    killer.start()
+    with pytest.raises(RuntimeError) as failed:
+        rd.run_all([victim, twin, broken], train_job, workers=2, progress=False, backend="ray")
+    killer.join(timeout=5)
+    msg = str(failed.value)
+    assert msg.startswith("1 of 3 runs failed") and "broken: RunDirError" in msg
+    assert "victim" not in msg and "twin" not in msg
+
+    assert len(seen["pids"]) == 1, "the victim's Ray worker was not found"
+    assert not _alive(seen["pids"][0])
+    assert not seen["finished"] and seen["rows"] < 3  # killed mid-run
+    assert rd.is_finished(run) and rd.is_finished(tmp_path / "twin")  # kept on disk
+    # resumed, not restarted: episode 1's checkpoint is the killed worker's file, untouched
+    after = first.stat()
+    assert (after.st_ino, after.st_mtime_ns) == (seen["ckpt"].st_ino, seen["ckpt"].st_mtime_ns)
+    # and the resumed run equals its uninterrupted twin (wall-clock columns aside)
+    rows = {n: [{k: v for k, v in r.items() if k not in WALL_CLOCK}
+                for r in rd.read_csv(tmp_path / n / rd.METRICS)] for n in ("victim", "twin")}
+    assert rows["victim"] == rows["twin"] and len(rows["victim"]) == 3
+    summary = {n: _results(rd.read_json(tmp_path / n / rd.SUMMARY)) for n in ("victim", "twin")}
+    assert summary["victim"] == summary["twin"]
+
+
+# ---------------------------------------------------------------------------- bad input
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("verb", ["compare", "suite"])
+def test_an_unknown_backend_is_refused_by_the_command_line(verb, tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli_main([verb, "--backend", "dask", "--out", str(tmp_path / "out")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "dask" in err and "process" in err and "ray" in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--address", "127.0.0.1:6379"], r"--address 127.0.0.1:6379 joins a Ray cluster and needs "
+                                      r"--backend ray"),
+    (["--backend", "ray", "--address", "headnode"], r"--address 'headnode' is not HOST:PORT"),
+    (["--backend", "ray", "--address", "127.0.0.1:{port}"],
+     r"cannot reach a Ray cluster at --address 127.0.0.1:\d+ .*`ray start --head`"),
+])
+@pytest.mark.parametrize("verb", ["compare", "suite"])
+def test_bad_backend_input_is_refused_before_anything_is_written(verb, argv, match, tmp_path,
+                                                                 capsys):
+    out = tmp_path / "out"
+    argv = [a.format(port=_free_port()) for a in argv]
+    t0 = time.perf_counter()
+    assert cli_main([verb, *argv, "--quick", "--out", str(out)]) == 2
+    assert time.perf_counter() - t0 < 10
+    assert re.search(match, capsys.readouterr().err)
+    assert not out.exists()
+    assert not ray.is_initialized()
+
+
+def test_ray_not_installed_names_the_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError, as uninstalled
+    out = tmp_path / "out"
+    assert cli_main(["compare", "--backend", "ray", "--quick", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "needs Ray, which is not installed" in err and ".[ray]" in err
+    assert not out.exists()
