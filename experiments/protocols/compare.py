@@ -5,7 +5,8 @@ Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfi
 training initial states). Each (method, seed) is one training run in its own run directory
 ``out/runs/{task}__{method}__{seed}``; the runs go to the worker pool of
 :func:`experiments.runs.run_all` (spawn context, ``max_workers = os.cpu_count()``, one torch
-thread per worker) with the train protocol's job. A finished run already in ``out/runs`` is
+thread per worker; or one Ray task per run with ``--backend ray``, locally or on the cluster at
+``--address``) with the train protocol's job. A finished run already in ``out/runs`` is
 reused and an interrupted one resumed, so an interrupted compare continues.
 
 Across seeds: interquartile mean with 95 % stratified-bootstrap confidence intervals (rliable,

@@ -3,7 +3,8 @@
 Each task is a ``dacph compare`` of its own (``out/TASK/``: report.md, figures, summary.json,
 runs/), with the same methods, seeds, SAC settings and protocol for every task; the task's own
 budget and design come from the registry (``dacph list``). All runs of all tasks go to one
-worker pool, so the cores stay busy across tasks; an interrupted suite reuses finished runs and
+worker pool (or one Ray, ``--backend ray [--address HOST:PORT]``), so the cores stay busy
+across tasks; an interrupted suite reuses finished runs and
 resumes unfinished ones when started again with the same ``--out``.
 
 Across tasks the score of a run is its **normalized score** oracle cost / cost on the task's
