@@ -44,7 +44,8 @@ TANH_MAX = 1.0 - torch.finfo(torch.float32).eps
 
 # ---------------------------------------------------------------------------- activations
 def _relu_back(g: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    return torch.ops.aten.threshold_backward(g, out, 0.0)  # one pass (masked_fill_: three)
+    # one pass, in place (masked_fill_ with a mask: three)
+    return torch.ops.aten.threshold_backward.grad_input(g, out, 0.0, grad_input=g)
 
 
 def _tanh_back(g: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
@@ -70,6 +71,14 @@ def _activation(mod: nn.Module) -> tuple[Callable, Callable]:
     return _ACTIVATIONS[type(mod)]
 
 
+def _buf(ws: dict, key: tuple, shape) -> torch.Tensor:
+    """The buffer ``ws[key]`` of ``shape`` (made on first use)."""
+    t = ws.get(key)
+    if t is None or t.shape != shape:
+        t = ws[key] = torch.empty(tuple(shape))
+    return t
+
+
 # ---------------------------------------------------------------------------- the actor
 class FunctionalActor:
     """The actor network ``nn.Sequential(MLP, NormalParamExtractor)`` (agents/sac/networks.py)
@@ -91,14 +100,17 @@ class FunctionalActor:
             raise TypeError("the fast SAC update assumes the scale's lower clamp is inactive "
                             f"(min_val {self.scale_min} >= scale_lb {extractor.scale_lb})")
         self.params = [t for w, b, _ in self.layers for t in (w, b)]
+        self.ws: dict[tuple, torch.Tensor] = {}  # as TwinCritics.ws
 
-    def __call__(self, x: torch.Tensor, cache: list | None = None
+    def __call__(self, x: torch.Tensor, cache: list | None = None, tag: str | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(loc, scale, softplus input); ``cache`` (a list) collects what ``backward`` needs."""
-        for w, b, act in self.layers:
+        """(loc, scale, softplus input); ``cache`` (a list) collects what ``backward`` needs.
+        With a ``tag``, the layer outputs go to buffers of that tag (``x``: [B, in])."""
+        for k, (w, b, act) in enumerate(self.layers):
             if cache is not None:
                 cache.append(x)
-            x = torch.addmm(b, x, w.t())
+            x = (F.linear(x, w, b) if tag is None else
+                 torch.addmm(b, x, w.t(), out=_buf(self.ws, (tag, k), (x.shape[0], w.shape[0]))))
             if act is not None:
                 x = act[0](x)
                 if cache is not None:
@@ -118,9 +130,9 @@ class FunctionalActor:
                 i -= 1
                 g = act[1](g, cache[i])
             i -= 1
-            grads += [torch.mm(g.t(), cache[i]), g.sum(0)][::-1]
+            grads += [g.sum(0), torch.mm(g.t(), cache[i], out=_buf(self.ws, ("dW", k), w.shape))]
             if k:
-                g = torch.mm(g, w)
+                g = torch.mm(g, w, out=_buf(self.ws, ("g", k), (g.shape[0], w.shape[1])))
         return grads[::-1]
 
 
@@ -145,14 +157,20 @@ class TwinCritics:
         self.params = []
         for w, b, norm, _ in self.layers:
             self.params += [w, b] + ([norm[0], norm[1]] if norm else [])
+        #: buffers reused from update to update (layer outputs, gradients): memory that is
+        #: already mapped and cached, where fresh [2, 256, 256] tensors cost page faults and
+        #: cache misses (about 1 ms of a 256x256 update)
+        self.ws: dict[tuple, torch.Tensor] = {}
 
-    def __call__(self, x: torch.Tensor, cache: list | None = None) -> torch.Tensor:
-        """Q of both critics on the shared input ``x`` [B, in] -> [2, B]."""
+    def __call__(self, x: torch.Tensor, cache: list | None = None, tag: str = "") -> torch.Tensor:
+        """Q of both critics on the shared input ``x`` [B, in] -> [2, B] (a view of a buffer
+        of ``tag``: calls that are alive at once need distinct tags)."""
         h = x.t().unsqueeze(0).expand(2, -1, -1)
-        for w, b, norm, act in self.layers:
+        for k, (w, b, norm, act) in enumerate(self.layers):
             if cache is not None:
                 cache.append(h)
-            h = torch.baddbmm(b.unsqueeze(2), w, h)
+            h = torch.baddbmm(b.unsqueeze(2), w, h,
+                              out=_buf(self.ws, (tag, k), (2, w.shape[1], h.shape[2])))
             if norm is not None:
                 nw, nb, eps = norm
                 hc = h - h.mean(1, keepdim=True)
@@ -189,9 +207,11 @@ class TwinCritics:
                             - y * (dy * y).mean(1, keepdim=True))
             i -= 1
             if weights:
-                grads += [g.sum(2), torch.bmm(g, cache[i].transpose(1, 2))]
+                grads += [g.sum(2), torch.bmm(g, cache[i].transpose(1, 2),
+                                              out=_buf(self.ws, ("dW", k), tuple(w.shape)))]
             if k or not weights:
-                g = torch.bmm(w.transpose(1, 2), g)
+                g = torch.bmm(w.transpose(1, 2), g,
+                              out=_buf(self.ws, ("g", k), (2, w.shape[2], g.shape[2])))
         return (grads[::-1], None) if weights else ([], g.sum(0).t())
 
 
@@ -244,23 +264,26 @@ class FastSAC:
         n = obs_n.shape[0]
         alpha = self.alpha()
         # TD target
-        loc, scale, _ = self.actor(next_obs_n)
+        loc, scale, _ = self.actor(next_obs_n, tag="next")
         t_next, logp_next = self._sample(loc, scale, eps_next)
-        q_next = self.targets(torch.cat([next_obs_n, t_next.clamp(-TANH_MAX, TANH_MAX)], -1))
+        q_next = self.targets(torch.cat([next_obs_n, t_next.clamp(-TANH_MAX, TANH_MAX)], -1),
+                              tag="target")
         target = reward + self.gamma * (1.0 - terminated) * (
             torch.minimum(q_next[0], q_next[1]) - alpha * logp_next)
         # critic loss and its gradient
         cache: list = []
-        q = self.critics(torch.cat([obs_n, (action - self.a_mid) / self.a_half], -1), cache)
+        q = self.critics(torch.cat([obs_n, (action - self.a_mid) / self.a_half], -1), cache,
+                         tag="q")
         diff = q - target
         loss_q = diff.square().sum(0).mean()
         critic_grads, _ = self.critics.backward(cache, diff * (2.0 / n), weights=True)
         # actor loss through the critics (their weights constant), and its gradient
         a_cache: list = []
-        loc, scale, s = self.actor(obs_n, a_cache)
+        loc, scale, s = self.actor(obs_n, a_cache, tag="cur")
         tanh, logp = self._sample(loc, scale, eps_cur)
         p_cache: list = []
-        q_pi = self.critics(torch.cat([obs_n, tanh.clamp(-TANH_MAX, TANH_MAX)], -1), p_cache)
+        q_pi = self.critics(torch.cat([obs_n, tanh.clamp(-TANH_MAX, TANH_MAX)], -1), p_cache,
+                            tag="pi")
         first = q_pi[0] <= q_pi[1]
         loss_actor = (alpha * logp - torch.where(first, q_pi[0], q_pi[1])).mean()
         g_min = torch.stack([first, ~first]).to(q_pi.dtype) * (-1.0 / n)
