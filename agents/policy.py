@@ -6,7 +6,7 @@ Learned agents ignore ``info``; the model-based baselines read their action from
 
 Batches: a policy whose ``act`` also takes a batch, obs [N, obs_dim] with an info whose arrays
 have a leading N axis (a vector env's), and returns [N, act_dim], says so with a true ``batched``
-attribute (``SACAgent.act`` takes batches as documented and is recognised without one).
+attribute (``SACAgent`` and the baselines have one).
 :func:`act_batch` calls such a policy once per batch and any other policy once per row.
 """
 from __future__ import annotations
@@ -28,14 +28,8 @@ class Policy(Protocol):
 
 
 def takes_batch(policy: Any) -> bool:
-    """Whether ``policy.act`` takes a batch (module docstring): its ``batched`` attribute, or,
-    without one, whether it is a ``SACAgent``."""
-    flag = getattr(policy, "batched", None)
-    if flag is not None:
-        return bool(flag)
-    from agents.sac import SACAgent  # noqa: PLC0415  (agents.sac imports this module's package)
-
-    return isinstance(policy, SACAgent)
+    """Whether ``policy.act`` takes a batch (module docstring): its ``batched`` attribute."""
+    return bool(getattr(policy, "batched", False))
 
 
 def row_info(info: dict[str, Any], i: int) -> dict[str, Any]:

@@ -55,6 +55,9 @@ class SACAgent:
             hyperparameter: the SACConfig stays the same for every method.
     """
 
+    #: ``act`` takes a batch of observations (agents/policy.py)
+    batched = True
+
     def __init__(self, config: SACConfig, *, observation_spec: TensorSpec,
                  action_spec: TensorSpec, name: str = "sac",
                  zero_initial_action: bool = False) -> None:
