@@ -92,11 +92,12 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
         if address is not None:
             ray.init(address=address, logging_level=logging.WARNING)
         else:
-            # Ray's note that a local cluster gets token authentication is for people who
-            # start clusters; this one lives and dies with this process.
+            # address="local": a new Ray, never a cluster that `ray start` left on this
+            # machine. Ray's note that a local cluster gets token authentication is for people
+            # who start clusters; this one lives and dies with this process.
             with _quiet("ray._private.authentication.authentication_token_setup"):
-                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                         logging_level=logging.WARNING)
+                ray.init(address="local", num_cpus=workers or os.cpu_count() or 1,
+                         include_dashboard=False, logging_level=logging.WARNING)
     except Exception as e:  # noqa: BLE001 - ConnectionError, RuntimeError (auth), ...
         ray.shutdown()
         where = f"join the Ray cluster at --address {address}" if address else "start a local Ray"

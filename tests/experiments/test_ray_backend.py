@@ -8,6 +8,7 @@ import os
 import re
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -45,6 +46,51 @@ def _compare(out: Path, backend: str) -> CompareConfig:
                          bootstrap_reps=100, workers=2, backend=backend, progress=False)
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# ---------------------------------------------------------------------------- a cluster
+def test_with_an_address_it_joins_a_running_cluster_and_leaves_it_running(tmp_path):
+    """``ray start --head`` (a one-node cluster), then a run through ``--address``: it runs
+    there, and the driver disconnects without stopping it. (First in this file: the local Rays
+    of the tests below must start their own Ray, not join the cluster this one leaves noted in
+    Ray's temporary folder.)"""
+    port = _free_port()
+    # the head without token authentication: a driver given an address sends Ray's token only
+    # when RAY_AUTH_MODE=token was set before it imported Ray (README), which a test cannot
+    # arrange for the process it runs in
+    head = subprocess.Popen([str(Path(sys.executable).parent / "ray"), "start", "--head",
+                             f"--port={port}", "--num-cpus=1", "--include-dashboard=false",
+                             "--disable-usage-stats", "--block"],
+                            env=os.environ | {"RAY_AUTH_MODE": "disabled"},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and head.poll() is None, "no Ray head"
+                time.sleep(0.2)
+        cfg = TrainConfig(task="pendulum", method="lhs", episodes=1, out=tmp_path, name="lhs",
+                          env=("episode_seconds=0.5",), curve_eval_episodes=1, eval_episodes=1,
+                          record_episodes=0, progress=False)
+        done = rd.run_all([cfg], train_job, workers=None, progress=False, backend="ray",
+                          address=f"127.0.0.1:{port}")
+        assert done[0]["run"] == tmp_path / "lhs" and rd.is_finished(tmp_path / "lhs")
+        assert not ray.is_initialized()  # disconnected
+        assert head.poll() is None  # the cluster still runs
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()
+    finally:
+        head.terminate()  # --block: SIGTERM stops the head's Ray processes
+        head.wait(timeout=60)
+
+
+# ---------------------------------------------------------------------------- local Ray
 def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path):
     by = {}
     for backend in ("process", "ray"):
@@ -133,12 +179,6 @@ def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the
 
 
 # ---------------------------------------------------------------------------- bad input
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.parametrize("verb", ["compare", "suite"])
 def test_an_unknown_backend_is_refused_by_the_command_line(verb, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
