@@ -12,7 +12,8 @@ from typing import Any, Literal
 
 @dataclass(frozen=True)
 class SACConfig:
-    """Soft Actor-Critic on TorchRL parts (SACLoss, SoftUpdate, TanhNormal actor, tensor replay)."""
+    """Soft Actor-Critic: TorchRL's networks and SACLoss's parameters, updated by the fast path
+    (agents/sac/fast.py) or by SACLoss itself (``implementation``)."""
 
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Widths of the hidden layers of the actor and of each critic (depth = number of entries)."""
