@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -34,13 +33,6 @@ from experiments import evaluate as ev
 TASK, METHOD, RANDOM_STEPS = "pendulum", "dac", 100
 #: every episode runs its full length (no fall ends it), so the step count is exact
 ENV = {"fall": "none"}
-
-
-@dataclass(frozen=True)
-class Row:
-    label: str
-    hidden: int
-    steps_per_s: float
 
 
 def project_steps_per_s(hidden: int, steps: int, *, implementation: str = "fast",

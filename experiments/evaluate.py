@@ -184,17 +184,6 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 
 
 # ---------------------------------------------------------------------------- batched evaluation
-def make_vec_env(task: str, method: str, num_envs: int,
-                 env_kwargs: dict[str, Any] | None = None) -> DACVectorEnv:
-    """``envs.make_vec`` of ``task`` with the method's semantics, ``make_env``'s batch twin
-    (autoreset disabled, as ``vector_like``)."""
-    check_task(task)
-    import envs  # noqa: PLC0415
-
-    return envs.make_vec(task, num_envs, **{**(env_kwargs or {}), "method": env_method(method)},
-                         autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-
-
 def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
     disabled: a row whose episode ended is left unsimulated until reset)."""
@@ -209,7 +198,7 @@ def evaluate_batch(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
     """``run_episode`` of every seed at once: rows of ``vec`` reset with one seed each, stepped
     together until every row's episode has ended; a row stops counting at its own end (its
     later steps are not read; with autoreset disabled they are not simulated). ``vec`` must
-    have the id and keywords the sequential env would have (``vector_like``, ``make_vec_env``).
+    have the id and keywords the sequential env would have (``vector_like``).
     More seeds than rows run in turns of ``vec.num_envs``; a short last turn repeats its last
     seed in the spare rows."""
     vec = vec.unwrapped

@@ -264,6 +264,11 @@ def init_worker() -> None:
     logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 
+def worker_count(workers: int | None, runs: int) -> int:
+    """Parallel runs on this machine: ``workers`` (None: the CPU count), at most one per run."""
+    return max(1, min(workers or os.cpu_count() or 1, runs))
+
+
 #: the worker backends of :func:`run_all` (``--backend``)
 BACKENDS = ("process", "ray")
 
@@ -295,7 +300,7 @@ def backend_description(backend: str, address: str | None, workers: int | None,
     """Where the runs ran, for the reports."""
     if backend == "ray" and address is not None:
         return f"the Ray cluster at {address} (one CPU per run)"
-    n = max(1, min(workers or os.cpu_count() or 1, runs))
+    n = worker_count(workers, runs)
     return f"a local Ray, {n} CPUs" if backend == "ray" else f"{n} worker processes"
 
 
@@ -355,7 +360,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
 
         return ray_backend.run_all(cfgs, job, workers=workers, progress=progress, desc=desc,
                                    address=address)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(cfgs)))
+    workers = worker_count(workers, len(cfgs))
     tally = RunTally(cfgs, progress=progress, desc=desc)
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                   initializer=init_worker)

@@ -23,7 +23,6 @@ The SAC and the quick protocol defined here (``DEFAULT_SAC``, ``quick_sac``, ``Q
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -324,7 +323,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         "reached_threshold": reached,
         "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),
         "run_wall_s_sum": float(np.nansum([r["train_wall_s"] for r in results])),
-        "workers": max(1, min(cfg.workers or os.cpu_count() or 1, len(cfgs))),
+        "workers": rd.worker_count(cfg.workers, len(cfgs)),
         "backend": cfg.backend, "address": cfg.address,
         "ran_on": rd.backend_description(cfg.backend, cfg.address, cfg.workers, len(cfgs)),
         "wall_time_s": {"runs": t_runs, "total": wall},

@@ -120,7 +120,7 @@ def test_traced_episodes_run_sequentially_and_the_rest_as_a_batch():
     assert mixed[0].qpos.shape == (seq[0].metrics["length"] + 1, 1) and len(mixed[0].infos) == 200
     _compare(seq, mixed, rtol=1e-9, cost_rtol=1e-9, what="pendulum/oracle keep_traces=2")
     # more seeds than rows: turns of num_envs rows, the last one padded
-    vec = ev.make_vec_env("pendulum", "oracle", 2)
+    vec = ev.vector_like(ev.make_env("pendulum", "oracle"), 2)
     _compare(seq, ev.evaluate(env, policy, SEEDS, vec=vec), rtol=1e-9, cost_rtol=1e-9,
              what="pendulum/oracle in turns of 2")
 
@@ -134,7 +134,7 @@ def test_evaluate_policy_batched_equals_sequential_with_its_oracle():
 
 
 def test_act_batch_calls_a_batched_policy_once_and_others_per_row():
-    vec = ev.make_vec_env("arm2-reach", "oracle", 3)
+    vec = ev.vector_like(ev.make_env("arm2-reach", "oracle"), 3)
     obs, info = vec.reset(seed=SEEDS[:3])
     oracle = make_baseline("oracle")
     a = act_batch(oracle, obs, info)
