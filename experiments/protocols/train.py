@@ -278,7 +278,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     if checkpoint is None:
         _seed_everything(cfg.seed)
         (run / rd.METRICS).unlink(missing_ok=True)  # rows of a session killed before checkpoint 1
-    env = seeded = make_training_env(cfg)
+    env = make_training_env(cfg)
     learned = cfg.method in ev.LEARNED_METHODS
     agent = None
     if learned:
@@ -296,13 +296,14 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
         # rows a killed session wrote after this checkpoint are dropped here and recomputed
         rd.write_csv(run / rd.METRICS, prog.rows)
     if checkpoint is not None:
-        seeded.restore(checkpoint["reset_stream"])
+        env.restore(checkpoint["reset_stream"])
         _set_rng_state(checkpoint["rng"])
 
     eval_env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
     oracle_env = ev.make_env(cfg.task, "oracle", cfg.env_kwargs())
     curve_seeds = ev.eval_seeds(cfg.curve_eval_episodes)
-    eval_vec = ev.vector_like(eval_env, len(curve_seeds))  # the curve's states as one batch
+    # the curve's states as one batch, built once (none when the curve is off)
+    eval_vec = ev.vector_like(eval_env, len(curve_seeds)) if cfg.eval_every else None
     oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
     policy = agent if learned else make_baseline(cfg.method)
 
@@ -341,7 +342,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                     "return": ep_return, "cost": ep_cost, "length": ep_len,
                     "terminated": bool(terminated),
                     "train_rms_u_minus_oracle": math.sqrt(u_err2 / ep_len),
-                    "next_reset_seed": seeded.last_seed,
+                    "next_reset_seed": env.last_seed,
                 }
                 for k in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
                     row[k] = losses_sum[k] / n_loss if n_loss else None
@@ -357,7 +358,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                 rd.write_csv(run / rd.METRICS, prog.rows)
                 done = prog.episode >= cfg.episodes
                 if done or (cfg.checkpoint_every and prog.episode % cfg.checkpoint_every == 0):
-                    _save_checkpoint(run, cfg, prog, agent, seeded)
+                    _save_checkpoint(run, cfg, prog, agent, env)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(ret=f"{ep_return:.1f}", eval=_fmt(row.get("eval_cost")),
@@ -373,7 +374,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     if prog.episode < cfg.episodes:
         return run  # interrupted on purpose (stop_after); `resume` continues
     if rd.latest_checkpoint(run) is None or rd.latest_checkpoint(run)[0] < prog.episode:
-        _save_checkpoint(run, cfg, prog, agent, seeded)
+        _save_checkpoint(run, cfg, prog, agent, env)
     _finish(run, cfg, policy, prog)
     return run
 
