@@ -72,8 +72,9 @@ class SACConfig:
     (agents/sac/fast.py), twin critics as batched matmuls. ``torchrl``: TorchRL's SACLoss itself,
     the reference (a test checks that both give the same losses and parameters on a batch)."""
     compile: bool = False
-    """``torch.compile`` the fast losses (inductor, CPU). Off by default: measured slower than
-    the eager fast path on one CPU thread (see ``dacph bench-sac``)."""
+    """``torch.compile`` the fast update (inductor, CPU). Off by default: on one CPU thread it
+    pays at 64x64 (1.1 -> 0.87 ms an update) but not at 256x256, and compiling takes about 15 s
+    per network shape and process before the disk cache has it (``dacph bench-sac --compile``)."""
 
     def __post_init__(self) -> None:
         problems = []

@@ -4,7 +4,7 @@ TorchRL's SACLoss holds.
 ``SACLoss`` (agents/sac/agent.py, ``implementation="torchrl"``) computes the same three losses
 through TensorDicts, ``to_module`` parameter swaps, vmapped critics and autograd; on one CPU
 thread that machinery costs more than the arithmetic at 64x64 (about 5 ms an update against
-1.2 ms here) and a third of a 256x256 update. ``FastSAC.step`` computes, per minibatch:
+1.1 ms here) and a third of a 256x256 update. ``FastSAC.step`` computes, per minibatch:
 
 - the TD target y = r + gamma (1 - terminated) (min_k Q'_k(s', a') - alpha log pi(a'|s')),
   a' ~ pi(.|s'), from the target critics;
@@ -218,7 +218,7 @@ class TwinCritics:
 # ---------------------------------------------------------------------------- the update
 class FastSAC:
     """``step(obs_n, action, reward, next_obs_n, terminated, eps_next, eps_cur)`` -> (actor,
-    critic, alpha loss, entropy) as a tensor, with every gradient written to ``.grad``. Inputs
+    critic, alpha loss, alpha, entropy) as a tensor, with every gradient written to ``.grad``. Inputs
     are batch-first, observations normalized, ``reward`` already scaled, ``terminated`` 0/1
     floats, ``action`` in physical units."""
 
