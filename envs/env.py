@@ -70,10 +70,12 @@ class DACEnv(gym.Env):
       lhs: momentum (the paper's) | computed_torque (fully actuated systems)
       integrator: False | True (the paper's K_I, kron'ed to n dofs) | an explicit K_I matrix
       reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both | tolerance (bounded, in
-              (0, 1]);  reward_weights (q, p, u, c[, port])
+              (0, 1]) | tolerance_effort (the state part bounded, minus w_u |u|^2);
+              reward_weights (q, p, u, c[, port])
       control_period (s), episode_seconds (s), fall: terminate | none, fall_limit (rad; the
              cart-pole: (cart m, pole rad)), tolerance_margin (the state cost at which the
-             tolerance reward is 0.1)
+             tolerance reward is 0.1), tolerance_sigmoid (its shape, dm_control's: gaussian,
+             reciprocal, linear, ...)
       info["cost"]: the step's evaluation cost (the task's own, whatever the reward; a fall adds
              the boundary cost of every remaining step)
       friction: dacph.Friction or dict of its fields (merged onto the system's default)
@@ -88,7 +90,8 @@ class DACEnv(gym.Env):
                  task: str = "reach", gains=None, lhs: str | None = None, integrator=False,
                  reward: str = "state", reward_weights=None, control_period: float | None = None,
                  episode_seconds: float | None = None, fall: str | None = None,
-                 fall_limit=None, tolerance_margin: float | None = None, friction=None,
+                 fall_limit=None, tolerance_margin: float | None = None,
+                 tolerance_sigmoid: str | None = None, friction=None,
                  friction_scale: float = 1.0, randomize: dict | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
@@ -122,7 +125,8 @@ class DACEnv(gym.Env):
 
         kw = dict(reward=reward, weights=reward_weights)
         for key, value in (("fall", fall), ("fall_limit", fall_limit),
-                           ("tolerance_margin", tolerance_margin)):
+                           ("tolerance_margin", tolerance_margin),
+                           ("tolerance_sigmoid", tolerance_sigmoid)):
             if value is not None:
                 kw[key] = value
         if system != "cartpole" and fall_limit is not None and np.ndim(fall_limit) != 0:

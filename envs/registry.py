@@ -18,6 +18,10 @@ from typing import Any
 #: the hard limit of the arms' joints (rad): past it an arm is "fallen" (3 pi / 4)
 ARM_FALL_LIMIT = 2.356
 _ARM = {"fall": "terminate", "fall_limit": ARM_FALL_LIMIT}
+#: the arms' training episodes run their full length: a fall does not end them (measured on
+#: arm2-reach, DAC seed 0, 64x64: with episodes ending at a fall, 45 episodes were 5,900 env
+#: steps and DAC stayed at 52-88x the oracle; with full-length episodes, 1.5-2x from episode 28)
+_ARM_TRAINING = {"fall": "none"}
 #: the bounded reward the cart-pole and the arms train on (see TaskSpec.reason); the arms' omits
 #: the effort term (the evaluation cost keeps it: holding an arm against gravity costs about
 #: 1 per step of W_u |u|^2, which flattened the bounded reward and the arms fell)
@@ -32,7 +36,9 @@ class TaskSpec:
     name: the CLI name (``--task``); env_id: the Gymnasium id; kwargs: the design's keywords;
     episodes: the training budget (episodes); description: one line; reason: why the design
     is what it is (reports print it); reference: the evaluation cost of ``lhs`` and ``oracle``
-    on the task's 10 fixed evaluation states (reproduced by a test); tags: for filtering.
+    on the task's 10 fixed evaluation states (reproduced by a test); tags: for filtering;
+    training: keywords of the training episodes only, on top of kwargs (evaluation runs on
+    kwargs alone), e.g. ``fall="none"`` so that a training episode runs its full length.
     """
 
     name: str
@@ -43,10 +49,13 @@ class TaskSpec:
     reason: str
     reference: dict[str, float] = field(default_factory=dict)
     tags: tuple[str, ...] = ()
+    training: dict[str, Any] = field(default_factory=dict)
 
-    def env_kwargs(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The design's keywords with a method's or user's overrides on top."""
-        return {**self.kwargs, **(overrides or {})}
+    def env_kwargs(self, overrides: dict[str, Any] | None = None, *,
+                   training: bool = False) -> dict[str, Any]:
+        """The design's keywords (with the training-only ones if ``training``) and a method's
+        or user's overrides on top."""
+        return {**self.kwargs, **(self.training if training else {}), **(overrides or {})}
 
 
 _PENDULUM_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}
@@ -83,20 +92,20 @@ _SPECS = [
              "per step (with effort, or with the state reward, DAC fell: 50-250x the oracle "
              "at 30 episodes); a joint past 3 pi / 4 ends the episode (unbounded spinning "
              "made the quadratic cost reach 1e5-1e8)",
-             tags=("arm",)),
+             tags=("arm",), training=_ARM_TRAINING),
     TaskSpec("arm2-track", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
-             "as arm2-reach, with a moving reference", tags=("arm", "tracking")),
+             "as arm2-reach, with a moving reference", tags=("arm", "tracking"), training=_ARM_TRAINING),
     TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2_HARD}, 45,
              "arm2-reach with Coulomb friction 0.5 N.m per joint and a -20 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
-             tags=("arm", "hard")),
+             tags=("arm", "hard"), training=_ARM_TRAINING),
     TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets",
-             "as arm2-reach", tags=("arm", "chain")),
+             "as arm2-reach", tags=("arm", "chain"), training=_ARM_TRAINING),
     TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
-             "as arm2-reach", tags=("arm", "chain")),
+             "as arm2-reach", tags=("arm", "chain"), training=_ARM_TRAINING),
 ]
 
 #: measured: the mean evaluation cost of lhs and oracle on each task's 10 evaluation states

@@ -18,18 +18,32 @@ The training reward is a method setting with the same shape, on weights w (defau
     tolerance: r = 0.1 ** (c_w / c_margin) in (0, 1], c_w the state cost on w: a bounded reward
                in the manner of dm_control's ``rewards.tolerance`` (gaussian sigmoid, value 0.1
                at the margin); a fall earns nothing for the remaining steps, so it needs no charge.
+    alive:     r = 1 - c_w, c_w the state cost on w (effort included, unbounded): the cost itself
+               plus a bonus of 1 per step alive (Gymnasium's MuJoCo tasks' healthy reward). Among
+               episodes that run their full length its return orders policies exactly as the
+               discounted evaluation cost does; a fall ends the bonus, so it needs no charge.
+    tolerance_effort: the tolerance of the state cost without its effort term, minus the effort
+               w_u |u|^2 unbounded. The bounded reward caps a step's loss at 1, so a saturated
+               input costs it no more than a gentle one; here effort is charged in full, as the
+               evaluation cost charges it.
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from dm_control.utils import rewards as dm_rewards
 
 from dacph import Reference
 
-REWARD_MODES = ("state", "port", "both", "tolerance")
+REWARD_MODES = ("state", "port", "both", "tolerance", "tolerance_effort", "alive")
+#: dm_control's tolerance shapes; gaussian is flat at zero cost, reciprocal and linear are not
+TOLERANCE_SIGMOIDS = ("gaussian", "reciprocal", "linear", "long_tail", "hyperbolic", "cosine",
+                      "quadratic", "tanh_squared")
+#: the reward modes with a fall charge of zero: a fall earns nothing more (tolerance) or ends
+#: the alive bonus (alive)
+BOUNDED_MODES = ("tolerance", "tolerance_effort", "alive")
 FALL_MODES = ("terminate", "none")
 
 
@@ -82,7 +96,8 @@ class Task(ABC):
     """
 
     def __init__(self, n: int, *, reward: str, weights, cost_weights: RewardWeights, soft_limit,
-                 fall_limit, fall: str, tolerance_margin: float, limited_dofs=None):
+                 fall_limit, fall: str, tolerance_margin: float, tolerance_sigmoid: str = "gaussian",
+                 limited_dofs=None):
         if reward not in REWARD_MODES:
             raise ValueError(f"unknown reward {reward!r}; accepted: {REWARD_MODES}")
         if fall not in FALL_MODES:
@@ -92,7 +107,12 @@ class Task(ABC):
         self.n, self.reward_mode, self.fall = n, reward, fall
         self.W = cost_weights
         self.w = RewardWeights.coerce(weights, cost_weights)
+        self._w_state = replace(self.w, u=0.0)  # tolerance_effort bounds the state part only
+        if tolerance_sigmoid not in TOLERANCE_SIGMOIDS:
+            raise ValueError(f"unknown tolerance_sigmoid {tolerance_sigmoid!r}; accepted: "
+                             f"{TOLERANCE_SIGMOIDS}")
         self.tolerance_margin = float(tolerance_margin)
+        self.tolerance_sigmoid = tolerance_sigmoid
         self.u_hold_sq = 0.0  # largest holding effort |u|^2; the environment sets it
         self.dofs = np.arange(n) if limited_dofs is None else np.asarray(limited_dofs)
         self.soft_limit = np.broadcast_to(np.asarray(soft_limit, float), self.dofs.shape)
@@ -199,7 +219,7 @@ class Task(ABC):
         pendulum 0.4-0.6 rad off target in 2 of 3 seeds (cost 7.7x and 17x the oracle), with
         the largest input's effort (25.6) in 3 of 3. The evaluation cost charges the full
         :meth:`boundary_cost`, so no policy scores better by falling."""
-        if self.reward_mode == "tolerance":
+        if self.reward_mode in BOUNDED_MODES:
             return 0.0
         return self.boundary_cost(self.w, holding=False)
 
@@ -220,12 +240,17 @@ class Task(ABC):
         f = self.constraint(q) if constraint is None else constraint
         if self.reward_mode == "tolerance":
             return {"tolerance": float(self._tolerance(_state_cost(w, e_q, e_p, u, f)))}
+        if self.reward_mode == "tolerance_effort":
+            return {"tolerance": float(self._tolerance(_state_cost(self._w_state, e_q, e_p, u, f))),
+                    "effort": -w.u * float(u @ u)}
+        if self.reward_mode == "alive":
+            terms["alive"] = 1.0
         if self.reward_mode != "port":
             terms["position"] = -w.q * float(e_q @ e_q)
             terms["momentum"] = -w.p * float(e_p @ e_p)
             terms["effort"] = -w.u * float(u @ u)
             terms["constraint"] = -w.constraint * f
-        if self.reward_mode != "state":
+        if self.reward_mode in ("port", "both"):
             terms["port"] = -w.port * float(e_pi @ e_pi)
         return terms
 
@@ -235,21 +260,29 @@ class Task(ABC):
         w, terms, rowdot = self.w, {}, _rowdot
         if self.reward_mode == "tolerance":
             return {"tolerance": self._tolerance(_state_cost_batch(w, e_q, e_p, u, constraint))}
+        if self.reward_mode == "tolerance_effort":
+            return {"tolerance": self._tolerance(_state_cost_batch(self._w_state, e_q, e_p, u,
+                                                                   constraint)),
+                    "effort": -w.u * rowdot(u)}
+        if self.reward_mode == "alive":
+            terms["alive"] = np.ones(len(e_q))
         if self.reward_mode != "port":
             terms["position"] = -w.q * rowdot(e_q)
             terms["momentum"] = -w.p * rowdot(e_p)
             terms["effort"] = -w.u * rowdot(u)
             terms["constraint"] = -w.constraint * constraint
-        if self.reward_mode != "state":
+        if self.reward_mode in ("port", "both"):
             terms["port"] = -w.port * rowdot(e_pi)
         return terms
 
     def _tolerance(self, cost):
-        """dm_control's gaussian tolerance of sqrt(cost) with margin sqrt(tolerance_margin):
-        1 at zero cost, 0.1 at the margin."""
+        """dm_control's tolerance of sqrt(cost) with margin sqrt(tolerance_margin) and the
+        task's sigmoid: 1 at zero cost, 0.1 at the margin. The gaussian is quadratic in the
+        error near zero (a small offset costs almost nothing); reciprocal and linear have a
+        slope there."""
         return dm_rewards.tolerance(np.sqrt(cost), bounds=(0.0, 0.0),
-                                    margin=np.sqrt(self.tolerance_margin), sigmoid="gaussian",
-                                    value_at_margin=0.1)
+                                    margin=np.sqrt(self.tolerance_margin),
+                                    sigmoid=self.tolerance_sigmoid, value_at_margin=0.1)
 
 
 def _rowdot(x: np.ndarray) -> np.ndarray:
@@ -276,10 +309,11 @@ class PendulumTask(Task):
     COST = RewardWeights(1.0, 0.1, 0.1, 1.0)
 
     def __init__(self, *, reward="state", weights=None, init_range=np.pi / 4, soft_limit=np.pi / 4,
-                 fall_limit=np.pi / 2, fall="terminate", tolerance_margin=(np.pi / 4) ** 2):
+                 fall_limit=np.pi / 2, fall="terminate", tolerance_margin=(np.pi / 4) ** 2,
+                 tolerance_sigmoid="gaussian"):
         super().__init__(1, reward=reward, weights=weights, cost_weights=self.COST,
                          soft_limit=soft_limit, fall_limit=fall_limit, fall=fall,
-                         tolerance_margin=tolerance_margin)
+                         tolerance_margin=tolerance_margin, tolerance_sigmoid=tolerance_sigmoid)
         self.init_range = init_range
 
     def initial_state(self, rng):
@@ -296,10 +330,11 @@ class CartPoleTask(Task):
     COST = RewardWeights(1.0, 0.1, 0.01, 1.0)
 
     def __init__(self, *, reward="state", weights=None, init_range=(0.2, 0.15), soft_limit=1.0,
-                 fall_limit=(2.4, 0.8), fall="terminate", tolerance_margin=0.1):
+                 fall_limit=(2.4, 0.8), fall="terminate", tolerance_margin=0.1,
+                 tolerance_sigmoid="gaussian"):
         super().__init__(2, reward=reward, weights=weights, cost_weights=self.COST,
                          soft_limit=(soft_limit, np.inf), fall_limit=fall_limit, fall=fall,
-                         tolerance_margin=tolerance_margin)
+                         tolerance_margin=tolerance_margin, tolerance_sigmoid=tolerance_sigmoid)
         self.init_range = np.asarray(init_range, float)
 
     def initial_state(self, rng):
@@ -316,12 +351,14 @@ class ArmTask(Task):
 
     def __init__(self, n: int, *, task="reach", reward="state", weights=None, init_range=np.pi / 4,
                  target_range=np.pi / 4, soft_limit=np.pi / 2, fall_limit=np.pi, fall="none",
-                 track_amplitude=0.3, track_frequency=0.25, tolerance_margin=None):
+                 track_amplitude=0.3, track_frequency=0.25, tolerance_margin=None,
+                 tolerance_sigmoid="gaussian"):
         if task not in self.MODES:
             raise ValueError(f"unknown arm task {task!r}; accepted: {self.MODES}")
         super().__init__(n, reward=reward, weights=weights, cost_weights=self.COST,
                          soft_limit=soft_limit, fall_limit=fall_limit, fall=fall,
-                         tolerance_margin=0.125 * n if tolerance_margin is None else tolerance_margin)
+                         tolerance_margin=0.125 * n if tolerance_margin is None else tolerance_margin,
+                         tolerance_sigmoid=tolerance_sigmoid)
         self.mode, self.tracking = task, task == "track"
         self.init_range, self.target_range = init_range, target_range
         self.amplitude, self.omega = track_amplitude, 2 * np.pi * track_frequency

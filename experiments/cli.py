@@ -49,11 +49,12 @@ def cmd_list() -> None:
         ref = spec.reference
         ratio = (f"{ref['lhs'] / ref['oracle']:.2f}" if ref.get("oracle") else "-")
         print(f"  {name:<14} {spec.episodes:>6} {env.max_steps:>5} {env.control_period:>6g} "
-              f"{env.task.reward_mode:<9} {ref.get('lhs', float('nan')):>9.4g} "
+              f"{env.task.reward_mode:<16} {ref.get('lhs', float('nan')):>9.4g} "
               f"{ref.get('oracle', float('nan')):>9.4g} {ratio:>10}  {fr}")
         print(f"  {'':<14} {spec.env_id}: {spec.description}; cost weights "
               f"(q, p, u, c) = {env.task.W.as_list()}, fall {env.task.fall}, boundary cost "
-              f"{env.task.boundary_cost():.4g}/step")
+              f"{env.task.boundary_cost():.4g}/step"
+              + "".join(f"; training episodes: {k}={v}" for k, v in spec.training.items()))
     print("\nmethods (--method):")
     desc = {
         "dac": "SAC on (x, Pi_c) -> u: the paper's data-assisted control",

@@ -69,11 +69,14 @@ def check_task(task: str) -> None:
         raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(tasks)}")
 
 
-def make_env(task: str, method: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
-    """``gymnasium.make`` of ``task`` with the method's semantics and extra keywords."""
+def make_env(task: str, method: str, env_kwargs: dict[str, Any] | None = None, *,
+             training: bool = False) -> gym.Env:
+    """``gymnasium.make`` of ``task`` with the method's semantics and extra keywords;
+    ``training``: the task's training episodes (its training-only keywords too)."""
     check_task(task)
     spec = task_table()[task]
-    return gym.make(spec.env_id, **spec.env_kwargs({**(env_kwargs or {}), "method": env_method(method)}))
+    return gym.make(spec.env_id, **spec.env_kwargs({**(env_kwargs or {}), "method": env_method(method)},
+                                                   training=training))
 
 
 # ---------------------------------------------------------------------------- metrics

@@ -74,7 +74,8 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
             "control_period": float(env.control_period),
             "episode_seconds": float(env.max_steps * env.control_period),
             "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
-            "kwargs": dict(env_kwargs)}
+            "kwargs": dict(env_kwargs),
+            "training": {k: v for k, v in spec.training.items() if k not in env_kwargs}}
 
 
 # ---------------------------------------------------------------------------- a run's report
@@ -112,8 +113,12 @@ def fall_text(env: dict[str, Any], *, otherwise: str) -> str:
     """The report line's words on fall handling, from :func:`env_description`'s dict."""
     if env["fall"] != "terminate":
         return f"`fall={env['fall']}`: {otherwise}"
+    training = env.get("training", {}).get("fall")
     return (f"`fall=terminate`: an episode ends when |q| > {env['fall_limit']:.4f}; the "
             f"evaluation cost charges the boundary cost {env['boundary_cost']:.4f} per remaining "
             f"step (the state cost at the hard-limit corner plus the largest effort that holds "
-            f"the system still inside it), the training reward {env['fall_charge']:.4f} per "
-            f"remaining step.")
+            f"the system still inside it)"
+            + (f". Training episodes run with `fall={training}` (a fall does not end them, so "
+               f"every training episode runs its full length; the bounded reward earns about "
+               f"nothing while fallen)." if training and training != "terminate" else
+               f", the training reward {env['fall_charge']:.4f} per remaining step."))

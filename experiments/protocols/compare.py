@@ -350,7 +350,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"reward): sum over steps of W_q |e_q|^2 + W_p |e_p|^2 + W_u |u|^2 + W_c f(q), W = "
           f"{env['cost_weights']}, plus the boundary cost for every step after a fall.",
           f"- Training reward: `{env['reward']}` (weights w_q, w_p, w_u, w_constraint = {env['weights']}"
-          + (f", 0.1 at a state cost of {env['tolerance_margin']:.4g} per step" if env["reward"] == "tolerance" else "")
+          + (f", 0.1 at a state cost of {env['tolerance_margin']:.4g} per step" if env["reward"].startswith("tolerance") else "")
           + f"), soft limit |q| <= {env['soft_limit']:.4f}.",
           f"- Fall handling: {fall_text(env, otherwise='episodes never end early.')}",
           f"- Plant: viscous {env['viscous']}, Coulomb {env['coulomb']}, Ts {env['control_period']} s, "

@@ -175,8 +175,9 @@ class SeededResets(gym.Wrapper):
 
 
 def make_training_env(cfg: TrainConfig) -> SeededResets:
-    """The task's Gymnasium env for ``cfg.method``, its resets drawn from the run's seed stream."""
-    raw = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
+    """The task's Gymnasium env of training episodes for ``cfg.method`` (the task's
+    training-only keywords included), its resets drawn from the run's seed stream."""
+    raw = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs(), training=True)
     return SeededResets(raw, np.random.default_rng([cfg.seed, TRAIN_RESET_STREAM]))
 
 

@@ -56,3 +56,15 @@ def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     assert envs.make("arm2-hard", reward="port").unwrapped.task.reward_mode == "port"
     chain = envs.make("chain5-reach").unwrapped
     assert chain.n == 5 and np.all(chain.task.fall_limit == envs.registry.ARM_FALL_LIMIT)
+
+
+def test_training_only_keywords_apply_to_training_episodes_alone():
+    """The arms' training episodes run their full length; their evaluation still ends at a fall
+    (and charges the boundary cost), and a user keyword wins over both."""
+    spec = envs.TASKS["arm2-reach"]
+    assert spec.training == {"fall": "none"}
+    assert ev.make_env("arm2-reach", "dac").unwrapped.task.fall == "terminate"
+    assert ev.make_env("arm2-reach", "dac", training=True).unwrapped.task.fall == "none"
+    assert ev.make_env("arm2-reach", "dac", {"fall": "terminate"}, training=True
+                       ).unwrapped.task.fall == "terminate"
+    assert ev.make_env("pendulum", "dac", training=True).unwrapped.task.fall == "terminate"

@@ -50,7 +50,7 @@ def test_the_paper_pendulum_falls_no_cheaper_than_holding_near_its_limit():
     assert c > 9.0 and t.boundary_cost() > c
 
 
-@pytest.mark.parametrize("reward", ["port", "both", "tolerance"])
+@pytest.mark.parametrize("reward", ["port", "both", "tolerance", "tolerance_effort", "alive"])
 def test_the_evaluation_cost_does_not_depend_on_the_training_reward(reward):
     """Same states and inputs under another training reward: the same info['cost'] per step,
     while the rewards differ."""
@@ -138,3 +138,51 @@ def test_the_cart_pole_fall_limit_takes_one_value_per_limited_dof():
     assert gym.make("dacph/CartPole-v0", fall_limit=[1.5, 0.5]).unwrapped.task.fall_limit.tolist() == [1.5, 0.5]
     with pytest.raises(ValueError, match="fall_limit needs one value or 2"):
         gym.make("dacph/CartPole-v0", fall_limit=[1.5, 0.5, 0.1])
+
+
+def test_the_alive_reward_is_one_minus_the_evaluation_cost_until_a_fall():
+    """Under reward=alive (training weights = the cost's) each step's reward is 1 - info['cost']
+    while the system stands, so its return orders full-length episodes as the cost does; a
+    fall ends the episode and charges nothing (the bonus stops), while the cost charges it."""
+    env = envs.make("cartpole", reward="alive")
+    env.reset(seed=3, options={"qpos": [0.0, 0.6]})
+    costs, rets = [], []
+    for _ in range(200):
+        _, r, term, trunc, info = env.step(np.array([-20.0], np.float32))  # tips the pole over
+        costs.append(info["cost"])
+        rets.append(r)
+        if term or trunc:
+            break
+    assert term and len(costs) > 2
+    np.testing.assert_allclose(1.0 - np.array(costs[:-1]), rets[:-1], rtol=1e-12)
+    assert "fall" not in info["reward_terms"] or info["reward_terms"]["fall"] == 0.0
+    assert costs[-1] > 100 * (1.0 - rets[-1])  # the boundary cost of the remaining steps
+
+
+def test_tolerance_effort_charges_effort_in_full_outside_the_bounded_state_part():
+    """The plain tolerance reward caps a step's loss at 1, so the largest input costs it no more
+    than a moderate one far from the target; tolerance_effort charges w_u |u|^2 unbounded."""
+    t = envs.make("cartpole", reward="tolerance_effort").unwrapped.task
+    z, far = np.zeros(2), np.array([0.0, 0.7])
+    def r(task, u):
+        return sum(task.reward_terms(e_q=far, e_p=z, u=np.array([u]), q=far, e_pi=z).values())
+    assert r(t, 20.0) == pytest.approx(r(t, 0.0) - t.w.u * 400.0)
+    plain = envs.make("cartpole", reward="tolerance").unwrapped.task
+    assert r(plain, 20.0) == pytest.approx(r(plain, 5.0), abs=1e-6)  # both about 0
+
+
+@pytest.mark.parametrize("sigmoid", ["reciprocal", "linear"])
+def test_a_tolerance_with_a_slope_at_zero_charges_a_small_offset_more(sigmoid):
+    """The gaussian tolerance is flat at zero cost: a 4 cm cart offset loses 3 % of the reward;
+    a sigmoid with a slope there loses several times more; every shape is 0.1 at the margin."""
+    gauss = envs.make("cartpole", reward="tolerance").unwrapped.task
+    other = envs.make("cartpole", reward="tolerance", tolerance_sigmoid=sigmoid).unwrapped.task
+    z = np.zeros(2)
+    def tol(task, e):
+        return task.reward_terms(e_q=e, e_p=z, u=np.zeros(1), q=e, e_pi=z)["tolerance"]
+    off = np.array([0.04, 0.0])
+    assert 1 - tol(other, off) > 3 * (1 - tol(gauss, off))
+    edge = np.array([np.sqrt(gauss.tolerance_margin), 0.0])
+    assert tol(other, edge) == pytest.approx(0.1) and tol(gauss, edge) == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="unknown tolerance_sigmoid 'box'; accepted"):
+        envs.make("cartpole", reward="tolerance", tolerance_sigmoid="box")
