@@ -26,6 +26,8 @@ _ARM_TRAINING = {"fall": "none"}
 #: the effort term (the evaluation cost keeps it: holding an arm against gravity costs about
 #: 1 per step of W_u |u|^2, which flattened the bounded reward and the arms fell)
 _BOUNDED = {"reward": "tolerance"}
+#: the cart-pole's: the state part bounded, effort charged in full (see the cartpole's reason)
+_BOUNDED_STATE = {"reward": "tolerance_effort"}
 _BOUNDED_ARM = {"reward": "tolerance", "reward_weights": [1.0, 0.1, 0.0, 1.0]}
 
 
@@ -75,14 +77,16 @@ _SPECS = [
              "state reward DAC stayed at 5-11x the oracle over 45 episodes, with this one "
              "0.5-1.6x from episode 30, seed 0)",
              tags=("hard", "pendulum")),
-    TaskSpec("cartpole", "dacph/CartPole-v0", _BOUNDED, 45,
+    TaskSpec("cartpole", "dacph/CartPole-v0", _BOUNDED_STATE, 45,
              "underactuated cart-pole: balance upright, cart near 0 (LQR LHS)",
-             "bounded tolerance reward, 0.1 at a state cost of 0.1 per step (with the state "
-             "reward SAC never balanced in 40 episodes, 3500x the oracle; margins 0.5, 0.05 "
-             "and 0.02 did worse than 0.1); the cart leaving |x| > 2.4 m or the pole past 0.8 "
-             "rad ends the episode",
+             "tolerance of the state part (0.1 at a state cost of 0.1 per step) minus the effort "
+             "w_u |u|^2 unbounded: with effort inside the bounded reward a saturated first input "
+             "cost no more than a gentle one and DAC plateaued at 2.9-3.1x the oracle, with "
+             "effort outside at 1.3-1.5x (default SAC, seed 0); with the state reward SAC never "
+             "balanced in 40 episodes; the cart leaving |x| > 2.4 m or the pole past 0.8 rad "
+             "ends the episode",
              tags=("cartpole", "underactuated")),
-    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED, **_CARTPOLE_HARD}, 45,
+    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CARTPOLE_HARD}, 45,
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("cartpole", "underactuated", "hard")),

@@ -2,6 +2,8 @@
 
     RUN/
       config.json        TrainConfig (everything needed to rerun or resume)
+      provenance.json    what config.json does not pin: the resolved environment keywords
+                         (the task design included), the package version and a source hash
       metrics.csv        one row per training episode (``episode`` = 1, 2, ...)
       eval.csv           one row per evaluation episode of the final policy (and the oracle's)
       summary.json       headline numbers: eval_cost_mean, oracle_cost_mean, cost_ratio, ...
@@ -15,7 +17,8 @@ run killed at any instant (SIGKILL included) leaves each file either complete or
 A run is *finished* when ``summary.json`` exists.
 
 Reuse: :func:`run_state` says whether a run's place holds nothing, a finished run or an
-interrupted one of the same configuration. The worker pool :func:`run_all` runs the job
+interrupted one of the same configuration, made by the same code (its provenance); a run made
+by other code or under another task design is refused unless the caller forces it. The worker pool :func:`run_all` runs the job
 function it is handed on each configuration, on a process pool here or on Ray
 (``backend="ray"``, :mod:`experiments.ray_backend`); it knows nothing of training (the
 protocols pass their own job, e.g. ``protocols.train.train_job``).
@@ -24,6 +27,9 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
+import functools
+import hashlib
+import importlib.metadata
 import io
 import json
 import math
@@ -38,6 +44,7 @@ from typing import Any, Callable, Iterable, Sequence
 import torch
 
 CONFIG = "config.json"
+PROVENANCE = "provenance.json"
 METRICS = "metrics.csv"
 EVAL = "eval.csv"
 SUMMARY = "summary.json"
@@ -225,17 +232,41 @@ def config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = ""
 
 # ---------------------------------------------------------------------------- reuse
 #: config keys that do not change a run's results (ignored when reusing a run)
-_NOT_RESULT_KEYS = ("out", "name", "progress")
+_NOT_RESULT_KEYS = ("out", "name", "progress", "reuse_stale")
+#: the project's code: a change in any of these files makes earlier runs stale
+_SOURCE_DIRS = ("dacph", "envs", "agents", "experiments", "assets")
+
+
+@functools.lru_cache(maxsize=1)
+def source_hash() -> str:
+    """sha256 (16 hex digits) of the project's source files (*.py and the MJCF *.xml)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for d in _SOURCE_DIRS:
+        for p in sorted((root / d).rglob("*")):
+            if p.suffix in (".py", ".xml") and p.is_file():
+                h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def code_provenance() -> dict[str, str]:
+    """The package version and the source hash a run is made by."""
+    try:
+        version = importlib.metadata.version("dacph")
+    except importlib.metadata.PackageNotFoundError:
+        version = "not installed"
+    return {"package_version": version, "source_hash": source_hash()}
 
 
 def _result_config(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
 
 
-def run_state(cfg) -> str:
+def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
     """What ``cfg.out / cfg.name`` holds (``cfg``: a TrainConfig): ``"new"`` (nothing usable),
     ``"finished"`` or ``"interrupted"``. Raises RunDirError when it holds something else or
-    another configuration's run (never mixes two runs)."""
+    another configuration's run (never mixes two runs), and when ``provenance`` (what the run
+    would be made by now) differs from the run's own, unless ``cfg.reuse_stale``."""
     run = Path(cfg.out) / cfg.name
     if not run.exists():
         return "new"
@@ -248,6 +279,15 @@ def run_state(cfg) -> str:
     if diff:
         raise RunDirError(f"{run} holds a run with another configuration ("
                           + "; ".join(diff[:4]) + "); choose another --out or delete it")
+    if provenance is not None and not getattr(cfg, "reuse_stale", False):
+        saved = read_json(run / PROVENANCE) if (run / PROVENANCE).is_file() else {}
+        stale = [d.replace("checkpoint", "run", 1).replace(" vs run ", " vs now ", 1)
+                 for d in config_diff(json.loads(json.dumps(saved, default=_json_default)),
+                                      json.loads(json.dumps(provenance, default=_json_default)))]
+        if stale:
+            raise RunDirError(f"{run} was made by other code or under another task design ("
+                              + "; ".join(stale[:4]) + "); rerun into another --out, delete "
+                              "it, or pass --reuse-stale to use it anyway")
     return "finished" if is_finished(run) else "interrupted"
 
 

@@ -112,6 +112,10 @@ class CompareConfig:
     """Bootstrap replications of the confidence intervals of the final metrics."""
     progress: bool = True
     """Show a progress bar over finished runs."""
+    reuse_stale: bool = False
+    """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
+    other code or under another task design (their provenance.json differs); by default such a
+    run is refused with the difference named."""
 
     def resolved_seeds(self) -> int:
         return self.seeds if self.seeds is not None else (3 if self.quick else 10)
@@ -144,7 +148,8 @@ class CompareConfig:
         order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
         return [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
-                            env=tuple(self.env), sac=self.resolved_sac(), progress=False, **proto)
+                            env=tuple(self.env), sac=self.resolved_sac(), progress=False,
+                            reuse_stale=self.reuse_stale, **proto)
                 for m in order for s in self.seed_list()]
 
 

@@ -82,6 +82,10 @@ class PaperConfig:
     """Use the DAC policy of this finished run directory instead of training one."""
     progress: bool = True
     """Show progress bars."""
+    reuse_stale: bool = False
+    """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
+    other code or under another task design (their provenance.json differs); by default such a
+    run is refused with the difference named."""
 
     def resolved_episodes(self) -> int:
         return self.episodes if self.episodes is not None else (30 if self.quick else 45)
@@ -218,7 +222,7 @@ def run_paper(cfg: PaperConfig) -> Path:
                            out=out / "runs", name=f"{TASK}__dac__{cfg.seed}",
                            env=tuple(cfg.env) + (f"gains={list(cfg.gains)}",),
                            sac=cfg.resolved_sac(), progress=cfg.progress,
-                           **(QUICK_TRAIN if cfg.quick else {}))
+                           reuse_stale=cfg.reuse_stale, **(QUICK_TRAIN if cfg.quick else {}))
         run = train_or_reuse(tcfg)
     t_train = time.perf_counter() - t_start
     policy, ckpt_episode = load_run_policy(run)

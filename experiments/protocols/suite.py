@@ -83,6 +83,10 @@ class SuiteConfig:
     """Bootstrap replications of the confidence intervals."""
     progress: bool = True
     """Show a progress bar over finished runs."""
+    reuse_stale: bool = False
+    """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
+    other code or under another task design (their provenance.json differs); by default such a
+    run is refused with the difference named."""
 
     def resolved_tasks(self) -> tuple[str, ...]:
         known = ev.task_table()
@@ -106,7 +110,7 @@ class SuiteConfig:
                                  env=self.env, sac=self.sac, workers=self.workers,
                                  backend=self.backend, address=self.address,
                                  record=self.record, bootstrap_reps=self.bootstrap_reps,
-                                 progress=False)
+                                 reuse_stale=self.reuse_stale, progress=False)
 
 
 def run_suite(cfg: SuiteConfig) -> Path:

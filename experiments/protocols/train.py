@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import tyro
 import numpy as np
 import torch
 from torchrl.data import Bounded, Unbounded
@@ -88,6 +89,9 @@ class TrainConfig:
     """Final-evaluation episodes saved as Rerun recordings (if experiments.recording exists)."""
     progress: bool = True
     """Show a progress bar."""
+    reuse_stale: tyro.conf.Suppress[bool] = False
+    """Reuse (or resume) a run in this place even when its provenance differs: made by other
+    code or under another task design (set by compare, suite and paper's ``--reuse-stale``)."""
 
     def __post_init__(self) -> None:
         if self.episodes is None and self.task in ev.task_table():
@@ -228,7 +232,18 @@ def train(cfg: TrainConfig, *, stop_after: int | None = None) -> Path:
     name = cfg.name or rd.run_name(cfg.task, cfg.method, cfg.seed)
     run = rd.new_run_dir(cfg.out, name)
     rd.write_json(run / rd.CONFIG, cfg.to_dict())
+    rd.write_json(run / rd.PROVENANCE, provenance(cfg))
     return _run(run, cfg, checkpoint=None, stop_after=stop_after)
+
+
+def provenance(cfg: TrainConfig) -> dict[str, Any]:
+    """What config.json does not pin: the environment keywords the run's evaluation and
+    training episodes resolve to (the task's design included), the package version and the
+    source hash. A run is reused only when this matches (``experiments.runs.run_state``)."""
+    spec = ev.task_table()[cfg.task]
+    kw = {**cfg.env_kwargs(), "method": ev.env_method(cfg.method)}
+    return {**rd.code_provenance(), "evaluation_env": spec.env_kwargs(kw),
+            "training_env": spec.env_kwargs(kw, training=True)}
 
 
 def resume(run: Path, *, stop_after: int | None = None) -> Path:
@@ -253,7 +268,7 @@ def train_or_reuse(cfg: TrainConfig) -> Path:
     """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
     trained otherwise (see :func:`experiments.runs.run_state`)."""
     run = Path(cfg.out) / cfg.name
-    state = rd.run_state(cfg)
+    state = rd.run_state(cfg, provenance(cfg))
     if state == "finished":
         return run
     if state == "interrupted":

@@ -89,3 +89,16 @@ def test_bad_task_names_fail_before_anything_is_written(tmp_path, capsys, argv, 
 
     assert re.search(match, capsys.readouterr().err)
     assert not out.exists() or not any(p.is_file() for p in out.rglob("*"))
+
+
+def test_reports_say_when_training_episodes_differ_from_evaluation(suite_out):
+    """The arms train on full-length episodes (fall=none) and are evaluated with falls ending
+    the episode; the report says so for them and not for the pendulum."""
+    from experiments.protocols.train import TrainConfig, make_training_env
+    arm = (suite_out / "arm2-track" / "report.md").read_text()
+    pend = (suite_out / "pendulum-hard" / "report.md").read_text()
+    assert "Training episodes run with `fall=none`" in arm
+    assert "Training episodes run with" not in pend
+    env = make_training_env(TrainConfig(task="arm2-track", seed=0))
+    assert env.unwrapped.task.fall == "none"
+    assert make_training_env(TrainConfig(task="cartpole")).unwrapped.task.fall == "terminate"

@@ -164,3 +164,30 @@ def test_atomic_write_leaves_no_temporary_files(tmp_path):
     rd.write_csv(tmp_path / "a.csv", [{"episode": 1, "v": 0.1}])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.json"]
     assert rd.read_csv(tmp_path / "a.csv") == [{"episode": "1", "v": "0.1"}]
+
+
+def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
+    """config.json holds only the user's settings; provenance.json pins what they resolve to
+    (the task's design) and the code. A finished run whose provenance differs is refused with
+    the difference named, and used only with reuse_stale."""
+    from experiments.protocols.train import provenance, train_or_reuse
+    cfg = tiny(tmp_path, method="lhs", task="arm2-reach", episodes=1)
+    run = train(cfg)
+    prov = json.loads((run / rd.PROVENANCE).read_text())
+    assert prov == json.loads(json.dumps(provenance(cfg)))
+    assert prov["source_hash"] == rd.source_hash() and len(prov["source_hash"]) == 16
+    assert prov["training_env"]["fall"] == "none" and prov["evaluation_env"]["fall"] == "terminate"
+    mtime = (run / rd.SUMMARY).stat().st_mtime_ns
+    assert train_or_reuse(cfg) == run  # same provenance: reused as it is
+    old = {**prov, "training_env": {**prov["training_env"], "fall": "terminate"},
+           "source_hash": "0123456789abcdef"}
+    rd.write_json(run / rd.PROVENANCE, old)  # as the previous design and code wrote it
+    with pytest.raises(rd.RunDirError, match=r"another task design \(source_hash: run "
+                       r"'0123456789abcdef' vs now '[0-9a-f]{16}'; training_env.fall: run "
+                       r"'terminate' vs now 'none'\).*--reuse-stale"):
+        train_or_reuse(cfg)
+    assert train_or_reuse(replace(cfg, reuse_stale=True)) == run
+    (run / rd.PROVENANCE).unlink()  # a run from before provenance.json existed
+    with pytest.raises(rd.RunDirError, match="source_hash: run '<missing>'"):
+        train_or_reuse(cfg)
+    assert (run / rd.SUMMARY).stat().st_mtime_ns == mtime  # never retrained or touched
