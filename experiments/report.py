@@ -75,6 +75,7 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
             "episode_seconds": float(env.max_steps * env.control_period),
             "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
             "kwargs": dict(env_kwargs),
+            "input_unit": "N" if t.__class__.__name__ == "CartPoleTask" else "N.m",
             "training": {k: v for k, v in spec.training.items() if k not in env_kwargs}}
 
 
@@ -83,6 +84,7 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
     """RUN/report.md: what was run and the headline numbers (a run's summary.json), in a few
     lines."""
     s = summary
+    env = env_description(s.get("env_kwargs", {}), s["task"])
     lines = [
         f"# {s['task']} / {s['method']} / seed {s['seed']}",
         "",
@@ -90,15 +92,19 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
         f"{s.get('train_time_s', float('nan')):.1f} s training "
         f"({s.get('train_steps_per_s', float('nan')):.0f} steps/s incl. updates), "
         f"{s.get('eval_time_s', float('nan')):.1f} s learning-curve evaluation",
-        f"- environment keywords: `{json.dumps(s.get('env_kwargs', {}))}` "
-        f"(fall handling: `{s.get('env_kwargs', {}).get('fall', 'env default (terminate)')}`, "
-        f"reward: `{s.get('env_kwargs', {}).get('reward', 'env default (state)')}`)",
+        f"- task design ({s['task']}): training reward `{env['reward']}`, evaluation fall "
+        f"handling `{env['fall']}`"
+        + "".join(f", training episodes `{k}={v}`" for k, v in env["training"].items())
+        + f"; environment keywords on top: `{json.dumps(s.get('env_kwargs', {}))}`",
         f"- evaluation: {s['eval_episodes']} fixed initial states (reset seeds "
-        f"{s.get('eval_seeds', '?')}), deterministic policy",
+        f"{s.get('eval_seeds', '?')}), deterministic policy, scored on the task's own cost",
         f"- **cost ratio {s['cost_ratio']:.3f}** (eval cost {s['eval_cost_mean']:.2f} vs "
-        f"oracle {s['oracle_cost_mean']:.2f}); RMS |u - u*| {s.get('eval_rms_u_minus_oracle_mean', float('nan')):.3f} N.m",
-        "- note: under the state reward the oracle u* is not optimal (it pays torque the reward "
-        "penalizes), so a ratio below 1 is possible; under the port reward it is the optimum.",
+        f"oracle {s['oracle_cost_mean']:.2f}); RMS |u - u*| "
+        f"{s.get('eval_rms_u_minus_oracle_mean', float('nan')):.3f} {env['input_unit']}",
+        ("- note: under the port reward the oracle u* is the optimum of the training reward."
+         if env["reward"] == "port" else
+         f"- note: the oracle u* is not the optimum of the `{env['reward']}` reward (it pays "
+         f"effort the reward may rate otherwise), so a cost ratio below 1 is possible."),
     ]
     if s.get("episodes_to_threshold") is not None or "threshold" in s:
         lines.append(f"- first episode within {s.get('threshold', 1.1):g} x oracle: "

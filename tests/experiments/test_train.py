@@ -191,3 +191,16 @@ def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
     with pytest.raises(rd.RunDirError, match="source_hash: run '<missing>'"):
         train_or_reuse(cfg)
     assert (run / rd.SUMMARY).stat().st_mtime_ns == mtime  # never retrained or touched
+
+
+@pytest.mark.parametrize("task, reward, training, unit", [
+    ("arm2-reach", "tolerance", ", training episodes `fall=none`", "N.m"),
+    ("cartpole", "tolerance_effort", "", "N")])
+def test_a_runs_report_states_its_tasks_design_and_units(tmp_path, task, reward, training, unit):
+    """The report reads the resolved design, not only the user's keywords (it used to print
+    'reward: env default (state)' for every registered task)."""
+    run = train(tiny(tmp_path, method="oracle", task=task, episodes=1))
+    text = (run / rd.REPORT).read_text()
+    assert (f"training reward `{reward}`, evaluation fall handling `terminate`{training}; "
+            in text)
+    assert f" {unit}\n" in text.split("RMS |u - u*|")[1].split("- note")[0]
