@@ -28,6 +28,7 @@ KEYWORDS = {
     "fall": "terminate | none (what a fall past the hard limit does)",
     "fall_limit": "the hard limit, rad (cart-pole: [cart m, pole rad])",
     "tolerance_margin": "state cost per step at which the tolerance reward is 0.1",
+    "residual_scale": "method residual only: du within +- this fraction of the input's half range (default 1)",
     "tolerance_sigmoid": "shape of the tolerance (dm_control's): gaussian | reciprocal | linear | ...",
     "friction": "dict with viscous, coulomb, armature, gear_error, actuator_lag, torque_limit",
     "friction_scale": "multiplier on viscous and Coulomb friction (default 1)",

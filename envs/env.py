@@ -24,6 +24,8 @@ from .plant import MujocoPlant
 from .tasks import ArmTask, CartPoleTask, PendulumTask
 
 METHODS = ("dac", "e2e", "residual")
+#: the residual's range du in +-RESIDUAL_SCALE x the input's half range (keyword residual_scale)
+RESIDUAL_SCALE = 1.0
 LHS_LAWS = ("momentum", "computed_torque")
 SYSTEMS = ("pendulum", "cartpole", "arm2", "chain")
 RANDOMIZABLE = ("viscous", "coulomb", "armature", "gear_error", "actuator_lag", "bias")
@@ -92,7 +94,8 @@ class DACEnv(gym.Env):
                  episode_seconds: float | None = None, fall: str | None = None,
                  fall_limit=None, tolerance_margin: float | None = None,
                  tolerance_sigmoid: str | None = None, friction=None,
-                 friction_scale: float = 1.0, randomize: dict | None = None):
+                 friction_scale: float = 1.0, randomize: dict | None = None,
+                 residual_scale: float | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         law0, period0, seconds0 = _DEFAULT_TIMING[system]
@@ -144,8 +147,14 @@ class DACEnv(gym.Env):
         self.unactuated = np.setdiff1d(np.arange(n), self.actuated)
 
         lo, hi = self.plant.u_low.astype(np.float32), self.plant.u_high.astype(np.float32)
+        if residual_scale is not None and method != "residual":
+            raise ValueError(f"residual_scale applies to method 'residual' only, got method "
+                             f"{method!r}")
+        self.residual_scale = RESIDUAL_SCALE if residual_scale is None else residual_scale
+        if not (isinstance(self.residual_scale, (int, float)) and 0 < self.residual_scale <= 1):
+            raise ValueError(f"residual_scale must be a number in (0, 1], got {residual_scale!r}")
         if method == "residual":
-            half = (hi - lo) / 2
+            half = (hi - lo) / 2 * float(self.residual_scale)
             self.action_space = gym.spaces.Box(-half, half, dtype=np.float32)
         else:
             self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)

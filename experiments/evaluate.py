@@ -75,8 +75,10 @@ def make_env(task: str, method: str, env_kwargs: dict[str, Any] | None = None, *
     ``training``: the task's training episodes (its training-only keywords too)."""
     check_task(task)
     spec = task_table()[task]
-    return gym.make(spec.env_id, **spec.env_kwargs({**(env_kwargs or {}), "method": env_method(method)},
-                                                   training=training))
+    kw = {**(env_kwargs or {}), "method": env_method(method)}
+    if kw["method"] != "residual":  # the residual's own keyword: a residual run's oracle and
+        kw.pop("residual_scale", None)  # lhs references run without it (train refuses it else)
+    return gym.make(spec.env_id, **spec.env_kwargs(kw, training=training))
 
 
 # ---------------------------------------------------------------------------- metrics

@@ -83,11 +83,15 @@ class SACAgent:
         self._a_half = ((high - low) / 2).float()
         #: collection policy: raw observation in, (sampled or deterministic) action out
         self.policy = TensorDictSequential(self.normalizer, self.actor)
+        target_entropy = (-float(self.act_dim) if config.target_entropy is None
+                          else float(config.target_entropy))
+        if config.entropy_units == "normalized":  # SACLoss measures it in physical units
+            target_entropy += float(torch.log(self._a_half).sum())
         self.loss = SACLoss(
             self.actor, self.critic, num_qvalue_nets=2, loss_function="l2",
             alpha_init=config.alpha_init, min_alpha=config.min_alpha,
             fixed_alpha=config.fixed_alpha, action_spec=action_spec,
-            target_entropy="auto" if config.target_entropy is None else config.target_entropy,
+            target_entropy=target_entropy,
             delay_actor=False, delay_qvalue=True)
         self.target_updater = SoftUpdate(self.loss, tau=config.tau)
         self.loss.make_value_estimator(gamma=config.gamma)

@@ -53,7 +53,15 @@ class SACConfig:
     fixed_alpha: bool = False
     """Keep alpha at ``alpha_init`` instead of tuning it to the entropy target."""
     target_entropy: float | None = None
-    """Entropy target of the alpha tuning in nats; None = -dim(action) (TorchRL's 'auto')."""
+    """Entropy target of the alpha tuning in nats; None = -dim(action) (TorchRL's 'auto').
+    Measured in ``entropy_units``."""
+    entropy_units: Literal["normalized", "physical"] = "normalized"
+    """Units the entropy target is measured in. ``normalized``: of the action mapped to
+    [-1, 1]^d, the convention of SAC's paper and stable-baselines3, whatever the input's range.
+    ``physical``: of the action in the plant's units (N.m, N), as SACLoss computes it on a
+    box [low, high]: the target then shifts by sum log(half range), +6.8 nats on the arm's
+    +-30 N.m, and alpha collapsed to about 1e-18 within 15 episodes while the policy stayed
+    wide (the arms never held)."""
     min_alpha: float | None = None
     """Lower clamp of alpha (None: no clamp)."""
     eval_ema: float | None = 0.005
@@ -98,6 +106,9 @@ class SACConfig:
             problems.append(f"utd_ratio, init_random_frames and min_updates_per_episode must be "
                             f">= 0, got {self.utd_ratio}, {self.init_random_frames}, "
                             f"{self.min_updates_per_episode}")
+        if self.entropy_units not in ("normalized", "physical"):
+            problems.append(f"entropy_units must be 'normalized' or 'physical', got "
+                            f"{self.entropy_units!r}")
         if self.implementation not in ("fast", "torchrl"):
             problems.append(f"implementation must be 'fast' or 'torchrl', got "
                             f"{self.implementation!r}")

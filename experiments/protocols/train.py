@@ -129,7 +129,9 @@ class TrainConfig:
                 raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
         if self.eval_episodes < 1 or self.curve_eval_episodes < 1:
             raise ValueError("eval_episodes and curve_eval_episodes must be >= 1")
-        self.env_kwargs()
+        if "residual_scale" in self.env_kwargs() and self.method != "residual":
+            raise ValueError(f"--env residual_scale applies to --method residual only, got "
+                             f"method {self.method!r}")
 
 
 def parse_env_kwargs(items: tuple[str, ...] | list[str]) -> dict[str, Any]:

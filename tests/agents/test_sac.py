@@ -249,3 +249,24 @@ def test_explore_is_uniform_first_then_samples_the_actor_within_bounds():
     mean = agent.act_online(obs[:1])[0, 0]
     # the actor's initial scale is about 1 (pre-tanh), so samples spread around tanh(loc)
     assert 0.5 < sampled.std() < 14 and abs(np.median(sampled) - mean) < 3
+
+
+@pytest.mark.parametrize("units, same", [("normalized", True), ("physical", False)])
+def test_entropy_target_in_normalized_units_does_not_depend_on_the_input_unit(units, same):
+    """The same policy with the input in N.m (range +-15) or in units of 15 N.m (range +-1):
+    with the entropy target in normalized units the alpha tuning sees the same entropy gap
+    (the same alpha loss), whatever the unit; in physical units the gap moves by log 15."""
+    batch = _fixed_batch()
+    unit = dict(batch, action=batch["action"] / 15.0)
+    losses = []
+    for b, half in ((batch, 15.0), (unit, 1.0)):
+        torch.manual_seed(0)
+        spec = Bounded(low=torch.full((1,), -half), high=torch.full((1,), half), shape=(1,))
+        agent = SACAgent(SACConfig(hidden_sizes=(16, 16), batch_size=16, entropy_units=units),
+                         observation_spec=Unbounded(shape=(OBS_DIM,)), action_spec=spec)
+        torch.manual_seed(5)
+        losses.append(float(agent.update_on(b)[2]))  # the first update's alpha loss
+    gap = abs(losses[0] - losses[1])
+    assert (gap < 1e-5) == same, losses
+    if not same:  # -log(alpha) * log(15): the shift of the physical entropy
+        assert gap == pytest.approx(-np.log(0.1) * np.log(15.0), rel=1e-4)
