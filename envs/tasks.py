@@ -96,8 +96,8 @@ class Task(ABC):
     """
 
     def __init__(self, n: int, *, reward: str, weights, cost_weights: RewardWeights, soft_limit,
-                 fall_limit, fall: str, tolerance_margin: float, tolerance_sigmoid: str = "gaussian",
-                 limited_dofs=None):
+                 fall_limit, fall: str, tolerance_margin: float,
+                 tolerance_sigmoid: str = "gaussian", limited_dofs=None):
         if reward not in REWARD_MODES:
             raise ValueError(f"unknown reward {reward!r}; accepted: {REWARD_MODES}")
         if fall not in FALL_MODES:
@@ -357,7 +357,8 @@ class ArmTask(Task):
             raise ValueError(f"unknown arm task {task!r}; accepted: {self.MODES}")
         super().__init__(n, reward=reward, weights=weights, cost_weights=self.COST,
                          soft_limit=soft_limit, fall_limit=fall_limit, fall=fall,
-                         tolerance_margin=0.125 * n if tolerance_margin is None else tolerance_margin,
+                         tolerance_margin=(0.125 * n if tolerance_margin is None
+                                           else tolerance_margin),
                          tolerance_sigmoid=tolerance_sigmoid)
         self.mode, self.tracking = task, task == "track"
         self.init_range, self.target_range = init_range, target_range

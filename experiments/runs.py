@@ -18,8 +18,9 @@ A run is *finished* when ``summary.json`` exists.
 
 Reuse: :func:`run_state` says whether a run's place holds nothing, a finished run or an
 interrupted one of the same configuration, made by the same code (its provenance); a run made
-by other code or under another task design is refused unless the caller forces it. The worker pool :func:`run_all` runs the job
-function it is handed on each configuration, on a process pool here or on Ray
+by other code or under another task design is refused unless the caller forces it. The worker
+pool :func:`run_all` runs the job function it is handed on each configuration, on a process
+pool here or on Ray
 (``backend="ray"``, :mod:`experiments.ray_backend`); it knows nothing of training (the
 protocols pass their own job, e.g. ``protocols.train.train_job``).
 """
