@@ -72,8 +72,8 @@ class DACEnv(gym.Env):
       lhs: momentum (the paper's) | computed_torque (fully actuated systems)
       integrator: False | True (the paper's K_I, kron'ed to n dofs) | an explicit K_I matrix
       reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both | tolerance (bounded, in
-              (0, 1]) | tolerance_effort (the state part bounded, minus w_u |u|^2);
-              reward_weights (q, p, u, c[, port])
+              (0, 1]) | tolerance_effort (the state part bounded, minus w_u |u|^2) | alive (1 - the state
+              cost); reward_weights (q, p, u, c[, port])
       control_period (s), episode_seconds (s), fall: terminate | none, fall_limit (rad; the
              cart-pole: (cart m, pole rad)), tolerance_margin (the state cost at which the
              tolerance reward is 0.1), tolerance_sigmoid (its shape, dm_control's: gaussian,
@@ -82,6 +82,7 @@ class DACEnv(gym.Env):
              the boundary cost of every remaining step)
       friction: dacph.Friction or dict of its fields (merged onto the system's default)
       friction_scale: multiplies viscous and Coulomb friction (out-of-distribution evaluation)
+      residual_scale: method residual only, du within +- this fraction of the half range
       randomize: {field: (low, high)} for fields in RANDOMIZABLE, drawn per episode
       task (arms): reach | track
     """
@@ -151,7 +152,8 @@ class DACEnv(gym.Env):
             raise ValueError(f"residual_scale applies to method 'residual' only, got method "
                              f"{method!r}")
         self.residual_scale = RESIDUAL_SCALE if residual_scale is None else residual_scale
-        if not (isinstance(self.residual_scale, (int, float)) and 0 < self.residual_scale <= 1):
+        if (isinstance(self.residual_scale, bool)
+                or not (isinstance(self.residual_scale, (int, float)) and 0 < self.residual_scale <= 1)):
             raise ValueError(f"residual_scale must be a number in (0, 1], got {residual_scale!r}")
         if method == "residual":
             half = (hi - lo) / 2 * float(self.residual_scale)

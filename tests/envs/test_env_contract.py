@@ -97,6 +97,6 @@ def test_residual_scale_narrows_the_residuals_range_and_only_applies_to_residual
     np.testing.assert_allclose(info["u"], np.clip(u_lhs + [6.0, -6.0], -30, 30), atol=1e-9)
     with pytest.raises(ValueError, match="residual_scale applies to method 'residual' only"):
         envs.make("arm2-reach", method="dac", residual_scale=0.2)
-    for bad in (0, 1.5, float("nan"), "big"):
+    for bad in (0, 1.5, float("nan"), "big", True):
         with pytest.raises(ValueError, match="residual_scale must be a number in \\(0, 1\\]"):
             envs.make("arm2-reach", method="residual", residual_scale=bad)
