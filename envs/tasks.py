@@ -43,7 +43,7 @@ TOLERANCE_SIGMOIDS = ("gaussian", "reciprocal", "linear", "long_tail", "hyperbol
                       "quadratic", "tanh_squared")
 #: the reward modes with a fall charge of zero: a fall earns nothing more (tolerance) or ends
 #: the alive bonus (alive)
-BOUNDED_MODES = ("tolerance", "tolerance_effort", "alive")
+NO_FALL_CHARGE_MODES = ("tolerance", "tolerance_effort", "alive")
 FALL_MODES = ("terminate", "none")
 
 
@@ -219,7 +219,7 @@ class Task(ABC):
         pendulum 0.4-0.6 rad off target in 2 of 3 seeds (cost 7.7x and 17x the oracle), with
         the largest input's effort (25.6) in 3 of 3. The evaluation cost charges the full
         :meth:`boundary_cost`, so no policy scores better by falling."""
-        if self.reward_mode in BOUNDED_MODES:
+        if self.reward_mode in NO_FALL_CHARGE_MODES:
             return 0.0
         return self.boundary_cost(self.w, holding=False)
 

@@ -73,12 +73,19 @@ def make_env(task: str, method: str, env_kwargs: dict[str, Any] | None = None, *
              training: bool = False) -> gym.Env:
     """``gymnasium.make`` of ``task`` with the method's semantics and extra keywords;
     ``training``: the task's training episodes (its training-only keywords too)."""
+    kw = resolved_env_kwargs(task, method, env_kwargs, training=training)  # checks the task
+    return gym.make(task_table()[task].env_id, **kw)
+
+
+def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | None = None, *,
+                        training: bool = False) -> dict[str, Any]:
+    """Every keyword ``make_env`` passes to ``gymnasium.make``: the task's design (with its
+    training-only keywords if ``training``), the extra keywords and the method's semantics."""
     check_task(task)
-    spec = task_table()[task]
     kw = {**(env_kwargs or {}), "method": env_method(method)}
     if kw["method"] != "residual":  # the residual's own keyword: a residual run's oracle and
         kw.pop("residual_scale", None)  # lhs references run without it (train refuses it else)
-    return gym.make(spec.env_id, **spec.env_kwargs(kw, training=training))
+    return task_table()[task].env_kwargs(kw, training=training)
 
 
 # ---------------------------------------------------------------------------- metrics

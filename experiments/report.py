@@ -75,7 +75,7 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
             "episode_seconds": float(env.max_steps * env.control_period),
             "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
             "kwargs": dict(env_kwargs),
-            "input_unit": "N" if t.__class__.__name__ == "CartPoleTask" else "N.m",
+            "input_unit": "N" if env.system == "cartpole" else "N.m",  # its one input: a force
             "training": {k: v for k, v in spec.training.items() if k not in env_kwargs}}
 
 

@@ -219,15 +219,17 @@ def prune_checkpoints(run: Path, keep: int) -> None:
         p.unlink(missing_ok=True)
 
 
-def config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = "") -> list[str]:
-    """Human-readable differences between two (nested) config dicts."""
+def config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = "", *,
+                labels: tuple[str, str] = ("checkpoint", "run")) -> list[str]:
+    """Human-readable differences between two (nested) config dicts, each value named by its
+    side's label (``saved``'s first)."""
     out = []
     for k in sorted(set(saved) | set(current)):
         a, b = saved.get(k, "<missing>"), current.get(k, "<missing>")
         if isinstance(a, dict) and isinstance(b, dict):
-            out += config_diff(a, b, prefix=f"{prefix}{k}.")
+            out += config_diff(a, b, prefix=f"{prefix}{k}.", labels=labels)
         elif a != b:
-            out.append(f"{prefix}{k}: checkpoint {a!r} vs run {b!r}")
+            out.append(f"{prefix}{k}: {labels[0]} {a!r} vs {labels[1]} {b!r}")
     return out
 
 
@@ -282,9 +284,9 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
                           + "; ".join(diff[:4]) + "); choose another --out or delete it")
     if provenance is not None and not getattr(cfg, "reuse_stale", False):
         saved = read_json(run / PROVENANCE) if (run / PROVENANCE).is_file() else {}
-        stale = [d.replace("checkpoint", "run", 1).replace(" vs run ", " vs now ", 1)
-                 for d in config_diff(json.loads(json.dumps(saved, default=_json_default)),
-                                      json.loads(json.dumps(provenance, default=_json_default)))]
+        # the provenance as its JSON file would hold it (tuples as lists), against the file
+        now = json.loads(json.dumps(provenance, default=_json_default))
+        stale = config_diff(saved, now, labels=("run", "now"))
         if stale:
             raise RunDirError(f"{run} was made by other code or under another task design ("
                               + "; ".join(stale[:4]) + "); rerun into another --out, delete "

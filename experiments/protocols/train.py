@@ -38,9 +38,9 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import tyro
 import numpy as np
 import torch
+import tyro
 from torchrl.data import Bounded, Unbounded
 
 from agents import SACAgent, SACConfig, make_baseline
@@ -242,10 +242,10 @@ def provenance(cfg: TrainConfig) -> dict[str, Any]:
     """What config.json does not pin: the environment keywords the run's evaluation and
     training episodes resolve to (the task's design included), the package version and the
     source hash. A run is reused only when this matches (``experiments.runs.run_state``)."""
-    spec = ev.task_table()[cfg.task]
-    kw = {**cfg.env_kwargs(), "method": ev.env_method(cfg.method)}
-    return {**rd.code_provenance(), "evaluation_env": spec.env_kwargs(kw),
-            "training_env": spec.env_kwargs(kw, training=True)}
+    kw = cfg.env_kwargs()
+    return {**rd.code_provenance(),
+            "evaluation_env": ev.resolved_env_kwargs(cfg.task, cfg.method, kw),
+            "training_env": ev.resolved_env_kwargs(cfg.task, cfg.method, kw, training=True)}
 
 
 def resume(run: Path, *, stop_after: int | None = None) -> Path:
