@@ -24,7 +24,7 @@ import tyro
 from experiments import evaluate as ev
 from experiments import runs as rd
 from experiments.protocols.evaluate import evaluate_run
-from experiments.protocols.train import TrainConfig, resume as resume_run, train
+from experiments.protocols.train import TrainConfig, parse_env_kwargs, resume as resume_run, train
 
 __all__ = ["main", "VERBS"]
 
@@ -70,7 +70,8 @@ def cmd_list() -> None:
         if k != "method":  # chosen by --method
             print(f"  {k:<16} {v}")
     print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator on|off, "
-          "--friction-scale S, --episodes N")
+          "--friction-scale S, --env KEY=VALUE (any keyword above but method, n_links, task, "
+          "residual_scale), --episodes N")
     print("\nin Python: gymnasium.make(id, **keywords) for one env; gymnasium.make_vec(id, num_envs, "
           "**keywords) (or envs.make_vec(task, num_envs)) steps num_envs of them as one batch")
 
@@ -135,6 +136,7 @@ def cmd_eval(
     gains: tuple[float, float] | None = None,
     integrator: Literal["on", "off"] | None = None,
     friction_scale: float | None = None,
+    env: tuple[str, ...] = (),
     episodes: int | None = None,
     out: Path | None = None,
     record: int = 0,
@@ -149,6 +151,10 @@ def cmd_eval(
         gains: LHS gains (k21, k22) of the momentum law, e.g. ``--gains -2 -5``.
         integrator: the paper's integrator K_I ``on`` or ``off``.
         friction_scale: multiply the plant's viscous and Coulomb friction (out of distribution).
+        env: any other environment keyword as KEY=VALUE, e.g. ``--env
+            'friction={"coulomb": 0.3}' 'friction={"actuator_lag": 0.02}'`` (``dacph list``
+            lists them); method, n_links, task and residual_scale are refused (they fix the
+            policy's observation or action layout).
         episodes: number of evaluation states (default: the run's eval_episodes).
         out: output folder.
         record: save this many evaluation episodes as Rerun recordings in the output folder.
@@ -157,6 +163,12 @@ def cmd_eval(
                                    ("integrator", None if integrator is None
                                     else integrator == "on"),
                                    ("friction_scale", friction_scale)) if v is not None}
+    extra = parse_env_kwargs(env)
+    both = sorted(set(extra) & set(overrides))
+    if both:
+        raise ValueError(f"{', '.join(both)} given twice: as --{both[0].replace('_', '-')} and "
+                         f"in --env; use one")
+    overrides.update(extra)
     summary, folder = evaluate_run(run_dir, env_overrides=overrides, episodes=episodes, out=out,
                                    record=record)
     print(f"{summary['task']}/{summary['method']}/seed {summary['seed']} "
@@ -226,9 +238,27 @@ VERBS: dict[str, Callable[..., object]] = {
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite}
 
 
+def merge_repeated(argv: list[str], flag: str = "--env") -> list[str]:
+    """``--env a=1 --env b=2`` as ``--env a=1 b=2``: repeated ``--env`` flags accumulate
+    (tyro keeps only the last occurrence of a flag)."""
+    values, rest, i, first = [], [], 0, None
+    while i < len(argv):
+        if argv[i] == flag:
+            first = len(rest) if first is None else first
+            i += 1
+            while i < len(argv) and not argv[i].startswith("--"):
+                values.append(argv[i])
+                i += 1
+        else:
+            rest.append(argv[i])
+            i += 1
+    return rest if first is None else rest[:first] + [flag, *values] + rest[first:]
+
+
 def main(argv: list[str] | None = None) -> int:
     # TorchRL logs every replay-buffer allocation at INFO; keep the terminal for the progress bar
     logging.getLogger("torchrl").setLevel(logging.WARNING)
+    argv = merge_repeated(list(sys.argv[1:] if argv is None else argv))
     try:
         parsed = tyro.extras.subcommand_cli_from_dict(VERBS, args=argv, prog="dacph",
                                                       description=__doc__.split("\n\n")[0])

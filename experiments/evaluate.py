@@ -82,6 +82,11 @@ def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | Non
     """Every keyword ``make_env`` passes to ``gymnasium.make``: the task's design (with its
     training-only keywords if ``training``), the extra keywords and the method's semantics."""
     check_task(task)
+    from envs import KEYWORDS  # noqa: PLC0415 (envs registers the Gymnasium ids on import)
+    unknown = sorted(set(env_kwargs or {}) - set(KEYWORDS))
+    if unknown:
+        raise ValueError(f"unknown environment keyword{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(unknown)}; accepted: {', '.join(KEYWORDS)}")
     kw = {**(env_kwargs or {}), "method": env_method(method)}
     if kw["method"] != "residual":  # the residual's own keyword: a residual run's oracle and
         kw.pop("residual_scale", None)  # lhs references run without it (train refuses it else)

@@ -61,12 +61,19 @@ class RunDirError(ValueError):
 
 
 # ---------------------------------------------------------------------------- atomic writes
+def _umask() -> int:
+    mask = os.umask(0)  # reading the umask means setting it; put it straight back
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp file in the same folder + fsync + rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a run's files follow the umask
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -100,6 +107,13 @@ def write_csv(path: Path, rows: list[dict[str, Any]], columns: Iterable[str] | N
 def read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def training_falls(rows: list[dict[str, Any]]) -> int:
+    """Falls over a run's training episodes (metrics.csv rows): the ``falls`` column (a
+    ``fall=restart`` episode may hold several), else one per terminated episode."""
+    return int(sum(int(r["falls"]) if r.get("falls") not in (None, "")
+                   else int(r.get("terminated") in ("True", True)) for r in rows))
 
 
 def csv_float(v) -> float:

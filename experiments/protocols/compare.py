@@ -146,11 +146,14 @@ class CompareConfig:
         if self.first_seed < 0:
             raise ValueError(f"first_seed must be >= 0, got {self.first_seed}")
         order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
-        return [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
+        cfgs = [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
                             env=tuple(self.env), sac=self.resolved_sac(), progress=False,
                             reuse_stale=self.reuse_stale, **proto)
                 for m in order for s in self.seed_list()]
+        for c in {c.method: c for c in cfgs}.values():  # bad keywords fail here, once a method
+            c.validate()
+        return cfgs
 
 
 # ---------------------------------------------------------------------------- reading runs
@@ -178,7 +181,7 @@ def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
         "relapses": ls["relapses"], "final_curve_ratio": ls["final_cost_ratio"],
         "train_wall_s": rd.csv_float(rows[-1].get("wall_time_s")) if rows else math.nan,
         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
-        "train_falls": int(sum(r.get("terminated") == "True" for r in rows)),
+        "train_falls": rd.training_falls(rows),
     }
 
 

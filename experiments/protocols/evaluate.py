@@ -50,6 +50,21 @@ def load_run_policy(run: Path):
     return load_policy(Path(run), cfg)
 
 
+#: environment keywords evaluation cannot change: they fix the policy's observation or action
+#: layout (or the method itself)
+EVAL_FIXED = ("method", "n_links", "task", "residual_scale")
+
+
+def check_eval_overrides(overrides: dict[str, Any]) -> None:
+    """Refuse keywords evaluation cannot change (and unknown ones), naming those it can."""
+    from envs import KEYWORDS  # noqa: PLC0415
+    fixed = sorted(set(overrides) & set(EVAL_FIXED))
+    if fixed:
+        changeable = [k for k in KEYWORDS if k not in EVAL_FIXED]
+        raise ValueError(f"evaluation cannot change {', '.join(fixed)} (they fix the policy's "
+                         f"observation or action layout); it can change: {', '.join(changeable)}")
+
+
 def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
                  episodes: int | None = None, out: Path | None = None, record: int = 0
                  ) -> tuple[dict[str, Any], Path]:
@@ -61,6 +76,7 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     run = rd.require_run_dir(Path(run_dir))
     cfg = TrainConfig.from_dict(rd.read_config(run))
     overrides = dict(env_overrides or {})
+    check_eval_overrides(overrides)
     if "gains" in overrides:
         overrides["gains"] = tuple(overrides["gains"])
     env_kwargs = {**cfg.env_kwargs(), **overrides}
@@ -94,6 +110,8 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
 def _tag(v: Any) -> str:
     if isinstance(v, bool):
         return "on" if v else "off"
+    if isinstance(v, dict):  # friction={"coulomb": 0.3} -> coulomb:0.3
+        return ",".join(f"{k}:{_tag(x)}" for k, x in sorted(v.items()))
     if isinstance(v, (list, tuple)):
         return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v)
     return f"{v:g}" if isinstance(v, float) else str(v)

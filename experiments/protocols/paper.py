@@ -266,7 +266,7 @@ def run_paper(cfg: PaperConfig) -> Path:
         "moving_avg_last": float(ma[-1]), "moving_avg_best": float(ma.max()),
         "moving_avg_nondecreasing_fraction": stats.monotonic_fraction(ma),
         "moving_avg_monotonic": bool(stats.monotonic_fraction(ma) == 1.0),
-        "falls": int(sum(r.get("terminated") in ("True", True) for r in metrics_rows)),
+        "falls": rd.training_falls(metrics_rows),
         "checkpoint_episode": ckpt_episode,
     }
     ra, rb = sc["a_no_integrator"]["rows"], sc["b_integrator"]["rows"]

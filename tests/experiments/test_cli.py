@@ -6,7 +6,7 @@ import json
 import pytest
 
 from experiments import runs as rd
-from experiments.cli import VERBS, main, parse_seeds
+from experiments.cli import VERBS, main, merge_repeated, parse_seeds
 
 TINY = ["--episodes", "2", "--curve-eval-episodes", "1", "--eval-episodes", "1",
         "--record-episodes", "0", "--no-progress", "--sac.hidden-sizes", "8", "8",
@@ -49,6 +49,22 @@ def test_train_then_eval_from_the_command_line(tmp_path, capsys):
     assert s["overrides"] == {"gains": [-2.0, -5.0], "integrator": False, "friction_scale": 2.0}
     assert (folder / rd.EVAL).is_file()
     assert "cost ratio" in capsys.readouterr().out
+    # --env sets any other keyword at evaluation: Coulomb friction raises the lhs run's cost
+    # and the oracle's at that condition (the oracle knows it), and it gets its own folder
+    assert main(["eval", str(run), "--env", 'friction={"coulomb": 0.3}', "--episodes", "1"]) == 0
+    coul = json.loads((run / "evals" / "friction=coulomb:0.3__episodes=1" / rd.SUMMARY).read_text())
+    assert main(["eval", str(run), "--episodes", "1"]) == 0
+    plain = json.loads((run / "evals" / "episodes=1" / rd.SUMMARY).read_text())
+    assert coul["env_kwargs"]["friction"] == {"coulomb": 0.3}
+    assert coul["eval_cost_mean"] > plain["eval_cost_mean"]
+    assert coul["oracle_cost_mean"] != plain["oracle_cost_mean"]
+    capsys.readouterr()
+    for argv, message in (([ "--env", "n_links=3"], "evaluation cannot change n_links"),
+                          (["--env", "friction_scale=2", "--friction-scale", "2"], "given twice"),
+                          (["--env", "wat=1"], "unknown environment keyword wat")):
+        assert main(["eval", str(run), *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("dacph: error: ") and message in err, err
     # resuming a finished run is an error with a hint, not a traceback
     assert main(["train", "--resume", str(run)]) == 2
     assert "already finished" in capsys.readouterr().err
@@ -80,3 +96,15 @@ def test_parse_seeds():
     assert parse_seeds("1-2,7") == [1, 2, 7]
     with pytest.raises(ValueError, match="seed list"):
         parse_seeds("a-b")
+
+
+def test_repeated_env_flags_accumulate(tmp_path):
+    assert merge_repeated(["train", "--env", "a=1", "--seed", "2", "--env", "b=2", "c=3"]) == [
+        "train", "--env", "a=1", "b=2", "c=3", "--seed", "2"]
+    assert merge_repeated(["eval", "run", "--episodes", "1"]) == ["eval", "run", "--episodes", "1"]
+    # end to end: both keywords reach the run (the second flag alone would drop lhs=momentum,
+    # and the integrator is refused without it)
+    assert main(["train", "--task", "arm2-reach", "--method", "lhs", "--out", str(tmp_path),
+                 "--name", "r", "--env", "lhs=momentum", "--env", "integrator=true", *TINY]) == 0
+    assert json.loads((tmp_path / "r" / rd.CONFIG).read_text())["env"] == [
+        "lhs=momentum", "integrator=true"]

@@ -145,7 +145,7 @@ def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the
     seen: dict = {}
 
     def kill_after_first_checkpoint():
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 600  # a loaded machine starts Ray slowly
         while time.monotonic() < deadline and not first.exists():
             time.sleep(0.005)
         pids = _ray_task_pids("victim")
