@@ -25,7 +25,8 @@ KEYWORDS = {
     "reward_weights": "(w_q, w_p, w_u, w_constraint[, w_port])",
     "control_period": "s, multiple of the 1 ms MuJoCo step (pendulum 0.05, cart-pole 0.02, arms 0.01)",
     "episode_seconds": "s (pendulum and cart-pole 10, arms 5)",
-    "fall": "terminate | none (what a fall past the hard limit does)",
+    "fall": "terminate | none | restart (what a fall past the hard limit does; restart: training "
+            "episodes go on from a new initial state)",
     "fall_limit": "the hard limit, rad (cart-pole: [cart m, pole rad])",
     "tolerance_margin": "state cost per step at which the tolerance reward is 0.1",
     "residual_scale": "method residual only: du within +- this fraction of the input's half range (default 1)",

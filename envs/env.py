@@ -160,7 +160,12 @@ class DACEnv(gym.Env):
             self.action_space = gym.spaces.Box(-half, half, dtype=np.float32)
         else:
             self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
-        obs_dim = 2 * n + (len(self.actuated) if method != "e2e" else 2 * n * (2 if self.task.tracking else 1))
+        #: dac and residual also observe the target x_d where it varies (the arms' random targets
+        #: and references): their reward depends on e = x - x_d, which (x, Pi_c) carries only
+        #: through the inverse of the LHS law
+        self._obs_target = method != "e2e" and self.task.TARGET_VARIES
+        obs_dim = 2 * n + (len(self.actuated) + (2 * n if self._obs_target else 0)
+                           if method != "e2e" else 2 * n * (2 if self.task.tracking else 1))
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
         # the step's hot path reads these instead of the spaces (float64 bounds, flags)
         self._a_shape = self.action_space.shape
@@ -316,6 +321,8 @@ class DACEnv(gym.Env):
                 parts += (self._ref.qdot, self._ref.qddot)
             return np.concatenate(parts, dtype=np.float32)
         pi_c = self._pi_c if self._all_actuated else self._pi_c[self.actuated]
+        if self._obs_target:
+            return np.concatenate((self._q, self._p, self._x_d, pi_c), dtype=np.float32)
         return np.concatenate((self._q, self._p, pi_c), dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:

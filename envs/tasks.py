@@ -44,7 +44,11 @@ TOLERANCE_SIGMOIDS = ("gaussian", "reciprocal", "linear", "long_tail", "hyperbol
 #: the reward modes with a fall charge of zero: a fall earns nothing more (tolerance) or ends
 #: the alive bonus (alive)
 NO_FALL_CHARGE_MODES = ("tolerance", "tolerance_effort", "alive")
-FALL_MODES = ("terminate", "none")
+#: terminate: a fall past the hard limit ends the episode; none: it does not; restart (training
+#: episodes only): a fall ends the episode as terminate does, and the training loop resets the
+#: plant to a new initial state and goes on until the episode's length in env steps is used
+FALL_MODES = ("terminate", "none", "restart")
+ENDS_AT_FALL = ("terminate", "restart")
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,9 @@ class Task(ABC):
     episode's cost (and the state reward) then also pays the boundary cost for every remaining
     step. tolerance_margin: the state cost per step at which the tolerance reward is 0.1.
     """
+
+    #: the target moves between or within episodes (the arms): dac and residual observe it
+    TARGET_VARIES = False
 
     def __init__(self, n: int, *, reward: str, weights, cost_weights: RewardWeights, soft_limit,
                  fall_limit, fall: str, tolerance_margin: float,
@@ -156,14 +163,14 @@ class Task(ABC):
         """(f(q), fallen) in one pass: the soft-constraint penalty and whether the episode ends."""
         a = np.abs(q if self._all_dofs else q[self.dofs])
         excess = np.maximum(a - self.soft_limit, 0.0)
-        fallen = self.fall == "terminate" and bool((a > self.fall_limit).any())
+        fallen = self.fall in ENDS_AT_FALL and bool((a > self.fall_limit).any())
         return float(excess @ excess), fallen
 
     def assess_batch(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`assess` of every row of Q (N, n): f(q) (N,) and fallen (N,) bool."""
         a = np.abs(Q if self._all_dofs else Q[:, self.dofs])
         excess = np.maximum(a - self.soft_limit, 0.0)
-        fallen = ((a > self.fall_limit).any(axis=1) if self.fall == "terminate"
+        fallen = ((a > self.fall_limit).any(axis=1) if self.fall in ENDS_AT_FALL
                   else np.zeros(len(Q), bool))
         return np.einsum("ij,ij->i", excess, excess), fallen
 
@@ -346,6 +353,7 @@ class ArmTask(Task):
     sinusoidal joint references (``track``). Soft joint limits |q_i| <= pi/2."""
 
     MODES = ("reach", "track")
+    TARGET_VARIES = True
 
     COST = RewardWeights(1.0, 0.1, 0.01, 1.0)
 

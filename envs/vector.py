@@ -193,7 +193,8 @@ class DACVectorEnv(VectorEnv):
                 parts += (x["ref"].qdot, x["ref"].qddot)
         else:
             pi_c = x["pi_c"] if self._unactuated.size == 0 else x["pi_c"][:, self.envs[0].actuated]
-            parts = (x["q"], x["p"], pi_c)
+            parts = ((x["q"], x["p"], x["ref"].q, x["p_d"], pi_c) if self.envs[0]._obs_target
+                     else (x["q"], x["p"], pi_c))
         return np.concatenate(parts, axis=1, dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:

@@ -248,6 +248,11 @@ class SACAgent:
             (losses["loss_qvalue"] + losses["loss_actor"] + losses["loss_alpha"]).backward()
             out = torch.stack([losses[k].detach() for k in (
                 "loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")])
+        if self.updates < cfg.actor_warmup:  # critic burn-in: Adam skips a None gradient
+            for g in self.optimizer.param_groups:
+                if g["name"] != "critic":
+                    for p in g["params"]:
+                        p.grad = None
         if cfg.max_grad_norm is not None:
             for g in self.optimizer.param_groups:  # each network's norm on its own
                 nn.utils.clip_grad_norm_(g["params"], cfg.max_grad_norm)

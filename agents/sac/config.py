@@ -44,6 +44,12 @@ class SACConfig:
     """Replay buffer capacity in transitions (tensor storage in memory)."""
     init_random_frames: int = 50
     """Environment steps with uniformly random actions before the policy acts and updates begin."""
+    actor_warmup: int = 0
+    """Gradient updates at the start of training that train the critics only; the actor and
+    alpha wait (residual policy learning's critic burn-in, Silver et al. 2018). Without it
+    the first actor steps follow an untrained critic: on arm2-reach the residual policy,
+    which starts at the LHS law (1.07x the oracle), fell from every evaluation state after
+    its first episode of updates."""
     gamma: float = 0.99
     """Discount factor per control period."""
     tau: float = 0.02
@@ -102,10 +108,12 @@ class SACConfig:
         if self.batch_size < 1 or self.buffer_size < self.batch_size:
             problems.append(f"need 1 <= batch_size <= buffer_size, got {self.batch_size}, "
                             f"{self.buffer_size}")
-        if self.utd_ratio < 0 or self.init_random_frames < 0 or self.min_updates_per_episode < 0:
-            problems.append(f"utd_ratio, init_random_frames and min_updates_per_episode must be "
-                            f">= 0, got {self.utd_ratio}, {self.init_random_frames}, "
-                            f"{self.min_updates_per_episode}")
+        if (self.utd_ratio < 0 or self.init_random_frames < 0 or self.min_updates_per_episode < 0
+                or self.actor_warmup < 0):
+            problems.append(f"utd_ratio, init_random_frames, min_updates_per_episode and "
+                            f"actor_warmup must be >= 0, got {self.utd_ratio}, "
+                            f"{self.init_random_frames}, {self.min_updates_per_episode}, "
+                            f"{self.actor_warmup}")
         if self.entropy_units not in ("normalized", "physical"):
             problems.append(f"entropy_units must be 'normalized' or 'physical', got "
                             f"{self.entropy_units!r}")

@@ -132,6 +132,17 @@ class TrainConfig:
         if "residual_scale" in self.env_kwargs() and self.method != "residual":
             raise ValueError(f"--env residual_scale applies to --method residual only, got "
                              f"method {self.method!r}")
+        if self.name is not None and (not self.name or self.name in (".", "..")
+                                      or Path(self.name).name != self.name or "\\" in self.name):
+            raise ValueError(f"--name must be a plain folder name inside --out (no path "
+                             f"separators, not '.' or '..'), got {self.name!r}")
+        # build both environments once, so that a bad keyword value fails here, before a run
+        # directory exists
+        for training in (False, True):
+            try:
+                ev.make_env(self.task, self.method, self.env_kwargs(), training=training).close()
+            except TypeError as e:
+                raise ValueError(f"bad environment keywords {list(self.env)}: {e}") from None
 
 
 def parse_env_kwargs(items: tuple[str, ...] | list[str]) -> dict[str, Any]:
@@ -326,7 +337,10 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
     policy = agent if learned else make_baseline(cfg.method)
 
     bar = _progress_bar(cfg, prog.episode)
+    # fall=restart: a fall resets the plant and the episode goes on until its length is used
+    restart, max_steps = env.unwrapped.task.fall == "restart", env.unwrapped.max_steps
     ep_return, ep_cost, ep_len, u_err2, losses_sum, n_loss = 0.0, 0.0, 0, 0.0, {}, 0
+    falls = 0
     t0 = time.perf_counter()
     try:
         if prog.episode < cfg.episodes and (stop_after is None or prog.episode < stop_after):
@@ -339,14 +353,21 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                 ep_len += 1
                 u_err2 += float(np.sum(np.square(info["u"] - info["u_oracle"])))
                 prog.env_steps += 1
+                if restart and ep_len >= max_steps:
+                    truncated = True  # the episode's length in env steps is used
                 if learned:
+                    # done = the episode ends (the update top-up); not at a restart's fall
                     losses = agent.observe(obs, action, reward, next_obs, terminated,
-                                           terminated or truncated)
+                                           truncated or (terminated and not restart))
                     if losses:
                         for k, v in losses.items():
                             losses_sum[k] = losses_sum.get(k, 0.0) + v
                         n_loss += 1
                 obs = next_obs
+                falls += int(terminated)
+                if restart and terminated and not truncated:
+                    obs, info = env.reset()  # a new initial state, in the same episode
+                    continue
                 if not (terminated or truncated):
                     continue
                 # ---- episode boundary (the next episode's reset seed is drawn before the
@@ -358,7 +379,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                     "episode": prog.episode, "env_steps": prog.env_steps,
                     "updates": agent.updates if learned else 0,
                     "return": ep_return, "cost": ep_cost, "length": ep_len,
-                    "terminated": bool(terminated),
+                    "terminated": bool(terminated), "falls": falls,
                     "train_rms_u_minus_oracle": math.sqrt(u_err2 / ep_len),
                     "next_reset_seed": env.last_seed,
                 }
@@ -382,6 +403,7 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
                     bar.set_postfix(ret=f"{ep_return:.1f}", eval=_fmt(row.get("eval_cost")),
                                     ratio=_fmt(row.get("eval_cost_ratio"), 2))
                 ep_return, ep_cost, ep_len, u_err2, losses_sum, n_loss = 0.0, 0.0, 0, 0.0, {}, 0
+                falls = 0
                 if done or (stop_after is not None and prog.episode >= stop_after):
                     break
                 t0 = time.perf_counter()

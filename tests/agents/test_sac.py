@@ -270,3 +270,27 @@ def test_entropy_target_in_normalized_units_does_not_depend_on_the_input_unit(un
     assert (gap < 1e-5) == same, losses
     if not same:  # -log(alpha) * log(15): the shift of the physical entropy
         assert gap == pytest.approx(-np.log(0.1) * np.log(15.0), rel=1e-4)
+
+
+@pytest.mark.parametrize("implementation", ["fast", "torchrl"])
+def test_actor_warmup_trains_the_critics_alone_first(implementation):
+    agent = _agent(actor_warmup=5, implementation=implementation, utd_ratio=0.0)
+
+    def params(td):  # the parameters only (the actor's also holds the normalizer's buffers)
+        return [p.detach().clone() for p in td.values(True, True) if p.requires_grad]
+
+    actor0, critic0 = params(agent.loss.actor_network_params), params(agent.loss.qvalue_network_params)
+    alpha0 = float(agent.loss.log_alpha.detach())
+    agent.observe(**_transitions(64))
+    agent.update(5)
+    # five critic-only steps: the actor and alpha are where they started, the critics moved
+    assert all(torch.equal(a, b) for a, b in zip(actor0, params(agent.loss.actor_network_params)))
+    assert float(agent.loss.log_alpha.detach()) == alpha0
+    assert not all(torch.equal(a, b) for a, b in
+                   zip(critic0, params(agent.loss.qvalue_network_params)))
+    agent.update(1)  # the sixth update trains the actor and alpha too
+    assert not all(torch.equal(a, b) for a, b in
+                   zip(actor0, params(agent.loss.actor_network_params)))
+    assert float(agent.loss.log_alpha.detach()) != alpha0
+    with pytest.raises(ValueError, match="actor_warmup"):
+        SACConfig(actor_warmup=-1)

@@ -76,7 +76,9 @@ def test_dm_env_adapter_episode():
 
 
 def test_armN_accepts_2_to_10_links_and_names_bad_values():
-    assert gym.make("dacph/ArmN-v0", n_links=10).observation_space.shape == (30,)
+    # dac observes (q, p, q_d, p_d, Pi_c): 5 n; e2e (q, p, q_d, p_d): 4 n
+    assert gym.make("dacph/ArmN-v0", n_links=10).observation_space.shape == (50,)
+    assert gym.make("dacph/ArmN-v0", n_links=10, method="e2e").observation_space.shape == (40,)
     for bad in (1, 11):
         with pytest.raises(ValueError, match=r"n_links must be an integer in 2..10, got " + str(bad)):
             gym.make("dacph/ArmN-v0", n_links=bad)

@@ -88,7 +88,7 @@ def test_vector_diverged_row_ends_flagged_like_the_single_env():
 
 def test_make_vec_uses_the_batched_env_and_checks_its_input():
     vec = gym.make_vec("dacph/Arm2-v0", num_envs=2)
-    assert isinstance(vec.unwrapped, DACVectorEnv) and vec.observation_space.shape == (2, 6)
+    assert isinstance(vec.unwrapped, DACVectorEnv) and vec.observation_space.shape == (2, 10)
     with pytest.raises(gym.error.ResetNeeded):
         vec.step(np.zeros((2, 2), np.float32))
     vec.reset(seed=0)

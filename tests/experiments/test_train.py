@@ -204,3 +204,46 @@ def test_a_runs_report_states_its_tasks_design_and_units(tmp_path, task, reward,
     assert (f"training reward `{reward}`, evaluation fall handling `terminate`{training}; "
             in text)
     assert f" {unit}\n" in text.split("RMS |u - u*|")[1].split("- note")[0]
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"env": ("gainz=3",)}, r"unknown environment keyword gainz; accepted: .*gains"),
+    ({"env": ("fall=bogus",)}, r"unknown fall handling 'bogus'"),
+    ({"env": ('reward_weights=[NaN, 1, 1, 1]',)}, r"reward weight q must be a finite number"),
+    ({"env": ('gains="abc"',)}, r"gains must be a pair"),
+    ({"name": "../escape"}, r"--name must be a plain folder name"),
+    ({"name": "a/b"}, r"--name must be a plain folder name"),
+    ({"name": ".."}, r"--name must be a plain folder name"),
+])
+def test_bad_input_is_refused_before_anything_is_written(tmp_path, kw, match):
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=match):
+        train(tiny(out, **kw))
+    assert not out.exists() and sorted(tmp_path.iterdir()) == [], "a refused run wrote files"
+
+
+def test_run_files_follow_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        rd.write_json(tmp_path / "a.json", {"x": 1})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o644
+
+
+def test_fall_restart_fills_every_training_episode_with_its_full_length(tmp_path):
+    """fall=restart: a fall resets the plant inside the training episode, so each episode
+    holds max_steps transitions; falls are counted, and evaluation still ends at a fall."""
+    steps = 200  # the pendulum: 10 s at 0.05 s
+    run = train(tiny(tmp_path, method="dac", episodes=2, env=("fall=restart", "fall_limit=0.3"),
+                     sac=replace(TINY_SAC, init_random_frames=400)))  # random actions: falls
+    rows = rd.read_csv(run / rd.METRICS)
+    assert [int(r["length"]) for r in rows] == [steps, steps]
+    assert [int(r["env_steps"]) for r in rows] == [steps, 2 * steps]
+    assert all(int(r["falls"]) >= 2 for r in rows), [r["falls"] for r in rows]
+    assert rd.training_falls(rows) == sum(int(r["falls"]) for r in rows)
+    # the same budget under fall=terminate ends each episode at its first fall
+    short = train(tiny(tmp_path, method="dac", name="term", episodes=2,
+                       env=("fall=terminate", "fall_limit=0.3"),
+                       sac=replace(TINY_SAC, init_random_frames=400)))
+    assert all(int(r["length"]) < steps for r in rd.read_csv(short / rd.METRICS))
