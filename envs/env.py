@@ -60,6 +60,21 @@ def _friction(system: str, friction) -> Friction:
     raise ValueError(f"friction must be a dacph.Friction or a dict, got {type(friction).__name__}")
 
 
+def _number(name: str, value, *, positive: bool = True, optional: bool = False):
+    """``value`` as a float: a real number (not a bool), finite, > 0 (or >= 0 unless
+    ``positive``); a ValueError naming the keyword otherwise."""
+    if optional and value is None:
+        return None
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok:
+        v = float(value)
+        ok = math.isfinite(v) and (v > 0 if positive else v >= 0)
+    if not ok:
+        raise ValueError(f"{name} must be a finite number {'> 0' if positive else '>= 0'}, got "
+                         f"{value!r}")
+    return v
+
+
 class DACEnv(gym.Env):
     """DAC-pH benchmark environment (see the module docstring for the step semantics).
 
@@ -101,8 +116,10 @@ class DACEnv(gym.Env):
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         law0, period0, seconds0 = _DEFAULT_TIMING[system]
         lhs = law0 if lhs is None else lhs
-        control_period = period0 if control_period is None else control_period
-        episode_seconds = seconds0 if episode_seconds is None else episode_seconds
+        control_period = period0 if control_period is None else _number("control_period", control_period)
+        episode_seconds = seconds0 if episode_seconds is None else _number("episode_seconds", episode_seconds)
+        friction_scale = _number("friction_scale", friction_scale, positive=False)
+        tolerance_margin = _number("tolerance_margin", tolerance_margin, optional=True)
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; accepted: {METHODS}")
         if lhs not in LHS_LAWS:
@@ -199,13 +216,21 @@ class DACEnv(gym.Env):
     def _make_lhs(self, system, gains, law, integrator):
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
+        pair = "(Q diagonal, R) of the LQR" if system == "cartpole" else "(K21, K22) or (Kp, Kd)"
+        if isinstance(gains, (str, bytes)) or not hasattr(gains, "__len__") or len(gains) != 2:
+            raise ValueError(f"gains must be a pair {pair}, got {gains!r}")
+        try:
+            finite = all(np.isfinite(np.asarray(g, float)).all() for g in gains)
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            raise ValueError(f"gains must be a pair {pair} of finite numbers (scalars, diagonals "
+                             f"or matrices), got {gains!r}")
         if system == "cartpole":
             if integrator not in (False, None):
                 raise ValueError("integrator is not available for the cart-pole LQR LHS; use integrator=False")
             Q, R = gains
             return LQRLHS(self.ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R)
-        if len(gains) != 2:
-            raise ValueError(f"gains must be a pair (K21, K22) or (Kp, Kd), got {gains!r}")
         if law == "computed_torque":
             if integrator not in (False, None):
                 raise ValueError("integrator is only available with lhs='momentum'")
@@ -236,8 +261,7 @@ class DACEnv(gym.Env):
         unknown = set(options) - {"qpos", "qvel"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; accepted: ['qpos', 'qvel']")
-        qpos = np.asarray(options.get("qpos", qpos), float).reshape(self.n)
-        qvel = np.asarray(options.get("qvel", qvel), float).reshape(self.n)
+        qpos, qvel = (self._state_option(options, k, v) for k, v in (("qpos", qpos), ("qvel", qvel)))
         self.plant.reset(qpos, qvel)
         self.lhs.reset()
         self.steps = 0
@@ -248,11 +272,31 @@ class DACEnv(gym.Env):
         info["pi_c"], info["u_oracle"] = self._pi_c.copy(), self._u_star.copy()
         return self._obs(), info
 
+    def _state_option(self, options: dict, key: str, default: np.ndarray) -> np.ndarray:
+        """reset's ``qpos`` / ``qvel``: n finite numbers, or a ValueError naming the option."""
+        if key not in options:
+            return default
+        try:
+            v = np.asarray(options[key], float)
+        except (TypeError, ValueError):
+            v = None
+        if v is None or v.size != self.n or not np.isfinite(v).all():
+            raise ValueError(f"reset option {key} must be {self.n} finite number(s) (one per "
+                             f"joint of the {self.system}), got {options[key]!r}")
+        return v.reshape(self.n)
+
     def step(self, action):
         # The hot path: arrays made here are new and never written again, so each step's info
         # holds them without copies; no array is shared between two infos (gymnasium's rule).
-        a = np.asarray(action, dtype=float)
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be an array of numbers, got {action!r}") from None
         if a.shape != self._a_shape:
+            if a.size != self.action_space.shape[0]:
+                raise ValueError(f"action must hold {self.action_space.shape[0]} number(s), got "
+                                 f"shape {a.shape}; accepted: a float array in "
+                                 f"[{self.action_space.low}, {self.action_space.high}]")
             a = a.reshape(self._a_shape)
         if not math.isfinite(a @ a) and not np.isfinite(a).all():  # a @ a is the cheap test
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "

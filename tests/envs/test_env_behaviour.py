@@ -94,7 +94,7 @@ def test_out_of_range_actions_are_clipped_and_nan_is_refused():
     ({"control_period": 0.0125}, "control_period must be a positive multiple"),
     ({"randomize": {"mass": (0, 1)}}, "cannot randomize 'mass'"),
     ({"fall": "bounce"}, "unknown fall handling"),
-    ({"friction_scale": -2.0}, "friction_scale must be finite and >= 0"),
+    ({"friction_scale": -2.0}, "friction_scale must be a finite number >= 0"),
 ])
 def test_bad_keywords_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):

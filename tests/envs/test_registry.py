@@ -52,7 +52,11 @@ def test_unknown_task_lists_the_known_ones():
 def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     env = envs.make("arm2-hard").unwrapped
     assert env.task.fall == "terminate" and env.task.reward_mode == "tolerance"
-    assert env.base_friction.coulomb == 0.5 and env.base_friction.gear_error == pytest.approx(-0.2)
+    assert env.base_friction.coulomb == 1.0 and env.base_friction.gear_error == pytest.approx(-0.3)
+    # the arm's design: the momentum law with the paper's integrator, 10 N.m motors
+    assert type(env.lhs).__name__ == "MomentumLHS" and env.lhs.K_Ip is not None
+    assert np.all(env.action_space.high == 10.0) and np.all(env.plant.u_high == 10.0)
+    assert type(envs.make("chain3-reach").unwrapped.lhs).__name__ == "ComputedTorqueLHS"
     assert envs.make("arm2-hard", reward="port").unwrapped.task.reward_mode == "port"
     chain = envs.make("chain5-reach").unwrapped
     assert chain.n == 5 and np.all(chain.task.fall_limit == envs.registry.ARM_FALL_LIMIT)
