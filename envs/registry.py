@@ -29,6 +29,13 @@ _BOUNDED = {"reward": "tolerance"}
 #: the cart-pole's: the state part bounded, effort charged in full (see the cartpole's reason)
 _BOUNDED_STATE = {"reward": "tolerance_effort"}
 _BOUNDED_ARM = {"reward": "tolerance", "reward_weights": [1.0, 0.1, 0.0, 1.0]}
+#: the 2-link arm's LHS: the paper's momentum law with its integrator, and a 10 N.m actuator
+#: (the oracle needs at most 8.5 N.m on the evaluation states). Measured on arm2-reach with the
+#: oracle plus a constant input error: under computed torque (Kp 16, Kd 8) 0.5 N.m on joint 1
+#: (1.7 % of the old +-30 N.m range) cost 2.2x the oracle and 2 N.m on joint 2 22x, so no learned
+#: map came near 1.2x; under the momentum law with the integrator 1.09x and 1.54x
+_ARM2 = {"lhs": "momentum", "integrator": True}
+_ARM2_LIMIT = 10.0
 
 
 @dataclass(frozen=True)
@@ -62,7 +69,11 @@ class TaskSpec:
 
 _PENDULUM_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}
 _CARTPOLE_HARD = {"friction": {"viscous": [0.1, 0.01], "coulomb": [1.0, 0.0], "gear_error": -0.3}}
-_ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}
+#: the integrator rejects the constant part of an RHS error: Coulomb 0.5 N.m and -20 % gear left
+#: lhs at 1.3x the oracle, so the hard arm has 1 N.m and -30 %
+_ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 1.0, "gear_error": -0.3,
+                           "torque_limit": _ARM2_LIMIT}}
+_ARM2_SIZED = {"friction": {"torque_limit": _ARM2_LIMIT}}
 
 _SPECS = [
     TaskSpec("pendulum", "dacph/Pendulum-v0", {}, 45,
@@ -90,27 +101,33 @@ _SPECS = [
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("cartpole", "underactuated", "hard")),
-    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM}, 45,
-             "planar 2-link arm: reach and hold random joint targets (computed-torque LHS)",
-             "bounded tolerance reward without the effort term, 0.1 at a state cost of 0.125 n "
-             "per step (with effort, or with the state reward, DAC fell: 50-250x the oracle "
-             "at 30 episodes); a joint past 3 pi / 4 ends the episode (unbounded spinning "
-             "made the quadratic cost reach 1e5-1e8)",
+    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2, **_ARM2_SIZED}, 45,
+             "planar 2-link arm: reach and hold random joint targets (momentum LHS with the "
+             "paper's integrator, 10 N.m motors)",
+             "the paper's momentum LHS with its integrator: under computed torque (Kp 16, Kd 8) "
+             "a constant input error of 0.5 N.m cost 2.2x the oracle and 2 N.m on joint 2 22x, "
+             "with the integrator 1.09x and 1.54x; 10 N.m motors (the oracle needs at most "
+             "8.5 N.m; +-30 N.m of exploration spun the arm); bounded tolerance reward without "
+             "the effort term, 0.1 at a state cost of 0.125 n per step (with effort, or with "
+             "the state reward, DAC fell); a joint past 3 pi / 4 ends an evaluation episode",
              tags=("arm",), training=_ARM_TRAINING),
-    TaskSpec("arm2-track", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, "task": "track"}, 45,
+    TaskSpec("arm2-track", "dacph/Arm2-v0",
+             {**_BOUNDED_ARM, **_ARM, **_ARM2, **_ARM2_SIZED, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
              "as arm2-reach, with a moving reference", tags=("arm", "tracking"),
              training=_ARM_TRAINING),
-    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2_HARD}, 45,
-             "arm2-reach with Coulomb friction 0.5 N.m per joint and a -20 % gear error",
+    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2, **_ARM2_HARD}, 45,
+             "arm2-reach with Coulomb friction 1 N.m per joint and a -30 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("arm", "hard"), training=_ARM_TRAINING),
     TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets",
-             "as arm2-reach", tags=("arm", "chain"), training=_ARM_TRAINING),
+             "arm2-reach's reward and fall handling with the computed-torque LHS (at the "
+             "momentum law's default gains with the integrator chain3's lhs and oracle cost "
+             "20-36x their computed-torque costs and chain5's oracle fell)", tags=("arm", "chain"), training=_ARM_TRAINING),
     TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
-             "as arm2-reach", tags=("arm", "chain"), training=_ARM_TRAINING),
+             "as chain3-reach", tags=("arm", "chain"), training=_ARM_TRAINING),
 ]
 
 #: measured: the mean evaluation cost of lhs and oracle on each task's 10 evaluation states
@@ -120,9 +137,9 @@ _REFERENCE = {
     "pendulum-hard": {"lhs": 1059.127199, "oracle": 102.2023832},
     "cartpole": {"lhs": 1.319218017, "oracle": 1.318224858},
     "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
-    "arm2-reach": {"lhs": 83.90723367, "oracle": 78.14422595},
-    "arm2-track": {"lhs": 115.1150689, "oracle": 108.7236181},
-    "arm2-hard": {"lhs": 319.2542059, "oracle": 105.5572883},
+    "arm2-reach": {"lhs": 67.1558164, "oracle": 73.79079807},
+    "arm2-track": {"lhs": 96.67063541, "oracle": 104.9473534},
+    "arm2-hard": {"lhs": 279.0220602, "oracle": 150.9425383},
     "chain3-reach": {"lhs": 56.82689486, "oracle": 42.18117829},
     "chain5-reach": {"lhs": 223.4320833, "oracle": 207.5231264},
 }

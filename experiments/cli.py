@@ -45,13 +45,16 @@ def cmd_list() -> None:
         f = env.base_friction
         fr = (f"viscous {_short(f.viscous)}" + (f", coulomb {_short(f.coulomb)}" if any(
             _as_list(f.coulomb)) else "") + (f", gear error {f.gear_error:+g}" if f.gear_error
-                                              else ""))
+                                              else "")
+              + (f", torque limit {_short(f.torque_limit)}" if f.torque_limit is not None else ""))
         ref = spec.reference
         ratio = (f"{ref['lhs'] / ref['oracle']:.2f}" if ref.get("oracle") else "-")
         print(f"  {name:<14} {spec.episodes:>6} {env.max_steps:>5} {env.control_period:>6g} "
               f"{env.task.reward_mode:<16} {ref.get('lhs', float('nan')):>9.4g} "
               f"{ref.get('oracle', float('nan')):>9.4g} {ratio:>10}  {fr}")
-        print(f"  {'':<14} {spec.env_id}: {spec.description}; cost weights "
+        law = type(env.lhs).__name__.replace("LHS", "")
+        law += " + integrator" if getattr(env.lhs, "K_Ip", None) is not None else ""
+        print(f"  {'':<14} {spec.env_id}: {spec.description}; LHS {law}; cost weights "
               f"(q, p, u, c) = {env.task.W.as_list()}, fall {env.task.fall}, boundary cost "
               f"{env.task.boundary_cost():.4g}/step"
               + "".join(f"; training episodes: {k}={v}" for k, v in spec.training.items()))
