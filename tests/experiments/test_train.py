@@ -247,3 +247,18 @@ def test_fall_restart_fills_every_training_episode_with_its_full_length(tmp_path
                        env=("fall=terminate", "fall_limit=0.3"),
                        sac=replace(TINY_SAC, init_random_frames=400)))
     assert all(int(r["length"]) < steps for r in rd.read_csv(short / rd.METRICS))
+
+
+def test_the_same_seed_gives_bitwise_equal_results_on_cpu(tmp_path, reference):
+    """Two fresh runs of one config (the module's reference and a new one) write the same
+    metrics.csv and summary.json, wall-clock fields aside; another seed differs."""
+    clock = {"train_time_s", "eval_time_s", "train_steps_per_s", "wall_time_s"}
+    again = train(tiny(tmp_path))
+    assert results(rd.read_csv(again / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+
+    def summary(run):
+        return {k: v for k, v in rd.read_json(run / rd.SUMMARY).items() if k not in clock}
+
+    assert summary(again) == summary(reference)
+    other = train(tiny(tmp_path, name="other", seed=1))
+    assert summary(other)["eval_cost_mean"] != summary(reference)["eval_cost_mean"]
