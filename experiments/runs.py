@@ -38,6 +38,7 @@ import multiprocessing as mp
 import os
 import re
 import tempfile
+import warnings
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -225,6 +226,29 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 def latest_checkpoint(run: Path) -> tuple[int, Path] | None:
     found = list_checkpoints(run)
     return found[-1] if found else None
+
+
+def load_latest_checkpoint(run: Path) -> tuple[int, Path, dict[str, Any]] | None:
+    """(episode, path, contents) of the newest checkpoint that loads; None if there is none.
+
+    A newest file that is corrupt (a session killed while the disk was full, say) is skipped
+    for the previous good one, with a warning naming both; if none loads, the newest's
+    RunDirError is raised."""
+    found = list_checkpoints(run)
+    first_error = None
+    for episode, path in reversed(found):
+        try:
+            ckpt = load_checkpoint(path)
+        except RunDirError as e:
+            first_error = first_error or e
+            continue
+        if first_error is not None:
+            warnings.warn(f"{first_error}; using the previous good checkpoint {path.name} "
+                          f"(episode {episode}) instead", RuntimeWarning, stacklevel=2)
+        return episode, path, ckpt
+    if first_error is not None:
+        raise first_error
+    return None
 
 
 def prune_checkpoints(run: Path, keep: int) -> None:

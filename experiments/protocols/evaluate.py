@@ -24,10 +24,10 @@ def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=
     """The run's policy from its newest checkpoint (a baseline for lhs / oracle runs)."""
     if cfg.method not in ev.LEARNED_METHODS:
         return make_baseline(cfg.method), None
-    latest = rd.latest_checkpoint(run)
+    latest = rd.load_latest_checkpoint(run)
     if latest is None:
         raise rd.RunDirError(f"run {run} has no checkpoint in {run / rd.CHECKPOINTS}")
-    ckpt = rd.load_checkpoint(latest[1])
+    ckpt = latest[2]
     if ckpt.get("agent") is None:
         raise rd.RunDirError(f"checkpoint {latest[1]} holds no agent (method {cfg.method})")
     if observation_spec is None:

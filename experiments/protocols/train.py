@@ -267,8 +267,8 @@ def resume(run: Path, *, stop_after: int | None = None) -> Path:
                              f"resume. Evaluate it with `dacph eval {run}` or train a new run.")
     cfg = TrainConfig.from_dict(rd.read_config(run))
     cfg.validate()
-    latest = rd.latest_checkpoint(run)
-    ckpt = rd.load_checkpoint(latest[1]) if latest else None
+    latest = rd.load_latest_checkpoint(run)
+    ckpt = latest[2] if latest else None
     if ckpt is not None:
         diff = rd.config_diff(ckpt["config"], cfg.to_dict())
         if diff:

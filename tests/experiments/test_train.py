@@ -143,6 +143,17 @@ def test_corrupt_checkpoint_is_named(tmp_path):
         resume(run)
 
 
+def test_a_truncated_newest_checkpoint_falls_back_to_the_previous_good_one(tmp_path, reference):
+    run = train(tiny(tmp_path, checkpoint_every=1, keep_checkpoints=3), stop_after=3)
+    (_, c1), (_, c2), (_, c3) = rd.list_checkpoints(run)
+    c3.write_bytes(c3.read_bytes()[:1000])  # a session killed mid-write without the rename
+    with pytest.warns(RuntimeWarning, match=f"{c3.name} is corrupt.*previous good checkpoint "
+                                            f"{c2.name} \\(episode 2\\)"):
+        resume(run)
+    # episode 3 was trained again from episode 2's state: the run equals the uninterrupted one
+    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+
+
 def test_mismatched_checkpoint_says_what_differs(tmp_path):
     run = train(tiny(tmp_path, episodes=2, checkpoint_every=1), stop_after=1)
     cfg = json.loads((run / rd.CONFIG).read_text())
