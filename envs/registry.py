@@ -34,7 +34,13 @@ _BOUNDED_ARM = {"reward": "tolerance", "reward_weights": [1.0, 0.1, 0.0, 1.0]}
 #: oracle plus a constant input error: under computed torque (Kp 16, Kd 8) 0.5 N.m on joint 1
 #: (1.7 % of the old +-30 N.m range) cost 2.2x the oracle and 2 N.m on joint 2 22x, so no learned
 #: map came near 1.2x; under the momentum law with the integrator 1.09x and 1.54x
-_ARM2 = {"lhs": "momentum", "integrator": True}
+#: its training reward: the bounded state part with the effort charged at a fifth of the
+#: cost's weight (holding the arm costs at most about 0.15 per step of it, against up to 1 of
+#: the tolerance). Without effort the residual policy learned the reach and then drifted to
+#: 2-3x the oracle on effort the reward did not see; at the cost's own weight (0.01) it never
+#: held (10x) (tuning seeds 0, 10 and 11)
+_ARM2 = {"lhs": "momentum", "integrator": True, "reward": "tolerance_effort",
+         "reward_weights": [1.0, 0.1, 0.002, 1.0]}
 _ARM2_LIMIT = 10.0
 
 
@@ -101,22 +107,23 @@ _SPECS = [
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("cartpole", "underactuated", "hard")),
-    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2, **_ARM2_SIZED}, 45,
+    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARM, **_ARM2, **_ARM2_SIZED}, 45,
              "planar 2-link arm: reach and hold random joint targets (momentum LHS with the "
              "paper's integrator, 10 N.m motors)",
              "the paper's momentum LHS with its integrator: under computed torque (Kp 16, Kd 8) "
              "a constant input error of 0.5 N.m cost 2.2x the oracle and 2 N.m on joint 2 22x, "
              "with the integrator 1.09x and 1.54x; 10 N.m motors (the oracle needs at most "
-             "8.5 N.m; +-30 N.m of exploration spun the arm); bounded tolerance reward without "
-             "the effort term, 0.1 at a state cost of 0.125 n per step (with effort, or with "
-             "the state reward, DAC fell); a joint past 3 pi / 4 ends an evaluation episode",
+             "8.5 N.m; +-30 N.m of exploration spun the arm); tolerance of the state part (0.1 "
+             "at a state cost of 0.125 n per step) minus the effort at a fifth of the cost's "
+             "weight (without effort the residual drifted to 2-3x the oracle, at the cost's "
+             "weight it never held); a joint past 3 pi / 4 ends an evaluation episode",
              tags=("arm",), training=_ARM_TRAINING),
     TaskSpec("arm2-track", "dacph/Arm2-v0",
-             {**_BOUNDED_ARM, **_ARM, **_ARM2, **_ARM2_SIZED, "task": "track"}, 45,
+             {**_ARM, **_ARM2, **_ARM2_SIZED, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
              "as arm2-reach, with a moving reference", tags=("arm", "tracking"),
              training=_ARM_TRAINING),
-    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_BOUNDED_ARM, **_ARM, **_ARM2, **_ARM2_HARD}, 45,
+    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARM, **_ARM2, **_ARM2_HARD}, 45,
              "arm2-reach with Coulomb friction 1 N.m per joint and a -30 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("arm", "hard"), training=_ARM_TRAINING),

@@ -51,7 +51,8 @@ def test_unknown_task_lists_the_known_ones():
 
 def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     env = envs.make("arm2-hard").unwrapped
-    assert env.task.fall == "terminate" and env.task.reward_mode == "tolerance"
+    assert env.task.fall == "terminate" and env.task.reward_mode == "tolerance_effort"
+    assert env.task.w.u == 0.002 and env.task.W.u == 0.01  # effort in the reward, a fifth
     assert env.base_friction.coulomb == 1.0 and env.base_friction.gear_error == pytest.approx(-0.3)
     # the arm's design: the momentum law with the paper's integrator, 10 N.m motors
     assert type(env.lhs).__name__ == "MomentumLHS" and env.lhs.K_Ip is not None
