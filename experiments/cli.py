@@ -191,7 +191,9 @@ def cmd_view(path: tyro.conf.Positional[Path], web: bool = False, port: int = 90
     """
     from experiments.recording import view  # noqa: PLC0415
 
-    view(path, web=web, port=port)
+    status = view(path, web=web, port=port)
+    if status != 0:  # the viewer failed: say so and exit non-zero (it used to exit 0)
+        raise ValueError(f"the Rerun viewer exited with status {status} (opening {path})")
 
 
 def cmd_demo(seed: int = 0) -> None:

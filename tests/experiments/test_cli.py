@@ -108,3 +108,16 @@ def test_repeated_env_flags_accumulate(tmp_path):
                  "--name", "r", "--env", "lhs=momentum", "--env", "integrator=true", *TINY]) == 0
     assert json.loads((tmp_path / "r" / rd.CONFIG).read_text())["env"] == [
         "lhs=momentum", "integrator=true"]
+
+
+def test_view_exits_non_zero_when_the_viewer_fails(tmp_path, monkeypatch, capsys):
+    """Without a display the native Rerun viewer cannot start; dacph view says so and exits 2
+    (it used to exit 0)."""
+    assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY,
+                 "--record-episodes", "1"]) == 0
+    rrd = sorted((tmp_path / "r" / rd.ROLLOUTS).glob("*.rrd"))[0]
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    capsys.readouterr()
+    assert main(["view", str(rrd)]) == 2
+    assert "the Rerun viewer exited with status" in capsys.readouterr().err
