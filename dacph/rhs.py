@@ -95,10 +95,18 @@ def _per_dof(friction: Friction, name: str, n: int) -> np.ndarray:
     return arr
 
 
+def _input_range(actuation: Actuation, friction: Friction) -> tuple[np.ndarray, np.ndarray]:
+    """The input range the plant delivers: the actuators' ctrlrange, narrowed to the friction's
+    ``torque_limit`` (the plant clips to the same)."""
+    limit = np.inf if friction.torque_limit is None else friction.torque_limit
+    return np.maximum(actuation.u_low, -limit), np.minimum(actuation.u_high, limit)
+
+
 class OracleMap:
     """The oracle RHS map u*(Pi_c, qdot) for one actuation and one friction, resolved once.
 
-    u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped to the actuator range.
+    u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped to the input range the plant
+    delivers (the ctrlrange narrowed to ``torque_limit``).
     Pendulum: tau* = Pi_c,2 + c qdot (paper Sec. 4). Armature and actuator lag are not
     compensated (they need qddot and the actuator state); the oracle is exact for viscous,
     Coulomb, bias and gear errors only. Build one per (actuation, friction) and call it at every
@@ -113,7 +121,7 @@ class OracleMap:
         self._bias = friction.per_dof("bias", n)
         self._coulomb, self._biased = bool(self._fc.any()), bool(self._bias.any())
         self._G = actuation.B_pinv / (1.0 + friction.gear_error)
-        self._lo, self._hi = actuation.u_low, actuation.u_high
+        self._lo, self._hi = _input_range(actuation, friction)
 
     def __call__(self, pi_c: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         qdot = np.asarray(qdot, float)
@@ -132,7 +140,9 @@ class OracleBatch:
     def __init__(self, actuation: Actuation, frictions):
         n, N = actuation.B.shape[0], len(frictions)
         self._Bt = actuation.B_pinv.T
-        self._lo, self._hi = actuation.u_low, actuation.u_high
+        self._actuation = actuation
+        self._lo = np.tile(actuation.u_low, (N, 1)).astype(float)
+        self._hi = np.tile(actuation.u_high, (N, 1)).astype(float)
         self._c, self._fc, self._bias = np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, n))
         self._gain = np.ones((N, 1))
         for i, friction in enumerate(frictions):
@@ -144,6 +154,7 @@ class OracleBatch:
         self._fc[i] = friction.per_dof("coulomb", n)
         self._bias[i] = friction.per_dof("bias", n)
         self._gain[i] = 1.0 + friction.gear_error
+        self._lo[i], self._hi[i] = _input_range(self._actuation, friction)
         self._coulomb, self._biased = bool(self._fc.any()), bool(self._bias.any())
         self._geared = bool((self._gain != 1.0).any())
 

@@ -154,3 +154,18 @@ def test_env_oracle_is_dacphs_oracle_map():
     expected = env.ph.actuation.B_pinv @ (info["pi_c"] - dacph.Friction(**friction).force(qdot)) / 1.1
     expected = np.clip(expected, env.ph.actuation.u_low, env.ph.actuation.u_high)
     np.testing.assert_allclose(info["u_oracle"], expected, atol=1e-12)
+
+
+def test_the_oracle_input_respects_the_torque_limit_single_and_batched():
+    """u_oracle is clipped to what the plant delivers (ctrlrange narrowed to torque_limit),
+    not to the wider ctrlrange: from a state far from the target the law asks for more."""
+    kw = dict(lhs="momentum", friction={"torque_limit": 4.0})
+    single = gym.make("dacph/Arm2-v0", **kw).unwrapped
+    _, info = single.reset(seed=0, options={"qpos": [1.5, -1.5]})
+    wide = gym.make("dacph/Arm2-v0", lhs="momentum").unwrapped
+    _, info_wide = wide.reset(seed=0, options={"qpos": [1.5, -1.5]})
+    assert np.abs(info_wide["u_oracle"]).max() > 4.0  # the law's demand exceeds the limit
+    np.testing.assert_allclose(info["u_oracle"], np.clip(info_wide["u_oracle"], -4, 4))
+    vec = gym.make_vec("dacph/Arm2-v0", num_envs=2, **kw)
+    _, vinfo = vec.reset(seed=0, options={"qpos": np.array([[1.5, -1.5], [1.5, -1.5]])})
+    np.testing.assert_allclose(vinfo["u_oracle"][0], info["u_oracle"])

@@ -95,7 +95,7 @@ def test_cost_is_minus_the_state_reward_until_a_fall_and_charges_the_fall_in_ful
 
 
 def test_tolerance_reward_is_bounded_one_at_the_target_and_tenth_at_the_margin():
-    env = envs.make("arm2-reach").unwrapped
+    env = envs.make("chain3-reach").unwrapped  # plain tolerance, no effort term
     env.reset(seed=0)
     t, n = env.task, env.n
     zero = np.zeros(n)
@@ -109,10 +109,10 @@ def test_tolerance_reward_is_bounded_one_at_the_target_and_tenth_at_the_margin()
 
 
 def test_a_fall_under_the_tolerance_reward_earns_nothing_but_costs_the_boundary():
-    env = envs.make("arm2-reach", fall_limit=0.9)
+    env = envs.make("arm2-reach", fall_limit=0.9, reward="tolerance")
     env.reset(seed=0, options={"qpos": [0.85, 0.0]})
     for _ in range(200):
-        _, r, term, trunc, info = env.step(np.array([30.0, 30.0], np.float32))
+        _, r, term, trunc, info = env.step(np.array([10.0, 10.0], np.float32))
         if term:
             break
     assert term
