@@ -60,6 +60,13 @@ def _friction(system: str, friction) -> Friction:
     raise ValueError(f"friction must be a dacph.Friction or a dict, got {type(friction).__name__}")
 
 
+#: a shield QP's slack above this (rad/s^2) means the input box could not meet a barrier
+SHIELD_SLACK_TOL = 1e-3
+#: the shield's defaults: HOCBF class-K gains (a1, a2) in 1/s and the margin in rad/s^2
+#: (zero hard violations over 50 episodes of uniformly random inputs on the pendulum and arm2)
+SHIELD_GAINS, SHIELD_MARGIN = (4.0, 4.0), 0.5
+
+
 def _number(name: str, value, *, positive: bool = True, optional: bool = False):
     """``value`` as a float: a real number (not a bool), finite, > 0 (or >= 0 unless
     ``positive``); a ValueError naming the keyword otherwise."""
@@ -111,7 +118,8 @@ class DACEnv(gym.Env):
                  fall_limit=None, tolerance_margin: float | None = None,
                  tolerance_sigmoid: str | None = None, friction=None,
                  friction_scale: float = 1.0, randomize: dict | None = None,
-                 residual_scale: float | None = None):
+                 residual_scale: float | None = None, shield: str | None = None,
+                 shield_limit=None, shield_gains=None, shield_margin: float | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         law0, period0, seconds0 = _DEFAULT_TIMING[system]
@@ -160,6 +168,7 @@ class DACEnv(gym.Env):
             self.task = ArmTask(n, task=task, **kw)
         self.task.set_holding_effort(self._holding_effort())
         self.lhs = self._make_lhs(system, gains, lhs, integrator)
+        self.shield = self._make_shield(shield, shield_limit, shield_gains, shield_margin)
         self.actuated = self.ph.actuation.actuated_dofs
         self.B_pinv = self.ph.actuation.B_pinv
         self.unactuated = np.setdiff1d(np.arange(n), self.actuated)
@@ -212,6 +221,38 @@ class DACEnv(gym.Env):
                         self.plant.u_low, self.plant.u_high)
             _HOLDING_EFFORT[key] = float(np.max(np.einsum("ij,ij->i", U, U)))
         return _HOLDING_EFFORT[key]
+
+    def _make_shield(self, shield, limit, gains, margin):
+        """The CBF-QP safety filter (dacph.shield) or None; its keywords are refused without it."""
+        if shield is None:
+            given = [k for k, v in (("shield_limit", limit), ("shield_gains", gains),
+                                    ("shield_margin", margin)) if v is not None]
+            if given:
+                raise ValueError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} "
+                                 f"with shield='cbf' only")
+            return None
+        gains = SHIELD_GAINS if gains is None else gains
+        margin = SHIELD_MARGIN if margin is None else margin
+        if shield != "cbf":
+            raise ValueError(f"unknown shield {shield!r}; accepted: 'cbf' (or None)")
+        if self.system == "cartpole":
+            raise ValueError("shield='cbf' needs a fully actuated system (pendulum, arm2, "
+                             "chain); the cart-pole's pole has no input of its own")
+        if isinstance(gains, (str, bytes)) or not hasattr(gains, "__len__") or len(gains) != 2:
+            raise ValueError(f"shield_gains must be a pair (a1, a2) of numbers > 0, got {gains!r}")
+        limit = self.task.soft_limit if limit is None else limit  # default: the soft limit
+        try:
+            limit = np.asarray(limit, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"shield_limit must be rad, a scalar or one per joint, got "
+                             f"{limit!r}") from None
+        if limit.ndim and limit.shape != (self.n,):
+            raise ValueError(f"shield_limit must be a scalar or {self.n} numbers, got {limit!r}")
+        from dacph.shield import CBFShield  # noqa: PLC0415 (proxsuite only when shielding)
+        return CBFShield(self.ph, limit, a1=_number("shield_gains[0]", gains[0]),
+                         a2=_number("shield_gains[1]", gains[1]),
+                         margin=_number("shield_margin", margin, positive=False),
+                         u_low=self.plant.u_low, u_high=self.plant.u_high)
 
     def _make_lhs(self, system, gains, law, integrator):
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
@@ -307,6 +348,10 @@ class DACEnv(gym.Env):
             u_cmd = a
         q, qdot, p, ref = self._q, self._qdot, self._p, self._ref
         pi_c, u_star = self._pi_c, self._u_star
+        shielded = None
+        if self.shield is not None:
+            shielded = self.shield.filter(q, qdot, u_cmd)
+            u_cmd = shielded.u
         u = self.plant.apply(u_cmd)
         pi = self.ph.measured_port(q, qdot, self.plant.qacc_view)
         e_pi = pi - pi_c
@@ -334,6 +379,12 @@ class DACEnv(gym.Env):
             cost += task.boundary_cost() * remaining
         reward = float(sum(terms.values()))
         info = self._info(u=u, pi=pi, reward_terms=terms, diverged=False, violation=violation)
+        if shielded is not None:
+            info["shield_intervened"] = shielded.intervened
+            info["shield_infeasible"] = shielded.slack > SHIELD_SLACK_TOL
+            info["shield_solve_time_s"] = shielded.solve_time_s
+            info["shield_violation"] = bool((np.abs(self._q[self.shield.dofs])
+                                             > self.shield.limit).any())
         info["cost"] = np.float64(cost)  # a numpy scalar: TorchRL's info reader needs a dtype
         info["pi_c"], info["e_pi"], info["u_oracle"] = pi_c, e_pi, u_star
         if not self._all_actuated:

@@ -214,6 +214,20 @@ def cmd_bench_core(step_time_only: bool = False) -> None:
     bench(step_time_only=step_time_only)
 
 
+def cmd_bench_shield(episodes: int = 50) -> None:
+    """The CBF-QP safety shield against uniformly random inputs: hard-limit violations with and
+    without it, intervention rate and QP time (pendulum and arm2, nominal and OOD friction).
+
+    Args:
+        episodes: random-input episodes per row (with and without the shield).
+    """
+    from experiments.bench_shield import main as bench  # noqa: PLC0415
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    bench(episodes=episodes)
+
+
 def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
                   compile: bool = False) -> None:
     """SAC env steps/s of this project (fast and TorchRL-loss updates) beside stable-baselines3's
@@ -238,7 +252,7 @@ from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "view": cmd_view, "demo": cmd_demo,
-    "bench-core": cmd_bench_core, "bench-sac": cmd_bench_sac,
+    "bench-core": cmd_bench_core, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite}
 

@@ -104,15 +104,25 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
     steps (rad); rms_e_pi: sqrt(mean_t |Pi - Pi_c|^2) (N.m); rms_u_minus_oracle:
     sqrt(mean_t |u - u*|^2) (N.m); control_energy: sum_t |u|^2 Ts (N^2.m^2.s);
     soft_zone_fraction: share of steps in the soft-constraint zone; hard_violation: the episode
-    ended by a fall past the hard limit; diverged: the simulation diverged.
+    ended by a fall past the hard limit; diverged: the simulation diverged. With
+    ``shield='cbf'`` also: shield_violation_steps (steps past shield_limit),
+    shield_intervention_fraction, shield_infeasible_steps and shield_median_solve_ms.
     """
     col = lambda key: np.array([np.asarray(i[key], float).reshape(-1) for i in infos])  # noqa: E731
-    return metrics_from_arrays(
+    out = metrics_from_arrays(
         rewards=np.asarray(rewards, float), costs=np.array([float(i["cost"]) for i in infos]),
         e_q=col("e_q"), e_pi=col("e_pi"), u=col("u"), u_oracle=col("u_oracle"),
         soft=np.array([bool(i["soft_violation"]) for i in infos]), terminated=terminated,
         diverged=bool(infos[-1].get("diverged", False)) if infos else False,
         control_period=control_period)
+    if infos and "shield_intervened" in infos[0]:  # shield='cbf' (the single env only)
+        out.update(shield_violation_steps=int(sum(i["shield_violation"] for i in infos)),
+                   shield_intervention_fraction=float(np.mean([i["shield_intervened"]
+                                                               for i in infos])),
+                   shield_infeasible_steps=int(sum(i["shield_infeasible"] for i in infos)),
+                   shield_median_solve_ms=float(1e3 * np.median([i["shield_solve_time_s"]
+                                                                 for i in infos])))
+    return out
 
 
 def metrics_from_arrays(*, rewards: np.ndarray, costs: np.ndarray, e_q: np.ndarray,
@@ -185,6 +195,8 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
     runs them one after another on ``env`` too. ``on_episode(i)`` follows episode i's end.
     """
     seeds = list(seeds)
+    if getattr(env.unwrapped, "shield", None) is not None:
+        batched = False  # the CBF shield runs in the single env only
     k = min(max(int(keep_traces), 0), len(seeds))
     out = []
     for i, s in enumerate(seeds[:k] if batched else seeds):
@@ -201,9 +213,11 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 
 
 # ---------------------------------------------------------------------------- batched evaluation
-def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv:
+def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv | None:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
     disabled: a row whose episode ended is left unsimulated until reset)."""
+    if getattr(env.unwrapped, "shield", None) is not None:
+        return None  # the CBF shield runs in the single env only; evaluate() goes sequential
     spec = env.spec if env.spec is not None else env.unwrapped.spec
     if spec is None:
         raise ValueError("vector_like needs an env made by gymnasium.make (it reads env.spec)")

@@ -1,0 +1,79 @@
+"""The CBF-QP safety shield (H3): correct QP solutions, hard limits kept under random inputs."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the ids)
+from dacph.shield import CBFShield
+
+
+def _random_episodes(env_id, episodes, *, seed=0, **kw):
+    """Steps past the shield limit over ``episodes`` of uniformly random inputs, and the infos."""
+    env = gym.make(env_id, fall="none", episode_seconds=2.0, **kw).unwrapped
+    limit = kw.get("shield_limit", 1.0)
+    rng = np.random.default_rng(seed)
+    over, infos = 0, []
+    for ep in range(episodes):
+        env.reset(seed=ep)
+        for _ in range(env.max_steps):
+            _, _, _, _, info = env.step(rng.uniform(env.action_space.low,
+                                                    env.action_space.high).astype(np.float32))
+            over += int((np.abs(env._q) > limit).any())
+            infos.append(info)
+    return over, infos
+
+
+@pytest.mark.parametrize("env_id, limit", [("dacph/Pendulum-v0", 1.0), ("dacph/Arm2-v0", 1.8)])
+def test_random_inputs_break_the_limit_and_the_shield_keeps_it(env_id, limit):
+    free, _ = _random_episodes(env_id, 5)
+    assert free > 0, "random inputs never reached the limit: the test would prove nothing"
+    shielded, infos = _random_episodes(env_id, 5, shield="cbf", shield_limit=limit)
+    assert shielded == 0
+    assert sum(i["shield_violation"] for i in infos) == 0
+    assert 0.0 < np.mean([i["shield_intervened"] for i in infos]) < 1.0
+
+
+def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
+    """One input, so the safe set is an interval [lo, hi] of u that the barriers' rows give in
+    closed form; the QP's answer must be u_pol clipped to it (and to the input box)."""
+    env = gym.make("dacph/Pendulum-v0").unwrapped
+    sh = CBFShield(env.ph, 0.8, u_low=env.plant.u_low, u_high=env.plant.u_high)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q, qdot = rng.uniform(-0.75, 0.75, 1), rng.uniform(-2, 2, 1)
+        u_pol = rng.uniform(-15, 15, 1)
+        A, b = sh.constraints(q, qdot)
+        lo = max([bi / ai for ai, bi in zip(A[:, 0], b) if ai < 0] + [-15.0])
+        hi = min([bi / ai for ai, bi in zip(A[:, 0], b) if ai > 0] + [15.0])
+        res = sh.filter(q, qdot, u_pol)
+        if lo <= hi:  # feasible inside the box
+            assert res.u[0] == pytest.approx(np.clip(u_pol[0], lo, hi), abs=1e-4)  # the slack's 1/rho
+            assert res.slack < 1e-3
+            assert res.intervened == (not lo <= u_pol[0] <= hi)
+
+
+def test_an_input_already_safe_passes_unchanged():
+    env = gym.make("dacph/Arm2-v0").unwrapped
+    sh = CBFShield(env.ph, 1.8, u_low=env.plant.u_low, u_high=env.plant.u_high)
+    g = env.ph.gravity(np.zeros(2))  # holding still at the upright: far inside the limits
+    res = sh.filter(np.zeros(2), np.zeros(2), g)
+    assert not res.intervened and np.array_equal(res.u, g)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"shield": "qp"}, "unknown shield 'qp'"),
+    ({"shield_limit": 1.0}, "shield_limit applies with shield='cbf' only"),
+    ({"shield": "cbf", "shield_limit": -1.0}, "shield_limit must be finite and > 0"),
+    ({"shield": "cbf", "shield_limit": [1.0, 2.0]}, "shield_limit must be a scalar or 1"),
+    ({"shield": "cbf", "shield_gains": (1.0,)}, "shield_gains must be a pair"),
+    ({"shield": "cbf", "shield_margin": float("nan")}, "shield_margin must be a finite number"),
+])
+def test_bad_shield_keywords_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make("dacph/Pendulum-v0", **kw)
+    with pytest.raises(ValueError, match="fully actuated"):
+        gym.make("dacph/CartPole-v0", shield="cbf")
+    with pytest.raises(ValueError, match="single env only"):
+        gym.make_vec("dacph/Pendulum-v0", num_envs=2, shield="cbf")
