@@ -43,8 +43,8 @@ class CBFShield:
     rad/s^2 subtracted from every barrier's allowed acceleration; rho: slack weight.
     """
 
-    def __init__(self, model: MechanicalPH, limit, *, dofs=None, a1: float = 4.0,
-                 a2: float = 4.0, margin: float = 0.5, rho: float = 1e6,
+    def __init__(self, model: MechanicalPH, limit, *, dofs=None, a1: float = 2.0,
+                 a2: float = 2.0, margin: float = 0.5, rho: float = 1e6,
                  u_low=None, u_high=None):
         self.model = model
         act = model.actuation

@@ -36,7 +36,7 @@ KEYWORDS = {
     "randomize": f"{{field: (low, high)}} per episode, fields {RANDOMIZABLE}",
     "shield": "None | cbf: a CBF-QP safety filter (proxsuite) on the input, keeping |q| <= shield_limit",
     "shield_limit": "rad, a scalar or one per joint (default: the task's soft limit); shield='cbf' only",
-    "shield_gains": "(a1, a2) of the high-order CBF, 1/s (default (4, 4)); shield='cbf' only",
+    "shield_gains": "(a1, a2) of the high-order CBF, 1/s (default (2, 2)); shield='cbf' only",
     "shield_margin": "rad/s^2 of braking reserve for what the nominal model misses (default 0.5)",
     "task": "arms: reach | track",
     "n_links": "ArmN: 2..10",

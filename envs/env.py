@@ -64,7 +64,7 @@ def _friction(system: str, friction) -> Friction:
 SHIELD_SLACK_TOL = 1e-3
 #: the shield's defaults: HOCBF class-K gains (a1, a2) in 1/s and the margin in rad/s^2
 #: (zero hard violations over 50 episodes of uniformly random inputs on the pendulum and arm2)
-SHIELD_GAINS, SHIELD_MARGIN = (4.0, 4.0), 0.5
+SHIELD_GAINS, SHIELD_MARGIN = (2.0, 2.0), 0.5
 
 
 def _number(name: str, value, *, positive: bool = True, optional: bool = False):

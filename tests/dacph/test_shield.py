@@ -32,7 +32,7 @@ def test_random_inputs_break_the_limit_and_the_shield_keeps_it(env_id, limit):
     shielded, infos = _random_episodes(env_id, 5, shield="cbf", shield_limit=limit)
     assert shielded == 0
     assert sum(i["shield_violation"] for i in infos) == 0
-    assert 0.0 < np.mean([i["shield_intervened"] for i in infos]) < 1.0
+    assert np.mean([i["shield_intervened"] for i in infos]) > 0.5  # random inputs: mostly unsafe
 
 
 def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
