@@ -76,7 +76,29 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
             "u_low": env.plant.u_low.tolist(), "u_high": env.plant.u_high.tolist(),
             "kwargs": dict(env_kwargs),
             "input_unit": "N" if env.system == "cartpole" else "N.m",  # its one input: a force
+            "state_unit": "m, rad" if env.system == "cartpole" else "rad",
+            "soft_text": _limits(t.soft_limit, t.dofs, env),
+            "fall_text": _limits(t.fall_limit, t.dofs, env),
             "training": {k: v for k, v in spec.training.items() if k not in env_kwargs}}
+
+
+def _limits(limits, dofs, env) -> str:
+    """Per-dof bounds with their units from the joint types: ``|x| <= 2.4 m, |theta| <= 0.8
+    rad`` on the cart-pole (slide and hinge), ``|q| <= 0.7854 rad`` on the pendulum; an
+    infinite bound says the dof is unlimited."""
+    import mujoco  # noqa: PLC0415
+
+    parts = []
+    for i, lim in zip(np.asarray(dofs).ravel(), np.asarray(limits, float).ravel()):
+        jnt = int(env.mj_model.dof_jntid[i])
+        unit = "m" if env.mj_model.jnt_type[jnt] == mujoco.mjtJoint.mjJNT_SLIDE else "rad"
+        name = env.mj_model.joint(jnt).name or f"q{i}"
+        parts.append(f"|{name}| <= {lim:.4g} {unit}" if np.isfinite(lim) else f"{name} unlimited")
+    # identical bounds on every joint read as one
+    if len(set(p.split(" <= ")[-1] for p in parts)) == 1 and all(" <= " in p for p in parts) \
+            and len(parts) > 1:
+        return f"|q_i| <= {parts[0].split(' <= ')[-1]} on every joint"
+    return ", ".join(parts)
 
 
 # ---------------------------------------------------------------------------- a run's report
@@ -120,7 +142,7 @@ def fall_text(env: dict[str, Any], *, otherwise: str) -> str:
     if env["fall"] != "terminate":
         return f"`fall={env['fall']}`: {otherwise}"
     training = env.get("training", {}).get("fall")
-    return (f"`fall=terminate`: an episode ends when |q| > {env['fall_limit']:.4f}; the "
+    return (f"`fall=terminate`: an episode ends when a bound is passed ({env['fall_text']}); the "
             f"evaluation cost charges the boundary cost {env['boundary_cost']:.4f} per remaining "
             f"step (the state cost at the hard-limit corner plus the largest effort that holds "
             f"the system still inside it)"

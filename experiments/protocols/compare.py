@@ -222,6 +222,14 @@ FINAL_METRICS = (
 )
 
 
+def final_metrics(env: dict[str, Any]) -> tuple[tuple[str, str], ...]:
+    """FINAL_METRICS with the task's units (``env_description``'s): the cart-pole's input is a
+    force in N and its state error mixes m and rad."""
+    units = {"rms_u_minus_oracle": f"RMS |u - u*| [{env['input_unit']}]",
+             "steady_state_error": f"steady-state error [{env['state_unit']}]"}
+    return tuple((k, units.get(k, label)) for k, label in FINAL_METRICS)
+
+
 def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
     rd.init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
@@ -298,7 +306,8 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         plots.learning_curves_figure(band_ret, fdir / "learning_curves_train_return.png",
                                      ylabel="training episode return", log=False,
                                      title=f"{cfg.task}: training return", n_seeds=n_seeds),
-        plots.interval_figure(table, FINAL_METRICS, fdir / "final_metrics_iqm.png",
+        plots.interval_figure(table, final_metrics(env_description(env_kw, cfg.task)),
+                              fdir / "final_metrics_iqm.png",
                               log={"eval_cost", "cost_ratio"},
                               title=f"{cfg.task}: final policies, IQM and 95 % bootstrap CI over "
                                     f"{n_seeds} seeds"),
@@ -359,7 +368,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"{env['cost_weights']}, plus the boundary cost for every step after a fall.",
           f"- Training reward: `{env['reward']}` (weights w_q, w_p, w_u, w_constraint = {env['weights']}"
           + (f", 0.1 at a state cost of {env['tolerance_margin']:.4g} per step" if env["reward"].startswith("tolerance") else "")
-          + f"), soft limit |q| <= {env['soft_limit']:.4f}.",
+          + f"), soft limits {env['soft_text']}.",
           f"- Fall handling: {fall_text(env, otherwise='episodes never end early.')}",
           f"- Plant: viscous {env['viscous']}, Coulomb {env['coulomb']}, Ts {env['control_period']} s, "
           f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
@@ -381,7 +390,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"bootstrap CIs; bootstrap: {s['bootstrap']}.", ""]
 
     L += ["## Final policies: IQM [95 % CI] over seeds", "",
-          md_row(["method", *(lbl for _, lbl in FINAL_METRICS), "reached 1.1 x oracle"]),
+          md_row(["method", *(lbl for _, lbl in final_metrics(env)), "reached 1.1 x oracle"]),
           "|---" * (len(FINAL_METRICS) + 2) + "|"]
     for m in s["methods"]:
         cells = [table[k][m].fmt(".3g") for k, _ in FINAL_METRICS]
@@ -411,7 +420,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
                      f"{s['seeds']} seeds." if overl else "; its CI overlaps no other learned method."))
         near = min(lm, key=lambda m: table["rms_u_minus_oracle"][m].point)
         L.append(f"- Closest to u* among learned methods (RMS |u - u*|): `{near}` "
-                 f"({table['rms_u_minus_oracle'][near].fmt('.3g')} N.m).")
+                 f"({table['rms_u_minus_oracle'][near].fmt('.3g')} {env['input_unit']}).")
     L.append("")
 
     L += ["## Runs", "", "| method | seed | eval cost | cost ratio | RMS u-u* | steady-state err | "

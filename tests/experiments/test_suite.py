@@ -102,3 +102,13 @@ def test_reports_say_when_training_episodes_differ_from_evaluation(suite_out):
     env = make_training_env(TrainConfig(task="arm2-track", seed=0))
     assert env.unwrapped.task.fall == "none"
     assert make_training_env(TrainConfig(task="cartpole")).unwrapped.task.fall == "terminate"
+
+
+def test_compare_reports_name_each_tasks_units_and_limits(suite_out):
+    """The cart-pole's input is a force and its state mixes a slide and a hinge; its report
+    says N and m, not N.m and rad, and prints no infinite soft limit."""
+    cart = (suite_out / "cartpole" / "report.md").read_text()
+    pend = (suite_out / "pendulum-hard" / "report.md").read_text()
+    assert "u*\\| [N] |" in cart and "steady-state error [m, rad]" in cart  # markdown escapes |
+    assert "|slider| <= 2.4 m, |hinge| <= 0.8 rad" in cart and "<= inf" not in cart
+    assert "u*\\| [N.m] |" in pend and "|hinge| <= 0.7854 rad" in pend
