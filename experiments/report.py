@@ -88,17 +88,16 @@ def _limits(limits, dofs, env) -> str:
     infinite bound says the dof is unlimited."""
     import mujoco  # noqa: PLC0415
 
-    parts = []
+    bounds = []  # (joint name, bound, unit)
     for i, lim in zip(np.asarray(dofs).ravel(), np.asarray(limits, float).ravel()):
         jnt = int(env.mj_model.dof_jntid[i])
         unit = "m" if env.mj_model.jnt_type[jnt] == mujoco.mjtJoint.mjJNT_SLIDE else "rad"
-        name = env.mj_model.joint(jnt).name or f"q{i}"
-        parts.append(f"|{name}| <= {lim:.4g} {unit}" if np.isfinite(lim) else f"{name} unlimited")
-    # identical bounds on every joint read as one
-    if len(set(p.split(" <= ")[-1] for p in parts)) == 1 and all(" <= " in p for p in parts) \
-            and len(parts) > 1:
-        return f"|q_i| <= {parts[0].split(' <= ')[-1]} on every joint"
-    return ", ".join(parts)
+        bounds.append((env.mj_model.joint(jnt).name or f"q{i}", float(lim), unit))
+    if len(bounds) > 1 and len({(lim, unit) for _, lim, unit in bounds}) == 1 \
+            and np.isfinite(bounds[0][1]):  # identical bounds on every joint read as one
+        return f"|q_i| <= {bounds[0][1]:.4g} {bounds[0][2]} on every joint"
+    return ", ".join(f"|{name}| <= {lim:.4g} {unit}" if np.isfinite(lim) else f"{name} unlimited"
+                     for name, lim, unit in bounds)
 
 
 # ---------------------------------------------------------------------------- a run's report

@@ -275,6 +275,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     from experiments.recording import save_comparison, save_rollout  # noqa: PLC0415
 
     env_kw = cfgs[0].env_kwargs()
+    env_desc = env_description(env_kw, cfg.task)
     show = showcase_seeds(cfg.task, env_kw, max(cfg.record, 1))
     traces, rrd, side_by_side = {}, [], {}
     for m in methods:
@@ -306,7 +307,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         plots.learning_curves_figure(band_ret, fdir / "learning_curves_train_return.png",
                                      ylabel="training episode return", log=False,
                                      title=f"{cfg.task}: training return", n_seeds=n_seeds),
-        plots.interval_figure(table, final_metrics(env_description(env_kw, cfg.task)),
+        plots.interval_figure(table, final_metrics(env_desc),
                               fdir / "final_metrics_iqm.png",
                               log={"eval_cost", "cost_ratio"},
                               title=f"{cfg.task}: final policies, IQM and 95 % bootstrap CI over "
@@ -328,7 +329,6 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     rd.write_csv(out / "curves.csv", curve_rows)
     rd.write_csv(out / "results.csv", results)
     wall = time.perf_counter() - t0
-    env_desc = env_description(env_kw, cfg.task)
     summary = {
         "task": cfg.task, "methods": methods, "seeds": n_seeds, "seed_list": cfg.seed_list(),
         "episodes": cfg.resolved_episodes(),
