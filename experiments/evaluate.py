@@ -195,9 +195,10 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
     runs them one after another on ``env`` too. ``on_episode(i)`` follows episode i's end.
     """
     seeds = list(seeds)
-    if getattr(env.unwrapped, "shield", None) is not None:
-        batched = False  # the CBF shield runs in the single env only
     k = min(max(int(keep_traces), 0), len(seeds))
+    if batched and k < len(seeds) and vec is None:
+        vec = vector_like(env, len(seeds) - k)
+        batched = vec is not None  # None: an env with no vector form (the CBF shield)
     out = []
     for i, s in enumerate(seeds[:k] if batched else seeds):
         out.append(run_episode(env, policy, seed=s, keep_trace=i < keep_traces))
@@ -205,7 +206,7 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
             on_episode(i)
     if batched and k < len(seeds):
         rest = seeds[k:]
-        out += evaluate_batch(vector_like(env, len(rest)) if vec is None else vec, policy, rest)
+        out += evaluate_batch(vec, policy, rest)
         if on_episode is not None:
             for i in range(k, len(seeds)):
                 on_episode(i)
@@ -215,9 +216,11 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 # ---------------------------------------------------------------------------- batched evaluation
 def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv | None:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
-    disabled: a row whose episode ended is left unsimulated until reset)."""
+    disabled: a row whose episode ended is left unsimulated until reset); None for an env
+    with no vector form (the CBF shield runs in the single env only), which ``evaluate``
+    then runs one episode after another."""
     if getattr(env.unwrapped, "shield", None) is not None:
-        return None  # the CBF shield runs in the single env only; evaluate() goes sequential
+        return None
     spec = env.spec if env.spec is not None else env.unwrapped.spec
     if spec is None:
         raise ValueError("vector_like needs an env made by gymnasium.make (it reads env.spec)")
