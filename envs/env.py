@@ -82,6 +82,11 @@ def _number(name: str, value, *, positive: bool = True, optional: bool = False):
     return v
 
 
+def _is_pair(value) -> bool:
+    """A sequence of two items (not a string)."""
+    return not isinstance(value, (str, bytes)) and hasattr(value, "__len__") and len(value) == 2
+
+
 class DACEnv(gym.Env):
     """DAC-pH benchmark environment (see the module docstring for the step semantics).
 
@@ -238,7 +243,7 @@ class DACEnv(gym.Env):
         if self.system == "cartpole":
             raise ValueError("shield='cbf' needs a fully actuated system (pendulum, arm2, "
                              "chain); the cart-pole's pole has no input of its own")
-        if isinstance(gains, (str, bytes)) or not hasattr(gains, "__len__") or len(gains) != 2:
+        if not _is_pair(gains):
             raise ValueError(f"shield_gains must be a pair (a1, a2) of numbers > 0, got {gains!r}")
         limit = self.task.soft_limit if limit is None else limit  # default: the soft limit
         try:
@@ -258,7 +263,7 @@ class DACEnv(gym.Env):
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
         pair = "(Q diagonal, R) of the LQR" if system == "cartpole" else "(K21, K22) or (Kp, Kd)"
-        if isinstance(gains, (str, bytes)) or not hasattr(gains, "__len__") or len(gains) != 2:
+        if not _is_pair(gains):
             raise ValueError(f"gains must be a pair {pair}, got {gains!r}")
         try:
             finite = all(np.isfinite(np.asarray(g, float)).all() for g in gains)
