@@ -38,7 +38,7 @@ def run_case(task: str, kw: dict, limit: float, *, episodes: int, shield: bool, 
         for _ in range(env.max_steps):
             _, _, _, _, info = env.step(rng.uniform(env.action_space.low,
                                                     env.action_space.high).astype(np.float32))
-            over = bool((np.abs(env._q) > limit).any())
+            over = bool((np.abs(info["qpos"]) > limit).any())
             over_steps += over
             over_ep |= over
             steps += 1

@@ -20,7 +20,7 @@ def _random_episodes(env_id, episodes, *, seed=0, **kw):
         for _ in range(env.max_steps):
             _, _, _, _, info = env.step(rng.uniform(env.action_space.low,
                                                     env.action_space.high).astype(np.float32))
-            over += int((np.abs(env._q) > limit).any())
+            over += int((np.abs(info["qpos"]) > limit).any())
             infos.append(info)
     return over, infos
 

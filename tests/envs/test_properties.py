@@ -90,8 +90,7 @@ def test_any_reset_options_and_actions_give_finite_observations_or_a_value_error
     assert _finite(obs)
     for a in actions:
         try:
-            obs, reward, terminated, truncated, info = env.step(np.asarray(a, dtype=object)
-                                                                if a == "x" else a)
+            obs, reward, terminated, truncated, info = env.step(a)
         except ValueError as e:
             assert str(e).startswith("action must")
             obs, _ = env.reset(seed=1)  # the next reset works after a refused step
