@@ -56,7 +56,8 @@ EVAL_FIXED = ("method", "n_links", "task", "residual_scale")
 
 
 def check_eval_overrides(overrides: dict[str, Any]) -> None:
-    """Refuse keywords evaluation cannot change (and unknown ones), naming those it can."""
+    """Refuse keywords evaluation cannot change, naming those it can (unknown keywords are
+    refused where every environment is made, ``experiments.evaluate.resolved_env_kwargs``)."""
     from envs import KEYWORDS  # noqa: PLC0415
     fixed = sorted(set(overrides) & set(EVAL_FIXED))
     if fixed:
