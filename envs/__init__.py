@@ -38,6 +38,14 @@ KEYWORDS = {
     "shield_limit": "rad, a scalar or one per joint (default: the task's soft limit); shield='cbf' only",
     "shield_gains": "(a1, a2) of the high-order CBF, 1/s (default (2, 2)); shield='cbf' only",
     "shield_margin": "rad/s^2 of braking reserve for what the nominal model misses (default 0.5)",
+    "obs_noise": "std of Gaussian measurement noise on (q, qdot): one number or a pair; the "
+                 "controller (LHS, policy, oracle, shield) sees the noisy state, the cost the true one",
+    "torque_noise": "std of Gaussian noise added to the commanded input (N.m; N on the cart)",
+    "delay": "control periods between a command and its application (whole number, default 0)",
+    "impulse": "(magnitude, interval s): a push of +-magnitude on every joint for one control "
+               "period every interval seconds",
+    "target_range": "arms: r (targets uniform in +-r rad) or (lo, hi) (|q_d| in [lo, hi], "
+                    "random sign; default pi/4)",
     "task": "arms: reach | track",
     "n_links": "ArmN: 2..10",
 }

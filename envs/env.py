@@ -82,6 +82,18 @@ def _number(name: str, value, *, positive: bool = True, optional: bool = False):
     return v
 
 
+def _target_range(value):
+    """The arms' ``target_range``: r > 0 (targets uniform in [-r, r] per joint) or a pair
+    (lo, hi), 0 <= lo < hi (|q_d| uniform in [lo, hi], random sign: targets outside training's)."""
+    if _is_pair(value):
+        lo = _number("target_range[0]", value[0], positive=False)
+        hi = _number("target_range[1]", value[1])
+        if not lo < hi:
+            raise ValueError(f"target_range (lo, hi) needs lo < hi, got {value!r}")
+        return (lo, hi)
+    return _number("target_range", value)
+
+
 def _is_pair(value) -> bool:
     """A sequence of two items (not a string)."""
     return not isinstance(value, (str, bytes)) and hasattr(value, "__len__") and len(value) == 2
@@ -111,7 +123,10 @@ class DACEnv(gym.Env):
       friction_scale: multiplies viscous and Coulomb friction (out-of-distribution evaluation)
       residual_scale: method residual only, du within +- this fraction of the half range
       randomize: {field: (low, high)} for fields in RANDOMIZABLE, drawn per episode
-      task (arms): reach | track
+      task (arms): reach | track; target_range (arms): r or (lo, hi), see envs.KEYWORDS
+      obs_noise, torque_noise, delay, impulse: evaluation disturbances (envs.KEYWORDS); the
+             controller sees the noisy measurement, the cost and the port the true state. The
+             single env only (``disturbed``): the vector env refuses them.
     """
 
     metadata = {"render_modes": []}
@@ -124,7 +139,9 @@ class DACEnv(gym.Env):
                  tolerance_sigmoid: str | None = None, friction=None,
                  friction_scale: float = 1.0, randomize: dict | None = None,
                  residual_scale: float | None = None, shield: str | None = None,
-                 shield_limit=None, shield_gains=None, shield_margin: float | None = None):
+                 shield_limit=None, shield_gains=None, shield_margin: float | None = None,
+                 obs_noise=None, torque_noise=None, delay: int | None = None, impulse=None,
+                 target_range=None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         law0, period0, seconds0 = _DEFAULT_TIMING[system]
@@ -170,7 +187,12 @@ class DACEnv(gym.Env):
         elif system == "cartpole":
             self.task = CartPoleTask(**kw)
         else:
+            if target_range is not None:
+                kw["target_range"] = _target_range(target_range)
             self.task = ArmTask(n, task=task, **kw)
+        if target_range is not None and system in ("pendulum", "cartpole"):
+            raise ValueError(f"target_range applies to the arms (arm2, chain) only; the {system}'s "
+                             "target is fixed")
         self.task.set_holding_effort(self._holding_effort())
         self.lhs = self._make_lhs(system, gains, lhs, integrator)
         self.shield = self._make_shield(shield, shield_limit, shield_gains, shield_margin)
@@ -210,6 +232,7 @@ class DACEnv(gym.Env):
         self._integrating = getattr(self.lhs, "K_Ip", None) is not None
         self._zeros_n = np.zeros(n)
         self._zeros_n.setflags(write=False)
+        self._make_disturbances(obs_noise, torque_noise, delay, impulse)
 
     # --- construction helpers -------------------------------------------------------------
     def _holding_effort(self) -> float:
@@ -226,6 +249,39 @@ class DACEnv(gym.Env):
                         self.plant.u_low, self.plant.u_high)
             _HOLDING_EFFORT[key] = float(np.max(np.einsum("ij,ij->i", U, U)))
         return _HOLDING_EFFORT[key]
+
+    def _make_disturbances(self, obs_noise, torque_noise, delay, impulse) -> None:
+        """The evaluation disturbances (RealAIGym's robustness conditions), each validated:
+        measurement noise on q and qdot, torque noise, a command delay and impulse pushes."""
+        self.obs_noise = None
+        if obs_noise is not None:
+            pair = obs_noise if _is_pair(obs_noise) else (obs_noise, obs_noise)
+            self.obs_noise = (_number("obs_noise[0] (std of q)", pair[0], positive=False),
+                              _number("obs_noise[1] (std of qdot)", pair[1], positive=False))
+        self.torque_noise = _number("torque_noise", torque_noise, positive=False, optional=True)
+        if delay is None:
+            delay = 0
+        if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or not 0 <= delay <= 100:
+            raise ValueError(f"delay must be a whole number of control periods in 0..100, got "
+                             f"{delay!r}")
+        self.delay = int(delay)
+        self.impulse = None
+        if impulse is not None:
+            if not _is_pair(impulse):
+                raise ValueError(f"impulse must be a pair (magnitude, interval s): a push of "
+                                 f"+-magnitude on every joint for one control period every "
+                                 f"interval seconds, got {impulse!r}")
+            mag = _number("impulse[0] (magnitude)", impulse[0])
+            every = _number("impulse[1] (interval s)", impulse[1])
+            steps = int(round(every / self.control_period))
+            if steps < 1:
+                raise ValueError(f"impulse interval must be at least one control period "
+                                 f"({self.control_period} s), got {every!r}")
+            self.impulse = (mag, steps)
+        #: a disturbance the vector env does not model (evaluation then runs episode by episode)
+        self.disturbed = (self.obs_noise is not None or self.torque_noise is not None
+                          or self.delay > 0 or self.impulse is not None)
+        self._commands: list[np.ndarray] = []
 
     def _make_shield(self, shield, limit, gains, margin):
         """The CBF-QP safety filter (dacph.shield) or None; its keywords are refused without it."""
@@ -262,6 +318,8 @@ class DACEnv(gym.Env):
     def _make_lhs(self, system, gains, law, integrator):
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
+        #: the LHS design in use (``dacph generalize`` retunes from it)
+        self.gains, self.lhs_law = gains, "lqr" if system == "cartpole" else law
         pair = "(Q diagonal, R) of the LQR" if system == "cartpole" else "(K21, K22) or (Kp, Kd)"
         if not _is_pair(gains):
             raise ValueError(f"gains must be a pair {pair}, got {gains!r}")
@@ -310,6 +368,7 @@ class DACEnv(gym.Env):
         qpos, qvel = (self._state_option(options, k, v) for k, v in (("qpos", qpos), ("qvel", qvel)))
         self.plant.reset(qpos, qvel)
         self.lhs.reset()
+        self._commands = [np.zeros(self.plant.nu) for _ in range(self.delay)]  # the delay line
         self.steps = 0
         self._update_targets()
         info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
@@ -351,18 +410,24 @@ class DACEnv(gym.Env):
             u_cmd = self._u_lhs + np.minimum(np.maximum(a, self._a_low), self._a_high)
         else:  # the action space is the plant's range: the plant's own clip is the only one
             u_cmd = a
-        q, qdot, p, ref = self._q, self._qdot, self._p, self._ref
+        # what the controller measures (the true state unless obs_noise is set)
+        q, qdot, p, ref = self._qm, self._qdotm, self._pm, self._ref
         pi_c, u_star = self._pi_c, self._u_star
         shielded = None
         if self.shield is not None:
             shielded = self.shield.filter(q, qdot, u_cmd)
             u_cmd = shielded.u
+        pushed = False
+        if self.disturbed:
+            u_cmd, pushed = self._disturb_input(u_cmd)
         u = self.plant.apply(u_cmd)
-        pi = self.ph.measured_port(q, qdot, self.plant.qacc_view)
+        pi = self.ph.measured_port(self._q, self._qdot, self.plant.qacc_view)  # the true port
         e_pi = pi - pi_c
         if self._integrating:
             self.lhs.advance(q, p, ref, self.control_period)
         ok = self.plant.advance()
+        if pushed:
+            self.plant.push(None)
         self.steps += 1
         remaining = self.max_steps - self.steps
         task = self.task
@@ -370,7 +435,7 @@ class DACEnv(gym.Env):
             obs_before = self._obs()
             terms = {"diverged": -task.fall_charge() * (remaining + 1)}
             info = self._info(u=u, pi=pi, reward_terms=terms, diverged=True, stale=True,
-                              violation=task.constraint(q))
+                              violation=task.constraint(self._q))
             info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star,
                         cost=np.float64(task.boundary_cost() * (remaining + 1)))
             return obs_before, float(sum(terms.values())), True, False, info
@@ -397,11 +462,34 @@ class DACEnv(gym.Env):
         return self._obs(), reward, terminated, self.steps >= self.max_steps and not terminated, info
 
     # --- internals --------------------------------------------------------------------------
+    def _disturb_input(self, u_cmd: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The command after the delay line and torque noise, and whether an impulse pushes
+        the plant during this period (``plant.push``; the step lifts it after the period)."""
+        if self.delay:
+            self._commands.append(u_cmd)
+            u_cmd = self._commands.pop(0)
+        if self.torque_noise:
+            u_cmd = u_cmd + self.np_random.normal(0.0, self.torque_noise, u_cmd.shape)
+        if self.impulse is not None:
+            mag, every = self.impulse
+            if self.steps % every == every - 1:
+                self.plant.push(mag * self.np_random.choice((-1.0, 1.0), size=self.n))
+                return u_cmd, True
+        return u_cmd, False
+
     def _update_targets(self) -> None:
-        """Read the new state, the reference, Pi_c and the baseline inputs at it."""
+        """Read the new state, the reference, Pi_c and the baseline inputs at it (Pi_c, the
+        inputs and the observation from the measured state, the cost from the true one)."""
         plant = self.plant
         self._q, self._qdot = q, qdot = plant.qpos_view.copy(), plant.qvel_view.copy()
         self._p = p = self.ph.momentum(q, qdot)
+        if self.obs_noise is not None:
+            rng, (s_q, s_v) = self.np_random, self.obs_noise
+            self._qm = qm = q + rng.normal(0.0, s_q, self.n)
+            self._qdotm = qdotm = qdot + rng.normal(0.0, s_v, self.n)
+            self._pm = pm = self.ph.momentum(qm, qdotm)
+        else:
+            self._qm, self._qdotm, self._pm = qm, qdotm, pm = q, qdot, p
         self._ref = ref = self.task.reference(self.steps * self.control_period)
         if ref.moving:
             self._p_d = self.ph.momentum(ref.q, ref.qdot)
@@ -410,20 +498,20 @@ class DACEnv(gym.Env):
             self._p_d, self._e_p = self._zeros_n, p
         self._x_d = np.concatenate((ref.q, self._p_d))
         self._e_q = q - ref.q
-        self._pi_c = pi_c = self.lhs.pi_c(q, p, ref, qdot)
+        self._pi_c = pi_c = self.lhs.pi_c(qm, pm, ref, qdotm)
         self._u_lhs = lhs_input(pi_c, self.ph.actuation)
-        self._u_star = self._oracle(pi_c, qdot)
+        self._u_star = self._oracle(pi_c, qdotm)
 
     def _obs(self) -> np.ndarray:
         if self.method == "e2e":
-            parts = (self._q, self._p, self._x_d)
+            parts = (self._qm, self._pm, self._x_d)
             if self.task.tracking:
                 parts += (self._ref.qdot, self._ref.qddot)
             return np.concatenate(parts, dtype=np.float32)
         pi_c = self._pi_c if self._all_actuated else self._pi_c[self.actuated]
         if self._obs_target:
-            return np.concatenate((self._q, self._p, self._x_d, pi_c), dtype=np.float32)
-        return np.concatenate((self._q, self._p, pi_c), dtype=np.float32)
+            return np.concatenate((self._qm, self._pm, self._x_d, pi_c), dtype=np.float32)
+        return np.concatenate((self._qm, self._pm, pi_c), dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:
         """An input u (already inside the actuator's ctrlrange) as this env's action."""

@@ -92,6 +92,12 @@ class MujocoPlant:
         self._forwarded = False  # ctrl will change before the first period
         self._warnings0 = self._warning_count()
 
+    def push(self, tau: np.ndarray | None) -> None:
+        """An external generalized force ``tau`` (nv) on the plant from now on, on top of the
+        friction's bias (``None``: the bias alone again); the env's impulse disturbance."""
+        self.data.qfrc_applied[:] = self._bias if tau is None else self._bias + tau
+        self._forwarded = False
+
     # --- stepping --------------------------------------------------------------------------
     def apply(self, u_cmd: np.ndarray) -> np.ndarray:
         """Set the input for the next period and return what the actuator delivers (after lag

@@ -69,8 +69,14 @@ class TaskSpec:
     def env_kwargs(self, overrides: dict[str, Any] | None = None, *,
                    training: bool = False) -> dict[str, Any]:
         """The design's keywords (with the training-only ones if ``training``) and a method's
-        or user's overrides on top."""
-        return {**self.kwargs, **(self.training if training else {}), **(overrides or {})}
+        or user's overrides on top. A ``friction`` dict is merged field by field onto the
+        design's (``friction={"coulomb": 0.3}`` on arm2-reach keeps its 10 N.m torque limit)."""
+        out = {**self.kwargs, **(self.training if training else {})}
+        for key, value in (overrides or {}).items():
+            if key == "friction" and isinstance(value, dict) and isinstance(out.get(key), dict):
+                value = {**out[key], **value}
+            out[key] = value
+        return out
 
 
 _PENDULUM_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}

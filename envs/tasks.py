@@ -377,7 +377,12 @@ class ArmTask(Task):
         return rng.uniform(-self.init_range, self.init_range, size=self.n), np.zeros(self.n)
 
     def new_episode(self, rng):
-        self.set_target(rng.uniform(-self.target_range, self.target_range, size=self.n))
+        r = self.target_range
+        if isinstance(r, tuple):  # (lo, hi): |q_d| in [lo, hi] with a random sign per joint
+            self.set_target(rng.uniform(r[0], r[1], size=self.n)
+                            * rng.choice((-1.0, 1.0), size=self.n))
+        else:
+            self.set_target(rng.uniform(-r, r, size=self.n))
         self.phase = rng.uniform(0, 2 * np.pi, size=self.n)
 
     def reference(self, t):

@@ -7,6 +7,7 @@
     dacph eval RUN_DIR [--friction-scale 2 ...]    re-evaluate a trained run
     dacph compare --task T [--quick]               every method on one task, IQM with CIs
     dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
+    dacph generalize --runs DIR | --quick          trained policies over a grid of unseen conditions
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/runs.py for their layout. The verbs' code: experiments/protocols/.
@@ -247,14 +248,17 @@ def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
 from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E402
 from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
 from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
+from experiments.protocols.generalize import GeneralizeConfig, run_generalize  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
-    "compare": CompareConfig, "suite": SuiteConfig, "view": cmd_view, "demo": cmd_demo,
+    "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
+    "view": cmd_view, "demo": cmd_demo,
     "bench-core": cmd_bench_core, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
-_RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite}
+_RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,
+            GeneralizeConfig: run_generalize}
 
 
 def merge_repeated(argv: list[str], flag: str = "--env") -> list[str]:

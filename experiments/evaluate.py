@@ -161,6 +161,9 @@ class Rollout:
     times: np.ndarray | None = None     # [T+1] s
     infos: list[dict[str, Any]] = field(default_factory=list)
     reset_info: dict[str, Any] | None = None
+    #: the post-step tracking errors q - q_d [T, n] (every rollout keeps them: the retuning
+    #: fidelity compares two closed loops from the same state, ``tracking_fidelity``)
+    e_q: np.ndarray | None = None
 
 
 def run_episode(env: gym.Env, policy: Policy, *, seed: int, keep_trace: bool = False) -> Rollout:
@@ -178,10 +181,11 @@ def run_episode(env: gym.Env, policy: Policy, *, seed: int, keep_trace: bool = F
             times.append(info["time"])
     metrics = episode_metrics(rewards, infos, terminated=terminated,
                               control_period=float(env.unwrapped.control_period))
+    e_q = np.array([np.asarray(i["e_q"], float) for i in infos])
     if not keep_trace:
-        return Rollout(seed, metrics)
+        return Rollout(seed, metrics, e_q=e_q)
     return Rollout(seed, metrics, np.asarray(qpos, float), np.asarray(times, float), infos,
-                   reset_info)
+                   reset_info, e_q=e_q)
 
 
 def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int = 0,
@@ -217,9 +221,11 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv | None:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
     disabled: a row whose episode ended is left unsimulated until reset); None for an env
-    with no vector form (the CBF shield runs in the single env only), which ``evaluate``
+    with no vector form (the CBF shield and the disturbances obs_noise, torque_noise, delay
+    and impulse run in the single env only), which ``evaluate``
     then runs one episode after another."""
-    if getattr(env.unwrapped, "shield", None) is not None:
+    u = env.unwrapped
+    if getattr(u, "shield", None) is not None or getattr(u, "disturbed", False):
         return None
     spec = env.spec if env.spec is not None else env.unwrapped.spec
     if spec is None:
@@ -274,8 +280,22 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
             rewards=row["reward"], costs=row["cost"].astype(float), e_q=flat(row["e_q"]),
             e_pi=flat(row["e_pi"]), u=flat(row["u"]), u_oracle=flat(row["u_oracle"]),
             soft=row["soft_violation"].astype(bool), terminated=bool(terminated[i]),
-            diverged=bool(row["diverged"][-1]), control_period=Ts)))
+            diverged=bool(row["diverged"][-1]), control_period=Ts), e_q=flat(row["e_q"])))
     return rolls
+
+
+def tracking_fidelity(roll: Rollout, reference: Rollout) -> float:
+    """RMS over time of q(t) - q_ref(t) between two rollouts from the same state with the same
+    targets (the retuning fidelity: ``reference`` the oracle under the same LHS design), over
+    the steps both ran (one may end at a fall); rad (m on the cart)."""
+    if roll.e_q is None or reference.e_q is None:
+        raise ValueError("tracking_fidelity needs rollouts that kept e_q (experiments.evaluate)")
+    if roll.seed != reference.seed:
+        raise ValueError(f"tracking_fidelity compares rollouts from one state, got seeds "
+                         f"{roll.seed} and {reference.seed}")
+    T = min(len(roll.e_q), len(reference.e_q))
+    d = roll.e_q[:T] - reference.e_q[:T]  # q - q_ref: the targets are the same
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))) if T else math.nan
 
 
 def mean_cost(rollouts: list[Rollout]) -> float:

@@ -7,6 +7,7 @@ policy or reads a run directory. Units: q in rad, p in kg.m^2/s, tau and Pi_c in
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -23,7 +24,7 @@ from experiments.runs import atomic_write_bytes  # noqa: E402
 DPI = 130
 #: one color per method, fixed so every figure agrees
 METHOD_COLORS = {"dac": "tab:blue", "e2e": "tab:orange", "residual": "tab:green",
-                 "lhs": "tab:gray", "oracle": "black"}
+                 "lhs": "tab:gray", "oracle": "black", "dac+rand": "tab:purple"}
 Q_LABEL = r"$x_1 = q$ [rad]"
 P_LABEL = r"$x_2 = p$ [kg$\cdot$m$^2$/s]"
 TAU_LABEL = r"$\tau$ [N$\cdot$m]"
@@ -330,4 +331,43 @@ def suite_scores_figure(per_task: Mapping[str, Mapping[str, Any]], aggregate: Ma
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def degradation_figure(grid: Sequence[Any], table: Mapping[str, Mapping[str, Any]], path: Path, *,
+                       title: str) -> Path:
+    """Degradation curves: one panel per group of conditions (``grid``: objects with name,
+    group, label), the nominal condition first in each; per method the IQM of
+    ``table[condition][method]`` (an ``experiments.stats.Estimate``) with its 95 % CI, log y."""
+    nominal = next((c for c in grid if c.group == "nominal"), None)
+    groups = list(dict.fromkeys(c.group for c in grid if c.group != "nominal"))
+    methods = list(dict.fromkeys(m for v in table.values() for m in v))
+    cols = min(3, max(1, len(groups)))
+    rows = math.ceil(max(1, len(groups)) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.2 * rows), squeeze=False,
+                             sharey=True)
+    for ax, g in zip(axes.flat, groups):
+        conds = ([nominal] if nominal is not None else []) + [c for c in grid if c.group == g]
+        x = np.arange(len(conds))
+        for k, m in enumerate(methods):
+            est = [table[c.name].get(m) for c in conds]
+            pts = np.array([e.point if e is not None else np.nan for e in est])
+            lo = np.array([e.lo if e is not None else np.nan for e in est])
+            hi = np.array([e.hi if e is not None else np.nan for e in est])
+            dx = (k - (len(methods) - 1) / 2) * 0.08
+            ax.errorbar(x + dx, pts, yerr=[np.maximum(pts - lo, 0), np.maximum(hi - pts, 0)],
+                        color=METHOD_COLORS.get(m), marker="o", ms=4, lw=1.3, capsize=2,
+                        ls="--" if m == "oracle" else "-", label=m)
+        ax.axhline(1.0, color="k", lw=0.6, alpha=0.5)
+        ax.set_xticks(x, [c.label for c in conds], rotation=25, ha="right", fontsize=8)
+        ax.set_title(g, fontsize=9)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(groups):]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("cost / oracle (log)")
+    axes.flat[0].legend(fontsize=7, loc="best")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
     return _save(fig, path)

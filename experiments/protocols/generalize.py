@@ -1,0 +1,491 @@
+"""``dacph generalize``: trained policies under conditions they were not trained on.
+
+Reads the finished runs of a compare or suite folder (``--runs DIR``; or, with ``--quick``, runs
+a quick compare of ``--task`` first) and evaluates every learned run's final policy, and the
+``lhs`` and ``oracle`` baselines, over a grid of conditions on the task's fixed evaluation
+states. No policy is retrained: a condition is an environment keyword set at evaluation
+(``dacph eval --env``). The grid (``conditions``):
+
+- friction scale 0.25, 0.5, 2 and 4; Coulomb friction 0, 0.1 and 0.3 N.m; actuator lag of two
+  control periods; gear error -20 % and +20 % (model inaccuracies);
+- the LHS gains retuned to a design twice as fast and one half as fast (the paper's claim: the
+  gains change without retraining the RHS map), and the integrator switched over;
+- on the arms, targets outside the training range;
+- measurement noise on q and qdot, torque noise, a delay of one control period and impulse
+  pushes: the robustness conditions of RealAIGym's double-pendulum leaderboard.
+
+A policy trained with ``randomize`` (Coulomb friction and gear error drawn per training episode,
+the ranges of the grid's) is trained here beside the compare's ``dac`` runs, with their seeds,
+budget and SAC, and evaluated on the same grid (``--randomized false`` leaves it out).
+
+Metrics at each condition, for each run (the oracle rerun at that condition, from the same
+states):
+- cost / oracle cost, both the task's own evaluation cost at that condition;
+- retuning fidelity: RMS over time of q(t) - q_oracle(t), the oracle being the closed loop of
+  the LHS design in use (0 for the oracle itself);
+- RMS |u - u*| and the fall rate;
+- the pass rate: the fraction of episodes whose cost is at most ``threshold`` x the oracle's
+  from the same state. The **robustness score** of a run is its pass rate over every condition
+  but the nominal one (RealAIGym's score is such a fraction).
+
+Across seeds: IQM with 95 % stratified-bootstrap CIs (``experiments.stats``). Writes
+``report.md``, ``summary.json``, ``results.csv`` (one row per run and condition),
+``figures/degradation.png`` and ``figures/robustness.png`` into ``--out``; each run's grid is
+kept in ``evals/`` as it finishes, so an interrupted generalize continues where it stopped.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments import evaluate as ev
+from experiments import plots
+from experiments import runs as rd
+from experiments import stats
+from experiments.protocols import compare as cmp
+from experiments.protocols.train import TrainConfig, train_job
+from experiments.report import jsonable, md_row
+
+#: the randomized policy's ranges, drawn per training episode: the grid's Coulomb and gear span
+RANDOMIZE = {"coulomb": (0.0, 0.3), "gear_error": (-0.2, 0.2)}
+RANDOMIZED = "dac+rand"
+#: the robustness score's threshold: episode cost <= THRESHOLD x the oracle's from that state
+THRESHOLD = 1.2
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One evaluation condition: a name (``--conditions``), its group (a panel of the figure),
+    a label and the environment keywords it sets."""
+
+    name: str
+    group: str
+    label: str
+    kwargs: dict[str, Any]
+
+
+def conditions(task: str, env_kwargs: dict[str, Any] | None = None) -> list[Condition]:
+    """The grid for ``task`` (the runs' extra keywords ``env_kwargs`` applied): nominal first.
+    Levels that depend on the task are set from its environment: the lag and delay in control
+    periods, the torque noise and pushes as fractions of the input's half range, the retuned
+    gains from the design's own."""
+    env = ev.make_env(task, "dac", env_kwargs).unwrapped
+    Ts, half = env.control_period, float(np.min(env.plant.u_high))
+    c = [Condition("nominal", "nominal", "nominal", {})]
+    c += [Condition(f"friction_x{v:g}", "friction scale", f"x{v:g}", {"friction_scale": v})
+          for v in (0.25, 0.5, 2.0, 4.0)]
+    c += [Condition(f"coulomb_{v:g}", "Coulomb friction", f"{v:g}", {"friction": {"coulomb": v}})
+          for v in (0.0, 0.1, 0.3)]
+    c += [Condition("lag_2Ts", "actuator", f"lag {2 * Ts:g} s", {"friction": {"actuator_lag": 2 * Ts}}),
+          Condition("gear_-20", "actuator", "gear -20 %", {"friction": {"gear_error": -0.2}}),
+          Condition("gear_+20", "actuator", "gear +20 %", {"friction": {"gear_error": 0.2}})]
+    for name, label, f in (("gains_fast", "2x faster", 2.0), ("gains_slow", "2x slower", 0.5)):
+        c.append(Condition(name, "retuned LHS", label, {"gains": retuned_gains(env, f)}))
+    if env.lhs_law == "momentum":
+        on = env._integrating
+        c.append(Condition("integrator_off" if on else "integrator_on", "retuned LHS",
+                           "integrator off" if on else "integrator on", {"integrator": not on}))
+    if env.task.TARGET_VARIES and env.system in ("arm2", "chain") and not env.task.tracking:
+        lo = float(np.max(np.abs(env.task.target_range)))
+        c.append(Condition("targets_unseen", "targets", f"|q_d| in [{lo:.2f}, {1.5 * lo:.2f}]",
+                           {"target_range": (lo, 1.5 * lo)}))
+    c += [Condition("obs_noise_low", "noise", "meas. 0.005/0.05", {"obs_noise": (0.005, 0.05)}),
+          Condition("obs_noise_high", "noise", "meas. 0.02/0.2", {"obs_noise": (0.02, 0.2)}),
+          Condition("torque_noise_2", "noise", "torque 2 %", {"torque_noise": 0.02 * half}),
+          Condition("torque_noise_10", "noise", "torque 10 %", {"torque_noise": 0.1 * half}),
+          Condition("delay_1", "delay and pushes", f"delay {Ts:g} s", {"delay": 1}),
+          Condition("impulse", "delay and pushes", "push 50 % / 2 s",
+                    {"impulse": (0.5 * half, 2.0)})]
+    return c
+
+
+def retuned_gains(env, factor: float):
+    """The env's LHS design made ``factor`` times as fast: for the momentum law and computed
+    torque (K21, K22) -> (factor^2 K21, factor K22) (natural frequency x factor, same damping
+    ratio); for the cart-pole's LQR (Q, R) -> (Q, R / factor^4) (a cheaper input, a faster loop)."""
+    a, b = env.gains
+    if env.lhs_law == "lqr":
+        return (np.asarray(a, float).tolist(), float(np.asarray(b, float)) / factor ** 4)
+    return ((np.asarray(a, float) * factor ** 2).tolist(), (np.asarray(b, float) * factor).tolist())
+
+
+def _merged(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``extra`` on top, ``friction`` dicts merged field by field; randomization
+    off (a condition is one fixed plant)."""
+    out = {k: v for k, v in base.items() if k != "randomize"}
+    for k, v in extra.items():
+        out[k] = {**out[k], **v} if k == "friction" and isinstance(out.get(k), dict) else v
+    return out
+
+
+# ---------------------------------------------------------------------------- configuration
+@dataclass(frozen=True)
+class GeneralizeConfig:
+    """``dacph generalize``: trained policies over a grid of unseen conditions, with CIs."""
+
+    runs: Path | None = None
+    """A compare or suite folder whose finished runs to evaluate (its ``runs/`` subfolders)."""
+    quick: bool = False
+    """Without --runs: run ``dacph compare --quick --task TASK`` into OUT/compare first."""
+    task: str | None = None
+    """With --quick: the task to train (default pendulum); with --runs: only this task's runs
+    (default: every task found)."""
+    out: Path = Path("runs/generalize")
+    """Output folder: report.md, summary.json, results.csv, figures/, evals/ (and runs/ for the
+    randomized policy, compare/ with --quick)."""
+    conditions: tuple[str, ...] = ()
+    """Conditions to evaluate (default: the whole grid; the names are in the report)."""
+    episodes: int | None = None
+    """Evaluation states per condition (default: each run's own final-evaluation count)."""
+    threshold: float = THRESHOLD
+    """Robustness: an episode passes when its cost is at most this x the oracle's."""
+    randomized: bool = True
+    """Also train a dac policy with randomized Coulomb friction and gear error (the compare's
+    seeds, budget and SAC) and evaluate it on the grid."""
+    workers: int | None = None
+    """Parallel evaluation (and training) processes (None: os.cpu_count())."""
+    bootstrap_reps: int = 2000
+    """Bootstrap replications of the confidence intervals."""
+    progress: bool = True
+    """Show progress bars."""
+
+    def validate(self) -> None:
+        if self.runs is not None and self.quick:
+            raise ValueError("--quick trains its own runs; give --runs DIR or --quick, not both")
+        if self.runs is None and not self.quick:
+            raise ValueError("give --runs DIR (a compare or suite folder) or --quick (a quick "
+                             "compare of --task first)")
+        if self.runs is not None and not Path(self.runs).is_dir():
+            raise FileNotFoundError(f"--runs {self.runs}: no such folder")
+        if not (math.isfinite(self.threshold) and self.threshold > 0):
+            raise ValueError(f"--threshold must be a number > 0, got {self.threshold!r}")
+        if self.episodes is not None and self.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.task is not None:
+            ev.check_task(self.task)
+
+
+def find_runs(folder: Path, task: str | None = None) -> list[tuple[TrainConfig, Path]]:
+    """The finished learned runs under ``folder`` (a compare's ``runs/``, a suite's
+    ``TASK/runs/``), as (config, run directory), sorted by task, method and seed."""
+    found = []
+    for cfg_file in sorted(Path(folder).rglob(rd.CONFIG)):
+        run = cfg_file.parent
+        if run.parent.name != "runs" or not rd.is_finished(run):
+            continue
+        cfg = TrainConfig.from_dict(rd.read_config(run))
+        if cfg.method in ev.LEARNED_METHODS and (task is None or cfg.task == task):
+            found.append((cfg, run))
+    return sorted(found, key=lambda cr: (cr[0].task, _label(cr[0]), cr[0].seed))
+
+
+def _label(cfg: TrainConfig) -> str:
+    return RANDOMIZED if "randomize" in cfg.env_kwargs() else cfg.method
+
+
+# ---------------------------------------------------------------------------- evaluation
+def _oracle_data(task: str, env_kwargs: dict[str, Any], grid: list[Condition], n: int
+                 ) -> dict[str, dict[str, Any]]:
+    """Per condition: the oracle's and lhs's rollouts' costs and tracking errors."""
+    from agents import make_baseline  # noqa: PLC0415
+
+    seeds, out = ev.eval_seeds(n), {}
+    for c in grid:
+        kw = _merged(env_kwargs, c.kwargs)
+        env = ev.make_env(task, "oracle", kw)
+        rolls = {m: ev.evaluate(env, make_baseline(m), seeds) for m in ev.BASELINE_METHODS}
+        out[c.name] = {m: [(r.seed, r.metrics, r.e_q) for r in rs] for m, rs in rolls.items()}
+    return out
+
+
+def _row(label: str, seed: int, cond: Condition, rolls: list[ev.Rollout],
+         oracle: list[ev.Rollout], threshold: float) -> dict[str, Any]:
+    cost = ev.mean_cost(rolls)
+    o_cost = ev.mean_cost(oracle)
+    passed = [r.metrics["cost"] <= threshold * o.metrics["cost"] for r, o in zip(rolls, oracle)]
+    return {
+        "method": label, "seed": seed, "condition": cond.name, "group": cond.group,
+        "label": cond.label, "eval_cost": cost, "oracle_cost": o_cost,
+        "cost_ratio": ev.cost_ratio(cost, o_cost),
+        "fidelity": float(np.mean([ev.tracking_fidelity(r, o) for r, o in zip(rolls, oracle)])),
+        "rms_u_minus_oracle": float(np.mean([r.metrics["rms_u_minus_oracle"] for r in rolls])),
+        "fall_rate": float(np.mean([r.metrics["hard_violation"] for r in rolls])),
+        "pass_rate": float(np.mean(passed)),
+    }
+
+
+def _as_rollouts(data) -> list[ev.Rollout]:
+    return [ev.Rollout(s, m, e_q=e) for s, m, e in data]
+
+
+def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
+    """One run's grid (a worker's job): rows of ``_row``, cached in ``job['cache']``."""
+    from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
+
+    cache = Path(job["cache"])
+    key = {k: job[k] for k in ("run", "checkpoint", "episodes", "threshold", "conditions")}
+    if cache.is_file():
+        saved = rd.read_json(cache)
+        if saved.get("key") == jsonable(key):
+            return saved["rows"]
+    rd.init_worker()
+    policy, _ = load_run_policy(Path(job["run"]))
+    seeds, rows = ev.eval_seeds(job["episodes"]), []
+    for cond in job["grid"]:
+        env = ev.make_env(job["task"], job["method"], _merged(job["env_kwargs"], cond.kwargs))
+        rolls = ev.evaluate(env, policy, seeds)
+        oracle = _as_rollouts(job["oracle"][cond.name]["oracle"])
+        rows.append(_row(job["label"], job["seed"], cond, rolls, oracle, job["threshold"]))
+    rd.write_json(cache, {"key": jsonable(key), "rows": rows})
+    return rows
+
+
+def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path) -> list[TrainConfig]:
+    """One dac run with ``randomize`` per dac run found: its seed, budget, SAC and protocol."""
+    cfgs = []
+    for cfg, _ in found:
+        if cfg.method != "dac" or "randomize" in cfg.env_kwargs():
+            continue
+        env = tuple(e for e in cfg.env if not e.startswith("randomize="))
+        rand = "randomize=" + jsonable_str(RANDOMIZE)
+        cfgs.append(replace(cfg, env=(*env, rand), out=out / "runs",
+                            name=f"{cfg.task}__{RANDOMIZED}__{cfg.seed}", progress=False))
+    return cfgs
+
+
+def jsonable_str(d: dict[str, tuple[float, float]]) -> str:
+    """``{"coulomb": [0.0, 0.3], ...}``: a --env value the CLI parser reads back."""
+    import json  # noqa: PLC0415
+
+    return json.dumps({k: list(v) for k, v in d.items()})
+
+
+# ---------------------------------------------------------------------------- the command
+def run_generalize(cfg: GeneralizeConfig) -> Path:
+    """Evaluate the runs over the grid and write the report; returns the path of report.md."""
+    cfg.validate()
+    rd.init_worker()
+    t0 = time.perf_counter()
+    out = Path(cfg.out)
+    source = Path(cfg.runs) if cfg.runs is not None else out / "compare"
+    task = cfg.task or "pendulum" if cfg.quick else cfg.task
+    if cfg.quick:
+        _pick(conditions(task), cfg.conditions, task)  # before training: a bad name fails now
+        cmp.run_compare(cmp.CompareConfig(task=task, out=source, quick=True,
+                                          workers=cfg.workers, record=1,
+                                          progress=cfg.progress))
+    found = find_runs(source, task)
+    if not found:
+        raise ValueError(f"no finished learned runs (dac, e2e, residual)"
+                         f"{f' of task {task}' if task else ''} under {source}; run dacph "
+                         "compare first, or use --quick")
+    grids = {t: _grid(cfg, t, [(c, r) for c, r in found if c.task == t])
+             for t in dict.fromkeys(c.task for c, _ in found)}  # bad conditions fail here
+    if cfg.randomized:
+        rcfgs = _randomized_configs(found, out)
+        for c in rcfgs:
+            c.validate()
+            rd.run_state(c)
+        done = rd.run_all(rcfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+                          desc="randomized dac")
+        found += [(c, Path(d["run"])) for c, d in zip(rcfgs, done)]
+    t_train = time.perf_counter() - t0
+    sections = {}
+    for task, (grid, base_kw) in grids.items():
+        runs = [(c, r) for c, r in found if c.task == task]
+        sections[task] = _task_grid(cfg, task, runs, grid, base_kw, out)
+    report = _write(cfg, sections, out, t_train=t_train, t0=t0)
+    return report
+
+
+def _grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]]
+          ) -> tuple[list[Condition], dict[str, Any]]:
+    """The conditions to evaluate ``task``'s runs at, and the runs' shared keywords."""
+    base_kw = _merged(runs[0][0].env_kwargs(), {})
+    other = [str(r) for c, r in runs if _merged(c.env_kwargs(), {}) != base_kw]
+    if other:
+        raise ValueError(f"the {task} runs under one folder must share their environment "
+                         f"keywords (randomize aside): {', '.join(other)} differ from "
+                         f"{runs[0][1]}")
+    return _pick(conditions(task, base_kw), cfg.conditions, task), base_kw
+
+
+def _pick(grid: list[Condition], names: tuple[str, ...], task: str) -> list[Condition]:
+    """The nominal condition and those ``names`` (all when empty); an unknown name is refused
+    with the grid listed."""
+    if not names:
+        return grid
+    known = [c.name for c in grid]
+    bad = [c for c in names if c not in known]
+    if bad:
+        raise ValueError(f"unknown condition(s) {bad} for {task}; accepted: {', '.join(known)}")
+    return [c for c in grid if c.name == "nominal" or c.name in names]
+
+
+def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]],
+               grid: list[Condition], base_kw: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Every run of ``task`` over ``grid``: results rows (baselines included)."""
+    n = cfg.episodes or runs[0][0].eval_episodes
+    oracle = _oracle_data(task, base_kw, grid, n)
+    jobs = []
+    for c, run in runs:
+        latest = rd.latest_checkpoint(run)
+        jobs.append({"run": str(run), "checkpoint": latest[0] if latest else None, "episodes": n,
+                     "threshold": cfg.threshold, "conditions": [g.name for g in grid],
+                     "task": task, "method": c.method, "label": _label(c), "seed": c.seed,
+                     "env_kwargs": c.env_kwargs(), "grid": grid, "oracle": oracle,
+                     "cache": str(out / "evals" / f"{run.name}.json")})
+    rows = _pool(jobs, cfg)
+    for m in ev.BASELINE_METHODS:  # one row per condition: no seeds
+        for cond in grid:
+            rolls = _as_rollouts(oracle[cond.name][m])
+            rows.append(_row(m, -1, cond, rolls, _as_rollouts(oracle[cond.name]["oracle"]),
+                             cfg.threshold))
+    return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs})}
+
+
+def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, Any]]:
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    workers = rd.worker_count(cfg.workers, len(jobs))
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), unit="run", desc="generalize", disable=not cfg.progress,
+               dynamic_ncols=True)
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                  initializer=rd.init_worker)
+    try:
+        futures = [pool.submit(eval_job, j) for j in jobs]
+        for fut in cf.as_completed(futures):
+            bar.update(1)
+        for fut in futures:  # in job order; a failed job raises here, its finished peers cached
+            rows += fut.result()
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    finally:
+        bar.close()
+    pool.shutdown(wait=True)
+    return rows
+
+
+# ---------------------------------------------------------------------------- report
+def _estimates(rows, methods, grid, key, reps) -> dict[str, dict[str, stats.Estimate]]:
+    """condition -> method -> IQM [95 % CI] over seeds of ``key``."""
+    return {c.name: stats.interval_estimates(
+        {m: np.array([r[key] for r in rows if r["method"] == m and r["condition"] == c.name],
+                     float) for m in methods}, reps=reps) for c in grid}
+
+
+def _robustness(rows, methods, reps) -> dict[str, stats.Estimate]:
+    """method -> IQM over seeds of the pass rate over every non-nominal condition."""
+    per = {}
+    for m in methods:
+        seeds = sorted({r["seed"] for r in rows if r["method"] == m})
+        per[m] = np.array([np.mean([r["pass_rate"] for r in rows if r["method"] == m
+                                    and r["seed"] == s and r["condition"] != "nominal"])
+                           for s in seeds])
+    return stats.interval_estimates(per, reps=reps)
+
+
+def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path, *,
+           t_train: float, t0: float) -> Path:
+    (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
+    all_rows, summary, figs = [], {"tasks": {}, "threshold": cfg.threshold,
+                                   "bootstrap": stats.bootstrap_backend()}, []
+    L = ["# dacph generalize", ""]
+    for task, sec in sections.items():
+        rows, grid = sec["rows"], sec["grid"]
+        all_rows += [{"task": task, **r} for r in rows]
+        methods = list(dict.fromkeys(r["method"] for r in rows))
+        ratio = _estimates(rows, methods, grid, "cost_ratio", cfg.bootstrap_reps)
+        fid = _estimates(rows, methods, grid, "fidelity", cfg.bootstrap_reps)
+        falls = _estimates(rows, methods, grid, "fall_rate", cfg.bootstrap_reps)
+        robust = _robustness(rows, methods, cfg.bootstrap_reps)
+        suffix = f"_{task}" if len(sections) > 1 else ""
+        figs.append(plots.degradation_figure(
+            grid, ratio, out / rd.FIGURES / f"degradation{suffix}.png",
+            title=f"{task}: cost / oracle at each condition (IQM, 95 % CI over "
+                  f"{len(sec['seeds'])} seeds)"))
+        figs.append(plots.interval_figure(
+            {"robustness": robust}, [("robustness", f"robustness score (episodes within "
+                                                    f"{cfg.threshold:g}x the oracle)")],
+            out / rd.FIGURES / f"robustness{suffix}.png",
+            title=f"{task}: robustness over {len(grid) - 1} conditions"))
+        summary["tasks"][task] = {
+            "conditions": [vars(c) for c in grid], "episodes": sec["episodes"],
+            "seeds": sec["seeds"], "methods": methods,
+            "cost_ratio": {c: {m: vars(e) for m, e in v.items()} for c, v in ratio.items()},
+            "fidelity": {c: {m: vars(e) for m, e in v.items()} for c, v in fid.items()},
+            "robustness": {m: vars(e) for m, e in robust.items()}}
+        L += _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust)
+    rd.write_csv(out / "results.csv", all_rows)
+    wall = time.perf_counter() - t0
+    summary["wall_time_s"] = {"training": t_train, "total": wall}
+    summary["figures"] = [str(p) for p in figs]
+    rd.write_json(out / rd.SUMMARY, jsonable(summary))
+    L += ["## Files", ""] + [f"- `{Path(p).relative_to(out)}`" for p in figs] + [
+        "- `results.csv`: one row per run (or baseline) and condition; `summary.json`; "
+        "`evals/`: each run's grid (reused when generalize runs again)", "",
+        f"Wall time: {wall:.0f} s ({t_train:.0f} s of training, the quick compare and the "
+        f"randomized policy where they ran).", ""]
+    report = out / rd.REPORT
+    rd.atomic_write_text(report, "\n".join(L))
+    return report
+
+
+def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[str]:
+    grid, n = sec["grid"], sec["episodes"]
+    L = [f"## {task}", "",
+         f"- Runs: {', '.join(m for m in methods if m not in ev.BASELINE_METHODS)}, seeds "
+         f"{sec['seeds']}; baselines lhs and oracle. {n} fixed evaluation states per condition, "
+         "the same for every method; no policy retrained. The oracle is rerun at each condition "
+         "(it knows that condition's friction, not its noise, delay or pushes).",
+         "- Cost: the task's own evaluation cost; cost / oracle uses the oracle at the same "
+         "condition. The oracle is a reference, not a bound: under a state reward a learned "
+         "policy can cost less.",
+         f"- Robustness score: the fraction of episodes over the {len(grid) - 1} non-nominal "
+         f"conditions whose cost is at most {cfg.threshold:g}x the oracle's from the same state "
+         "(IQM over seeds, 95 % CI).", ""]
+    if RANDOMIZED in methods:
+        L.insert(3, f"- `{RANDOMIZED}`: dac trained with randomize={RANDOMIZE} per episode, "
+                    "the compare's seeds, budget and SAC otherwise.")
+    L += ["### Robustness score", "", md_row(["method", "robustness [95 % CI]"]), "|---|---|"]
+    L += [md_row([m, robust[m].fmt(".3g")]) for m in methods]
+    L += ["", "### Cost / oracle at each condition (IQM [95 % CI] over seeds)", "",
+          md_row(["condition", "group", *methods]), "|---" * (len(methods) + 2) + "|"]
+    for c in grid:
+        L.append(md_row([f"`{c.name}` {c.label}", c.group,
+                         *(ratio[c.name][m].fmt(".3g") for m in methods)]))
+    L += ["", "### Retuning fidelity: RMS over time of q - q_oracle (rad), IQM over seeds", "",
+          "How closely each closed loop follows the LHS design in use (the oracle's loop): 0 "
+          "for the oracle. Under the retuned gains this is the paper's claim that the RHS map "
+          "carries over to a new design.", "",
+          md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
+    for c in grid:
+        if c.group in ("nominal", "retuned LHS"):
+            L.append(md_row([f"`{c.name}` {c.label}", *(fid[c.name][m].fmt(".3g") for m in methods)]))
+    L += ["", "### Fall rate (fraction of evaluation episodes ended by a fall)", "",
+          md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
+    for c in grid:
+        vals = [falls[c.name][m].point for m in methods]
+        if any(v > 0 for v in vals if math.isfinite(v)):
+            L.append(md_row([f"`{c.name}`", *(f"{v:.2f}" for v in vals)]))
+    L += ["", "(Conditions with no fall in any method are left out.)", ""]
+    return L
+
+
+def main() -> None:
+    import tyro  # noqa: PLC0415
+
+    print(run_generalize(tyro.cli(GeneralizeConfig)))
+
+
+if __name__ == "__main__":
+    main()

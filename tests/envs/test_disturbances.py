@@ -1,0 +1,108 @@
+"""The evaluation disturbances (obs_noise, torque_noise, delay, impulse) and unseen arm targets:
+each reaches the plant or the controller as stated, and each refuses bad values."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs
+
+
+def _rollout(steps=20, seed=3, action=None, **kw):
+    env = gym.make("dacph/Pendulum-v0", **kw)
+    obs, info = env.reset(seed=seed)
+    out = [(obs, info)]
+    for k in range(steps):
+        a = info["next_u_lhs"] if action is None else action(k)
+        obs, _, term, trunc, info = env.step(a)
+        out.append((obs, info))
+        if term or trunc:
+            break
+    return out
+
+
+def test_measurement_noise_reaches_the_observation_and_pi_c_but_not_the_true_state():
+    clean = _rollout(steps=1)
+    noisy = _rollout(steps=1, obs_noise=(0.05, 0.0))
+    (o0, i0), (n0, j0) = clean[0], noisy[0]
+    assert np.array_equal(i0["x"], j0["x"])  # the plant's state: the same reset
+    assert abs(n0[0] - o0[0]) > 1e-4  # the observed q is off by the noise
+    assert not np.allclose(i0["pi_c"], j0["pi_c"])  # Pi_c from the measured q
+    # the observation's p is the momentum of the measured state, not the true one
+    env = gym.make("dacph/Pendulum-v0", obs_noise=(0.05, 0.0)).unwrapped
+    obs, _ = env.reset(seed=3)
+    assert obs[1] == pytest.approx(float(env.ph.momentum(np.array([obs[0]], float),
+                                                         env._qdotm)[0]), rel=1e-5)
+
+
+def test_a_one_period_delay_applies_each_command_one_step_late():
+    cmds = [0.3 * np.sin(k) for k in range(8)]
+    rows = _rollout(steps=8, action=lambda k: np.array([cmds[k]], np.float32), delay=1)
+    applied = [float(info["u"][0]) for _, info in rows[1:]]
+    assert applied[0] == 0.0  # nothing commanded yet
+    assert applied[1:] == pytest.approx([float(np.float32(c)) for c in cmds[:-1]], abs=1e-6)
+
+
+def test_torque_noise_perturbs_the_delivered_input_with_the_stated_spread():
+    rows = _rollout(steps=150, action=lambda k: np.zeros(1, np.float32), torque_noise=0.2,
+                    fall="none")
+    assert len(rows) == 151
+    u = np.array([info["u"][0] for _, info in rows[1:]])
+    assert abs(u.mean()) < 0.06 and 0.15 < u.std() < 0.25
+
+
+def test_an_impulse_pushes_the_plant_at_its_interval_only():
+    hold = lambda k: np.zeros(1, np.float32)  # noqa: E731
+    plain = _rollout(steps=12, action=hold)
+    pushed = _rollout(steps=12, action=hold, impulse=(2.0, 0.25))  # every 5 periods of 50 ms
+    q0 = [float(i["x"][0]) for _, i in plain]
+    q1 = [float(i["x"][0]) for _, i in pushed]
+    assert q1[:5] == q0[:5]  # the first push acts during period 5 (steps 4 -> 5)
+    assert abs(q1[5] - q0[5]) > 1e-3
+
+
+def test_disturbances_run_in_the_single_env_and_evaluation_falls_back_to_it():
+    from agents import make_baseline
+    from experiments import evaluate as ev
+
+    with pytest.raises(ValueError, match="single env only"):
+        gym.make_vec("dacph/Pendulum-v0", num_envs=2, delay=1)
+    env = ev.make_env("pendulum", "oracle", {"torque_noise": 0.1})
+    assert ev.vector_like(env, 2) is None
+    seeds = ev.eval_seeds(2)
+    a = ev.evaluate(env, make_baseline("oracle"), seeds)
+    b = ev.evaluate(env, make_baseline("oracle"), seeds, batched=False)
+    assert [r.metrics["cost"] for r in a] == [r.metrics["cost"] for r in b]  # seeded noise
+    clean = ev.evaluate(ev.make_env("pendulum", "oracle"), make_baseline("oracle"), seeds)
+    assert a[1].metrics["cost"] != clean[1].metrics["cost"]
+
+
+def test_unseen_arm_targets_lie_in_the_stated_band():
+    env = gym.make("dacph/Arm2-v0", target_range=(0.8, 1.2))
+    for s in range(20):
+        q_d = env.reset(seed=s)[1]["x_d"][:2]
+        assert np.all((np.abs(q_d) >= 0.8) & (np.abs(q_d) <= 1.2))
+    default = gym.make("dacph/Arm2-v0")
+    assert max(np.abs(default.reset(seed=s)[1]["x_d"][:2]).max() for s in range(20)) <= np.pi / 4
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"obs_noise": -0.1}, "obs_noise"), ({"obs_noise": (0.1, float("nan"))}, "obs_noise"),
+    ({"torque_noise": "loud"}, "torque_noise"), ({"delay": 0.5}, "delay"),
+    ({"delay": True}, "delay"), ({"delay": -1}, "delay"), ({"impulse": 2.0}, "impulse"),
+    ({"impulse": (1.0, 0.01)}, "at least one control period"), ({"impulse": (-1, 1)}, "impulse"),
+    ({"target_range": 0.5}, "arms"),
+])
+def test_bad_disturbances_are_refused_with_the_keyword_named(kw, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make("dacph/Pendulum-v0", **kw)
+
+
+def test_bad_target_ranges_are_refused_on_the_arms():
+    for bad in ((1.2, 0.8), (-0.1, 0.5), 0.0, "wide"):
+        with pytest.raises(ValueError, match="target_range"):
+            gym.make("dacph/Arm2-v0", target_range=bad)
+
+
+def test_the_keywords_are_listed():
+    for k in ("obs_noise", "torque_noise", "delay", "impulse", "target_range"):
+        assert k in envs.KEYWORDS

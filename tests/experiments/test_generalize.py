@@ -1,0 +1,124 @@
+"""``dacph generalize`` end to end on tiny runs: the grid reaches the plant, the oracle's retuning
+fidelity is zero, runs are reused, and bad input is refused before anything is written."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from agents import SACConfig
+from experiments import runs as rd
+from experiments.cli import main as cli_main
+from experiments.protocols.compare import CompareConfig, run_compare
+from experiments.protocols.generalize import (RANDOMIZED, GeneralizeConfig, conditions,
+                                              run_generalize)
+
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
+                     min_updates_per_episode=20)
+PICK = ("coulomb_0.3", "gains_fast", "integrator_on", "delay_1", "obs_noise_high")
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("gen")
+    run_compare(CompareConfig(task="pendulum", out=root / "cmp", methods=("dac", "e2e", "oracle"),
+                              seeds=2, episodes=1, sac=TINY_SAC, env=("episode_seconds=1",),
+                              eval_episodes=2, record=0, workers=2, progress=False,
+                              bootstrap_reps=50))
+    report = run_generalize(GeneralizeConfig(runs=root / "cmp", out=root / "gen", conditions=PICK,
+                                             workers=2, progress=False, bootstrap_reps=50))
+    return root, report
+
+
+def _rows(root: Path) -> list[dict[str, str]]:
+    return rd.read_csv(root / "gen" / "results.csv")
+
+
+def test_every_run_and_baseline_is_scored_at_every_condition(gen):
+    root, report = gen
+    rows = _rows(root)
+    grid = {r["condition"] for r in rows}
+    assert grid == {"nominal", *PICK}
+    for m in ("dac", "e2e", RANDOMIZED):
+        for c in grid:
+            assert len([r for r in rows if r["method"] == m and r["condition"] == c]) == 2
+    for m in ("lhs", "oracle"):
+        assert len([r for r in rows if r["method"] == m]) == len(grid)
+    text = report.read_text()
+    assert "## pendulum" in text and "Robustness score" in text
+    s = json.loads((root / "gen" / rd.SUMMARY).read_text())
+    assert set(s["tasks"]["pendulum"]["robustness"]) == {"dac", "e2e", RANDOMIZED, "lhs", "oracle"}
+    for fig in s["figures"]:
+        assert Path(fig).stat().st_size > 10_000
+
+
+def test_the_oracles_fidelity_is_zero_and_lhs_follows_the_design_closely(gen):
+    rows = _rows(gen[0])
+    oracle = [r for r in rows if r["method"] == "oracle"]
+    for r in oracle:
+        assert abs(rd.csv_float(r["fidelity"])) < 1e-9
+        assert rd.csv_float(r["cost_ratio"]) == pytest.approx(1.0)
+    lhs = {r["condition"]: rd.csv_float(r["fidelity"]) for r in rows if r["method"] == "lhs"}
+    assert 0 < lhs["nominal"] < 0.05 and 0 < lhs["gains_fast"] < 0.05
+    # Coulomb friction the LHS does not know pulls lhs away from the oracle's loop
+    assert lhs["coulomb_0.3"] > 3 * lhs["nominal"]
+
+
+def test_conditions_reach_the_plant(gen):
+    rows = _rows(gen[0])
+    oracle = {r["condition"]: rd.csv_float(r["oracle_cost"]) for r in rows if r["method"] == "oracle"}
+    for c in PICK:  # the oracle's own cost moves with each condition
+        assert not math.isclose(oracle[c], oracle["nominal"], rel_tol=1e-6), c
+
+
+def test_the_randomized_policy_was_trained_with_randomize(gen):
+    runs = list((gen[0] / "gen" / "runs").iterdir())
+    assert len(runs) == 2
+    cfg = rd.read_config(runs[0])
+    assert any(e.startswith("randomize=") for e in cfg["env"]) and cfg["method"] == "dac"
+
+
+def test_a_second_generalize_reuses_every_runs_grid(gen):
+    root, _ = gen
+    evals = sorted((root / "gen" / "evals").glob("*.json"))
+    before = {p: p.stat().st_mtime_ns for p in evals}
+    first = _rows(root)
+    run_generalize(GeneralizeConfig(runs=root / "cmp", out=root / "gen", conditions=PICK,
+                                    workers=1, progress=False, bootstrap_reps=50))
+    assert {p: p.stat().st_mtime_ns for p in evals} == before
+    assert _rows(root) == first
+
+
+def test_the_arms_grid_has_unseen_targets_and_the_cartpole_no_integrator():
+    arm = {c.name: c for c in conditions("arm2-reach")}
+    assert arm["targets_unseen"].kwargs["target_range"][0] == pytest.approx(math.pi / 4)
+    assert "integrator_off" in arm  # arm2-reach runs the integrator: the grid switches it off
+    cart = {c.name for c in conditions("cartpole")}
+    assert "targets_unseen" not in cart and not any(n.startswith("integrator") for n in cart)
+    pend = {c.name: c.kwargs for c in conditions("pendulum")}
+    # the paper's (-0.5, -1.5) twice as fast: K21 x 4, K22 x 2 (same damping ratio)
+    assert pend["gains_fast"]["gains"] == (-2.0, -3.0)
+    assert pend["gains_slow"]["gains"] == (-0.125, -0.75)
+
+
+@pytest.mark.parametrize("argv, match", [
+    ([], "give --runs DIR"),
+    (["--quick", "--runs", "."], "not both"),
+    (["--runs", "/nonexistent/x"], "no such folder"),
+    (["--quick", "--task", "pendulm"], "unknown task"),
+    (["--quick", "--threshold", "0"], "threshold"),
+])
+def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv, match):
+    out = tmp_path / "g"
+    assert cli_main(["generalize", "--out", str(out), *argv]) == 2
+    assert match in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_an_unknown_condition_lists_the_grid(gen, tmp_path, capsys):
+    assert cli_main(["generalize", "--runs", str(gen[0] / "cmp"), "--out", str(tmp_path / "g"),
+                     "--conditions", "friction_x9", "--no-randomized", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "friction_x9" in err and "gains_fast" in err
