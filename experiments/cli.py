@@ -8,6 +8,7 @@
     dacph compare --task T [--quick]               every method on one task, IQM with CIs
     dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
     dacph generalize --runs DIR | --quick          trained policies over a grid of unseen conditions
+    dacph hypotheses [--quick]                     the paper's claims, one experiment and verdict each
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/runs.py for their layout. The verbs' code: experiments/protocols/.
@@ -249,16 +250,18 @@ from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E4
 from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
 from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 from experiments.protocols.generalize import GeneralizeConfig, run_generalize  # noqa: E402
+from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
+    "hypotheses": HypothesesConfig,
     "view": cmd_view, "demo": cmd_demo,
     "bench-core": cmd_bench_core, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,
-            GeneralizeConfig: run_generalize}
+            GeneralizeConfig: run_generalize, HypothesesConfig: run_hypotheses}
 
 
 def merge_repeated(argv: list[str], flag: str = "--env") -> list[str]:

@@ -371,3 +371,28 @@ def degradation_figure(grid: Sequence[Any], table: Mapping[str, Mapping[str, Any
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def hypotheses_figure(panels: Mapping[str, tuple[str, Mapping[str, Any]]], path: Path, *,
+                      title: str) -> Path:
+    """One panel per experiment: ``panels[experiment] = (metric label, {setting: Estimate})``,
+    each setting's IQM and 95 % CI as a horizontal interval."""
+    n = max(1, len(panels))
+    rows = max([len(v[1]) for v in panels.values()] + [1])
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 0.42 * rows + 1.8), squeeze=False)
+    for ax, (exp, (metric, table)) in zip(axes[0], panels.items()):
+        for row, (label, est) in enumerate(table.items()):
+            if est is None or not np.isfinite(est.point):
+                continue
+            color = f"C{row % 10}"
+            ax.barh(row, max(est.hi - est.lo, 1e-12), left=est.lo, height=0.6, color=color,
+                    alpha=0.35)
+            ax.plot([est.point], [row], "o", color=color, ms=4)
+        ax.set_yticks(range(len(table)), list(table), fontsize=7)
+        ax.invert_yaxis()
+        ax.set_title(exp, fontsize=9)
+        ax.set_xlabel(metric.replace("_censored", "").replace("_", " "), fontsize=8)
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

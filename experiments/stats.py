@@ -179,3 +179,36 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
     if s.size == 0:
         return np.full(len(taus), np.nan)
     return np.array([float(np.mean(s > t)) for t in np.asarray(taus, float)])
+
+
+def probability_of_improvement(x, y, *, reps: int = REPS, ci: float = CI, seed: int = 0
+                               ) -> Estimate:
+    """P(X > Y): the chance that a run of X scores above a run of Y (Mann-Whitney U over
+    runs, averaged over tasks; rliable's ``probability_of_improvement``), with a 95 %
+    stratified-bootstrap CI. ``x``, ``y``: [runs] or [runs, tasks] (higher is better; negate a
+    cost). 0.5 is no difference; a CI above 0.5 says X is better, one below says Y is."""
+    sx, sy = _as_runs_tasks(x), _as_runs_tasks(y)
+    sx, sy = sx[np.isfinite(sx).all(axis=1)], sy[np.isfinite(sy).all(axis=1)]
+    if not (len(sx) and len(sy)):
+        return Estimate(math.nan, math.nan, math.nan)
+    func = rl_metrics.probability_of_improvement
+    point = float(func(sx, sy))
+    if rly is not None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", FutureWarning)
+                _, ivals = rly.get_interval_estimates(
+                    {"x,y": [sx, sy]}, lambda a, b: np.array([func(a, b)]), reps=reps,
+                    confidence_interval_size=ci, random_state=np.random.RandomState(seed))
+            lo, hi = (float(v) for v in np.asarray(ivals["x,y"]).reshape(2))
+            return Estimate(point, lo, hi)
+        except TypeError as err:  # rliable 1.2 against arch >= 8
+            _disable_rliable(err)
+    rng = np.random.default_rng(seed)
+    draws = np.empty(reps)
+    for r in range(reps):
+        ix = np.take_along_axis(sx, rng.integers(0, len(sx), size=sx.shape), axis=0)
+        iy = np.take_along_axis(sy, rng.integers(0, len(sy), size=sy.shape), axis=0)
+        draws[r] = func(ix, iy)
+    a = (1 - ci) / 2
+    return Estimate(point, float(np.quantile(draws, a)), float(np.quantile(draws, 1 - a)))

@@ -1,0 +1,354 @@
+"""``dacph hypotheses``: the paper's claims, one experiment each, with a verdict either way.
+
+Every experiment trains DAC (or DAC and E2E) under two or more settings on the same seeds,
+budget and SAC, scores every run on the task's own evaluation cost, and states a verdict from
+rliable's probability of improvement P(A better than B) with its 95 % stratified-bootstrap CI:
+
+- **supported** when the CI lies above 0.5, **rejected** when it lies below 0.5 (the data say
+  the opposite), **inconclusive** when it spans 0.5.
+
+The experiments (``--experiments``):
+
+- ``h1``: DAC needs fewer training episodes than E2E to come within 1.1x the oracle's cost, on
+  every task of ``--tasks`` (a run that never gets there counts budget + 1).
+- ``reward`` (paper finding 2): the port error in the reward speeds up learning: DAC trained on
+  reward ``port`` and ``both`` against ``state`` (episodes to 1.1x the oracle), pendulum.
+- ``integrator`` (finding 6): with the port reward, the LHS integrator treats e_Pi as a
+  disturbance: DAC with the integrator on during training against off (steady-state error).
+- ``gamma`` (finding 1): the discount should match the design's time scale: DAC at gamma 0.9,
+  0.95, 0.98 and 0.99 under the paper's gains and its fast ones (-2, -5) (cost / oracle); the
+  claim predicts that the best gamma moves with the design.
+
+Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
+(one run directory per distinct setting and seed, shared between experiments and reused when
+the command runs again). Writes ``report.md``, ``summary.json``, ``results.csv`` and
+``figures/hypotheses.png``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents import SACConfig
+from dacph import PAPER_GAINS, PAPER_GAINS_FAST
+from experiments import evaluate as ev
+from experiments import plots
+from experiments import runs as rd
+from experiments import stats
+from experiments.protocols import compare as cmp
+from experiments.protocols.train import TrainConfig, train_job
+from experiments.report import jsonable, md_row
+
+EXPERIMENTS = ("h1", "reward", "integrator", "gamma")
+GAMMAS = (0.9, 0.95, 0.98, 0.99)
+QUICK_SEEDS, FULL_SEEDS = 3, 5
+#: --quick: H1 on these tasks (every registered task otherwise)
+QUICK_H1_TASKS = ("pendulum", "pendulum-hard", "cartpole-hard")
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One setting of an experiment: a label, the task, the method, extra env keywords and
+    SAC changes."""
+
+    label: str
+    task: str
+    method: str = "dac"
+    env: tuple[str, ...] = ()
+    sac: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Claim: ``better`` beats ``worse`` on ``metric`` (``lower``: lower is better), per task."""
+
+    claim: str
+    better: str
+    worse: str
+    metric: str
+    lower: bool = True
+
+
+def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Comparison]]:
+    """The arms and comparisons of one experiment."""
+    if experiment == "h1":
+        arms = [Arm(f"{m}@{t}", t, m) for t in tasks for m in ("dac", "e2e")]
+        return arms, [Comparison("DAC reaches 1.1x the oracle in fewer episodes than E2E",
+                                 f"dac@{t}", f"e2e@{t}", "episodes_to_threshold_censored")
+                      for t in tasks]
+    if experiment == "reward":
+        arms = [Arm(f"reward={r}", "pendulum", env=() if r == "state" else (f"reward={r}",))
+                for r in ("state", "port", "both")]
+        return arms, [Comparison(f"the {r} reward learns in fewer episodes than the state reward",
+                                 f"reward={r}", "reward=state", "episodes_to_threshold_censored")
+                      for r in ("port", "both")]
+    if experiment == "integrator":
+        arms = [Arm("port, integrator off", "pendulum", env=("reward=port",)),
+                Arm("port, integrator on", "pendulum", env=("reward=port", "integrator=true"))]
+        return arms, [Comparison("with the port reward, training with the integrator leaves a "
+                                 "smaller steady-state error", "port, integrator on",
+                                 "port, integrator off", "steady_state_error")]
+    if experiment == "gamma":
+        arms = []
+        for name, gains in (("paper", PAPER_GAINS), ("fast", PAPER_GAINS_FAST)):
+            env = () if name == "paper" else (f"gains=[{gains[0]:g},{gains[1]:g}]",)
+            arms += [Arm(f"gamma={g:g}, {name} gains", "pendulum", env=env,
+                         sac=(("gamma", g),)) for g in GAMMAS]
+        return arms, []  # the verdict compares the best gamma of each design (_gamma_verdict)
+    raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
+
+
+def _tag(arm: Arm, sac: SACConfig) -> str:
+    """A run-name part for the arm's settings (plain characters only); a SAC setting equal to
+    ``sac``'s is left out, so the same run is shared (gamma 0.99 is the default's)."""
+    items = [e.replace("=", "-").replace("[", "").replace("]", "").replace(",", "_")
+             for e in arm.env] + [f"{k}-{v:g}" for k, v in arm.sac if getattr(sac, k) != v]
+    return "_".join(items) or "default"
+
+
+@dataclass(frozen=True)
+class HypothesesConfig:
+    """``dacph hypotheses``: the paper's claims H1 and findings 1, 2, 6, each with a verdict."""
+
+    out: Path = Path("runs/hypotheses")
+    """Output folder: report.md, summary.json, results.csv, figures/, runs/."""
+    quick: bool = False
+    """Quick protocol: 3 seeds, compare --quick's 64x64 SAC and lighter evaluation, and H1 on
+    pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
+    experiments: tuple[str, ...] = EXPERIMENTS
+    """Which experiments: h1, reward, integrator, gamma."""
+    tasks: tuple[str, ...] = ()
+    """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
+    cartpole-hard)."""
+    seeds: int | None = None
+    """Seeds per setting, first_seed.. (None: 5; 3 with --quick)."""
+    first_seed: int = 10
+    """The first seed (10: none of them tuned a task or the SAC defaults)."""
+    episodes: int | None = None
+    """Training budget of every run (None: each task's own)."""
+    sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
+    """SAC of every run (--quick makes it compare --quick's); gamma's experiment varies gamma."""
+    workers: int | None = None
+    """Parallel runs (None: os.cpu_count())."""
+    bootstrap_reps: int = 2000
+    """Bootstrap replications of the confidence intervals."""
+    progress: bool = True
+    """Show a progress bar over finished runs."""
+
+    def resolved_tasks(self) -> tuple[str, ...]:
+        tasks = self.tasks or (QUICK_H1_TASKS if self.quick else tuple(ev.task_table()))
+        for t in tasks:
+            ev.check_task(t)
+        return tuple(tasks)
+
+    def seed_list(self) -> list[int]:
+        n = self.seeds if self.seeds is not None else (QUICK_SEEDS if self.quick else FULL_SEEDS)
+        if n < 2:
+            raise ValueError(f"--seeds must be >= 2 (a verdict needs a spread), got {n}")
+        if self.first_seed < 0:
+            raise ValueError(f"--first-seed must be >= 0, got {self.first_seed}")
+        return list(range(self.first_seed, self.first_seed + n))
+
+    def plan(self) -> tuple[dict[str, tuple[list[Arm], list[Comparison]]], list[TrainConfig],
+                            dict[tuple[str, int], str]]:
+        """(experiment -> design, the distinct TrainConfigs, (arm label, seed) -> run name)."""
+        bad = [e for e in self.experiments if e not in EXPERIMENTS]
+        if bad or not self.experiments:
+            raise ValueError(f"unknown experiment(s) {bad or '(none given)'}; accepted: "
+                             f"{', '.join(EXPERIMENTS)}")
+        if self.episodes is not None and self.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        tasks = self.resolved_tasks() if "h1" in self.experiments else ()
+        sac0 = cmp.quick_sac(self.sac) if self.quick else self.sac
+        proto = dict(cmp.QUICK_TRAIN if self.quick else cmp.FULL_TRAIN)
+        designs = {e: _design(e, tasks) for e in self.experiments}
+        cfgs: dict[str, TrainConfig] = {}
+        names: dict[tuple[str, int], str] = {}
+        for arms, _ in designs.values():
+            for arm in arms:
+                for s in self.seed_list():
+                    name = f"{arm.task}__{arm.method}__{_tag(arm, sac0)}__{s}"
+                    names[(arm.label, s)] = name
+                    if name not in cfgs:
+                        episodes = self.episodes or ev.task_table()[arm.task].episodes
+                        cfgs[name] = TrainConfig(
+                            task=arm.task, method=arm.method, seed=s, episodes=episodes,
+                            out=Path(self.out) / "runs", name=name, env=arm.env,
+                            sac=replace(sac0, **dict(arm.sac)), progress=False, **proto)
+        checked = set()
+        for c in cfgs.values():  # bad settings fail here, before anything runs
+            key = (c.task, c.method, c.env, c.sac.gamma)
+            if key not in checked:
+                c.validate()
+                checked.add(key)
+        return designs, list(cfgs.values()), names
+
+
+def verdict(p: stats.Estimate) -> str:
+    if not math.isfinite(p.point):
+        return "n/a"
+    return "supported" if p.lo > 0.5 else "rejected" if p.hi < 0.5 else "inconclusive"
+
+
+# ---------------------------------------------------------------------------- the command
+def run_hypotheses(cfg: HypothesesConfig) -> Path:
+    rd.init_worker()
+    t0 = time.perf_counter()
+    designs, cfgs, names = cfg.plan()
+    for c in cfgs:
+        rd.run_state(c)
+    done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+                      desc="hypotheses")
+    t_runs = time.perf_counter() - t0
+    by_name = {c.name: cmp.run_result(d["run"], c) for c, d in zip(cfgs, done)}
+    out = Path(cfg.out)
+    (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
+    seeds = cfg.seed_list()
+    sections, rows, panels = {}, [], {}
+    for exp, (arms, comps) in designs.items():
+        res = {a.label: [by_name[names[(a.label, s)]] for s in seeds] for a in arms}
+        for a in arms:
+            rows += [{"experiment": exp, "arm": a.label, "task": a.task, "method": a.method,
+                      **{k: r[k] for k in ("seed", "eval_cost", "oracle_cost", "cost_ratio",
+                                           "rms_u_minus_oracle", "steady_state_error",
+                                           "episodes_to_threshold_censored", "falls", "run")}}
+                     for r in res[a.label]]
+        metric_keys = sorted({c.metric for c in comps} | {"cost_ratio"})
+        iqm = {k: stats.interval_estimates({a.label: np.array([r[k] for r in res[a.label]], float)
+                                            for a in arms}, reps=cfg.bootstrap_reps)
+               for k in metric_keys}
+        verdicts = []
+        for c in comps:
+            sign = -1.0 if c.lower else 1.0
+            p = stats.probability_of_improvement(
+                sign * np.array([r[c.metric] for r in res[c.better]], float),
+                sign * np.array([r[c.metric] for r in res[c.worse]], float),
+                reps=cfg.bootstrap_reps)
+            verdicts.append({"claim": c.claim, "better": c.better, "worse": c.worse,
+                             "metric": c.metric, "p_improvement": vars(p), "verdict": verdict(p),
+                             "better_iqm": vars(iqm[c.metric][c.better]),
+                             "worse_iqm": vars(iqm[c.metric][c.worse])})
+        if exp == "h1" and len(comps) > 1:  # across tasks: P averaged over tasks, runs x tasks
+            mat = lambda m: np.array([[r["episodes_to_threshold_censored"]  # noqa: E731
+                                       for r in res[f"{m}@{t}"]] for t in _tasks(arms)]).T
+            p = stats.probability_of_improvement(-mat("dac"), -mat("e2e"), reps=cfg.bootstrap_reps)
+            verdicts.append({"claim": "across the tasks, DAC reaches 1.1x the oracle in fewer "
+                                      "episodes than E2E", "better": "dac", "worse": "e2e",
+                             "metric": "episodes_to_threshold_censored",
+                             "p_improvement": vars(p), "verdict": verdict(p)})
+        if exp == "gamma":
+            verdicts += _gamma_verdicts(res, cfg.bootstrap_reps, iqm["cost_ratio"])
+        main_metric = comps[0].metric if comps else "cost_ratio"
+        panels[exp] = (main_metric, iqm[main_metric])
+        sections[exp] = {"arms": [a.label for a in arms], "verdicts": verdicts,
+                         "iqm": {k: {a: vars(e) for a, e in v.items()} for k, v in iqm.items()},
+                         "_iqm": iqm}
+    fig = plots.hypotheses_figure(panels, out / rd.FIGURES / "hypotheses.png",
+                                  title=f"dacph hypotheses: IQM and 95 % CI over {len(seeds)} "
+                                        f"seeds ({seeds[0]}..{seeds[-1]})")
+    rd.write_csv(out / "results.csv", rows)
+    wall = time.perf_counter() - t0
+    summary = {"seeds": seeds, "quick": cfg.quick, "sac": (cmp.quick_sac(cfg.sac) if cfg.quick
+                                                           else cfg.sac).to_dict(),
+               "bootstrap": stats.bootstrap_backend(), "runs": len(cfgs),
+               "runs_reused": int(sum(d["reused"] for d in done)),
+               "experiments": {e: {k: v for k, v in s.items() if k != "_iqm"}
+                               for e, s in sections.items()},
+               "wall_time_s": {"runs": t_runs, "total": wall}, "figure": str(fig)}
+    rd.write_json(out / rd.SUMMARY, jsonable(summary))
+    report = out / rd.REPORT
+    rd.atomic_write_text(report, _markdown(cfg, designs, sections, summary, fig))
+    return report
+
+
+def _tasks(arms: list[Arm]) -> list[str]:
+    return list(dict.fromkeys(a.task for a in arms))
+
+
+def _gamma_verdicts(res, reps: int, ratio: dict[str, stats.Estimate]) -> list[dict[str, Any]]:
+    """Finding 1: the best gamma (lowest IQM cost / oracle) of each design, and whether the
+    fast design's best beats, within the fast design, the paper design's best gamma."""
+    best = {}
+    for design in ("paper", "fast"):
+        labels = [f"gamma={g:g}, {design} gains" for g in GAMMAS]
+        best[design] = min(labels, key=lambda lab: ratio[lab].point
+                           if math.isfinite(ratio[lab].point) else math.inf)
+    g_paper = best["paper"].split(",")[0]
+    other = f"{g_paper}, fast gains"
+    if best["fast"] == other:
+        return [{"claim": "the best gamma moves with the LHS design (finding 1)",
+                 "better": best["fast"], "worse": other, "metric": "cost_ratio",
+                 "best": best, "p_improvement": None,
+                 "verdict": "rejected (the same gamma is best under both designs)"}]
+    p = stats.probability_of_improvement(
+        -np.array([r["cost_ratio"] for r in res[best["fast"]]], float),
+        -np.array([r["cost_ratio"] for r in res[other]], float), reps=reps)
+    return [{"claim": "the best gamma moves with the LHS design (finding 1): under the fast "
+                      "gains their best gamma beats the paper design's best",
+             "better": best["fast"], "worse": other, "metric": "cost_ratio", "best": best,
+             "p_improvement": vars(p), "verdict": verdict(p)}]
+
+
+def _fmt(e: dict | None) -> str:
+    if not e:
+        return "-"
+    return stats.Estimate(*(math.nan if e[k] is None else e[k] for k in ("point", "lo", "hi"))).fmt(".3g")
+
+
+LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
+          "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle"}
+
+
+def _markdown(cfg, designs, sections, s, fig) -> str:
+    seeds = s["seeds"]
+    L = ["# dacph hypotheses", "",
+         f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per setting; none used for tuning), each "
+         "task's own budget and evaluation cost, one SAC for every run"
+         + (" (**--quick**: compare --quick's 64x64 SAC and evaluation, 3 seeds: a smoke-level "
+            "verdict)" if cfg.quick else "") + f". SAC: {s['sac']}.", "",
+         "Verdict from P(A better than B), rliable's probability of improvement (Mann-Whitney "
+         f"over runs) with a 95 % stratified-bootstrap CI ({s['bootstrap']}): supported when the "
+         "CI lies above 0.5, rejected when below (the data favour B), inconclusive otherwise. "
+         "Episodes to 1.1x: the first learning-curve point within 10 % of the oracle's cost; a run "
+         "that never got there counts budget + 1.", "",
+         "## Verdicts", "", md_row(["experiment", "claim", "A", "B", "metric", "IQM A", "IQM B",
+                                    "P(A better) [95 % CI]", "verdict"]), "|---" * 9 + "|"]
+    for exp, sec in sections.items():
+        for v in sec["verdicts"]:
+            p = v["p_improvement"]
+            L.append(md_row([exp, v["claim"], v["better"], v["worse"],
+                             LABELS.get(v["metric"], v["metric"]), _fmt(v.get("better_iqm")),
+                             _fmt(v.get("worse_iqm")), _fmt(p), f"**{v['verdict']}**"]))
+    for exp, sec in sections.items():
+        arms = sec["arms"]
+        keys = list(sec["iqm"])
+        L += ["", f"## {exp}", "", md_row(["setting", *(LABELS.get(k, k) for k in keys)]),
+              "|---" * (len(keys) + 1) + "|"]
+        for a in arms:
+            L.append(md_row([a, *(_fmt(sec["iqm"][k][a]) for k in keys)]))
+        if exp == "gamma":
+            best = next((v["best"] for v in sec["verdicts"] if "best" in v), {})
+            L += ["", "Best gamma (lowest IQM cost / oracle): " + ", ".join(
+                f"{d} gains: {b.split(',')[0]}" for d, b in best.items())
+                + f". Horizon 1/(1 - gamma) control periods of 0.05 s: "
+                + ", ".join(f"{g:g}: {0.05 / (1 - g):.1f} s" for g in GAMMAS) + "."]
+    L += ["", "## Files", "", f"- `{Path(fig).relative_to(cfg.out)}`",
+          "- `results.csv` (one row per experiment, setting and seed), `summary.json`, `runs/`", "",
+          f"Wall time: {s['wall_time_s']['total']:.0f} s ({s['runs']} runs, {s['runs_reused']} "
+          "reused).", ""]
+    return "\n".join(L)
+
+
+def main() -> None:
+    import tyro  # noqa: PLC0415
+
+    print(run_hypotheses(tyro.cli(HypothesesConfig)))
+
+
+if __name__ == "__main__":
+    main()

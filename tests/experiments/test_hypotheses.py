@@ -1,0 +1,79 @@
+"""``dacph hypotheses`` end to end on tiny budgets: every claim gets a verdict, runs are shared
+between experiments, and bad input is refused before anything is written."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents import SACConfig
+from experiments import runs as rd
+from experiments import stats
+from experiments.cli import main as cli_main
+from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses, verdict
+
+TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
+                     min_updates_per_episode=20)
+
+
+@pytest.fixture(scope="module")
+def hyp(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("hyp")
+    run_hypotheses(HypothesesConfig(out=out, experiments=("h1", "reward", "integrator", "gamma"),
+                                    tasks=("pendulum",), seeds=2, episodes=1, sac=TINY_SAC,
+                                    workers=2, progress=False, bootstrap_reps=50))
+    return out
+
+
+def test_every_claim_has_a_verdict_and_an_interval(hyp):
+    s = json.loads((hyp / rd.SUMMARY).read_text())
+    claims = [v for e in s["experiments"].values() for v in e["verdicts"]]
+    assert {e for e in s["experiments"]} == {"h1", "reward", "integrator", "gamma"}
+    assert len(claims) >= 5
+    for v in claims:
+        assert v["verdict"].split()[0] in ("supported", "rejected", "inconclusive")
+        p = v["p_improvement"]
+        if p is not None:
+            assert 0 <= p["lo"] <= p["point"] <= p["hi"] <= 1
+    text = (hyp / rd.REPORT).read_text()
+    assert text.count("**supported**") + text.count("**rejected") + text.count("**inconclusive**") == len(claims)
+    assert (hyp / "figures" / "hypotheses.png").stat().st_size > 10_000
+
+
+def test_runs_are_shared_between_experiments(hyp):
+    # h1's dac@pendulum, reward=state and gamma=0.99 under the paper's gains are one setting;
+    # so are reward=port and the integrator experiment's "off"
+    names = sorted(p.name for p in (hyp / "runs").iterdir())
+    settings = {n.rsplit("__", 1)[0] for n in names}
+    assert len(names) == 2 * len(settings)
+    assert "pendulum__dac__default" in settings and "pendulum__dac__gamma-0.99" not in settings
+    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4  # dac, e2e, port/both, integrator on, gammas
+    rows = rd.read_csv(hyp / "results.csv")
+    same = {r["run"] for r in rows if r["arm"] in ("dac@pendulum", "reward=state",
+                                                   "gamma=0.99, paper gains")}
+    assert len(same) == 2  # one run per seed
+
+
+def test_the_verdict_follows_the_interval():
+    assert verdict(stats.Estimate(0.9, 0.6, 1.0)) == "supported"
+    assert verdict(stats.Estimate(0.1, 0.0, 0.4)) == "rejected"
+    assert verdict(stats.Estimate(0.6, 0.3, 0.9)) == "inconclusive"
+    better = stats.probability_of_improvement(np.arange(5, 10.0), np.arange(0, 5.0), reps=200)
+    assert better.point > 0.9 and verdict(better) == "supported"
+    worse = stats.probability_of_improvement(np.arange(0, 5.0), np.arange(5, 10.0), reps=200)
+    assert verdict(worse) == "rejected"
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--experiments", "h5"], "unknown experiment"),
+    (["--seeds", "1"], "--seeds must be >= 2"),
+    (["--tasks", "pendulm"], "unknown task"),
+    (["--episodes", "0"], "--episodes must be >= 1"),
+])
+def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv, match):
+    out = tmp_path / "h"
+    assert cli_main(["hypotheses", "--out", str(out), *argv]) == 2
+    assert match in capsys.readouterr().err
+    assert not out.exists()
