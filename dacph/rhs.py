@@ -108,8 +108,16 @@ class OracleMap:
     u* = B^+ (Pi_c - tau_f(qdot)) / (1 + gear_error), clipped to the input range the plant
     delivers (the ctrlrange narrowed to ``torque_limit``).
     Pendulum: tau* = Pi_c,2 + c qdot (paper Sec. 4). Armature and actuator lag are not
-    compensated (they need qddot and the actuator state); the oracle is exact for viscous,
-    Coulomb, bias and gear errors only. Build one per (actuation, friction) and call it at every
+    compensated (they need qddot and the actuator state); the oracle is exact for viscous
+    friction, bias and gear errors. **Coulomb friction is not exact**: the oracle models it as
+    f_c sign(qdot) at the start of the period, while MuJoCo's frictionloss is a soft constraint
+    that holds a joint near rest with less than f_c and lets the velocity change sign inside a
+    period. Measured under the oracle on the 10 fixed evaluation states (``fall=none``), the
+    port error RMS |Pi - Pi_c|: pendulum 0.0055, 0.0099 and 0.011 N.m at Coulomb 0.1, 0.3 and 1
+    N.m (largest step 0.15 N.m; zero on steps with |qdot| > 0.05 rad/s); arm2-reach 0.20 and
+    0.72 N.m at Coulomb 0.3 and 1 N.m (largest 1.8 N.m; 0.87 N.m on steps with both joints
+    below 0.05 rad/s, 0.51 N.m on the others). The oracle is then a reference, not the exact
+    inverse of the plant's RHS. Build one per (actuation, friction) and call it at every
     control step: the per-dof arrays and the scaled B^+ are computed here, not per call.
     """
 

@@ -54,6 +54,8 @@ REPORT = "report.md"
 FIGURES = "figures"
 ROLLOUTS = "rollouts"
 CHECKPOINTS = "checkpoints"
+#: written when a training session raised (the error, the last checkpoint): see run_state
+FAILED = "failed.json"
 _CKPT_RE = re.compile(r"^ep_(\d{6})\.pt$")
 
 
@@ -154,9 +156,25 @@ def run_name(task: str, method: str, seed: int, *, now: datetime | None = None) 
     return f"{task}__{method}__{seed}__{stamp}"
 
 
+def set_aside_failed(run: Path) -> Path:
+    """Rename the failed run ``run`` to ``run.failed-TIMESTAMP`` (kept for its error, in
+    ``failed.json``) and say so; returns the new path."""
+    aside = run.with_name(f"{run.name}.failed-{datetime.now():%Y%m%d-%H%M%S-%f}")
+    run.rename(aside)
+    try:
+        error = read_json(aside / FAILED).get("error", "?")
+    except RunDirError:
+        error = "failed.json unreadable"
+    warnings.warn(f"{run} held a failed run ({error}); "
+                  f"moved it to {aside}", RuntimeWarning, stacklevel=3)
+    return aside
+
+
 def new_run_dir(out: Path, name: str) -> Path:
     """Create ``out/name``; refuses a non-empty existing folder (never mixes two runs)."""
     run = Path(out) / name
+    if (run / FAILED).is_file():  # a failed run never blocks a new one: kept aside
+        set_aside_failed(run)
     if run.exists() and any(run.iterdir()):
         raise RunDirError(f"run directory {run} already exists and is not empty; choose another "
                           f"--name or --out, or continue it with `dacph train --resume {run}`")
@@ -317,6 +335,9 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
                               "move it away or choose another --out")
         return "new"  # only empty folders: a run killed before it wrote its config
     diff = config_diff(_result_config(read_config(run)), _result_config(cfg.to_dict()))
+    if diff and (run / FAILED).is_file():  # a failed run never blocks a corrected rerun
+        set_aside_failed(run)
+        return "new"
     if diff:
         raise RunDirError(f"{run} holds a run with another configuration ("
                           + "; ".join(diff[:4]) + "); choose another --out or delete it")

@@ -303,6 +303,23 @@ def train_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
 
 
 def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: int | None) -> Path:
+    """The training session, with a failure marked in the run directory (``FAILED``, the
+    error and the last checkpoint's episode): a corrected rerun into the same place then
+    replaces the run instead of being refused (``experiments.runs.run_state``). An
+    interruption (Ctrl-C, a kill) is not a failure: the run resumes."""
+    (run / rd.FAILED).unlink(missing_ok=True)
+    try:
+        return _session(run, cfg, checkpoint=checkpoint, stop_after=stop_after)
+    except Exception as e:
+        latest = rd.latest_checkpoint(run)
+        rd.write_json(run / rd.FAILED, {"error": f"{type(e).__name__}: {e}",
+                                        "last_checkpoint_episode": latest[0] if latest else None,
+                                        "config": cfg.to_dict()})
+        raise
+
+
+def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
+             stop_after: int | None) -> Path:
     torch.set_num_threads(1)
     if checkpoint is None:
         _seed_everything(cfg.seed)

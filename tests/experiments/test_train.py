@@ -274,3 +274,52 @@ def test_the_same_seed_gives_bitwise_equal_results_on_cpu(tmp_path, reference):
     assert summary(again) == summary(reference)
     other = train(tiny(tmp_path, name="other", seed=1))
     assert summary(other)["eval_cost_mean"] != summary(reference)["eval_cost_mean"]
+
+
+def test_a_run_that_fails_later_is_marked_failed_and_never_blocks_a_corrected_rerun(
+        tmp_path, monkeypatch):
+    from experiments import evaluate as ev
+    from experiments.protocols.train import train_or_reuse
+
+    cfg = TrainConfig(method="dac", episodes=3, seed=0, out=tmp_path, name="r", sac=TINY_SAC,
+                      eval_every=1, curve_eval_episodes=1, eval_episodes=1, record_episodes=0,
+                      checkpoint_every=1, progress=False)
+    real, calls = ev.evaluate, []
+
+    def failing(*a, **k):  # the project's own evaluation fails at the second curve point
+        calls.append(1)
+        if len(calls) == 3:  # 1: the oracle's curve reference, 2: episode 1, 3: episode 2
+            raise RuntimeError("disk on fire")
+        return real(*a, **k)
+
+    monkeypatch.setattr(ev, "evaluate", failing)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        train(cfg)
+    monkeypatch.setattr(ev, "evaluate", real)
+    run = tmp_path / "r"
+    failed = json.loads((run / rd.FAILED).read_text())
+    assert "disk on fire" in failed["error"] and failed["last_checkpoint_episode"] == 1
+    assert not rd.is_finished(run)
+    # the same config resumes the failed run (a transient failure) and clears the mark
+    assert train_or_reuse(cfg) == run and rd.is_finished(run) and not (run / rd.FAILED).exists()
+    # a corrected rerun with another config replaces a failed run (kept aside), not refused
+    monkeypatch.setattr(ev, "evaluate", failing)
+    calls.clear()
+    other = replace(cfg, name="s")
+    with pytest.raises(RuntimeError):
+        train(other)
+    monkeypatch.setattr(ev, "evaluate", real)
+    fixed = replace(other, episodes=2)
+    with pytest.warns(RuntimeWarning, match="held a failed run"):
+        assert rd.run_state(fixed) == "new"
+    aside = [p for p in tmp_path.iterdir() if p.name.startswith("s.failed-")]
+    assert len(aside) == 1 and (aside[0] / rd.FAILED).is_file()
+    assert rd.is_finished(train_or_reuse(fixed))
+    # and a plain `dacph train --name` into a failed run's folder starts afresh too
+    monkeypatch.setattr(ev, "evaluate", failing)
+    calls.clear()
+    with pytest.raises(RuntimeError):
+        train(replace(cfg, name="t"))
+    monkeypatch.setattr(ev, "evaluate", real)
+    with pytest.warns(RuntimeWarning, match="held a failed run"):
+        assert rd.is_finished(train(replace(cfg, name="t")))
