@@ -56,6 +56,8 @@ from experiments.report import jsonable, md_row
 #: the randomized policy's ranges, drawn per training episode: the grid's Coulomb and gear span
 RANDOMIZE = {"coulomb": (0.0, 0.3), "gear_error": (-0.2, 0.2)}
 RANDOMIZED = "dac+rand"
+#: the groups whose retuning fidelity the report tabulates (with CIs)
+FIDELITY_GROUPS = ("nominal", "retuned LHS")
 #: the robustness score's threshold: episode cost <= THRESHOLD x the oracle's from that state
 THRESHOLD = 1.2
 
@@ -151,10 +153,14 @@ class GeneralizeConfig:
     seeds, budget and SAC) and evaluate it on the grid."""
     workers: int | None = None
     """Parallel evaluation (and training) processes (None: os.cpu_count())."""
-    bootstrap_reps: int = 2000
-    """Bootstrap replications of the confidence intervals."""
+    bootstrap_reps: int = 1000
+    """Bootstrap replications of the confidence intervals (1000, not compare's 2000: the grid
+    has about 100 of them, and rliable's IQM bootstrap takes 0.5 s each at 2000)."""
     progress: bool = True
     """Show progress bars."""
+    reuse_stale: bool = False
+    """Reuse the randomized runs (and, with --quick, the compare's) in --out even when other
+    code or another task design made them (see dacph compare --reuse-stale)."""
 
     def validate(self) -> None:
         if self.runs is not None and self.quick:
@@ -230,7 +236,8 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
 
     cache = Path(job["cache"])
-    key = {k: job[k] for k in ("run", "checkpoint", "episodes", "threshold", "conditions")}
+    key = {**{k: job[k] for k in ("run", "checkpoint", "episodes", "threshold")},
+           "conditions": [vars(c) for c in job["grid"]]}  # a changed condition is re-evaluated
     if cache.is_file():
         saved = rd.read_json(cache)
         if saved.get("key") == jsonable(key):
@@ -247,7 +254,8 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path) -> list[TrainConfig]:
+def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path, *,
+                        reuse_stale: bool = False) -> list[TrainConfig]:
     """One dac run with ``randomize`` per dac run found: its seed, budget, SAC and protocol."""
     cfgs = []
     for cfg, _ in found:
@@ -256,7 +264,8 @@ def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path) -> lis
         env = tuple(e for e in cfg.env if not e.startswith("randomize="))
         rand = "randomize=" + jsonable_str(RANDOMIZE)
         cfgs.append(replace(cfg, env=(*env, rand), out=out / "runs",
-                            name=f"{cfg.task}__{RANDOMIZED}__{cfg.seed}", progress=False))
+                            name=f"{cfg.task}__{RANDOMIZED}__{cfg.seed}", progress=False,
+                            reuse_stale=reuse_stale))
     return cfgs
 
 
@@ -280,7 +289,7 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
         _pick(conditions(task), cfg.conditions, task)  # before training: a bad name fails now
         cmp.run_compare(cmp.CompareConfig(task=task, out=source, quick=True,
                                           workers=cfg.workers, record=1,
-                                          progress=cfg.progress))
+                                          reuse_stale=cfg.reuse_stale, progress=cfg.progress))
     found = find_runs(source, task)
     if not found:
         raise ValueError(f"no finished learned runs (dac, e2e, residual)"
@@ -289,7 +298,7 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
     grids = {t: _grid(cfg, t, [(c, r) for c, r in found if c.task == t])
              for t in dict.fromkeys(c.task for c, _ in found)}  # bad conditions fail here
     if cfg.randomized:
-        rcfgs = _randomized_configs(found, out)
+        rcfgs = _randomized_configs(found, out, reuse_stale=cfg.reuse_stale)
         for c in rcfgs:
             c.validate()
             rd.run_state(c)
@@ -338,7 +347,7 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
     for c, run in runs:
         latest = rd.latest_checkpoint(run)
         jobs.append({"run": str(run), "checkpoint": latest[0] if latest else None, "episodes": n,
-                     "threshold": cfg.threshold, "conditions": [g.name for g in grid],
+                     "threshold": cfg.threshold,
                      "task": task, "method": c.method, "label": _label(c), "seed": c.seed,
                      "env_kwargs": c.env_kwargs(), "grid": grid, "oracle": oracle,
                      "cache": str(out / "evals" / f"{run.name}.json")})
@@ -405,8 +414,11 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
         all_rows += [{"task": task, **r} for r in rows]
         methods = list(dict.fromkeys(r["method"] for r in rows))
         ratio = _estimates(rows, methods, grid, "cost_ratio", cfg.bootstrap_reps)
-        fid = _estimates(rows, methods, grid, "fidelity", cfg.bootstrap_reps)
-        falls = _estimates(rows, methods, grid, "fall_rate", cfg.bootstrap_reps)
+        retuned = [c for c in grid if c.group in FIDELITY_GROUPS]  # the fidelity table's rows
+        fid = _estimates(rows, methods, retuned, "fidelity", cfg.bootstrap_reps)
+        falls = {c.name: {m: float(np.mean([r["fall_rate"] for r in rows if r["method"] == m
+                                            and r["condition"] == c.name])) for m in methods}
+                 for c in grid}
         robust = _robustness(rows, methods, cfg.bootstrap_reps)
         suffix = f"_{task}" if len(sections) > 1 else ""
         figs.append(plots.degradation_figure(
@@ -469,12 +481,12 @@ def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[s
           "carries over to a new design.", "",
           md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
     for c in grid:
-        if c.group in ("nominal", "retuned LHS"):
+        if c.group in FIDELITY_GROUPS:
             L.append(md_row([f"`{c.name}` {c.label}", *(fid[c.name][m].fmt(".3g") for m in methods)]))
-    L += ["", "### Fall rate (fraction of evaluation episodes ended by a fall)", "",
-          md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
+    L += ["", "### Fall rate (fraction of evaluation episodes ended by a fall, mean over seeds)",
+          "", md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
     for c in grid:
-        vals = [falls[c.name][m].point for m in methods]
+        vals = [falls[c.name][m] for m in methods]
         if any(v > 0 for v in vals if math.isfinite(v)):
             L.append(md_row([f"`{c.name}`", *(f"{v:.2f}" for v in vals)]))
     L += ["", "(Conditions with no fall in any method are left out.)", ""]
