@@ -214,12 +214,19 @@ class SACAgent:
         if norm.enabled and not bool(norm.fitted):
             norm.fit(self.replay.observations())
         sums = torch.zeros(5)
-        for _ in range(num_updates):
-            if self.config.lr_half_life is not None:
-                decay = 0.5 ** (self.updates / self.config.lr_half_life)
-                for g in self.optimizer.param_groups:
-                    g["lr"] = self._base_lr[g["name"]] * decay
-            sums += self.update_on(self.replay.sample(self.config.batch_size))
+        flush = self.config.flush_denormal and num_updates > 0
+        if flush:
+            torch.set_flush_denormal(True)
+        try:
+            for _ in range(num_updates):
+                if self.config.lr_half_life is not None:
+                    decay = 0.5 ** (self.updates / self.config.lr_half_life)
+                    for g in self.optimizer.param_groups:
+                        g["lr"] = self._base_lr[g["name"]] * decay
+                sums += self.update_on(self.replay.sample(self.config.batch_size))
+        finally:
+            if flush:
+                torch.set_flush_denormal(False)
         if not num_updates:
             return {}
         keys = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")

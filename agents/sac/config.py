@@ -85,6 +85,12 @@ class SACConfig:
     """How an update computes the losses. ``fast``: plain tensor code over SACLoss's parameters
     (agents/sac/fast.py), twin critics as batched matmuls. ``torchrl``: TorchRL's SACLoss itself,
     the reference (a test checks that both give the same losses and parameters on a batch)."""
+    flush_denormal: bool = True
+    """Flush subnormal floats to zero while updating (``torch.set_flush_denormal``, the calling
+    thread's FTZ/DAZ mode, off again after each ``update``: environment steps never run with
+    it). Adam's first moment of a dead ReLU unit decays by 0.9 an update into the subnormal
+    range, where every arithmetic operation on it takes a slow microcode path: a trained
+    256x256 pendulum agent had 19,201 of 65,536 such entries in one layer's moment."""
     compile: bool = False
     """``torch.compile`` the fast update (inductor, CPU). Off by default: on one CPU thread it
     pays at 64x64 (1.1 -> 0.87 ms an update) but not at 256x256, and compiling takes about 15 s

@@ -294,3 +294,18 @@ def test_actor_warmup_trains_the_critics_alone_first(implementation):
     assert float(agent.loss.log_alpha.detach()) != alpha0
     with pytest.raises(ValueError, match="actor_warmup"):
         SACConfig(actor_warmup=-1)
+
+
+def test_subnormals_are_flushed_during_updates_only_and_change_nothing_else():
+    subnormal = torch.tensor([1e-39])
+    assert (subnormal * 1.0).item() != 0.0  # this thread keeps subnormals
+    agents = {flag: _agent(flush_denormal=flag) for flag in (True, False)}
+    for flag, agent in agents.items():
+        torch.manual_seed(3)
+        for i in range(len(_transitions(40)["obs"])):
+            agent.observe(**{k: v[i] for k, v in _transitions(40).items()})
+        agent.update(25)
+        # off again after the update: environment steps never run with flush-to-zero
+        assert (subnormal * 1.0).item() != 0.0
+    a, b = (_params(agents[f]) for f in (True, False))
+    assert torch.allclose(a, b, rtol=1e-5, atol=1e-7) and not torch.equal(a, _params(_agent()))
