@@ -199,16 +199,33 @@ def _label(cfg: TrainConfig) -> str:
 # ---------------------------------------------------------------------------- evaluation
 def _oracle_data(task: str, env_kwargs: dict[str, Any], grid: list[Condition], n: int
                  ) -> dict[str, dict[str, Any]]:
-    """Per condition: the oracle's and lhs's rollouts' costs and tracking errors."""
+    """Per condition: the oracle's rollouts (costs and tracking errors), the reference every
+    run is scored against (as one batch where the condition has a vector form)."""
     from agents import make_baseline  # noqa: PLC0415
 
     seeds, out = ev.eval_seeds(n), {}
     for c in grid:
-        kw = _merged(env_kwargs, c.kwargs)
-        env = ev.make_env(task, "oracle", kw)
-        rolls = {m: ev.evaluate(env, make_baseline(m), seeds) for m in ev.BASELINE_METHODS}
-        out[c.name] = {m: [(r.seed, r.metrics, r.e_q) for r in rs] for m, rs in rolls.items()}
+        env = ev.make_env(task, "oracle", _merged(env_kwargs, c.kwargs))
+        out[c.name] = {"oracle": [(r.seed, r.metrics, r.e_q)
+                                  for r in ev.evaluate(env, make_baseline("oracle"), seeds)]}
     return out
+
+
+def _baseline_rows(task, base_kw, grid, oracle, n, threshold) -> list[dict[str, Any]]:
+    """One row per baseline and condition (no seeds). The baselines run again here, one
+    episode after another on the single env, against the reference rollouts ``_oracle_data``
+    ran as one batch: the oracle's fidelity and cost ratio come out 0 and 1 only if the two
+    closed loops agree (a test checks it)."""
+    from agents import make_baseline  # noqa: PLC0415
+
+    rows = []
+    for m in ev.BASELINE_METHODS:
+        for cond in grid:
+            env = ev.make_env(task, "oracle", _merged(base_kw, cond.kwargs))
+            rolls = ev.evaluate(env, make_baseline(m), ev.eval_seeds(n), batched=False)
+            rows.append(_row(m, -1, cond, rolls, _as_rollouts(oracle[cond.name]["oracle"]),
+                             threshold))
+    return rows
 
 
 def _row(label: str, seed: int, cond: Condition, rolls: list[ev.Rollout],
@@ -352,11 +369,7 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
                      "env_kwargs": c.env_kwargs(), "grid": grid, "oracle": oracle,
                      "cache": str(out / "evals" / f"{run.name}.json")})
     rows = _pool(jobs, cfg)
-    for m in ev.BASELINE_METHODS:  # one row per condition: no seeds
-        for cond in grid:
-            rolls = _as_rollouts(oracle[cond.name][m])
-            rows.append(_row(m, -1, cond, rolls, _as_rollouts(oracle[cond.name]["oracle"]),
-                             cfg.threshold))
+    rows += _baseline_rows(task, base_kw, grid, oracle, n, cfg.threshold)
     return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs})}
 
 

@@ -56,6 +56,8 @@ def test_every_run_and_baseline_is_scored_at_every_condition(gen):
 
 def test_the_oracles_fidelity_is_zero_and_lhs_follows_the_design_closely(gen):
     rows = _rows(gen[0])
+    # the oracle's row is a second run of it (episode by episode on the single env) against the
+    # reference every run is scored on (one batch where the condition allows): they must agree
     oracle = [r for r in rows if r["method"] == "oracle"]
     for r in oracle:
         assert abs(rd.csv_float(r["fidelity"])) < 1e-9
