@@ -256,6 +256,9 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     summary = {"seeds": seeds, "quick": cfg.quick, "sac": (cmp.quick_sac(cfg.sac) if cfg.quick
                                                            else cfg.sac).to_dict(),
                "bootstrap": stats.bootstrap_backend(), "runs": len(cfgs),
+               "budgets": {c.task: c.episodes for c in cfgs},
+               "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
+                                                              "eval_episodes")},
                "runs_reused": int(sum(d["reused"] for d in done)),
                "experiments": {e: {k: v for k, v in s.items() if k != "_iqm"}
                                for e, s in sections.items()},
@@ -307,8 +310,12 @@ LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
 def _markdown(cfg, designs, sections, s, fig) -> str:
     seeds = s["seeds"]
     L = ["# dacph hypotheses", "",
-         f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per setting; none used for tuning), each "
-         "task's own budget and evaluation cost, one SAC for every run"
+         f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per setting; none used for tuning). "
+         "Budget (training episodes): " + ", ".join(f"{t} {e}" for t, e in s["budgets"].items())
+         + f". Evaluation: the task's own cost (whatever the training reward) on "
+         f"{s['protocol']['eval_episodes']} fixed states at the end, a learning-curve point every "
+         f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} states"
+         ". One SAC for every run"
          + (" (**--quick**: compare --quick's 64x64 SAC and evaluation, 3 seeds: a smoke-level "
             "verdict)" if cfg.quick else "") + f". SAC: {s['sac']}.", "",
          "Verdict from P(A better than B), rliable's probability of improvement (Mann-Whitney "
