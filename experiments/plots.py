@@ -391,7 +391,15 @@ def hypotheses_figure(panels: Mapping[str, tuple[str, Mapping[str, Any]]], path:
         ax.set_yticks(range(len(table)), list(table), fontsize=7)
         ax.invert_yaxis()
         ax.set_title(exp, fontsize=9)
-        ax.set_xlabel(metric.replace("_censored", "").replace("_", " "), fontsize=8)
+        vals = [v for e in table.values() if e is not None for v in (e.lo, e.hi)
+                if np.isfinite(v)]
+        log = bool(vals) and min(vals) > 0 and max(vals) / min(vals) > 20
+        if log:  # a wide positive range (cost ratios from 0.4 to 40): a log axis
+            ax.set_xscale("log")
+        ax.use_sticky_edges = False  # intervals at the axis limits stay in view
+        ax.margins(x=0.06)
+        ax.set_xlabel(metric.replace("_censored", "").replace("_", " ") + (" (log)" if log else ""),
+                      fontsize=8)
         ax.grid(alpha=0.3, axis="x")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()

@@ -139,6 +139,9 @@ class HypothesesConfig:
     """Bootstrap replications of the confidence intervals."""
     progress: bool = True
     """Show a progress bar over finished runs."""
+    reuse_stale: bool = False
+    """Reuse finished runs in --out even when other code or another task design made them
+    (their provenance.json differs); by default such a run is refused with the difference."""
 
     def resolved_tasks(self) -> tuple[str, ...]:
         tasks = self.tasks or (QUICK_H1_TASKS if self.quick else tuple(ev.task_table()))
@@ -179,7 +182,8 @@ class HypothesesConfig:
                         cfgs[name] = TrainConfig(
                             task=arm.task, method=arm.method, seed=s, episodes=episodes,
                             out=Path(self.out) / "runs", name=name, env=arm.env,
-                            sac=replace(sac0, **dict(arm.sac)), progress=False, **proto)
+                            sac=replace(sac0, **dict(arm.sac)), progress=False,
+                            reuse_stale=self.reuse_stale, **proto)
         checked = set()
         for c in cfgs.values():  # bad settings fail here, before anything runs
             key = (c.task, c.method, c.env, c.sac.gamma)
