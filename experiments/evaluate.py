@@ -363,8 +363,11 @@ def evaluate_policy(task: str, method: str, policy: Policy, *, episodes: int,
     from agents import make_baseline  # noqa: PLC0415
 
     rolls = evaluate(env, policy, seeds, keep_traces=keep_traces, batched=batched)
-    oracle = rolls if method == "oracle" else evaluate(oracle_env, make_baseline("oracle"), seeds,
-                                                       batched=batched)
+    # the reference is always a run of its own, also for an oracle run (episode by episode
+    # then, against the run's batch): its cost ratio of 1 is a check that the two agree, not a
+    # ratio of a number with itself
+    oracle = evaluate(oracle_env, make_baseline("oracle"), seeds,
+                      batched=batched and method != "oracle")
     return rolls, oracle, env
 
 

@@ -1,6 +1,7 @@
 """The inertial regressor against RNEA, and the adaptation law converging on a real MuJoCo plant
 whose bodies are heavier than the model's (H2 Case II)."""
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from dacph import Friction, MechanicalPH
@@ -19,8 +20,14 @@ def test_the_regressor_times_the_parameters_is_rnea(system, n_links):
         q, v, a = rng.normal(scale=2.0, size=(3, ph.n))
         tau = ph.inverse_dynamics(q, v, a)
         assert np.abs(reg(q, v, a) @ reg.pi - tau).max() <= 1e-9 * max(1.0, np.abs(tau).max())
-    # and a heavier model is the same regressor times heavier parameters
-    assert np.abs(reg(q, v, a) @ (1.5 * reg.pi) - 1.5 * tau).max() <= 1e-9 * np.abs(tau).max()
+    # a model whose bodies really are 1.5x heavier (Pinocchio inertias rebuilt): its RNEA is
+    # the nominal regressor times 1.5 pi
+    heavy = pin.Model(ph.model)
+    for j in range(1, heavy.njoints):
+        I = heavy.inertias[j]
+        heavy.inertias[j] = pin.Inertia(1.5 * I.mass, I.lever, 1.5 * I.inertia)
+    tau_heavy = pin.rnea(heavy, heavy.createData(), q, v, a)
+    assert np.abs(reg(q, v, a) @ (1.5 * reg.pi) - tau_heavy).max() <= 1e-9 * np.abs(tau_heavy).max()
 
 
 def _identify(system: str, Ts: float, seconds: float):

@@ -27,11 +27,19 @@ def test_measurement_noise_reaches_the_observation_and_pi_c_but_not_the_true_sta
     assert np.array_equal(i0["x"], j0["x"])  # the plant's state: the same reset
     assert abs(n0[0] - o0[0]) > 1e-4  # the observed q is off by the noise
     assert not np.allclose(i0["pi_c"], j0["pi_c"])  # Pi_c from the measured q
-    # the observation's p is the momentum of the measured state, not the true one
-    env = gym.make("dacph/Pendulum-v0", obs_noise=(0.05, 0.0)).unwrapped
-    obs, _ = env.reset(seed=3)
-    assert obs[1] == pytest.approx(float(env.ph.momentum(np.array([obs[0]], float),
-                                                         env._qdotm)[0]), rel=1e-5)
+    # on the arm (M depends on q) the observed q and p both differ from the true state's, by
+    # about the stated spread over many resets, while the true state is the noise-free one
+    kw = dict(obs_noise=(0.05, 0.0))
+    noisy, clean = gym.make("dacph/Arm2-v0", **kw), gym.make("dacph/Arm2-v0")
+    dq, dp = [], []
+    moving = {"qvel": [1.0, -0.5]}  # p = M(q) qdot: at rest it is 0 whatever q is measured
+    for s in range(200):
+        obs, info = noisy.reset(seed=s, options=moving)
+        assert np.array_equal(info["x"], clean.reset(seed=s, options=moving)[1]["x"])
+        dq.append(obs[:2] - info["x"][:2])
+        dp.append(obs[2:4] - info["x"][2:4])
+    assert 0.04 < np.std(dq) < 0.06 and np.abs(np.mean(dq)) < 0.01
+    assert np.abs(dp).max() > 1e-4  # p from the measured q (qdot noise is off)
 
 
 def test_a_one_period_delay_applies_each_command_one_step_late():

@@ -165,7 +165,7 @@ def test_compare_report_has_the_iqm_table(compare_out: Path, compare_cfg: Compar
         for m in compare_cfg.methods:
             est = s["iqm"][key][m]
             assert est["point"] is not None and math.isfinite(est["point"]), (key, m)
-    # the oracle's cost ratio to itself is 1
+    # the oracle rerun episode by episode against its batched reference: a ratio of 1
     assert s["iqm"]["cost_ratio"]["oracle"]["point"] == pytest.approx(1.0)
 
 
