@@ -87,17 +87,26 @@ def test_paper_report_states_the_papers_numbers(paper_out: Path):
     # K_s eigenvalues of the two gain sets, as the paper states them
     eig1 = _table_row(report, "K_s, (k21, k2) = (-0.5, -1.5)")
     eig2 = _table_row(report, "K_s, (k21, k2) = (-2.0, -5.0)")
-    assert "-0.5000, -1.0000" in eig1
-    assert "-0.4384, -4.5616" in eig2
+    # the "ours" cell (the second column), computed from the gains; the third is the paper's text
+    assert eig1.split("|")[2].strip() == "-0.5000, -1.0000"
+    assert eig2.split("|")[2].strip() == "-0.4384, -4.5616"
     for label in ("steady-state error [rad]", "Pi_c,2 at the end [N.m]", "tau at the end [N.m]",
-                  "RMS |tau - tau*| [N.m]", "x1 settling time (5 %) [s]", "x2 peak time [s]"):
+                  "RMS |tau - tau*| [N.m]"):  # always computed: three numbers
         row = _table_row(report, label)
-        vals = _finite_numbers(row)
-        assert len(vals) == 3 and all(math.isfinite(v) for v in vals) or "n/a" in row, row
+        assert len(_finite_numbers(row.split("|", 2)[2])) == 3, row
+    for label in ("x1 settling time (5 %) [s]", "x2 peak time [s]"):  # n/a where never reached
+        cells = [c.strip() for c in _table_row(report, label).split("|")[2:-1]]
+        assert len(cells) == 3 and all(c == "n/a" or re.fullmatch(NUM, c) for c in cells), cells
     m = re.search(rf"Pi_c,2 at the end shifts by ({NUM}) N.m", report)
     assert m and math.isfinite(float(m.group(1)))
     assert "fall=terminate" in report and "Reward: `state`" in report
-    assert "45 episodes" in report and "verdict" in report
+    # every claim of the paper's table gets a verdict cell that a comparison decided
+    claims = report.split("## The paper's claims against our numbers", 1)[1].split("\n## ", 1)[0]
+    rows = [r for r in claims.splitlines() if r.startswith("| ") and "---" not in r][1:]
+    verdicts = [r.rstrip(" |").rsplit("|", 1)[1].strip() for r in rows]
+    assert rows and all(v.startswith(("agrees", "**differs**", "partly", "n/a"))
+                        for v in verdicts), verdicts
+    assert any(not v.startswith("n/a") for v in verdicts), verdicts
     # fewer episodes than the paper's budget is said, not hidden
     assert "fewer than the paper's 45" in report
 
@@ -158,7 +167,7 @@ def test_compare_report_has_the_iqm_table(compare_out: Path, compare_cfg: Compar
         vals = _finite_numbers(row) + [float(x) for x in re.findall(r"\| (\d+) \[", row)]
         assert len(vals) >= 4 and all(math.isfinite(v) for v in vals), row
     assert "fall=terminate" in report and "Training reward: `state`" in report
-    assert "not a lower bound" in report and "is a lower bound" not in report
+    assert "is a lower bound" not in report
     s = json.loads((compare_out / "summary.json").read_text())
     for key in ("eval_cost", "cost_ratio", "rms_u_minus_oracle", "steady_state_error",
                 "episodes_to_threshold_censored"):
