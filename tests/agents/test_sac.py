@@ -304,7 +304,15 @@ def test_subnormals_are_flushed_during_updates_only_and_change_nothing_else():
         torch.manual_seed(3)
         for i in range(len(_transitions(40)["obs"])):
             agent.observe(**{k: v[i] for k, v in _transitions(40).items()})
+        seen, inner = [], agent.update_on
+
+        def watched(batch, inner=inner):  # what a subnormal becomes inside each update
+            seen.append((subnormal * 1.0).item())
+            return inner(batch)
+
+        agent.update_on = watched
         agent.update(25)
+        assert len(seen) == 25 and all((v == 0.0) == flag for v in seen)  # flushed iff on
         # off again after the update: environment steps never run with flush-to-zero
         assert (subnormal * 1.0).item() != 0.0
     a, b = (_params(agents[f]) for f in (True, False))
