@@ -51,9 +51,16 @@ def test_friction_changes_the_trajectory_but_not_pi_c():
 
 def test_residual_action_adds_to_the_lhs_input():
     env = gym.make("dacph/Pendulum-v0", method="residual")
+    # a zero residual is the dac env driven by its own lhs input: the same inputs and states
+    dac = gym.make("dacph/Pendulum-v0", method="dac")
+    _, d_info = dac.reset(seed=1)
+    env.reset(seed=1)
+    for _ in range(5):
+        _, _, _, _, r_step = env.step(np.zeros(1, np.float32))
+        _, _, _, _, d_info = dac.step(d_info["next_u_lhs"])
+        assert r_step["u"] == pytest.approx(d_info["u"], abs=1e-6)
+        assert r_step["x"] == pytest.approx(d_info["x"], abs=1e-6)
     _, info = env.reset(seed=1)
-    u_lhs = info["next_u_lhs"]
-    assert np.all(u_lhs == 0)
     _, _, _, _, step = env.step(np.array([0.5], np.float32))
     assert step["u"][0] == pytest.approx(step["pi_c"][0] + 0.5, abs=1e-6)
 
