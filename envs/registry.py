@@ -71,12 +71,18 @@ class TaskSpec:
         """The design's keywords (with the training-only ones if ``training``) and a method's
         or user's overrides on top. A ``friction`` dict is merged field by field onto the
         design's (``friction={"coulomb": 0.3}`` on arm2-reach keeps its 10 N.m torque limit)."""
-        out = {**self.kwargs, **(self.training if training else {})}
-        for key, value in (overrides or {}).items():
-            if key == "friction" and isinstance(value, dict) and isinstance(out.get(key), dict):
-                value = {**out[key], **value}
-            out[key] = value
-        return out
+        return merge_overrides({**self.kwargs, **(self.training if training else {})}, overrides)
+
+
+def merge_overrides(base: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
+    """``base`` with ``overrides`` on top, a ``friction`` dict merged field by field onto
+    ``base``'s friction dict (the other keywords replaced)."""
+    out = dict(base)
+    for key, value in (overrides or {}).items():
+        if key == "friction" and isinstance(value, dict) and isinstance(out.get(key), dict):
+            value = {**out[key], **value}
+        out[key] = value
+    return out
 
 
 _PENDULUM_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}

@@ -59,6 +59,15 @@ class Estimate:
             return "n/a"
         return f"{self.point:{spec}} [{self.lo:{spec}}, {self.hi:{spec}}]"
 
+    @classmethod
+    def fmt_stored(cls, d: Mapping | None, spec: str = ".3g") -> str:
+        """``fmt`` of an Estimate as summary.json stores it (``vars``; JSON has no nan: None,
+        so a non-finite point prints "n/a"); "-" when there is none."""
+        if not d:
+            return "-"
+        nan = lambda v: math.nan if v is None else float(v)  # noqa: E731
+        return cls(nan(d["point"]), nan(d["lo"]), nan(d["hi"])).fmt(spec)
+
 
 def iqm(scores: np.ndarray) -> float:
     """Interquartile mean of ``scores`` ([runs] or [runs, tasks]), rliable's aggregate_iqm."""

@@ -36,6 +36,7 @@ kept in ``evals/`` as it finishes, so an interrupted generalize continues where 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import math
 import multiprocessing as mp
 import time
@@ -45,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from envs.registry import merge_overrides
 from experiments import evaluate as ev
 from experiments import plots
 from experiments import runs as rd
@@ -119,12 +121,9 @@ def retuned_gains(env, factor: float):
 
 
 def _merged(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    """``base`` with ``extra`` on top, ``friction`` dicts merged field by field; randomization
-    off (a condition is one fixed plant)."""
-    out = {k: v for k, v in base.items() if k != "randomize"}
-    for k, v in extra.items():
-        out[k] = {**out[k], **v} if k == "friction" and isinstance(out.get(k), dict) else v
-    return out
+    """``base`` with ``extra`` on top (``envs.registry.merge_overrides``: friction merged field
+    by field); randomization off (a condition is one fixed plant)."""
+    return merge_overrides({k: v for k, v in base.items() if k != "randomize"}, extra)
 
 
 # ---------------------------------------------------------------------------- configuration
@@ -206,8 +205,7 @@ def _oracle_data(task: str, env_kwargs: dict[str, Any], grid: list[Condition], n
     seeds, out = ev.eval_seeds(n), {}
     for c in grid:
         env = ev.make_env(task, "oracle", _merged(env_kwargs, c.kwargs))
-        out[c.name] = {"oracle": [(r.seed, r.metrics, r.e_q)
-                                  for r in ev.evaluate(env, make_baseline("oracle"), seeds)]}
+        out[c.name] = ev.evaluate(env, make_baseline("oracle"), seeds)
     return out
 
 
@@ -223,8 +221,7 @@ def _baseline_rows(task, base_kw, grid, oracle, n, threshold) -> list[dict[str, 
         for cond in grid:
             env = ev.make_env(task, "oracle", _merged(base_kw, cond.kwargs))
             rolls = ev.evaluate(env, make_baseline(m), ev.eval_seeds(n), batched=False)
-            rows.append(_row(m, -1, cond, rolls, _as_rollouts(oracle[cond.name]["oracle"]),
-                             threshold))
+            rows.append(_row(m, -1, cond, rolls, oracle[cond.name], threshold))
     return rows
 
 
@@ -244,10 +241,6 @@ def _row(label: str, seed: int, cond: Condition, rolls: list[ev.Rollout],
     }
 
 
-def _as_rollouts(data) -> list[ev.Rollout]:
-    return [ev.Rollout(s, m, e_q=e) for s, m, e in data]
-
-
 def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     """One run's grid (a worker's job): rows of ``_row``, cached in ``job['cache']``."""
     from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
@@ -265,7 +258,7 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     for cond in job["grid"]:
         env = ev.make_env(job["task"], job["method"], _merged(job["env_kwargs"], cond.kwargs))
         rolls = ev.evaluate(env, policy, seeds)
-        oracle = _as_rollouts(job["oracle"][cond.name]["oracle"])
+        oracle = job["oracle"][cond.name]
         rows.append(_row(job["label"], job["seed"], cond, rolls, oracle, job["threshold"]))
     rd.write_json(cache, {"key": jsonable(key), "rows": rows})
     return rows
@@ -279,18 +272,11 @@ def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path, *,
         if cfg.method != "dac" or "randomize" in cfg.env_kwargs():
             continue
         env = tuple(e for e in cfg.env if not e.startswith("randomize="))
-        rand = "randomize=" + jsonable_str(RANDOMIZE)
+        rand = "randomize=" + json.dumps({k: list(v) for k, v in RANDOMIZE.items()})
         cfgs.append(replace(cfg, env=(*env, rand), out=out / "runs",
                             name=f"{cfg.task}__{RANDOMIZED}__{cfg.seed}", progress=False,
                             reuse_stale=reuse_stale))
     return cfgs
-
-
-def jsonable_str(d: dict[str, tuple[float, float]]) -> str:
-    """``{"coulomb": [0.0, 0.3], ...}``: a --env value the CLI parser reads back."""
-    import json  # noqa: PLC0415
-
-    return json.dumps({k: list(v) for k, v in d.items()})
 
 
 # ---------------------------------------------------------------------------- the command

@@ -301,12 +301,6 @@ def _gamma_verdicts(res, reps: int, ratio: dict[str, stats.Estimate]) -> list[di
              "p_improvement": vars(p), "verdict": verdict(p)}]
 
 
-def _fmt(e: dict | None) -> str:
-    if not e:
-        return "-"
-    return stats.Estimate(*(math.nan if e[k] is None else e[k] for k in ("point", "lo", "hi"))).fmt(".3g")
-
-
 LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
           "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle"}
 
@@ -333,20 +327,20 @@ def _markdown(cfg, designs, sections, s, fig) -> str:
         for v in sec["verdicts"]:
             p = v["p_improvement"]
             L.append(md_row([exp, v["claim"], v["better"], v["worse"],
-                             LABELS.get(v["metric"], v["metric"]), _fmt(v.get("better_iqm")),
-                             _fmt(v.get("worse_iqm")), _fmt(p), f"**{v['verdict']}**"]))
+                             LABELS.get(v["metric"], v["metric"]), stats.Estimate.fmt_stored(v.get("better_iqm")),
+                             stats.Estimate.fmt_stored(v.get("worse_iqm")), stats.Estimate.fmt_stored(p), f"**{v['verdict']}**"]))
     for exp, sec in sections.items():
         arms = sec["arms"]
         keys = list(sec["iqm"])
         L += ["", f"## {exp}", "", md_row(["setting", *(LABELS.get(k, k) for k in keys)]),
               "|---" * (len(keys) + 1) + "|"]
         for a in arms:
-            L.append(md_row([a, *(_fmt(sec["iqm"][k][a]) for k in keys)]))
+            L.append(md_row([a, *(stats.Estimate.fmt_stored(sec["iqm"][k][a]) for k in keys)]))
         if exp == "gamma":
             best = next((v["best"] for v in sec["verdicts"] if "best" in v), {})
             L += ["", "Best gamma (lowest IQM cost / oracle): " + ", ".join(
                 f"{d} gains: {b.split(',')[0]}" for d, b in best.items())
-                + f". Horizon 1/(1 - gamma) control periods of 0.05 s: "
+                + ". Horizon 1/(1 - gamma) control periods of 0.05 s: "
                 + ", ".join(f"{g:g}: {0.05 / (1 - g):.1f} s" for g in GAMMAS) + "."]
     L += ["", "## Files", "", f"- `{Path(fig).relative_to(cfg.out)}`",
           "- `results.csv` (one row per experiment, setting and seed), `summary.json`, `runs/`", "",

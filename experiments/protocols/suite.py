@@ -209,13 +209,6 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     return path
 
 
-def _fmt_estimate(e: dict | None) -> str:
-    if not e or e.get("point") is None:
-        return "-"
-    nan = lambda v: math.nan if v is None else float(v)  # noqa: E731 - JSON has no nan
-    return stats.Estimate(nan(e["point"]), nan(e["lo"]), nan(e["hi"])).fmt(".3g")
-
-
 def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, compares,
               figs) -> str:
     L = ["# dacph suite: leaderboard", "",
@@ -253,7 +246,7 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
     for t in tasks:
         iqm = rd.read_json(Path(compares[t].out) / "summary.json")["iqm"]
         for m in methods:
-            cell = lambda k: _fmt_estimate(iqm.get(k, {}).get(m))  # noqa: E731
+            cell = lambda k: stats.Estimate.fmt_stored(iqm.get(k, {}).get(m))  # noqa: E731
             L.append(cmp.md_row([t, m, cell("cost_ratio"), cell("rms_u_minus_oracle"),
                                  cell("episodes_to_threshold_censored"), falls[(t, m)]]))
     L += ["", "## Files", ""]
