@@ -30,8 +30,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import random
 import shutil
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -482,6 +484,13 @@ def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAge
     }
     rd.atomic_torch_save(rd.checkpoint_path(run, prog.episode), ckpt)
     rd.prune_checkpoints(run, cfg.keep_checkpoints)
+    if os.environ.get(KILL_AFTER_CHECKPOINT) == str(prog.episode):
+        os.kill(os.getpid(), signal.SIGKILL)  # fault injection: a crash at a known point
+
+
+#: fault injection for the resume test: ``DACPH_KILL_AFTER_CHECKPOINT=N`` makes training kill
+#: its own process (SIGKILL, nothing flushed or cleaned up) right after checkpoint N is written
+KILL_AFTER_CHECKPOINT = "DACPH_KILL_AFTER_CHECKPOINT"
 
 
 def _progress_bar(cfg: TrainConfig, initial: int):

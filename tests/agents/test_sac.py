@@ -63,8 +63,7 @@ def test_deterministic_action_matches_torchrl_and_respects_the_bounds():
     obs = np.random.default_rng(0).normal(size=(50, OBS_DIM)).astype(np.float32) * 20
     a = agent.act(obs)
     assert a.shape == (50, 1)
-    assert np.array_equal(a, agent.act_tensordict(obs))  # the average starts at the actor
-    assert np.array_equal(a, agent.act_online(obs))
+    assert np.array_equal(a, agent.act_tensordict(obs))  # the fast path against TorchRL's actor
     assert (a >= ACT_LOW).all() and (a <= ACT_HIGH).all()
     assert agent.act(obs[0]).shape == (1,)
 
@@ -93,8 +92,11 @@ def test_updates_change_the_policy_and_its_average_follows():
     assert not np.array_equal(before, online) and not np.array_equal(online, averaged)
     # the average lies between where the actor started and where it is now (roughly)
     assert np.abs(averaged - online).mean() < np.abs(before - online).mean()
-    plain = _agent(eval_ema=None)
-    assert np.array_equal(plain.act(obs), plain.act_online(obs))
+    plain = _agent(eval_ema=None)  # without an average, act follows the trained actor
+    plain.observe(**_transitions(64))
+    plain.update(30)
+    assert np.array_equal(plain.act(obs), plain.act_tensordict(obs))
+    assert not np.array_equal(plain.act(obs), before)
 
 
 def test_state_dict_round_trip_continues_bit_for_bit():
@@ -157,6 +159,15 @@ def test_zero_initial_action_starts_the_residual_at_the_lhs_law():
     assert np.abs(zero.act(obs)).max() < 1e-6
     plain = SACAgent(cfg, observation_spec=spec_o, action_spec=spec_a)
     assert np.abs(plain.act(obs)).max() > 1e-3
+    # the zero start must not freeze the output layer: updates move the action off zero
+    g = torch.Generator().manual_seed(0)
+    n, d = 64, spec_o.shape[-1]
+    o = torch.randn(n, d, generator=g) * 5
+    a = (torch.rand(n, spec_a.shape[-1], generator=g) * 2 - 1) * float(spec_a.high.max())
+    zero.observe(obs=o, action=a, reward=-a[:, 0] ** 2 / 100 + o[:, 0], next_obs=o + 0.1,
+                 terminated=torch.zeros(n, dtype=torch.bool), done=torch.zeros(n, dtype=torch.bool))
+    zero.update(20)
+    assert np.abs(zero.act(obs)).max() > 1e-4
 
 
 def _fixed_batch(n: int = 16, seed: int = 1) -> dict[str, torch.Tensor]:

@@ -60,7 +60,6 @@ def test_zero_order_hold_at_the_papers_period_changes_the_decay():
     continuous closed loop's +2.9e-3 rad (from q0 = 0.215 rad)."""
     xs, Ts = _oracle_rollout(dacph.PAPER_GAINS, 0.05)
     continuous = 0.215 * (2 * np.exp(-5.0) - np.exp(-10.0))
-    assert continuous == pytest.approx(2.9e-3, rel=0.01)
     assert abs(xs[-1, 0]) < 0.01
     assert abs(xs[-1, 0] - continuous) > 1e-3
 

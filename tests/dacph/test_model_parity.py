@@ -45,7 +45,26 @@ def test_dH_dq_is_the_gradient_of_H():
     eps = 1e-6
     fd = [(ph.hamiltonian(q + eps * e, p) - ph.hamiltonian(q - eps * e, p)) / (2 * eps) for e in np.eye(4)]
     np.testing.assert_allclose(ph.dH_dq(q, p), fd, atol=1e-6)
-    np.testing.assert_allclose(ph.dH_dp(q, p), np.linalg.solve(ph.mass_matrix(q), p))
+    fd_p = [(ph.hamiltonian(q, p + eps * e) - ph.hamiltonian(q, p - eps * e)) / (2 * eps) for e in np.eye(4)]
+    np.testing.assert_allclose(ph.dH_dp(q, p), fd_p, atol=1e-6)  # dH/dp = qdot, from H alone
+
+
+@pytest.mark.parametrize("name,path", MODELS, ids=[m[0] for m in MODELS])
+def test_input_matrix_matches_mujocos_actuator_moments(name, path):
+    """B (parsed from the MJCF's actuators) against the generalized force MuJoCo applies for a
+    unit control of each actuator (qfrc_actuator, gear and transmission included)."""
+    path = _path(name, path)
+    ph = dacph.MechanicalPH.from_mjcf(path)
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    B, c = np.zeros((model.nv, model.nu)), 1e-3  # a control inside every ctrlrange (it clamps)
+    for j in range(model.nu):
+        data.ctrl[:] = 0.0
+        data.ctrl[j] = c
+        mujoco.mj_forward(model, data)
+        B[:, j] = data.qfrc_actuator / c
+    np.testing.assert_allclose(ph.B, B, rtol=1e-9, atol=1e-12)
+    assert ph.B.shape == (ph.n, model.nu) and np.abs(B).sum() > 0
 
 
 def test_pendulum_matches_the_paper_model():
@@ -54,8 +73,7 @@ def test_pendulum_matches_the_paper_model():
     m, l, g = 1.0, 1.0, 9.81
     assert ph.hamiltonian(q, p) == pytest.approx(p[0] ** 2 / (2 * m * l**2) + m * g * l * np.cos(q[0]), rel=1e-7)
     assert ph.dH_dq(q, p)[0] == pytest.approx(-m * g * l * np.sin(q[0]), rel=1e-7)
-    np.testing.assert_array_equal(ph.B, [[1.0]])
-    np.testing.assert_array_equal(ph.J, [[0, 1], [-1, 0]])
+    assert ph.mass_matrix(q)[0, 0] == pytest.approx(m * l**2, rel=1e-7)
 
 
 def test_malformed_mjcf_is_named(tmp_path):

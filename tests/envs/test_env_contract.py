@@ -20,6 +20,39 @@ def test_gymnasium_check_env(env_id, method):
         check_env(gym.make(env_id, method=method).unwrapped, skip_render_check=True)
 
 
+def _cost_parts(w, info) -> tuple[float, float]:
+    """(w_q |e_q|^2 + w_p |e_p|^2 + w_c f(q), w_u |u|^2) from the true state and input in info."""
+    n = len(info["x"]) // 2
+    e = np.asarray(info["x"]) - np.asarray(info["x_d"])
+    e_q, e_p, u, f = e[:n], e[n:], np.asarray(info["u"]), float(info["constraint_violation"])
+    return float(w.q * e_q @ e_q + w.p * e_p @ e_p + w.constraint * f), float(w.u * u @ u)
+
+
+def expected_cost(task, info) -> float:
+    """A step's evaluation cost (before a fall), written out on the task's W."""
+    return sum(_cost_parts(task.W, info))
+
+
+def expected_reward(task, info, terminated: bool) -> float | None:
+    """The step's reward recomputed from the true state and input in info, by the formulas of
+    DESIGN 2 written out here (the env sums its own reward_terms); None at a fall, whose charge
+    depends on the remaining steps."""
+    if terminated or info["diverged"]:
+        return None
+    w = task.w
+    state, effort = _cost_parts(w, info)
+    mode = task.reward_mode
+    if mode in ("tolerance", "tolerance_effort"):
+        assert task.tolerance_sigmoid == "gaussian", "the closed form below is the gaussian's"
+        cost = state + (effort if mode == "tolerance" else 0.0)
+        bounded = 0.1 ** (cost / task.tolerance_margin)  # 1 at zero cost, 0.1 at the margin
+        return bounded - (effort if mode == "tolerance_effort" else 0.0)
+    e_pi = np.asarray(info["e_pi"])
+    port = w.port * e_pi @ e_pi
+    return {"state": -(state + effort), "alive": 1.0 - (state + effort), "port": -port,
+            "both": -(state + effort + port)}[mode]
+
+
 def _rollout(env, seed, steps=30):
     obs, info = env.reset(seed=seed)
     out = [(obs, 0.0, info)]
@@ -27,6 +60,9 @@ def _rollout(env, seed, steps=30):
     for _ in range(steps):
         obs, reward, term, trunc, info = env.step(rng.uniform(env.action_space.low, env.action_space.high))
         out.append((obs, reward, info))
+        expected = expected_reward(env.unwrapped.task, info, term)
+        if expected is not None:
+            assert reward == pytest.approx(expected, rel=1e-9, abs=1e-9), (env.spec.id, info["reward_terms"])
         if term or trunc:
             break
     return out
@@ -44,9 +80,17 @@ def test_contract(env_id, method):
     for obs, reward, info in a:
         assert np.isfinite(obs).all() and env.observation_space.contains(obs)
         assert REQUIRED <= set(info)
-        assert reward == pytest.approx(sum(info["reward_terms"].values()), abs=1e-9)
     starts = {tuple(env.reset(seed=s)[1]["x"]) for s in range(5)}
     assert len(starts) == 5, "initial states must differ across seeds"
+
+
+@pytest.mark.parametrize("reward", ["state", "port", "both", "alive", "tolerance", "tolerance_effort"])
+@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/Arm2-v0"])
+def test_reward_follows_its_formula_in_every_mode(env_id, reward):
+    env = gym.make(env_id, method="dac", reward=reward)
+    steps = _rollout(env, 1)  # _rollout checks each step against expected_reward
+    rewards = [r for _, r, _ in steps[1:]]
+    assert len(set(rewards)) > 1, "a rollout of random actions must see different rewards"
 
 
 @pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/Arm2-v0"])

@@ -11,7 +11,7 @@ import os
 
 import gymnasium as gym
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import envs  # noqa: F401  (registers the ids)
@@ -66,8 +66,7 @@ def _finite(obs) -> bool:
 @given(env_id=st.sampled_from(sorted(IDS)), kw=env_kwargs(), seed=st.integers(0, 2**31 - 1))
 def test_any_keywords_construct_or_are_refused_with_a_value_error(env_id, kw, seed):
     env = _make(env_id, kw)
-    if env is None:
-        return
+    assume(env is not None)  # refusals are checked in _make; no valid example at all fails the test
     obs, _ = env.reset(seed=seed)
     assert _finite(obs) and env.observation_space.shape == obs.shape
 

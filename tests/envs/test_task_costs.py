@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import envs
+from test_env_contract import expected_cost
 
 TASK_NAMES = list(envs.TASKS)
 
@@ -76,15 +77,18 @@ def test_the_evaluation_cost_does_not_depend_on_the_training_reward(reward):
 def test_cost_is_minus_the_state_reward_until_a_fall_and_charges_the_fall_in_full():
     env = envs.make("pendulum")
     env.reset(seed=1, options={"qpos": [1.4]})
-    costs, rets = [], []
+    costs, rets, infos = [], [], []
     for _ in range(100):
         _, r, term, trunc, info = env.step(np.array([15.0], np.float32))  # pushes it over
+        infos.append(info)
         costs.append(info["cost"])
         rets.append(r)
         if term or trunc:
             break
     assert term and info["reward_terms"]["fall"] < 0
-    np.testing.assert_allclose(costs[:-1], -np.array(rets[:-1]), rtol=1e-12)
+    task = env.unwrapped.task
+    np.testing.assert_allclose(costs[:-1], [expected_cost(task, i) for i in infos[:-1]], rtol=1e-12)
+    np.testing.assert_allclose(costs[:-1], -np.array(rets[:-1]), rtol=1e-12)  # W = w here
     task, remaining = env.unwrapped.task, env.unwrapped.max_steps - env.unwrapped.steps
     # the evaluation cost charges the boundary cost (holding effort included) for every
     # remaining step; the training reward charges the state cost at the limit only
@@ -146,14 +150,17 @@ def test_the_alive_reward_is_one_minus_the_evaluation_cost_until_a_fall():
     fall ends the episode and charges nothing (the bonus stops), while the cost charges it."""
     env = envs.make("cartpole", reward="alive")
     env.reset(seed=3, options={"qpos": [0.0, 0.6]})
-    costs, rets = [], []
+    costs, rets, infos = [], [], []
     for _ in range(200):
         _, r, term, trunc, info = env.step(np.array([-20.0], np.float32))  # tips the pole over
+        infos.append(info)
         costs.append(info["cost"])
         rets.append(r)
         if term or trunc:
             break
     assert term and len(costs) > 2
+    task = env.unwrapped.task
+    np.testing.assert_allclose(costs[:-1], [expected_cost(task, i) for i in infos[:-1]], rtol=1e-12)
     np.testing.assert_allclose(1.0 - np.array(costs[:-1]), rets[:-1], rtol=1e-12)
     assert "fall" not in info["reward_terms"] or info["reward_terms"]["fall"] == 0.0
     assert costs[-1] > 100 * (1.0 - rets[-1])  # the boundary cost of the remaining steps

@@ -64,7 +64,10 @@ def _run_pair(env_id, kwargs, steps, seed=5, options=None, action_noise=1.0):
             for k in COMPARED:
                 if k in inf:
                     _close(info_v[k][i], inf[k], f"info {k} at {where}")
-            assert rew_v[i] == pytest.approx(sum(t_[i] for t_ in info_v["reward_terms"].values()), abs=1e-9)
+            if inf["reward_terms"]:  # a step, not an autoreset: batched terms against the single env's
+                for k, v in info_v["reward_terms"].items():
+                    assert v[i] == pytest.approx(inf["reward_terms"].get(k, 0.0), rel=1e-9, abs=1e-9), (where, k)
+                assert set(inf["reward_terms"]) <= set(info_v["reward_terms"]), where
     return ends
 
 
@@ -80,7 +83,12 @@ def test_vector_diverged_row_ends_flagged_like_the_single_env():
     _, info = vec.reset(seed=0, options=options)
     _, reward, term, _, info = vec.step(info["next_u_lhs"])
     assert term.tolist() == [False, True, False] and info["diverged"].tolist() == [False, True, False]
-    assert info["reward_terms"]["diverged"][1] < 0 and reward[1] == info["reward_terms"]["diverged"][1]
+    task = envs.DACEnv("pendulum").task  # the fall charge written out: the state cost at the fall limit
+    q_fall = np.where(task.q_d > 0, -1.0, 1.0) * task.fall_limit
+    f = float(np.sum(np.maximum(np.abs(q_fall) - task.soft_limit, 0.0) ** 2))
+    charge = task.w.q * float((q_fall - task.q_d) @ (q_fall - task.q_d)) + task.w.constraint * f
+    steps = vec.unwrapped.envs[0].max_steps  # the diverged step and every step after it
+    assert reward[1] == pytest.approx(-charge * steps, rel=1e-9) and charge > 0
     _run_pair("dacph/Pendulum-v0", {}, steps=3, seed=0, options=options)
     arm = {"qpos": np.zeros((N, 2)), "qvel": np.array([[0.0, 0.0], [0.0, 0.0], [4e3, 0.0]])}
     _run_pair("dacph/Arm2-v0", {"task": "track", "method": "e2e"}, steps=3, seed=0, options=arm)

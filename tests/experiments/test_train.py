@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import pytest
 from agents import SACConfig
 from experiments import runs as rd
 from experiments.protocols.evaluate import evaluate_run
-from experiments.protocols.train import TrainConfig, resume, train
+from experiments.protocols.train import KILL_AFTER_CHECKPOINT, TrainConfig, resume, train
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=0.5,
                      min_updates_per_episode=5)
@@ -76,7 +75,7 @@ def test_resume_after_a_stop_reproduces_the_uninterrupted_rows_bitwise(tmp_path,
 
 
 def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
-    """Kill the training process (SIGKILL) once its first checkpoint exists, then resume."""
+    """Kill the training process (SIGKILL) right after its first checkpoint, then resume."""
     cfg = tiny(tmp_path)
     cmd = [sys.executable, "-m", "experiments.cli", "train", "--task", "pendulum", "--method",
            "dac", "--seed", "0", "--episodes", "4", "--out", str(tmp_path), "--name", "dac",
@@ -85,18 +84,14 @@ def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
            "--sac.hidden-sizes", "16", "16", "--sac.batch-size", "16",
            "--sac.init-random-frames", "10", "--sac.utd-ratio", "0.5",
            "--sac.min-updates-per-episode", "5"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            env={**os.environ, "PYTHONHASHSEED": "0"})
+    proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          env={**os.environ, "PYTHONHASHSEED": "0", KILL_AFTER_CHECKPOINT: "2"},
+                          timeout=120)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
     run = tmp_path / "dac"
-    deadline = time.monotonic() + 60
-    while not rd.list_checkpoints(run) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert rd.list_checkpoints(run), proc.stderr.read().decode()[-2000:]
+    assert [e for e, _ in rd.list_checkpoints(run)] == [2], "killed right after checkpoint 2"
     assert TrainConfig.from_dict(rd.read_config(run)) == cfg
-    if rd.is_finished(run):
-        pytest.skip("the run finished before it could be killed")
+    assert not rd.is_finished(run)
     resume(run)
     assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
 
