@@ -99,6 +99,24 @@ def _is_pair(value) -> bool:
     return not isinstance(value, (str, bytes)) and hasattr(value, "__len__") and len(value) == 2
 
 
+#: keywords that apply to some systems only: (the systems, how a message names them)
+_APPLIES = {"n_links": (("chain",), "the generated chain (ArmN) only"),
+            "task": (("arm2", "chain"), "the arms (arm2, chain) only"),
+            "target_range": (("arm2", "chain"), "the arms (arm2, chain) only"),
+            "lhs": (("pendulum", "arm2", "chain"),
+                    "the fully actuated systems only; the cart-pole's LHS is its LQR (set its "
+                    "weights with gains=(Q, R))")}
+
+
+def _refuse_inapplicable(system: str, **given) -> None:
+    """Keywords that mean nothing on ``system`` are refused with a ValueError that names them,
+    never ignored."""
+    bad = [k for k, v in given.items() if v is not None and system not in _APPLIES[k][0]]
+    if bad:
+        raise ValueError(f"{', '.join(f'{k}={given[k]!r}' for k in bad)} does not apply to the "
+                         f"{system}: " + "; ".join(f"{k} applies to {_APPLIES[k][1]}" for k in bad))
+
+
 class DACEnv(gym.Env):
     """DAC-pH benchmark environment (see the module docstring for the step semantics).
 
@@ -132,7 +150,7 @@ class DACEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, system: str = "pendulum", *, method: str = "dac", n_links: int | None = None,
-                 task: str = "reach", gains=None, lhs: str | None = None, integrator=False,
+                 task: str | None = None, gains=None, lhs: str | None = None, integrator=False,
                  reward: str = "state", reward_weights=None, control_period: float | None = None,
                  episode_seconds: float | None = None, fall: str | None = None,
                  fall_limit=None, tolerance_margin: float | None = None,
@@ -144,6 +162,9 @@ class DACEnv(gym.Env):
                  target_range=None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
+        _refuse_inapplicable(system, n_links=n_links, task=task, lhs=lhs,
+                             target_range=target_range)
+        task = "reach" if task is None else task
         law0, period0, seconds0 = _DEFAULT_TIMING[system]
         lhs = law0 if lhs is None else lhs
         control_period = period0 if control_period is None else _number("control_period", control_period)
@@ -190,9 +211,6 @@ class DACEnv(gym.Env):
             if target_range is not None:
                 kw["target_range"] = _target_range(target_range)
             self.task = ArmTask(n, task=task, **kw)
-        if target_range is not None and system in ("pendulum", "cartpole"):
-            raise ValueError(f"target_range applies to the arms (arm2, chain) only; the {system}'s "
-                             "target is fixed")
         self.task.set_holding_effort(self._holding_effort())
         self.lhs = self._make_lhs(system, gains, lhs, integrator)
         self.shield = self._make_shield(shield, shield_limit, shield_gains, shield_margin)

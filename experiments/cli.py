@@ -193,6 +193,10 @@ def cmd_view(path: tyro.conf.Positional[Path], web: bool = False, port: int = 90
     """
     from experiments.recording import view  # noqa: PLC0415
 
+    if web and not 1024 <= port <= 65535:
+        raise ValueError(f"--port must be a TCP port in 1024..65535, got {port}")
+    if not web and port != 9090:
+        raise ValueError("--port applies to the web viewer only; add --web")
     status = view(path, web=web, port=port)
     if status != 0:  # the viewer failed: say so and exit non-zero (it used to exit 0)
         raise ValueError(f"the Rerun viewer exited with status {status} (opening {path})")
@@ -202,6 +206,8 @@ def cmd_demo(seed: int = 0) -> None:
     """Closed-loop demo: every system with the LHS law and the oracle RHS vs u = B^+ Pi_c."""
     from experiments.demo import print_table, run_demo  # noqa: PLC0415
 
+    if not 0 <= seed < 2**32:
+        raise ValueError(f"--seed must be a whole number in 0..2**32-1, got {seed}")
     print_table(run_demo(seed))
 
 

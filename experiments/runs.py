@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
+import dataclasses
 import functools
 import hashlib
 import importlib.metadata
@@ -364,6 +365,23 @@ def init_worker() -> None:
     except RuntimeError:  # only settable before the first parallel work of the process
         pass
     logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
+def check_fields(cfg: Any, minimums: dict[str, int]) -> None:
+    """Refuse a protocol config's bad whole-number fields and a ``--out`` that is a file,
+    before anything is written: each field in ``minimums`` must be an int (not a bool) >= its
+    minimum, or None where the field allows it (its default is None)."""
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    for name, low in minimums.items():
+        v = getattr(cfg, name)
+        if v is None and defaults.get(name) is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"--{name.replace('_', '-')} must be a whole number >= {low}, "
+                             f"got {v!r}")
+    out = getattr(cfg, "out", None)
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise ValueError(f"--out {out} is a file; it must be a folder (created if missing)")
 
 
 def worker_count(workers: int | None, runs: int) -> int:

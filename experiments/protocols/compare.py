@@ -132,6 +132,8 @@ class CompareConfig:
 
     def train_configs(self) -> list[TrainConfig]:
         """One TrainConfig per (method, seed), learned methods first (they take longest)."""
+        rd.check_fields(self, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
+                               "first_seed": 0, "episodes": 1, "eval_episodes": 1})
         for m in self.methods:
             ev.check_method(m)
         ev.check_task(self.task)

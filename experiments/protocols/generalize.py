@@ -171,8 +171,7 @@ class GeneralizeConfig:
             raise FileNotFoundError(f"--runs {self.runs}: no such folder")
         if not (math.isfinite(self.threshold) and self.threshold > 0):
             raise ValueError(f"--threshold must be a number > 0, got {self.threshold!r}")
-        if self.episodes is not None and self.episodes < 1:
-            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        rd.check_fields(self, {"workers": 1, "bootstrap_reps": 20, "episodes": 1})
         if self.task is not None:
             ev.check_task(self.task)
 

@@ -203,6 +203,8 @@ def verdict(p: stats.Estimate) -> str:
 def run_hypotheses(cfg: HypothesesConfig) -> Path:
     rd.init_worker()
     t0 = time.perf_counter()
+    rd.check_fields(cfg, {"workers": 1, "bootstrap_reps": 20, "seeds": 1, "first_seed": 0,
+                          "episodes": 1})
     designs, cfgs, names = cfg.plan()
     for c in cfgs:
         rd.run_state(c)

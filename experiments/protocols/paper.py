@@ -93,6 +93,27 @@ class PaperConfig:
     def resolved_sac(self) -> SACConfig:
         return quick_sac(self.sac) if self.quick else self.sac
 
+    def validate(self) -> None:
+        """Every argument checked before anything is written."""
+        rd.check_fields(self, {"episodes": 1, "seed": 0, "rollouts": 1, "record": 0,
+                               "window": 1, "integrator_rollout": 0})
+        if self.integrator_rollout >= self.rollouts:
+            raise ValueError(f"--integrator-rollout must be below --rollouts ({self.rollouts}), "
+                             f"got {self.integrator_rollout}")
+        if self.rollout_seconds is not None and not (
+                isinstance(self.rollout_seconds, (int, float)) and math.isfinite(self.rollout_seconds)
+                and self.rollout_seconds > 0):
+            raise ValueError(f"--rollout-seconds must be a finite number > 0, got "
+                             f"{self.rollout_seconds!r}")
+        if self.policy_run is not None and not Path(self.policy_run).is_dir():
+            raise ValueError(f"--policy-run {self.policy_run}: no such run directory")
+        kw = self.env_kwargs()
+        for flag, gains in (("--gains", self.gains), ("--gains-alt", self.gains_alt)):
+            try:  # the env's own checks: finite, a pair, a Hurwitz closed loop
+                ev.make_env("pendulum", "dac", {**kw, "gains": list(gains)}).close()
+            except ValueError as e:
+                raise ValueError(f"{flag} {tuple(gains)}: {e}") from None
+
     def env_kwargs(self) -> dict[str, Any]:
         kw = parse_env_kwargs(self.env)
         for k in ("gains", "integrator", "method"):
@@ -204,12 +225,11 @@ def run_paper(cfg: PaperConfig) -> Path:
 
     torch.set_num_threads(1)
     t_start = time.perf_counter()
+    cfg.validate()
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     (out / rd.ROLLOUTS).mkdir(parents=True, exist_ok=True)
     base_kw = cfg.env_kwargs()
-    if cfg.rollouts < 1:
-        raise ValueError(f"rollouts must be >= 1, got {cfg.rollouts}")
 
     # --- the one DAC policy
     if cfg.policy_run is not None:

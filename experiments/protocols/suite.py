@@ -118,7 +118,11 @@ def run_suite(cfg: SuiteConfig) -> Path:
     rd.init_worker()
     t0 = time.perf_counter()
     rd.check_backend(cfg.backend, cfg.address)
+    rd.check_fields(cfg, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
+                          "first_seed": 0, "episodes": 1})
     tasks = cfg.resolved_tasks()
+    for m in cfg.methods:
+        ev.check_method(m)
     if "oracle" not in cfg.methods:
         raise ValueError("the suite's normalized score needs the oracle: keep 'oracle' in --methods")
     compares = {t: cfg.compare_config(t) for t in tasks}

@@ -124,13 +124,11 @@ class TrainConfig:
     def validate(self) -> None:
         ev.check_task(self.task)
         ev.check_method(self.method)
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
-        for k in ("eval_every", "checkpoint_every", "record_episodes"):
-            if getattr(self, k) < 0:
-                raise ValueError(f"{k} must be >= 0, got {getattr(self, k)}")
-        if self.eval_episodes < 1 or self.curve_eval_episodes < 1:
-            raise ValueError("eval_episodes and curve_eval_episodes must be >= 1")
+        rd.check_fields(self, {"seed": 0, "episodes": 1, "eval_every": 0, "checkpoint_every": 0,
+                               "record_episodes": 0, "eval_episodes": 1,
+                               "curve_eval_episodes": 1, "keep_checkpoints": 1})
+        if self.seed >= 2**32:
+            raise ValueError(f"seed must be below 2**32 (numpy's seed range), got {self.seed}")
         if "residual_scale" in self.env_kwargs() and self.method != "residual":
             raise ValueError(f"--env residual_scale applies to --method residual only, got "
                              f"method {self.method!r}")

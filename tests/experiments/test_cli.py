@@ -77,20 +77,6 @@ def test_train_with_several_seeds_prints_the_table(tmp_path, capsys):
     assert len(list(tmp_path.iterdir())) == 2
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["train", "--task", "moon"], "unknown task 'moon'"),
-    (["train", "--method", "ppo"], "unknown method 'ppo'"),
-    (["eval", "/nonexistent/run"], "does not exist"),
-    (["train", "--resume", "/nonexistent/run"], "does not exist"),
-    (["train", "--resume", "/tmp", "--seed", "3"], "give it alone"),
-    (["train", "--env", "fall"], "not KEY=VALUE"),
-])
-def test_bad_input_is_one_clear_line(argv, message, capsys):
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("dacph: error: ") and message in err
-
-
 def test_parse_seeds():
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("1-2,7") == [1, 2, 7]

@@ -70,7 +70,7 @@ def test_the_verdict_follows_the_interval():
     (["--experiments", "h5"], "unknown experiment"),
     (["--seeds", "1"], "--seeds must be >= 2"),
     (["--tasks", "pendulm"], "unknown task"),
-    (["--episodes", "0"], "--episodes must be >= 1"),
+    (["--episodes", "0"], "--episodes must be a whole number >= 1"),
 ])
 def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv, match):
     out = tmp_path / "h"
