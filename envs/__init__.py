@@ -46,6 +46,10 @@ KEYWORDS = {
                "period every interval seconds",
     "target_range": "arms: r (targets uniform in +-r rad) or (lo, hi) (|q_d| in [lo, hi], "
                     "random sign; default pi/4)",
+    "observe": "state (q and qdot measured, default) | q (q only: a momentum observer, "
+               "dacph.observer, estimates p for the LHS, the policy and the oracle; info p_error)",
+    "observer_pole": "per-sample pole of the observer's error map in [0, 1) (default 0.2); "
+                     "observe='q' only",
     "task": "arms: reach | track",
     "n_links": "ArmN: 2..10",
 }

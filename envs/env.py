@@ -159,7 +159,7 @@ class DACEnv(gym.Env):
                  residual_scale: float | None = None, shield: str | None = None,
                  shield_limit=None, shield_gains=None, shield_margin: float | None = None,
                  obs_noise=None, torque_noise=None, delay: int | None = None, impulse=None,
-                 target_range=None):
+                 target_range=None, observe: str | None = None, observer_pole: float | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         _refuse_inapplicable(system, n_links=n_links, task=task, lhs=lhs,
@@ -251,6 +251,7 @@ class DACEnv(gym.Env):
         self._zeros_n = np.zeros(n)
         self._zeros_n.setflags(write=False)
         self._make_disturbances(obs_noise, torque_noise, delay, impulse)
+        self._make_observer(observe, observer_pole)
 
     # --- construction helpers -------------------------------------------------------------
     def _holding_effort(self) -> float:
@@ -300,6 +301,23 @@ class DACEnv(gym.Env):
         self.disturbed = (self.obs_noise is not None or self.torque_noise is not None
                           or self.delay > 0 or self.impulse is not None)
         self._commands: list[np.ndarray] = []
+
+    def _make_observer(self, observe, pole) -> None:
+        """observe='q' (H2 Case III): the controller measures q only, and a momentum observer
+        (dacph.observer) estimates p for the LHS, the policy's observation and the oracle."""
+        if observe not in (None, "state", "q"):
+            raise ValueError(f"unknown observe {observe!r}; accepted: 'state' (q and qdot "
+                             f"measured, the default) or 'q' (q only, p from an observer)")
+        self.observer = None
+        if observe != "q":
+            if pole is not None:
+                raise ValueError("observer_pole applies with observe='q' only")
+            return
+        from dacph.observer import DEFAULT_POLE, MomentumObserver  # noqa: PLC0415
+        self.observer = MomentumObserver(self.ph, self.control_period,
+                                         pole=DEFAULT_POLE if pole is None else pole)
+        self.disturbed = True  # the vector env does not run the observer
+        self._u_held = np.zeros(self.plant.nu)
 
     def _make_shield(self, shield, limit, gains, margin):
         """The CBF-QP safety filter (dacph.shield) or None; its keywords are refused without it."""
@@ -388,6 +406,8 @@ class DACEnv(gym.Env):
         self.lhs.reset()
         self._commands = [np.zeros(self.plant.nu) for _ in range(self.delay)]  # the delay line
         self.steps = 0
+        if self.observer is not None:
+            self._u_held = np.zeros(self.plant.nu)
         self._update_targets()
         info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
                           diverged=False, violation=self.task.constraint(self._q))
@@ -436,6 +456,8 @@ class DACEnv(gym.Env):
             shielded = self.shield.filter(q, qdot, u_cmd)
             u_cmd = shielded.u
         pushed = False
+        if self.observer is not None:  # what the controller knows it applies: its own command
+            self._u_held = np.minimum(np.maximum(u_cmd, self.plant.u_low), self.plant.u_high)
         if self.disturbed:
             u_cmd, pushed = self._disturb_input(u_cmd)
         u = self.plant.apply(u_cmd)
@@ -508,6 +530,11 @@ class DACEnv(gym.Env):
             self._pm = pm = self.ph.momentum(qm, qdotm)
         else:
             self._qm, self._qdotm, self._pm = qm, qdotm, pm = q, qdot, p
+        if self.observer is not None:  # q only: p (and qdot) from the momentum observer
+            obs = self.observer
+            qm, pm = obs.reset(qm) if self.steps == 0 else obs.update(qm, self._u_held)
+            self._qm, self._pm = qm, pm
+            self._qdotm = qdotm = self.ph.velocity(qm, pm)
         self._ref = ref = self.task.reference(self.steps * self.control_period)
         if ref.moving:
             self._p_d = self.ph.momentum(ref.q, ref.qdot)
@@ -553,4 +580,7 @@ class DACEnv(gym.Env):
         }
         if stale:
             info["stale_state"] = True
+        if self.observer is not None:  # the observer's error against the true state
+            info["p_error"] = self._pm - self._p
+            info["q_error"] = self._qm - self._q
         return info

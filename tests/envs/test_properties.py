@@ -40,6 +40,8 @@ KEYWORDS = {
         "viscous": NUM, "coulomb": NUM, "gear_error": NUM, "torque_limit": NUM,
         "actuator_lag": NUM}), BAD),
     "fall_limit": st.one_of(st.sampled_from([0.3, 1.0]), BAD),
+    "observe": st.sampled_from(["state", "q", "qdot"]),
+    "observer_pole": st.one_of(st.sampled_from([0.0, 0.5, 0.99]), BAD),
 }
 
 
