@@ -18,6 +18,11 @@ The experiments (``--experiments``):
 - ``gamma`` (finding 1): the discount should match the design's time scale: DAC at gamma 0.9,
   0.95, 0.98 and 0.99 under the paper's gains and its fast ones (-2, -5) (cost / oracle); the
   claim predicts that the best gamma moves with the design.
+- ``observer`` (H2 Case III): DAC when only q is measured (``observe=q``: the momentum observer
+  of ``dacph.observer`` feeds the LHS, the policy and the oracle) against the full state, on
+  the pendulum and pendulum-hard, scored on the task's evaluation cost from the same states
+  (not the ratio: each arm's oracle sees its own measurements). The claim tested is a loss:
+  "the full state beats q only"; inconclusive means no loss was detected at this many seeds.
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
@@ -44,7 +49,9 @@ from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
 from experiments.report import jsonable, md_row
 
-EXPERIMENTS = ("h1", "reward", "integrator", "gamma")
+EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer")
+#: the observer experiment's tasks
+OBSERVER_TASKS = ("pendulum", "pendulum-hard")
 GAMMAS = (0.9, 0.95, 0.98, 0.99)
 QUICK_SEEDS, FULL_SEEDS = 3, 5
 #: --quick: H1 on these tasks (every registered task otherwise)
@@ -100,6 +107,12 @@ def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Co
             arms += [Arm(f"gamma={g:g}, {name} gains", "pendulum", env=env,
                          sac=(("gamma", g),)) for g in GAMMAS]
         return arms, []  # the verdict compares the best gamma of each design (_gamma_verdict)
+    if experiment == "observer":
+        arms = [a for t in OBSERVER_TASKS for a in (Arm(f"full state@{t}", t),
+                                                    Arm(f"q only@{t}", t, env=("observe=q",)))]
+        return arms, [Comparison("measuring q only (the momentum observer) costs DAC more than "
+                                 "the full state", f"full state@{t}", f"q only@{t}", "eval_cost")
+                      for t in OBSERVER_TASKS]
     raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
 
 
@@ -121,7 +134,7 @@ class HypothesesConfig:
     """Quick protocol: 3 seeds, compare --quick's 64x64 SAC and lighter evaluation, and H1 on
     pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    """Which experiments: h1, reward, integrator, gamma."""
+    """Which experiments: h1, reward, integrator, gamma, observer."""
     tasks: tuple[str, ...] = ()
     """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
     cartpole-hard)."""
@@ -304,6 +317,7 @@ def _gamma_verdicts(res, reps: int, ratio: dict[str, stats.Estimate]) -> list[di
 
 
 LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
+          "eval_cost": "evaluation cost",
           "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle"}
 
 
