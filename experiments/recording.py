@@ -720,9 +720,15 @@ def frame_eye(lo: np.ndarray, hi: np.ndarray, *, aspect: float = VIEW_ASPECT) ->
 
 
 def _info_value(row: Mapping[str, Any], key: str) -> Any | None:
-    """``row[key]``, with ``e_pi = pi - pi_c`` derived when absent, and ``reward_terms/NAME``."""
+    """``row[key]``, with ``e_pi = pi - pi_c`` and the ``reward`` (the sum of the env's
+    ``reward_terms``, as the env computes it) derived when absent, and ``reward_terms/NAME``."""
     if key.startswith("reward_terms/"):
         return (row.get("reward_terms") or {}).get(key.removeprefix("reward_terms/"))
+    if key == "reward" and key not in row and row.get("reward_terms"):
+        try:
+            return sum(float(v) for v in row["reward_terms"].values())
+        except (TypeError, ValueError):
+            raise ValueError(f"reward_terms must be numbers, got {row['reward_terms']!r}") from None
     if key == "e_pi" and key not in row and "pi" in row and "pi_c" in row:
         return np.subtract(np.ravel(row["pi"]), np.ravel(row["pi_c"]))
     return row.get(key)

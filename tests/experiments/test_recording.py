@@ -20,7 +20,8 @@ FRAME_SKIP = 10
 
 
 def simulate(xml: str, n_steps: int = N_STEPS) -> tuple[mujoco.MjModel, dict]:
-    """A short open-loop rollout with info dicts shaped like the environments' (x = (q, p))."""
+    """A short open-loop rollout with info dicts shaped like the environments' (x = (q, p); like
+    the env's, they carry reward_terms and no total reward)."""
     model = mujoco.MjModel.from_xml_path(str(ASSETS / xml))
     data = mujoco.MjData(model)
     data.qpos[:] = 0.3
@@ -43,7 +44,6 @@ def simulate(xml: str, n_steps: int = N_STEPS) -> tuple[mujoco.MjModel, dict]:
                 "u": data.ctrl.copy(),
                 "u_oracle": 0.9 * data.ctrl,
                 "H": float(data.energy.sum()),
-                "reward": track + effort,
                 "reward_terms": {"track": track, "effort": effort},
             }
         )
@@ -133,8 +133,8 @@ def test_reset_info_adds_step_zero_and_missing_keys_are_skipped(tmp_path):
     )
     counts = recording.read_recording(path)
     assert counts["signals/state/q/0"] == counts["signals/port/e_pi/0"] == 6  # reset + 5 steps
-    assert counts["signals/control/u/0"] == counts["signals/reward/total"] == 5
-    assert counts["signals/reward/track"] == 4
+    assert counts["signals/control/u/0"] == 5
+    assert counts["signals/reward/total"] == counts["signals/reward/track"] == 4
     assert "signals/control/u_oracle/0" not in counts and "signals/energy/H" not in counts
 
 
@@ -156,7 +156,7 @@ def test_bad_input_raises_and_leaves_no_file(tmp_path):
             tmp_path / "r.rrd", model, qpos=rollout["qpos"][:-1], times=rollout["times"],
             infos=rollout["infos"],
         )
-    rollout["infos"][1]["reward"] = "not a number"
+    rollout["infos"][1]["reward_terms"] = {"track": "not a number"}
     with pytest.raises(ValueError):
         recording.save_rollout(tmp_path / "r.rrd", model, **rollout)
     assert list(tmp_path.iterdir()) == []
@@ -264,6 +264,23 @@ def env_rollout(env_id: str, n_steps: int = ENV_STEPS, policy: str = "oracle", *
     rollout = {"qpos": np.array(qpos), "times": np.array(times), "infos": infos,
                "reset_info": reset_info}
     return env.unwrapped.mj_model, rollout
+
+
+def test_a_real_recording_logs_the_total_reward_the_env_returned(tmp_path):
+    env = gym.make("dacph/Pendulum-v0")
+    _, info = env.reset(seed=0)
+    qpos, times, infos, rewards = [np.array(info["qpos"])], [info["time"]], [], []
+    for _ in range(6):
+        _, r, _, _, info = env.step(info["next_u_oracle"])
+        rewards.append(r)
+        infos.append(dict(info))
+        qpos.append(np.array(info["qpos"]))
+        times.append(info["time"])
+    assert "reward" not in infos[0]  # the env's info has the terms only
+    path = recording.save_rollout(tmp_path / "r.rrd", env.unwrapped.mj_model, qpos=np.array(qpos),
+                                  times=np.array(times), infos=infos)
+    logged = [row[0] for row in entity_column(path, "signals/reward/total", "Scalars:scalars")]
+    np.testing.assert_allclose(logged, rewards, rtol=1e-6)
 
 
 def entity_column(path: Path, entity: str, column: str) -> list:
