@@ -298,9 +298,10 @@ _SOURCE_DIRS = ("dacph", "envs", "agents", "experiments", "assets")
 
 
 @functools.lru_cache(maxsize=1)
-def source_hash() -> str:
-    """sha256 (16 hex digits) of the project's source files (*.py and the MJCF *.xml)."""
-    root = Path(__file__).resolve().parents[1]
+def source_hash(root: Path | None = None) -> str:
+    """sha256 (16 hex digits) of the project's source files (*.py and the MJCF *.xml) under
+    ``root`` (default: this checkout)."""
+    root = Path(__file__).resolve().parents[1] if root is None else Path(root)
     h = hashlib.sha256()
     for d in _SOURCE_DIRS:
         for p in sorted((root / d).rglob("*")):

@@ -16,6 +16,22 @@ def _states(ph, seed=0):
             rng.uniform(-3, 3, (N, ph.n)))
 
 
+def _mujoco_potential(path, Q):
+    """V(q) from MuJoCo: minus the gravity's work, sum of m_i g . x_i over the bodies' centres
+    of mass (an independent computation: MuJoCo's kinematics, not Pinocchio's)."""
+    import mujoco  # noqa: PLC0415
+
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    out = []
+    for q in Q:
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        out.append(-float(np.sum(model.body_mass[:, None] * data.xipos * model.opt.gravity)))
+    return np.array(out)
+
+
 @pytest.mark.parametrize("path", PATHS, ids=lambda p: p.stem)
 def test_model_batches_are_the_per_row_model(path):
     ph = dacph.MechanicalPH.from_mjcf(path)
@@ -25,7 +41,7 @@ def test_model_batches_are_the_per_row_model(path):
     np.testing.assert_allclose(ph.momentum_batch(Q, V), [ph.mass_matrix(q) @ v for q, v in zip(Q, V)],
                                atol=1e-12)
     np.testing.assert_allclose(ph.gravity_batch(Q), [ph.gravity(q) for q in Q], atol=1e-12)
-    np.testing.assert_array_equal(ph.potential_batch(Q), [ph.potential(q) for q in Q])
+    np.testing.assert_allclose(ph.potential_batch(Q), _mujoco_potential(path, Q), atol=1e-9)
     P = ph.momentum_batch(Q, V)
     np.testing.assert_allclose(ph.dH_dq_batch(Q, V), [ph.dH_dq(q, p, v) for q, p, v in zip(Q, P, V)],
                                atol=1e-12)

@@ -41,6 +41,7 @@ def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
     env = gym.make("dacph/Pendulum-v0").unwrapped
     sh = CBFShield(env.ph, 0.8, u_low=env.plant.u_low, u_high=env.plant.u_high)
     rng = np.random.default_rng(3)
+    feasible = changed = 0
     for _ in range(50):
         q, qdot = rng.uniform(-0.75, 0.75, 1), rng.uniform(-2, 2, 1)
         u_pol = rng.uniform(-15, 15, 1)
@@ -52,6 +53,9 @@ def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
             assert res.u[0] == pytest.approx(np.clip(u_pol[0], lo, hi), abs=1e-4)  # the slack's 1/rho
             assert res.slack < 1e-3
             assert res.intervened == (not lo <= u_pol[0] <= hi)
+            feasible += 1
+            changed += res.intervened
+    assert feasible >= 40 and changed >= 10  # the checks above ran, on both kinds of input
 
 
 def test_an_input_already_safe_passes_unchanged():

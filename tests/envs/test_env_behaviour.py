@@ -137,7 +137,10 @@ def test_cartpole_reports_the_unattainable_port_error():
     _, info = env.reset(seed=0, options={"qpos": [0.0, 0.1], "qvel": [0.0, 1.0]})
     _, _, _, _, info = env.step(info["next_u_oracle"])
     assert info["pi_c"][1] == 0.0
-    assert info["unattainable_e_pi"] == pytest.approx(abs(info["e_pi"][1])) and info["unattainable_e_pi"] > 0
+    # the pole has no input: its port force is the viscous friction on it at the period's start
+    damping = env.unwrapped.plant.model.dof_damping[1]
+    assert damping > 0
+    assert info["unattainable_e_pi"] == pytest.approx(damping * 1.0, rel=0.05)
 
 
 def test_arm_tracking_reference_moves():

@@ -89,13 +89,21 @@ def test_cost_is_minus_the_state_reward_until_a_fall_and_charges_the_fall_in_ful
     task = env.unwrapped.task
     np.testing.assert_allclose(costs[:-1], [expected_cost(task, i) for i in infos[:-1]], rtol=1e-12)
     np.testing.assert_allclose(costs[:-1], -np.array(rets[:-1]), rtol=1e-12)  # W = w here
-    task, remaining = env.unwrapped.task, env.unwrapped.max_steps - env.unwrapped.steps
-    # the evaluation cost charges the boundary cost (holding effort included) for every
-    # remaining step; the training reward charges the state cost at the limit only
-    assert info["reward_terms"]["fall"] == pytest.approx(-task.fall_charge() * remaining)
-    assert costs[-1] - (-rets[-1]) == pytest.approx(
-        (task.boundary_cost() - task.fall_charge()) * remaining, rel=1e-9)
-    assert task.boundary_cost() > task.fall_charge() + 9.0  # the holding effort, about 9.6
+    remaining = env.unwrapped.max_steps - len(costs)
+    # written out for the paper's pendulum (m = l = 1, g = 9.81, target q_d = 0): the training
+    # reward charges the state cost at the fall limit for every remaining step; the evaluation
+    # cost adds the largest effort that holds the pendulum at rest inside the limit
+    w, W, lim = task.w, task.W, task.fall_limit
+    f = max(lim - task.soft_limit, 0.0) ** 2
+    charge = w.q * lim**2 + w.constraint * f
+    q = np.linspace(-lim, lim, 20001)
+    u_low, u_high = env.unwrapped.plant.u_low[0], env.unwrapped.plant.u_high[0]
+    hold = np.max(np.clip(9.81 * np.sin(q), u_low, u_high) ** 2)
+    boundary = W.q * lim**2 + W.constraint * f + W.u * hold
+    last = expected_cost(task, info)  # the fall step's own cost, before the charge
+    assert info["reward_terms"]["fall"] == pytest.approx(-charge * remaining, rel=1e-9)
+    assert costs[-1] == pytest.approx(last + boundary * remaining, rel=1e-6)
+    assert boundary - charge == pytest.approx(0.1 * 9.81**2, rel=1e-6)  # the holding effort
 
 
 def test_tolerance_reward_is_bounded_one_at_the_target_and_tenth_at_the_margin():

@@ -47,6 +47,20 @@ def _fresh_sac(task: str, method: str) -> SACAgent:
                     name=method, zero_initial_action=method == "residual")
 
 
+class Counting:
+    """A batched policy that counts its calls and the rows of each."""
+
+    batched = True
+
+    def __init__(self, inner):
+        self.inner, self.name, self.calls, self.rows = inner, inner.name, 0, []
+
+    def act(self, obs, info):
+        self.calls += 1
+        self.rows.append(len(obs))
+        return self.inner.act(obs, info)
+
+
 class RowByRow:
     """A policy without batch support: the evaluation must call it on single rows."""
 
@@ -137,9 +151,10 @@ def test_act_batch_calls_a_batched_policy_once_and_others_per_row():
     vec = ev.vector_like(ev.make_env("arm2-reach", "oracle"), 3)
     obs, info = vec.reset(seed=SEEDS[:3])
     oracle = make_baseline("oracle")
-    a = act_batch(oracle, obs, info)
+    batched = Counting(oracle)
+    a = act_batch(batched, obs, info)
+    assert batched.calls == 1 and batched.rows == [3]  # the whole batch in one call
     assert a.shape == (3, 2) and a.dtype == np.float32
-    np.testing.assert_array_equal(a, info["next_u_oracle"])
     per_row = RowByRow(oracle)
     fill = np.array([7.0, -7.0], np.float32)
     b = act_batch(per_row, obs, info, rows=np.array([0, 2]), fill=fill)

@@ -34,8 +34,12 @@ def test_list_names_tasks_methods_and_keywords(capsys):
         assert int(cells[1]) == spec.episodes
         assert float(cells[5]) == pytest.approx(spec.reference["lhs"], rel=1e-3)
         assert float(cells[6]) == pytest.approx(spec.reference["oracle"], rel=1e-3)
-    for word in ("dac", "e2e", "residual", "lhs", "oracle", "friction_scale", "tolerance_margin"):
-        assert word in out, word
+    from experiments.evaluate import ALL_METHODS  # noqa: PLC0415
+    start = lines.index("methods (--method):")
+    listed = [line.split()[0] for line in lines[start + 1:start + 1 + len(ALL_METHODS)]]
+    assert listed == list(ALL_METHODS)  # one line per method, in order
+    keywords = {line.split()[0] for line in lines[start:] if line.startswith("  ")}
+    assert set(envs.KEYWORDS) - {"method"} <= keywords  # method is --method
 
 
 def test_train_then_eval_from_the_command_line(tmp_path, capsys):
@@ -73,7 +77,9 @@ def test_train_then_eval_from_the_command_line(tmp_path, capsys):
 def test_train_with_several_seeds_prints_the_table(tmp_path, capsys):
     assert main(["train", "--method", "oracle", "--seeds", "0-1", "--out", str(tmp_path), *TINY]) == 0
     out = capsys.readouterr().out
-    assert "first<=1.1x" in out and "settled" in out and out.count("oracle") >= 2
+    seeds = sorted(int(line.split()[2]) for line in out.splitlines()
+                   if line.split()[1:2] == ["oracle"] and line.split()[0] == "pendulum")
+    assert seeds == [0, 1]  # one table row per seed
     assert len(list(tmp_path.iterdir())) == 2
 
 

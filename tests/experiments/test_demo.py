@@ -12,7 +12,8 @@ def test_demo_oracle_beats_the_friction_blind_lhs_under_coulomb_friction(capsys)
     assert np.isnan(rows["lhs"].settling_time) and rows["oracle"].settling_time > 0
     print_table(list(rows.values()))
     out = capsys.readouterr().out
-    assert "oracle" in out and "lhs" in out and "Coulomb" in out
+    for r in rows.values():  # each row's computed final error is printed
+        assert f"{r.final_error:.2e}" in out, (r.rhs, out)
 
 
 def test_settling_time():

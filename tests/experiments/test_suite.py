@@ -40,6 +40,18 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
         cost, oracle, score = float(r["eval_cost"]), float(r["oracle_cost"]), float(r["score"])
         assert cost > 0 and oracle > 0
         assert score == pytest.approx(oracle / cost, rel=1e-9)
+    # the baselines' costs against a fresh evaluation, one episode after another, on the
+    # suite's evaluation states (the suite ran them batched, in its workers)
+    from agents import make_baseline  # noqa: PLC0415
+    from experiments import evaluate as ev  # noqa: PLC0415
+    n = json.loads((suite_out / TASKS[0] / "runs" / f"{TASKS[0]}__lhs__10" / rd.SUMMARY
+                    ).read_text())["eval_episodes"]
+    for t in TASKS:
+        for m in ("lhs", "oracle"):
+            env = ev.make_env(t, m, {"episode_seconds": 0.3})
+            fresh = ev.mean_cost(ev.evaluate(env, make_baseline(m), ev.eval_seeds(n), batched=False))
+            (row,) = [r for r in rows if r["task"] == t and r["method"] == m]
+            assert float(row["eval_cost"]) == pytest.approx(fresh, rel=1e-9), (t, m)
     oracle = [float(r["score"]) for r in rows if r["method"] == "oracle"]
     assert oracle == pytest.approx([1.0] * len(TASKS), rel=1e-9)  # deterministic baselines
     board = (suite_out / "leaderboard.md").read_text()

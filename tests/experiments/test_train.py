@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+import re
 import os
 import signal
 import subprocess
@@ -9,6 +11,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from agents import SACConfig
@@ -56,13 +59,19 @@ def test_every_method_writes_a_valid_run_directory(tmp_path, method, reference):
                 "cost_ratio"):
         assert key in s, key
     assert (s["task"], s["method"], s["episodes"]) == ("pendulum", method, cfg.episodes)
-    assert s["cost_ratio"] == pytest.approx(s["eval_cost_mean"] / s["oracle_cost_mean"])
     evals = rd.read_csv(run / rd.EVAL)
     assert len(evals) == 2 * cfg.eval_episodes  # the policy's episodes and the oracle's
+    # the summary's means are those of eval.csv's rows (written per episode, before the summary)
+    n = cfg.eval_episodes  # the policy's rows first, then the oracle reference's
+    assert [r["policy"] for r in evals] == [method] * n + ["oracle"] * n
+    mine, oracle = ([float(r["cost"]) for r in part] for part in (evals[:n], evals[n:]))
+    assert s["eval_cost_mean"] == pytest.approx(np.mean(mine), rel=1e-9)
+    assert s["oracle_cost_mean"] == pytest.approx(np.mean(oracle), rel=1e-9)
     if method == "oracle":
         assert s["cost_ratio"] == pytest.approx(1.0)
-    if method == "e2e" and s.get("rollouts"):
-        assert all((run / p).is_file() for p in s["rollouts"])
+    if method == "e2e":  # one recording asked for: it must exist, with no failure note
+        assert len(s["rollouts"]) == 1 and "rollouts_note" not in s, s.get("rollouts_note")
+        assert all((run / p).stat().st_size > 1000 for p in s["rollouts"])
 
 
 def test_resume_after_a_stop_reproduces_the_uninterrupted_rows_bitwise(tmp_path, reference):
@@ -176,12 +185,14 @@ def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
     """config.json holds only the user's settings; provenance.json pins what they resolve to
     (the task's design) and the code. A finished run whose provenance differs is refused with
     the difference named, and used only with reuse_stale."""
-    from experiments.protocols.train import provenance, train_or_reuse
+    from experiments.protocols.train import train_or_reuse
     cfg = tiny(tmp_path, method="lhs", task="arm2-reach", episodes=1)
     run = train(cfg)
     prov = json.loads((run / rd.PROVENANCE).read_text())
-    assert prov == json.loads(json.dumps(provenance(cfg)))
-    assert prov["source_hash"] == rd.source_hash() and len(prov["source_hash"]) == 16
+    import importlib.metadata  # noqa: PLC0415
+    assert prov["package_version"] == importlib.metadata.version("dacph")
+    assert prov["training_env"]["reward"] == "tolerance_effort" == prov["evaluation_env"]["reward"]
+    assert re.fullmatch(r"[0-9a-f]{16}", prov["source_hash"])
     assert prov["training_env"]["fall"] == "none" and prov["evaluation_env"]["fall"] == "terminate"
     mtime = (run / rd.SUMMARY).stat().st_mtime_ns
     assert train_or_reuse(cfg) == run  # same provenance: reused as it is
@@ -229,6 +240,20 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path, kw, match):
     assert not out.exists() and sorted(tmp_path.iterdir()) == [], "a refused run wrote files"
 
 
+def test_the_source_hash_follows_the_source(tmp_path):
+    root = Path(rd.__file__).resolve().parents[1]
+    for d in rd._SOURCE_DIRS:
+        shutil.copytree(root / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
+    assert rd.source_hash(tmp_path) == rd.source_hash()  # a copy hashes the same
+    model = tmp_path / "dacph" / "model.py"
+    model.write_text(model.read_text() + "\n# an edit\n")
+    assert rd.source_hash(tmp_path) != rd.source_hash()
+    (tmp_path / "dacph" / "notes.txt").write_text("not source")
+    edited = rd.source_hash(tmp_path)
+    (tmp_path / "dacph" / "notes2.txt").write_text("not source either")
+    assert rd.source_hash(tmp_path) == edited  # only *.py and *.xml count
+
+
 def test_run_files_follow_the_umask(tmp_path):
     old = os.umask(0o022)
     try:
@@ -248,12 +273,19 @@ def test_fall_restart_fills_every_training_episode_with_its_full_length(tmp_path
     assert [int(r["length"]) for r in rows] == [steps, steps]
     assert [int(r["env_steps"]) for r in rows] == [steps, 2 * steps]
     assert all(int(r["falls"]) >= 2 for r in rows), [r["falls"] for r in rows]
-    assert rd.training_falls(rows) == sum(int(r["falls"]) for r in rows)
     # the same budget under fall=terminate ends each episode at its first fall
     short = train(tiny(tmp_path, method="dac", name="term", episodes=2,
                        env=("fall=terminate", "fall_limit=0.3"),
                        sac=replace(TINY_SAC, init_random_frames=400)))
-    assert all(int(r["length"]) < steps for r in rd.read_csv(short / rd.METRICS))
+    short_rows = rd.read_csv(short / rd.METRICS)
+    assert all(int(r["length"]) < steps for r in short_rows)
+    assert rd.training_falls(short_rows) == 2  # one fall ends each episode
+
+
+def test_training_falls_reads_the_falls_column_else_terminated_episodes():
+    assert rd.training_falls([{"falls": "3"}, {"falls": "0"}, {"falls": "2"}]) == 5
+    assert rd.training_falls([{"terminated": "True"}, {"terminated": "False"},
+                              {"terminated": "True", "falls": ""}]) == 2
 
 
 def test_the_same_seed_gives_bitwise_equal_results_on_cpu(tmp_path, reference):
