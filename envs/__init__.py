@@ -50,6 +50,12 @@ KEYWORDS = {
                "dacph.observer, estimates p for the LHS, the policy and the oracle; info p_error)",
     "observer_pole": "per-sample pole of the observer's error map in [0, 1) (default 0.2); "
                      "observe='q' only",
+    "excitation": "H4's delta_u added to the input (before the shield): an amplitude (input "
+                  "units), or {amplitude, band: [lo, hi] Hz, components, decay: s, kind: "
+                  "multisine | prbs}; training episodes only (evaluation runs without it)",
+    "pe_weight": "beta of the R^PE reward term: beta x the window mean of |Phi|_F^2, Phi the "
+                 "adaptive LHS's regressor; training episodes only",
+    "pe_window": "s, the R^PE window tau (default 1); with pe_weight only",
     "task": "arms: reach | track",
     "n_links": "ArmN: 2..10",
 }

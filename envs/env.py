@@ -159,7 +159,8 @@ class DACEnv(gym.Env):
                  residual_scale: float | None = None, shield: str | None = None,
                  shield_limit=None, shield_gains=None, shield_margin: float | None = None,
                  obs_noise=None, torque_noise=None, delay: int | None = None, impulse=None,
-                 target_range=None, observe: str | None = None, observer_pole: float | None = None):
+                 target_range=None, observe: str | None = None, observer_pole: float | None = None,
+                 excitation=None, pe_weight: float | None = None, pe_window: float | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         _refuse_inapplicable(system, n_links=n_links, task=task, lhs=lhs,
@@ -252,6 +253,7 @@ class DACEnv(gym.Env):
         self._zeros_n.setflags(write=False)
         self._make_disturbances(obs_noise, torque_noise, delay, impulse)
         self._make_observer(observe, observer_pole)
+        self._make_excitation(excitation, pe_weight, pe_window)
 
     # --- construction helpers -------------------------------------------------------------
     def _holding_effort(self) -> float:
@@ -318,6 +320,23 @@ class DACEnv(gym.Env):
                                          pole=DEFAULT_POLE if pole is None else pole)
         self.disturbed = True  # the vector env does not run the observer
         self._u_held = np.zeros(self.plant.nu)
+
+    def _make_excitation(self, excitation, pe_weight, pe_window) -> None:
+        """H4's persistent excitation: delta_u added to the input (before the shield) and the
+        R^PE reward term (envs.excitation); training aids, stripped at evaluation."""
+        from envs.excitation import Excitation, PEReward  # noqa: PLC0415
+
+        self.excitation = self.pe_reward = None
+        if excitation is not None:
+            self.excitation = Excitation(excitation, n_inputs=self.plant.nu,
+                                         control_period=self.control_period)
+        if pe_weight is not None:
+            self.pe_reward = PEReward(self.ph, weight=pe_weight, window=pe_window,
+                                      control_period=self.control_period)
+        elif pe_window is not None:
+            raise ValueError("pe_window applies with pe_weight only")
+        if self.excitation is not None or self.pe_reward is not None:
+            self.disturbed = True  # the vector env runs neither
 
     def _make_shield(self, shield, limit, gains, margin):
         """The CBF-QP safety filter (dacph.shield) or None; its keywords are refused without it."""
@@ -408,6 +427,10 @@ class DACEnv(gym.Env):
         self.steps = 0
         if self.observer is not None:
             self._u_held = np.zeros(self.plant.nu)
+        if self.excitation is not None:
+            self.excitation.new_episode(self.np_random)
+        if self.pe_reward is not None:
+            self.pe_reward.reset()
         self._update_targets()
         info = self._info(u=np.zeros(self.ph.B.shape[1]), pi=np.zeros(self.n), reward_terms={},
                           diverged=False, violation=self.task.constraint(self._q))
@@ -448,6 +471,10 @@ class DACEnv(gym.Env):
             u_cmd = self._u_lhs + np.minimum(np.maximum(a, self._a_low), self._a_high)
         else:  # the action space is the plant's range: the plant's own clip is the only one
             u_cmd = a
+        delta_u = None
+        if self.excitation is not None:  # the paper's delta_u on the RL input (H4)
+            delta_u = self.excitation(self.steps)
+            u_cmd = u_cmd + delta_u
         # what the controller measures (the true state unless obs_noise is set)
         q, qdot, p, ref = self._qm, self._qdotm, self._pm, self._ref
         pi_c, u_star = self._pi_c, self._u_star
@@ -462,6 +489,8 @@ class DACEnv(gym.Env):
             u_cmd, pushed = self._disturb_input(u_cmd)
         u = self.plant.apply(u_cmd)
         pi = self.ph.measured_port(self._q, self._qdot, self.plant.qacc_view)  # the true port
+        r_pe = (None if self.pe_reward is None  # R^PE on the measured state, this period's qddot
+                else self.pe_reward(q, qdot, self.plant.qacc_view))
         e_pi = pi - pi_c
         if self._integrating:
             self.lhs.advance(q, p, ref, self.control_period)
@@ -483,6 +512,8 @@ class DACEnv(gym.Env):
         violation, terminated = task.assess(self._q)
         terms = task.reward_terms(e_q=self._e_q, e_p=self._e_p, u=u, q=self._q, e_pi=e_pi,
                                   constraint=violation)
+        if r_pe is not None:
+            terms["pe"] = r_pe
         cost = task.step_cost(e_q=self._e_q, e_p=self._e_p, u=u, constraint=violation)
         if terminated:
             terms["fall"] = -task.fall_charge() * remaining
@@ -495,6 +526,8 @@ class DACEnv(gym.Env):
             info["shield_solve_time_s"] = shielded.solve_time_s
             info["shield_violation"] = bool((np.abs(self._q[self.shield.dofs])
                                              > self.shield.limit).any())
+        if delta_u is not None:
+            info["excitation"] = delta_u
         info["cost"] = np.float64(cost)  # a numpy scalar: TorchRL's info reader needs a dtype
         info["pi_c"], info["e_pi"], info["u_oracle"] = pi_c, e_pi, u_star
         if not self._all_actuated:

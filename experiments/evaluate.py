@@ -77,6 +77,11 @@ def make_env(task: str, method: str, env_kwargs: dict[str, Any] | None = None, *
     return gym.make(task_table()[task].env_id, **kw)
 
 
+#: environment keywords that are training aids (H4's excitation and R^PE): training episodes
+#: get them, evaluation episodes never do
+TRAINING_AIDS = ("excitation", "pe_weight", "pe_window")
+
+
 def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | None = None, *,
                         training: bool = False) -> dict[str, Any]:
     """Every keyword ``make_env`` passes to ``gymnasium.make``: the task's design (with its
@@ -88,6 +93,9 @@ def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | Non
         raise ValueError(f"unknown environment keyword{'s' if len(unknown) > 1 else ''} "
                          f"{', '.join(unknown)}; accepted: {', '.join(KEYWORDS)}")
     kw = {**(env_kwargs or {}), "method": env_method(method)}
+    if not training:  # excitation and R^PE shape training only; every evaluation runs without
+        for k in TRAINING_AIDS:
+            kw.pop(k, None)
     if kw["method"] != "residual":  # the residual's own keyword: a residual run's oracle and
         kw.pop("residual_scale", None)  # lhs references run without it (train refuses it else)
     return task_table()[task].env_kwargs(kw, training=training)

@@ -59,6 +59,10 @@ def check_eval_overrides(overrides: dict[str, Any]) -> None:
     """Refuse keywords evaluation cannot change, naming those it can (unknown keywords are
     refused where every environment is made, ``experiments.evaluate.resolved_env_kwargs``)."""
     from envs import KEYWORDS  # noqa: PLC0415
+    aids = sorted(set(overrides) & set(ev.TRAINING_AIDS))
+    if aids:
+        raise ValueError(f"{', '.join(aids)} shape training only (H4's excitation and R^PE); "
+                         f"evaluation runs without them")
     fixed = sorted(set(overrides) & set(EVAL_FIXED))
     if fixed:
         changeable = [k for k in KEYWORDS if k not in EVAL_FIXED]

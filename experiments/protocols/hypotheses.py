@@ -23,6 +23,11 @@ The experiments (``--experiments``):
   the pendulum and pendulum-hard, scored on the task's evaluation cost from the same states
   (not the ratio: each arm's oracle sees its own measurements). The claim tested is a loss:
   "the full state beats q only"; inconclusive means no loss was detected at this many seeds.
+- ``excitation`` (H4): persistent excitation during training (``excitation``: a multisine of
+  +-1.5 N.m over 0.1-2 Hz added to the input, training episodes only) against none, and the
+  R^PE reward term on top of it (``pe_weight=0.01``: about 7 % of a step's bounded reward),
+  on pendulum-hard, where learning the RHS matters: RMS |u - u*| (the RHS map learned) and
+  episodes to 1.1x the oracle.
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
@@ -32,6 +37,7 @@ the command runs again). Writes ``report.md``, ``summary.json``, ``results.csv``
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -49,7 +55,9 @@ from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
 from experiments.report import jsonable, md_row
 
-EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer")
+EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation")
+#: the excitation experiment's delta_u (pendulum-hard's input range is +-15 N.m)
+EXCITATION = 'excitation={"amplitude": 1.5, "band": [0.1, 2.0]}'
 #: the observer experiment's tasks
 OBSERVER_TASKS = ("pendulum", "pendulum-hard")
 GAMMAS = (0.9, 0.95, 0.98, 0.99)
@@ -113,6 +121,17 @@ def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Co
         return arms, [Comparison("measuring q only (the momentum observer) costs DAC more than "
                                  "the full state", f"full state@{t}", f"q only@{t}", "eval_cost")
                       for t in OBSERVER_TASKS]
+    if experiment == "excitation":
+        t = "pendulum-hard"
+        arms = [Arm("no excitation", t), Arm("excitation", t, env=(EXCITATION,)),
+                Arm("excitation + R^PE", t, env=(EXCITATION, "pe_weight=0.01"))]
+        return arms, [
+            Comparison("excitation during training lowers RMS |u - u*|", "excitation",
+                       "no excitation", "rms_u_minus_oracle"),
+            Comparison("excitation during training reaches 1.1x the oracle in fewer episodes",
+                       "excitation", "no excitation", "episodes_to_threshold_censored"),
+            Comparison("R^PE on top of the excitation lowers RMS |u - u*|", "excitation + R^PE",
+                       "excitation", "rms_u_minus_oracle")]
     raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
 
 
@@ -121,7 +140,8 @@ def _tag(arm: Arm, sac: SACConfig) -> str:
     ``sac``'s is left out, so the same run is shared (gamma 0.99 is the default's)."""
     items = [e.replace("=", "-").replace("[", "").replace("]", "").replace(",", "_")
              for e in arm.env] + [f"{k}-{v:g}" for k, v in arm.sac if getattr(sac, k) != v]
-    return "_".join(items) or "default"
+    tag = "_".join(items) or "default"
+    return re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9._+-]", "_", tag)).strip("_")
 
 
 @dataclass(frozen=True)
@@ -134,7 +154,7 @@ class HypothesesConfig:
     """Quick protocol: 3 seeds, compare --quick's 64x64 SAC and lighter evaluation, and H1 on
     pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    """Which experiments: h1, reward, integrator, gamma, observer."""
+    """Which experiments: h1, reward, integrator, gamma, observer, excitation."""
     tasks: tuple[str, ...] = ()
     """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
     cartpole-hard)."""
@@ -317,6 +337,7 @@ def _gamma_verdicts(res, reps: int, ratio: dict[str, stats.Estimate]) -> list[di
 
 
 LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
+          "rms_u_minus_oracle": "RMS |u - u*|",
           "eval_cost": "evaluation cost",
           "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle"}
 

@@ -113,6 +113,10 @@ CLI_CASES = [
     (["eval", "RUN", "--env", "delay=-2"], "delay"),
     (["eval", "RUN", "--env", "friction_scale=2", "--friction-scale", "2"], "given twice"),
     (["eval", "RUN", "--out", "FILE"], "FILE"),
+    (["eval", "RUN", "--env", "excitation=1"], "training only"),
+    (T("--env", "excitation={\"amplitude\": 1, \"kind\": \"chirp\"}"), "chirp"),
+    (T("--env", "pe_window=1"), "pe_window"),
+    (T("--env", "observe=qdot"), "qdot"),
     # compare and suite
     (["compare", "--seeds", "0", "--out", "OUT"], "seeds"),
     (["compare", "--task", "moon", "--out", "OUT"], "moon"),
