@@ -83,6 +83,7 @@ class MechanicalPH:
         self._pool = None  # pinocchio.ModelPools of the batch methods, made on first use
         self._zero_rows: dict[int, np.ndarray] = {}
         self._weightless = self._weightless_data = None  # the model without gravity (momentum)
+        self._nominal_inertias = None  # the loaded bodies' inertias, kept by set_body_scales
         self._zero = np.zeros(self.n)
         self._zero.setflags(write=False)
         # Pinocchio 4 returns the whole symmetric M from crba; earlier releases the upper triangle
@@ -136,6 +137,24 @@ class MechanicalPH:
             self._weightless_data = self._weightless_model().createData()
         return pin.rnea(self._weightless, self._weightless_data, np.asarray(q, float), self._zero,
                         np.asarray(qdot, float)).copy()
+
+    def set_body_scales(self, scales) -> None:
+        """Scale every body's inertial parameters (mass, first moment, rotational inertia) by
+        ``scales`` (one per body) against the model as loaded, in place: the adaptive LHS's
+        model follows its estimate (``dacph.adaptive.ScaleEstimator``)."""
+        if self._nominal_inertias is None:
+            self._nominal_inertias = [pin.Inertia(self.model.inertias[b])
+                                      for b in range(1, self.model.njoints)]
+        scales = np.asarray(scales, float)
+        if scales.shape != (len(self._nominal_inertias),) or not np.isfinite(scales).all() \
+                or (scales <= 0).any():
+            raise ValueError(f"body scales must be {len(self._nominal_inertias)} finite numbers "
+                             f"> 0, got {scales!r}")
+        for b, (inertia, s) in enumerate(zip(self._nominal_inertias, scales), start=1):
+            self.model.inertias[b] = pin.Inertia(inertia.mass * s, inertia.lever,
+                                                 inertia.inertia * s)
+        self._weightless = self._weightless_data = None  # rebuilt from the scaled model
+        self._pool = None
 
     def _weightless_model(self) -> pin.Model:
         """A copy of the model without gravity, made once: its RNEA at (q, 0, qdot) is M qdot."""

@@ -56,6 +56,11 @@ KEYWORDS = {
     "pe_weight": "beta of the R^PE reward term: beta x the window mean of |Phi|_F^2, Phi the "
                  "adaptive LHS's regressor; training episodes only",
     "pe_window": "s, the R^PE window tau (default 1); with pe_weight only",
+    "mass_scale": "the plant's bodies x this (mass and inertia; one number or one per body) "
+                  "against the controller's model: H2 Case II's unknown inertial parameters",
+    "adaptive": "True: the LHS's model follows a Lyapunov estimate of the body scales "
+                "(dacph.adaptive.ScaleEstimator), info theta_hat; momentum and computed torque",
+    "adaptation_gain": "Gamma of the adaptive LHS (1/s, default 20); adaptive=True only",
     "task": "arms: reach | track",
     "n_links": "ArmN: 2..10",
 }

@@ -160,7 +160,8 @@ class DACEnv(gym.Env):
                  shield_limit=None, shield_gains=None, shield_margin: float | None = None,
                  obs_noise=None, torque_noise=None, delay: int | None = None, impulse=None,
                  target_range=None, observe: str | None = None, observer_pole: float | None = None,
-                 excitation=None, pe_weight: float | None = None, pe_window: float | None = None):
+                 excitation=None, pe_weight: float | None = None, pe_window: float | None = None,
+                 mass_scale=None, adaptive: bool = False, adaptation_gain: float | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         _refuse_inapplicable(system, n_links=n_links, task=task, lhs=lhs,
@@ -213,7 +214,8 @@ class DACEnv(gym.Env):
                 kw["target_range"] = _target_range(target_range)
             self.task = ArmTask(n, task=task, **kw)
         self.task.set_holding_effort(self._holding_effort())
-        self.lhs = self._make_lhs(system, gains, lhs, integrator)
+        self._make_mismatch(mass_scale, adaptive, adaptation_gain)
+        self.lhs = self._make_lhs(system, gains, lhs, integrator, ph=self._lhs_ph)
         self.shield = self._make_shield(shield, shield_limit, shield_gains, shield_margin)
         self.actuated = self.ph.actuation.actuated_dofs
         self.B_pinv = self.ph.actuation.B_pinv
@@ -301,7 +303,7 @@ class DACEnv(gym.Env):
             self.impulse = (mag, steps)
         #: a disturbance the vector env does not model (evaluation then runs episode by episode)
         self.disturbed = (self.obs_noise is not None or self.torque_noise is not None
-                          or self.delay > 0 or self.impulse is not None)
+                          or self.delay > 0 or self.impulse is not None or self._single_only)
         self._commands: list[np.ndarray] = []
 
     def _make_observer(self, observe, pole) -> None:
@@ -370,7 +372,44 @@ class DACEnv(gym.Env):
                          margin=_number("shield_margin", margin, positive=False),
                          u_low=self.plant.u_low, u_high=self.plant.u_high)
 
-    def _make_lhs(self, system, gains, law, integrator):
+    def _make_mismatch(self, mass_scale, adaptive, gain) -> None:
+        """H2 Case II: ``mass_scale`` makes the plant's bodies heavier or lighter than the
+        controller's model (mass and inertia x the scale; one number or one per body), and
+        ``adaptive`` gives the LHS a model of its own whose body scales follow the Lyapunov
+        estimate of dacph.adaptive.ScaleEstimator, updated every period from the measured q,
+        qdot, qddot and the input the controller commanded."""
+        self._lhs_ph, self.adapter, self._single_only = self.ph, None, False
+        if mass_scale is not None:
+            bodies = self.plant.model.nbody - 1
+            try:
+                scale = np.broadcast_to(np.asarray(mass_scale, float), (bodies,)).copy()
+            except (TypeError, ValueError):
+                scale = None
+            if (scale is None or isinstance(mass_scale, bool) or not np.isfinite(scale).all()
+                    or (scale <= 0).any()):
+                raise ValueError(f"mass_scale must be finite numbers > 0, one or {bodies} (one "
+                                 f"per body), got {mass_scale!r}")
+            self.plant.model.body_mass[1:] *= scale
+            self.plant.model.body_inertia[1:] *= scale[:, None]
+            self._single_only = True  # the vector env keeps the nominal bodies
+        if not isinstance(adaptive, bool):
+            raise ValueError(f"adaptive must be True or False, got {adaptive!r}")
+        if not adaptive:
+            if gain is not None:
+                raise ValueError("adaptation_gain applies with adaptive=True only")
+            return
+        if self.system == "cartpole":
+            raise ValueError("adaptive applies to the momentum and computed-torque LHS laws; "
+                             "the cart-pole's LQR is designed once on the nominal model")
+        from dacph.adaptive import ScaleEstimator  # noqa: PLC0415
+        self._lhs_ph = MechanicalPH.from_mjcf(self._model_path)  # the LHS's own model
+        self.adapter = ScaleEstimator(self._lhs_ph, gain=20.0 if gain is None
+                                      else _number("adaptation_gain", gain))
+        self._theta0 = self.adapter.theta.copy()
+        self._single_only = True  # the vector env has no adaptation
+
+    def _make_lhs(self, system, gains, law, integrator, *, ph=None):
+        ph = self.ph if ph is None else ph
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
         #: the LHS design in use (``dacph generalize`` retunes from it)
@@ -389,18 +428,18 @@ class DACEnv(gym.Env):
             if integrator not in (False, None):
                 raise ValueError("integrator is not available for the cart-pole LQR LHS; use integrator=False")
             Q, R = gains
-            return LQRLHS(self.ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R)
+            return LQRLHS(ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R)
         if law == "computed_torque":
             if integrator not in (False, None):
                 raise ValueError("integrator is only available with lhs='momentum'")
-            return ComputedTorqueLHS(self.ph, *gains)
+            return ComputedTorqueLHS(ph, *gains)
         if integrator is True or integrator == "paper":
             K_I = np.kron(PAPER_K_I, np.eye(self.n))
         elif integrator in (False, None, "off"):
             K_I = None
         else:
             K_I = np.asarray(integrator, float)
-        return MomentumLHS(self.ph, *gains, K_I=K_I)
+        return MomentumLHS(ph, *gains, K_I=K_I)
 
     # --- gymnasium API --------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -427,6 +466,9 @@ class DACEnv(gym.Env):
         self.steps = 0
         if self.observer is not None:
             self._u_held = np.zeros(self.plant.nu)
+        if self.adapter is not None:  # every episode starts from the nominal model
+            self.adapter.theta = self._theta0.copy()
+            self._lhs_ph.set_body_scales(self.adapter.scales)
         if self.excitation is not None:
             self.excitation.new_episode(self.np_random)
         if self.pe_reward is not None:
@@ -483,7 +525,8 @@ class DACEnv(gym.Env):
             shielded = self.shield.filter(q, qdot, u_cmd)
             u_cmd = shielded.u
         pushed = False
-        if self.observer is not None:  # what the controller knows it applies: its own command
+        u_cmd_known = u_cmd  # what the controller knows it applies: its own command
+        if self.observer is not None:
             self._u_held = np.minimum(np.maximum(u_cmd, self.plant.u_low), self.plant.u_high)
         if self.disturbed:
             u_cmd, pushed = self._disturb_input(u_cmd)
@@ -491,6 +534,10 @@ class DACEnv(gym.Env):
         pi = self.ph.measured_port(self._q, self._qdot, self.plant.qacc_view)  # the true port
         r_pe = (None if self.pe_reward is None  # R^PE on the measured state, this period's qddot
                 else self.pe_reward(q, qdot, self.plant.qacc_view))
+        if self.adapter is not None:  # adapt the LHS's model on this period's balance
+            u_known = np.minimum(np.maximum(u_cmd_known, self.plant.u_low), self.plant.u_high)
+            self.adapter.update(q, qdot, self.plant.qacc_view, u_known, self.control_period)
+            self._lhs_ph.set_body_scales(np.maximum(self.adapter.scales, 0.05))
         e_pi = pi - pi_c
         if self._integrating:
             self.lhs.advance(q, p, ref, self.control_period)
@@ -616,4 +663,6 @@ class DACEnv(gym.Env):
         if self.observer is not None:  # the observer's error against the true state
             info["p_error"] = self._pm - self._p
             info["q_error"] = self._qm - self._q
+        if self.adapter is not None:
+            info["theta_hat"] = self.adapter.scales.copy()
         return info

@@ -73,9 +73,9 @@ class DACVectorEnv(VectorEnv):
             raise ValueError("shield='cbf' runs in the single env only (gymnasium.make), not in "
                              "the vector env")
         if e0.disturbed:
-            raise ValueError("obs_noise, torque_noise, delay, impulse, observe='q', excitation "
-                             "and pe_weight run in the single env only (gymnasium.make), not in "
-                             "the vector env")
+            raise ValueError("obs_noise, torque_noise, delay, impulse, observe='q', excitation, "
+                             "pe_weight, mass_scale and adaptive run in the single env only "
+                             "(gymnasium.make), not in the vector env")
         self.single_observation_space = e0.observation_space
         self.single_action_space = e0.action_space
         self.observation_space = batch_space(e0.observation_space, N)

@@ -28,6 +28,11 @@ The experiments (``--experiments``):
   R^PE reward term on top of it (``pe_weight=0.01``: about 7 % of a step's bounded reward),
   on pendulum-hard, where learning the RHS matters: RMS |u - u*| (the RHS map learned) and
   episodes to 1.1x the oracle.
+- ``adaptive`` (H2 Case II): the pendulum's plant 1.5x heavier than the model
+  (``mass_scale=1.5``; the fixed LHS then falls from most states): DAC on the fixed LHS
+  against DAC on the adaptive LHS (``adaptive=true``: the model's body scale follows the
+  Lyapunov estimate), scored on the task's evaluation cost (the oracle keeps the nominal
+  model, so the ratio is not a measure here).
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
@@ -55,7 +60,7 @@ from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
 from experiments.report import jsonable, md_row
 
-EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation")
+EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive")
 #: the excitation experiment's delta_u (pendulum-hard's input range is +-15 N.m)
 EXCITATION = 'excitation={"amplitude": 1.5, "band": [0.1, 2.0]}'
 #: the observer experiment's tasks
@@ -132,6 +137,11 @@ def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Co
                        "excitation", "no excitation", "episodes_to_threshold_censored"),
             Comparison("R^PE on top of the excitation lowers RMS |u - u*|", "excitation + R^PE",
                        "excitation", "rms_u_minus_oracle")]
+    if experiment == "adaptive":
+        arms = [Arm("fixed LHS, mass x1.5", "pendulum", env=("mass_scale=1.5",)),
+                Arm("adaptive LHS, mass x1.5", "pendulum", env=("mass_scale=1.5", "adaptive=true"))]
+        return arms, [Comparison("under a +50 % mass error the adaptive LHS lowers DAC's cost",
+                                 "adaptive LHS, mass x1.5", "fixed LHS, mass x1.5", "eval_cost")]
     raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
 
 
@@ -154,7 +164,7 @@ class HypothesesConfig:
     """Quick protocol: 3 seeds, compare --quick's 64x64 SAC and lighter evaluation, and H1 on
     pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    """Which experiments: h1, reward, integrator, gamma, observer, excitation."""
+    """Which experiments: h1, reward, integrator, gamma, observer, excitation, adaptive."""
     tasks: tuple[str, ...] = ()
     """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
     cartpole-hard)."""

@@ -66,3 +66,66 @@ def test_without_excitation_nothing_is_learned_and_bad_gains_are_refused():
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="gain"):
             ScaleEstimator(ph, gain=bad)
+
+
+# ---------------------------------------------------------------------------- in the env
+def _adaptive_rollout(task, seconds=10.0, **kw):
+    import envs  # noqa: PLC0415
+
+    env = envs.make(task, mass_scale=1.5, adaptive=True, fall="none", episode_seconds=seconds,
+                    **kw).unwrapped
+    _, info = env.reset(seed=10001)
+    thetas = [info["theta_hat"]]  # at the reset: the nominal model
+    for _ in range(env.max_steps):
+        _, _, term, trunc, info = env.step(info["next_u_lhs"])
+        thetas.append(info["theta_hat"])
+        if term or trunc:
+            break
+    return env, np.array(thetas)
+
+
+def test_the_adaptive_lhs_finds_the_plants_mass_within_five_percent_in_ten_seconds():
+    """The issue's target: the pendulum's plant 1.5x the model, under excitation (H4's
+    multisine); measured 0.1 % after 2 s (and 0.2 % without the excitation, the regulation
+    transient and gravity alone)."""
+    env, th = _adaptive_rollout("pendulum", excitation={"amplitude": 3.0, "band": [0.2, 2.0]})
+    assert abs(th[-1, 0] - 1.5) / 1.5 <= 0.05
+    assert th[0, 0] == 1.0  # it starts from the nominal model
+    # the LHS's own model follows the estimate; the env's (the cost's, the oracle's) does not
+    q = np.array([0.4])
+    np.testing.assert_allclose(env._lhs_ph.gravity(q), th[-1, 0] * env.ph.gravity(q), rtol=1e-9)
+
+
+def test_the_arms_bodies_are_found_too():
+    _, th = _adaptive_rollout("arm2-reach", excitation={"amplitude": [3.0, 1.5], "band": [0.2, 3.0]})
+    np.testing.assert_allclose(th[-1], [1.5, 1.5], rtol=0.05)
+
+
+def test_adaptation_rescues_the_lhs_from_a_heavier_plant():
+    from agents import make_baseline  # noqa: PLC0415
+    from experiments import evaluate as ev  # noqa: PLC0415
+
+    cost = {}
+    for name, kw in (("fixed", {"mass_scale": 1.5}), ("adaptive", {"mass_scale": 1.5, "adaptive": True})):
+        env = ev.make_env("pendulum", "lhs", kw)
+        cost[name] = ev.mean_cost(ev.evaluate(env, make_baseline("lhs"), ev.eval_seeds(3), batched=False))
+    assert cost["adaptive"] < 0.5 * cost["fixed"], cost  # measured on 10 states: 139 against 2285
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"mass_scale": 0.0}, "mass_scale"),
+    ({"mass_scale": [1.0, 2.0]}, "mass_scale"),
+    ({"mass_scale": float("nan")}, "mass_scale"),
+    ({"adaptive": "yes"}, "adaptive"),
+    ({"adaptation_gain": 5.0}, "adaptation_gain applies"),
+    ({"adaptive": True, "adaptation_gain": -1.0}, "adaptation_gain"),
+])
+def test_bad_mismatch_keywords_are_refused(kw, match):
+    import gymnasium as gym  # noqa: PLC0415
+
+    import envs  # noqa: F401, PLC0415
+
+    with pytest.raises(ValueError, match=match):
+        gym.make("dacph/Pendulum-v0", **kw)
+    with pytest.raises(ValueError, match="adaptive applies"):
+        gym.make("dacph/CartPole-v0", adaptive=True)
