@@ -61,6 +61,9 @@ KEYWORDS = {
     "adaptive": "True: the LHS's model follows a Lyapunov estimate of the body scales "
                 "(dacph.adaptive.ScaleEstimator), info theta_hat; momentum and computed torque",
     "adaptation_gain": "Gamma of the adaptive LHS (1/s, default 20); adaptive=True only",
+    "gain_schedule": "pi_K: a list of 2-8 gain pairs; dac and residual get one more action "
+                     "that picks the next period's design (episodes start on the first)",
+    "switch_penalty": "reward charged per change of design (default 0.1); gain_schedule only",
     "task": "arms: reach | track",
     "n_links": "ArmN: 2..10",
 }

@@ -161,7 +161,8 @@ class DACEnv(gym.Env):
                  obs_noise=None, torque_noise=None, delay: int | None = None, impulse=None,
                  target_range=None, observe: str | None = None, observer_pole: float | None = None,
                  excitation=None, pe_weight: float | None = None, pe_window: float | None = None,
-                 mass_scale=None, adaptive: bool = False, adaptation_gain: float | None = None):
+                 mass_scale=None, adaptive: bool = False, adaptation_gain: float | None = None,
+                 gain_schedule=None, switch_penalty: float | None = None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
         _refuse_inapplicable(system, n_links=n_links, task=task, lhs=lhs,
@@ -216,6 +217,8 @@ class DACEnv(gym.Env):
         self.task.set_holding_effort(self._holding_effort())
         self._make_mismatch(mass_scale, adaptive, adaptation_gain)
         self.lhs = self._make_lhs(system, gains, lhs, integrator, ph=self._lhs_ph)
+        self._make_schedule(gain_schedule, switch_penalty, gains=gains, law=lhs,
+                            integrator=integrator)
         self.shield = self._make_shield(shield, shield_limit, shield_gains, shield_margin)
         self.actuated = self.ph.actuation.actuated_dofs
         self.B_pinv = self.ph.actuation.B_pinv
@@ -240,11 +243,18 @@ class DACEnv(gym.Env):
         self._obs_target = method != "e2e" and self.task.TARGET_VARIES
         obs_dim = 2 * n + (len(self.actuated) + (2 * n if self._obs_target else 0)
                            if method != "e2e" else 2 * n * (2 if self.task.tracking else 1))
+        if self._laws is not None:  # the active design, in [-1, 1]
+            obs_dim += 1
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
-        # the step's hot path reads these instead of the spaces (float64 bounds, flags)
+        # the step's hot path reads these instead of the spaces (float64 bounds, flags); they
+        # are the input's part of the action (without a gain schedule's pick)
         self._a_shape = self.action_space.shape
         self._a_low = self.action_space.low.astype(float)
         self._a_high = self.action_space.high.astype(float)
+        if self._laws is not None:  # one more action: the pick of the next period's design
+            self.action_space = gym.spaces.Box(
+                np.append(self.action_space.low, -1.0).astype(np.float32),
+                np.append(self.action_space.high, 1.0).astype(np.float32), dtype=np.float32)
         self._all_actuated = len(self.actuated) == n
         act = self.ph.actuation
         self._action_is_ctrlrange = bool(np.array_equal(self._a_low, act.u_low.astype(np.float32))
@@ -372,6 +382,48 @@ class DACEnv(gym.Env):
                          margin=_number("shield_margin", margin, positive=False),
                          u_low=self.plant.u_low, u_high=self.plant.u_high)
 
+    def _make_schedule(self, schedule, penalty, *, gains, law, integrator) -> None:
+        """Gain scheduling pi_K (#13): the agent's action gains one component that picks the
+        next period's LHS design from ``schedule`` (a list of gain pairs, each checked Hurwitz
+        like ``gains``; the pick's range [-1, 1] is cut into equal bins), and the reward a
+        ``switch`` term of -switch_penalty (default 0.1) per change of design. Episodes start
+        on the first design; the lhs and oracle references run on it fixed."""
+        self._laws = None
+        if schedule is None:
+            if penalty is not None:
+                raise ValueError("switch_penalty applies with gain_schedule only")
+            return
+        if self.method not in ("dac", "residual"):
+            raise ValueError(f"gain_schedule applies to methods dac and residual (their input "
+                             f"follows Pi_c), got method {self.method!r}")
+        if self.system == "cartpole":
+            raise ValueError("gain_schedule applies to the momentum and computed-torque laws, "
+                             "not the cart-pole's LQR")
+        if gains is not None:
+            raise ValueError("give the designs in gain_schedule (its first is the starting one), "
+                             "not gains as well")
+        if integrator not in (False, None, "off"):
+            raise ValueError("gain_schedule runs without the integrator (each design would need "
+                             "its own integrator state)")
+        if not isinstance(schedule, (list, tuple)) or not 2 <= len(schedule) <= 8:
+            raise ValueError(f"gain_schedule must be a list of 2 to 8 gain pairs, got {schedule!r}")
+        laws = []
+        for i, g in enumerate(schedule):
+            try:
+                laws.append(self._make_lhs(self.system, g, law, False, ph=self._lhs_ph))
+            except ValueError as e:
+                raise ValueError(f"gain_schedule[{i}]: {e}") from None
+        self._laws, self._designs = laws, [tuple(g) for g in schedule]
+        self.switch_penalty = _number("switch_penalty", 0.1 if penalty is None else penalty,
+                                      positive=False)
+        self.lhs, self.gains, self._active = laws[0], self._designs[0], 0
+        self._single_only = True  # the vector env has one law
+
+    def _pick(self, a_k: float) -> int:
+        """The design that the schedule's action component ``a_k`` in [-1, 1] picks."""
+        d = len(self._laws)
+        return int(min(d - 1, max(0, np.floor((min(max(a_k, -1.0), 1.0) + 1.0) / 2.0 * d))))
+
     def _make_mismatch(self, mass_scale, adaptive, gain) -> None:
         """H2 Case II: ``mass_scale`` makes the plant's bodies heavier or lighter than the
         controller's model (mass and inertia x the scale; one number or one per body), and
@@ -461,6 +513,8 @@ class DACEnv(gym.Env):
             raise ValueError(f"unknown reset options {sorted(unknown)}; accepted: ['qpos', 'qvel']")
         qpos, qvel = (self._state_option(options, k, v) for k, v in (("qpos", qpos), ("qvel", qvel)))
         self.plant.reset(qpos, qvel)
+        if self._laws is not None:  # every episode starts on the first design
+            self._active, self.lhs = 0, self._laws[0]
         self.lhs.reset()
         self._commands = [np.zeros(self.plant.nu) for _ in range(self.delay)]  # the delay line
         self.steps = 0
@@ -500,6 +554,14 @@ class DACEnv(gym.Env):
             a = np.asarray(action, dtype=float)
         except (TypeError, ValueError):
             raise ValueError(f"action must be an array of numbers, got {action!r}") from None
+        pick = None
+        if self._laws is not None:  # the last component picks the next period's design
+            if a.size != self.action_space.shape[0] or not np.isfinite(a).all():
+                raise ValueError(f"action must hold {self.action_space.shape[0]} finite numbers "
+                                 f"(the input, then the gain schedule's pick in [-1, 1]), got "
+                                 f"{action!r}")
+            a = a.reshape(-1)
+            pick, a = self._pick(float(a[-1])), a[:-1]
         if a.shape != self._a_shape:
             if a.size != self.action_space.shape[0]:
                 raise ValueError(f"action must hold {self.action_space.shape[0]} number(s), got "
@@ -555,12 +617,18 @@ class DACEnv(gym.Env):
             info.update(pi_c=pi_c, e_pi=e_pi, u_oracle=u_star,
                         cost=np.float64(task.boundary_cost() * (remaining + 1)))
             return obs_before, float(sum(terms.values())), True, False, info
+        switched = False
+        if pick is not None:  # the next period's Pi_c comes from the picked design
+            switched, self._active = pick != self._active, pick
+            self.lhs = self._laws[pick]
         self._update_targets()
         violation, terminated = task.assess(self._q)
         terms = task.reward_terms(e_q=self._e_q, e_p=self._e_p, u=u, q=self._q, e_pi=e_pi,
                                   constraint=violation)
         if r_pe is not None:
             terms["pe"] = r_pe
+        if pick is not None:
+            terms["switch"] = -self.switch_penalty * float(switched)
         cost = task.step_cost(e_q=self._e_q, e_p=self._e_p, u=u, constraint=violation)
         if terminated:
             terms["fall"] = -task.fall_charge() * remaining
@@ -634,9 +702,11 @@ class DACEnv(gym.Env):
                 parts += (self._ref.qdot, self._ref.qddot)
             return np.concatenate(parts, dtype=np.float32)
         pi_c = self._pi_c if self._all_actuated else self._pi_c[self.actuated]
-        if self._obs_target:
-            return np.concatenate((self._qm, self._pm, self._x_d, pi_c), dtype=np.float32)
-        return np.concatenate((self._qm, self._pm, pi_c), dtype=np.float32)
+        parts = ((self._qm, self._pm, self._x_d, pi_c) if self._obs_target
+                 else (self._qm, self._pm, pi_c))
+        if self._laws is not None:
+            parts += (np.array([2.0 * self._active / (len(self._laws) - 1) - 1.0]),)
+        return np.concatenate(parts, dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:
         """An input u (already inside the actuator's ctrlrange) as this env's action."""
@@ -665,4 +735,6 @@ class DACEnv(gym.Env):
             info["q_error"] = self._qm - self._q
         if self.adapter is not None:
             info["theta_hat"] = self.adapter.scales.copy()
+        if self._laws is not None:
+            info["gain_design"] = self._active
         return info

@@ -96,6 +96,9 @@ def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | Non
     if not training:  # excitation and R^PE shape training only; every evaluation runs without
         for k in TRAINING_AIDS:
             kw.pop(k, None)
+    if method in BASELINE_METHODS and "gain_schedule" in kw:  # the references run on the
+        kw["gains"] = kw.pop("gain_schedule")[0]  # schedule's first design, fixed
+        kw.pop("switch_penalty", None)
     if kw["method"] != "residual":  # the residual's own keyword: a residual run's oracle and
         kw.pop("residual_scale", None)  # lhs references run without it (train refuses it else)
     return task_table()[task].env_kwargs(kw, training=training)

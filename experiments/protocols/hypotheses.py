@@ -33,6 +33,9 @@ The experiments (``--experiments``):
   against DAC on the adaptive LHS (``adaptive=true``: the model's body scale follows the
   Lyapunov estimate), scored on the task's evaluation cost (the oracle keeps the nominal
   model, so the ratio is not a measure here).
+- ``schedule`` (the paper's time-varying K_k, #13's pi_K): DAC picking, every period, the
+  paper's design (-0.5, -1.5) or its fast one (-2, -5) (``gain_schedule``, a 0.1 charge per
+  switch) against DAC on the paper's design fixed, on the pendulum (evaluation cost).
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
@@ -60,7 +63,8 @@ from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
 from experiments.report import jsonable, md_row
 
-EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive")
+EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive",
+               "schedule")
 #: the excitation experiment's delta_u (pendulum-hard's input range is +-15 N.m)
 EXCITATION = 'excitation={"amplitude": 1.5, "band": [0.1, 2.0]}'
 #: the observer experiment's tasks
@@ -142,6 +146,12 @@ def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Co
                 Arm("adaptive LHS, mass x1.5", "pendulum", env=("mass_scale=1.5", "adaptive=true"))]
         return arms, [Comparison("under a +50 % mass error the adaptive LHS lowers DAC's cost",
                                  "adaptive LHS, mass x1.5", "fixed LHS, mass x1.5", "eval_cost")]
+    if experiment == "schedule":
+        designs = f"gain_schedule=[[{PAPER_GAINS[0]:g},{PAPER_GAINS[1]:g}],"
+        designs += f"[{PAPER_GAINS_FAST[0]:g},{PAPER_GAINS_FAST[1]:g}]]"
+        arms = [Arm("fixed gains", "pendulum"), Arm("scheduled gains", "pendulum", env=(designs,))]
+        return arms, [Comparison("picking the gains each period (pi_K) lowers DAC's cost",
+                                 "scheduled gains", "fixed gains", "eval_cost")]
     raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
 
 
@@ -164,7 +174,8 @@ class HypothesesConfig:
     """Quick protocol: 3 seeds, compare --quick's 64x64 SAC and lighter evaluation, and H1 on
     pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
     experiments: tuple[str, ...] = EXPERIMENTS
-    """Which experiments: h1, reward, integrator, gamma, observer, excitation, adaptive."""
+    """Which experiments: h1, reward, integrator, gamma, observer, excitation, adaptive,
+    schedule."""
     tasks: tuple[str, ...] = ()
     """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
     cartpole-hard)."""
