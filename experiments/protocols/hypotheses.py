@@ -304,7 +304,7 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
         if exp == "gamma":
             verdicts += _gamma_verdicts(res, cfg.bootstrap_reps, iqm["cost_ratio"])
         main_metric = comps[0].metric if comps else "cost_ratio"
-        panels[exp] = (main_metric, iqm[main_metric])
+        panels[exp] = (LABELS.get(main_metric, main_metric), iqm[main_metric])
         sections[exp] = {"arms": [a.label for a in arms], "verdicts": verdicts,
                          "iqm": {k: {a: vars(e) for a, e in v.items()} for k, v in iqm.items()},
                          "_iqm": iqm}
