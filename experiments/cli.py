@@ -110,15 +110,30 @@ def cmd_train(
                              f"(got other flags: {_changed(cfg, TrainConfig())})")
         run = resume_run(resume)
         _print_done(run)
+        _check_recordings([run])
         return
     if seeds is None:
-        _print_done(train(cfg))
+        run = train(cfg)
+        _print_done(run)
+        _check_recordings([run])
         return
     runs = []
     for s in parse_seeds(seeds):
         runs.append(train(dataclasses.replace(cfg, seed=s, name=None if cfg.name is None
                                               else f"{cfg.name}__{s}")))
     print(ev.learning_table([rd.read_json(r / rd.SUMMARY) | {"run": str(r)} for r in runs]))
+    _check_recordings(runs)
+
+
+def _check_recordings(folders: list[Path]) -> None:
+    """A run or evaluation whose recordings failed is an error at the end (exit status 2),
+    after its numbers, which are complete, have been written and printed."""
+    failed = [(f, rd.read_json(f / rd.SUMMARY).get("rollouts_note")) for f in folders
+              if rd.is_finished(f)]
+    failed = [(f, note) for f, note in failed if note]
+    if failed:
+        raise ValueError("recordings failed (the runs' numbers are saved): " + "; ".join(
+            f"{f}: {note}" for f, note in failed))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -180,6 +195,7 @@ def cmd_eval(
           f"(checkpoint episode {summary['checkpoint_episode']}): eval cost "
           f"{summary['eval_cost_mean']:.3f}, oracle {summary['oracle_cost_mean']:.3f}, "
           f"cost ratio {summary['cost_ratio']:.3f} -> {folder}")
+    _check_recordings([folder])
 
 
 # ---------------------------------------------------------------------------- view, demo

@@ -416,9 +416,9 @@ def save_recordings(folder, env: gym.Env, rolls: list[Rollout], *, prefix: str
     from pathlib import Path  # noqa: PLC0415
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     written = []
     try:
+        folder.mkdir(parents=True, exist_ok=True)
         for i, r in enumerate(traced):
             path = folder / f"{prefix}_eval{i:02d}_seed{r.seed}.rrd"
             tmp = path.with_name(f".tmp_{path.name}")

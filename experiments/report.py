@@ -133,6 +133,9 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
                      f"{s.get('relapse_ratio', 1.5):g} x afterwards: {s.get('relapses')}")
     lines += ["", "Figures: `figures/learning_curve.png`. Per-episode numbers: `metrics.csv`, "
               "`eval.csv`."]
+    if s.get("rollouts_note"):
+        lines += ["", f"**The recordings failed**: {s['rollouts_note']}. The numbers above are "
+                  f"complete; `dacph eval RUN --record N` records again."]
     runs.atomic_write_text(Path(run) / runs.REPORT, "\n".join(lines) + "\n")
 
 

@@ -460,11 +460,11 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress) -> dict[str, A
     plots.learning_curve_figure(prog.rows, run / rd.FIGURES / "learning_curve.png",
                                 threshold=ev.SUCCESS_RATIO,
                                 title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}")
-    write_run_report(run, summary)
     written, why = ev.save_recordings(run / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
     summary["rollouts"] = [str(Path(p).relative_to(run)) for p in written]
     if why:
         summary["rollouts_note"] = why
+    write_run_report(run, summary)  # it names a recording failure
     rd.write_json(run / rd.SUMMARY, summary)
     return summary
 

@@ -113,3 +113,24 @@ def test_view_exits_non_zero_when_the_viewer_fails(tmp_path, monkeypatch, capsys
     capsys.readouterr()
     assert main(["view", str(rrd)]) == 2
     assert "the Rerun viewer exited with status" in capsys.readouterr().err
+
+
+def test_failed_recordings_end_in_an_error_after_the_numbers_are_saved(tmp_path, capsys):
+    """A run whose recordings cannot be written still finishes (numbers, report) and the
+    command then exits 2 naming the failure; the report says so too."""
+    from experiments.protocols.train import TrainConfig, train  # noqa: PLC0415
+
+    cfg = TrainConfig(method="lhs", episodes=2, out=tmp_path, name="r", curve_eval_episodes=1,
+                      eval_episodes=1, record_episodes=1, progress=False)
+    run = train(cfg, stop_after=1)
+    import shutil  # noqa: PLC0415
+
+    shutil.rmtree(run / rd.ROLLOUTS, ignore_errors=True)
+    (run / rd.ROLLOUTS).write_text("a file where the recordings' folder goes")
+    assert main(["train", "--resume", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dacph: error: recordings failed") and str(run) in err
+    assert rd.is_finished(run)
+    s = json.loads((run / rd.SUMMARY).read_text())
+    assert s["rollouts"] == [] and "rollouts_note" in s
+    assert "recordings failed" in (run / rd.REPORT).read_text()
