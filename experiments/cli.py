@@ -25,7 +25,7 @@ import tyro
 
 from experiments import evaluate as ev
 from experiments import runs as rd
-from experiments.protocols.evaluate import evaluate_run
+from experiments.protocols.evaluate import EVAL_FIXED, evaluate_run
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, resume as resume_run, train
 
 __all__ = ["main", "VERBS"]
@@ -75,8 +75,8 @@ def cmd_list() -> None:
         if k != "method":  # chosen by --method
             print(f"  {k:<16} {v}")
     print("\nevaluation overrides (dacph eval RUN_DIR ...): --gains K21 K22, --integrator on|off, "
-          "--friction-scale S, --env KEY=VALUE (any keyword above but method, n_links, task, "
-          "residual_scale), --episodes N")
+          f"--friction-scale S, --env KEY=VALUE (any keyword above but {', '.join(EVAL_FIXED)}; "
+          f"not the training aids {', '.join(ev.TRAINING_AIDS)}), --episodes N")
     print("\nin Python: gymnasium.make(id, **keywords) for one env; gymnasium.make_vec(id, num_envs, "
           "**keywords) (or envs.make_vec(task, num_envs)) steps num_envs of them as one batch")
 

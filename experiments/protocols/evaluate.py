@@ -52,7 +52,7 @@ def load_run_policy(run: Path):
 
 #: environment keywords evaluation cannot change: they fix the policy's observation or action
 #: layout (or the method itself)
-EVAL_FIXED = ("method", "n_links", "task", "residual_scale")
+EVAL_FIXED = ("method", "n_links", "task", "residual_scale", "gain_schedule")
 
 
 def check_eval_overrides(overrides: dict[str, Any]) -> None:

@@ -36,6 +36,10 @@ The experiments (``--experiments``):
 - ``schedule`` (the paper's time-varying K_k, #13's pi_K): DAC picking, every period, the
   paper's design (-0.5, -1.5) or its fast one (-2, -5) (``gain_schedule``, a 0.1 charge per
   switch) against DAC on the paper's design fixed, on the pendulum (evaluation cost).
+- ``shield`` (H3): DAC trained and evaluated with the CBF shield (``shield=cbf`` at the
+  pendulum's soft limit, 1 rad) against DAC without it, on the pendulum: the claim tested is
+  a cost of shielding, "without the shield DAC costs less"; the shielded arm's hard
+  violations are in its runs' eval.csv.
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
@@ -64,7 +68,7 @@ from experiments.protocols.train import TrainConfig, train_job
 from experiments.report import jsonable, md_row
 
 EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive",
-               "schedule")
+               "schedule", "shield")
 #: the excitation experiment's delta_u (pendulum-hard's input range is +-15 N.m)
 EXCITATION = 'excitation={"amplitude": 1.5, "band": [0.1, 2.0]}'
 #: the observer experiment's tasks
@@ -152,6 +156,11 @@ def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Co
         arms = [Arm("fixed gains", "pendulum"), Arm("scheduled gains", "pendulum", env=(designs,))]
         return arms, [Comparison("picking the gains each period (pi_K) lowers DAC's cost",
                                  "scheduled gains", "fixed gains", "eval_cost")]
+    if experiment == "shield":
+        arms = [Arm("no shield", "pendulum"), Arm("trained with the shield", "pendulum",
+                                                   env=("shield=cbf",))]
+        return arms, [Comparison("training and running with the CBF shield costs DAC more",
+                                 "no shield", "trained with the shield", "eval_cost")]
     raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
 
 
@@ -175,7 +184,7 @@ class HypothesesConfig:
     pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
     experiments: tuple[str, ...] = EXPERIMENTS
     """Which experiments: h1, reward, integrator, gamma, observer, excitation, adaptive,
-    schedule."""
+    schedule, shield."""
     tasks: tuple[str, ...] = ()
     """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
     cartpole-hard)."""

@@ -114,6 +114,7 @@ CLI_CASES = [
     (["eval", "RUN", "--env", "friction_scale=2", "--friction-scale", "2"], "given twice"),
     (["eval", "RUN", "--out", "FILE"], "FILE"),
     (["eval", "RUN", "--env", "excitation=1"], "training only"),
+    (["eval", "RUN", "--env", "gain_schedule=[[-1,-2],[-2,-5]]"], "gain_schedule"),
     (T("--env", "excitation={\"amplitude\": 1, \"kind\": \"chirp\"}"), "chirp"),
     (T("--env", "pe_window=1"), "pe_window"),
     (T("--env", "observe=qdot"), "qdot"),

@@ -22,7 +22,8 @@ TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5,
 def hyp(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("hyp")
     run_hypotheses(HypothesesConfig(out=out, experiments=("h1", "reward", "integrator", "gamma", "observer",
-                                                 "excitation", "adaptive", "schedule"),
+                                                 "excitation", "adaptive", "schedule",
+                                                 "shield"),
                                     tasks=("pendulum",), seeds=2, episodes=1, sac=TINY_SAC,
                                     workers=2, progress=False, bootstrap_reps=50))
     return out
@@ -32,7 +33,7 @@ def test_every_claim_has_a_verdict_and_an_interval(hyp):
     s = json.loads((hyp / rd.SUMMARY).read_text())
     claims = [v for e in s["experiments"].values() for v in e["verdicts"]]
     assert {e for e in s["experiments"]} == {"h1", "reward", "integrator", "gamma", "observer",
-                                             "excitation", "adaptive", "schedule"}
+                                             "excitation", "adaptive", "schedule", "shield"}
     assert len(claims) >= 5
     for v in claims:
         assert v["verdict"].split()[0] in ("supported", "rejected", "inconclusive")
@@ -53,12 +54,12 @@ def test_runs_are_shared_between_experiments(hyp):
     assert "pendulum__dac__default" in settings and "pendulum__dac__gamma-0.99" not in settings
     # dac, e2e, port/both, integrator on, gammas, observer: q only x 2 tasks, pendulum-hard's
     # dac (also excitation's "no excitation"), excitation and excitation + R^PE, the two
-    # adaptive settings, the scheduled gains (its "fixed gains" is dac@pendulum)
-    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 3 + 2 + 2 + 1
+    # adaptive settings, the scheduled gains (its "fixed gains" is dac@pendulum), the shield
+    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 3 + 2 + 2 + 1 + 1
     rows = rd.read_csv(hyp / "results.csv")
     same = {r["run"] for r in rows if r["arm"] in ("dac@pendulum", "reward=state",
                                                    "gamma=0.99, paper gains", "full state@pendulum",
-                                                   "fixed gains")}
+                                                   "fixed gains", "no shield")}
     assert len(same) == 2  # one run per seed
 
 
