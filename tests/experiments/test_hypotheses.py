@@ -21,10 +21,9 @@ TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5,
 @pytest.fixture(scope="module")
 def hyp(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("hyp")
-    run_hypotheses(HypothesesConfig(out=out, experiments=("h1", "reward", "integrator", "gamma", "observer",
-                                                 "excitation", "adaptive", "schedule",
-                                                 "shield"),
+    run_hypotheses(HypothesesConfig(out=out, experiments=("h1", "reward", "integrator", "gamma", "adaptive"),
                                     tasks=("pendulum",), seeds=2, episodes=1, sac=TINY_SAC,
+                                    quick=True,  # the quick evaluation: 5 final states, not 10
                                     workers=2, progress=False, bootstrap_reps=50))
     return out
 
@@ -32,8 +31,7 @@ def hyp(tmp_path_factory) -> Path:
 def test_every_claim_has_a_verdict_and_an_interval(hyp):
     s = json.loads((hyp / rd.SUMMARY).read_text())
     claims = [v for e in s["experiments"].values() for v in e["verdicts"]]
-    assert {e for e in s["experiments"]} == {"h1", "reward", "integrator", "gamma", "observer",
-                                             "excitation", "adaptive", "schedule", "shield"}
+    assert {e for e in s["experiments"]} == {"h1", "reward", "integrator", "gamma", "adaptive"}
     assert len(claims) >= 5
     for v in claims:
         assert v["verdict"].split()[0] in ("supported", "rejected", "inconclusive")
@@ -52,15 +50,29 @@ def test_runs_are_shared_between_experiments(hyp):
     settings = {n.rsplit("__", 1)[0] for n in names}
     assert len(names) == 2 * len(settings)
     assert "pendulum__dac__default" in settings and "pendulum__dac__gamma-0.99" not in settings
-    # dac, e2e, port/both, integrator on, gammas, observer: q only x 2 tasks, pendulum-hard's
-    # dac (also excitation's "no excitation"), excitation and excitation + R^PE, the two
-    # adaptive settings, the scheduled gains (its "fixed gains" is dac@pendulum), the shield
-    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 3 + 2 + 2 + 1 + 1
+    # dac, e2e, port/both, integrator on, gammas, the two adaptive settings
+    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 2
     rows = rd.read_csv(hyp / "results.csv")
     same = {r["run"] for r in rows if r["arm"] in ("dac@pendulum", "reward=state",
-                                                   "gamma=0.99, paper gains", "full state@pendulum",
-                                                   "fixed gains", "no shield")}
+                                                   "gamma=0.99, paper gains")}
     assert len(same) == 2  # one run per seed
+
+
+def test_every_experiment_plans_its_runs_and_validates_their_keywords():
+    """The experiments the end-to-end fixture leaves out (observer, excitation, schedule,
+    shield: the verdicts are the same code) plan runs whose keywords build real envs, and share
+    the default DAC run with each other."""
+    from experiments.protocols.hypotheses import EXPERIMENTS  # noqa: PLC0415
+
+    designs, cfgs, names = HypothesesConfig(quick=True, seeds=2, experiments=EXPERIMENTS).plan()
+    assert set(designs) == set(EXPERIMENTS)
+    for exp in ("observer", "excitation", "schedule", "shield"):
+        arms, comps = designs[exp]
+        assert comps and {c.better for c in comps} | {c.worse for c in comps} <= {a.label for a in arms}
+    run = {n for (label, s), n in names.items() if s == 10 and label in (
+        "full state@pendulum", "fixed gains", "no shield", "dac@pendulum")}
+    assert run == {"pendulum__dac__default__10"}
+    assert len({c.name for c in cfgs}) == len(cfgs)
 
 
 def test_the_verdict_follows_the_interval():
