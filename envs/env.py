@@ -144,7 +144,9 @@ class DACEnv(gym.Env):
       task (arms): reach | track; target_range (arms): r or (lo, hi), see envs.KEYWORDS
       obs_noise, torque_noise, delay, impulse: evaluation disturbances (envs.KEYWORDS); the
              controller sees the noisy measurement, the cost and the port the true state. The
-             single env only (``disturbed``): the vector env refuses them.
+             single env only: the vector env refuses them.
+      observe, excitation, pe_weight, mass_scale, adaptive, gain_schedule, shield: the
+             single env only as well; ``single_env_features`` names those in use.
     """
 
     metadata = {"render_modes": []}
@@ -313,7 +315,7 @@ class DACEnv(gym.Env):
             self.impulse = (mag, steps)
         #: a disturbance the vector env does not model (evaluation then runs episode by episode)
         self.disturbed = (self.obs_noise is not None or self.torque_noise is not None
-                          or self.delay > 0 or self.impulse is not None or self._single_only)
+                          or self.delay > 0 or self.impulse is not None)
         self._commands: list[np.ndarray] = []
 
     def _make_observer(self, observe, pole) -> None:
@@ -330,7 +332,6 @@ class DACEnv(gym.Env):
         from dacph.observer import DEFAULT_POLE, MomentumObserver  # noqa: PLC0415
         self.observer = MomentumObserver(self.ph, self.control_period,
                                          pole=DEFAULT_POLE if pole is None else pole)
-        self.disturbed = True  # the vector env does not run the observer
         self._u_held = np.zeros(self.plant.nu)
 
     def _make_excitation(self, excitation, pe_weight, pe_window) -> None:
@@ -347,8 +348,6 @@ class DACEnv(gym.Env):
                                       control_period=self.control_period)
         elif pe_window is not None:
             raise ValueError("pe_window applies with pe_weight only")
-        if self.excitation is not None or self.pe_reward is not None:
-            self.disturbed = True  # the vector env runs neither
 
     def _make_shield(self, shield, limit, gains, margin):
         """The CBF-QP safety filter (dacph.shield) or None; its keywords are refused without it."""
@@ -417,7 +416,18 @@ class DACEnv(gym.Env):
         self.switch_penalty = _number("switch_penalty", 0.1 if penalty is None else penalty,
                                       positive=False)
         self.lhs, self.gains, self._active = laws[0], self._designs[0], 0
-        self._single_only = True  # the vector env has one law
+
+    @property
+    def single_env_features(self) -> list[str]:
+        """The keywords in use that only the single env runs: the vector env refuses them, and
+        evaluation under them runs one episode after another."""
+        on = {"shield='cbf'": self.shield is not None, "obs_noise": self.obs_noise is not None,
+              "torque_noise": self.torque_noise is not None, "delay": self.delay > 0,
+              "impulse": self.impulse is not None, "observe='q'": self.observer is not None,
+              "excitation": self.excitation is not None, "pe_weight": self.pe_reward is not None,
+              "mass_scale": self.mass_scale is not None, "adaptive=True": self.adapter is not None,
+              "gain_schedule": self._laws is not None}
+        return [k for k, v in on.items() if v]
 
     def _pick(self, a_k: float) -> int:
         """The design that the schedule's action component ``a_k`` in [-1, 1] picks."""
@@ -430,7 +440,7 @@ class DACEnv(gym.Env):
         ``adaptive`` gives the LHS a model of its own whose body scales follow the Lyapunov
         estimate of dacph.adaptive.ScaleEstimator, updated every period from the measured q,
         qdot, qddot and the input the controller commanded."""
-        self._lhs_ph, self.adapter, self._single_only = self.ph, None, False
+        self._lhs_ph, self.adapter, self.mass_scale = self.ph, None, None
         if mass_scale is not None:
             bodies = self.plant.model.nbody - 1
             try:
@@ -443,7 +453,7 @@ class DACEnv(gym.Env):
                                  f"per body), got {mass_scale!r}")
             self.plant.model.body_mass[1:] *= scale
             self.plant.model.body_inertia[1:] *= scale[:, None]
-            self._single_only = True  # the vector env keeps the nominal bodies
+            self.mass_scale = scale
         if not isinstance(adaptive, bool):
             raise ValueError(f"adaptive must be True or False, got {adaptive!r}")
         if not adaptive:
@@ -458,7 +468,6 @@ class DACEnv(gym.Env):
         self.adapter = ScaleEstimator(self._lhs_ph, gain=20.0 if gain is None
                                       else _number("adaptation_gain", gain))
         self._theta0 = self.adapter.theta.copy()
-        self._single_only = True  # the vector env has no adaptation
 
     def _make_lhs(self, system, gains, law, integrator, *, ph=None):
         ph = self.ph if ph is None else ph
@@ -587,9 +596,10 @@ class DACEnv(gym.Env):
             shielded = self.shield.filter(q, qdot, u_cmd)
             u_cmd = shielded.u
         pushed = False
-        u_cmd_known = u_cmd  # what the controller knows it applies: its own command
-        if self.observer is not None:
-            self._u_held = np.minimum(np.maximum(u_cmd, self.plant.u_low), self.plant.u_high)
+        u_known = None  # what the controller knows it applies: its own command, clipped
+        if self.observer is not None or self.adapter is not None:
+            u_known = np.minimum(np.maximum(u_cmd, self.plant.u_low), self.plant.u_high)
+            self._u_held = u_known
         if self.disturbed:
             u_cmd, pushed = self._disturb_input(u_cmd)
         u = self.plant.apply(u_cmd)
@@ -597,7 +607,6 @@ class DACEnv(gym.Env):
         r_pe = (None if self.pe_reward is None  # R^PE on the measured state, this period's qddot
                 else self.pe_reward(q, qdot, self.plant.qacc_view))
         if self.adapter is not None:  # adapt the LHS's model on this period's balance
-            u_known = np.minimum(np.maximum(u_cmd_known, self.plant.u_low), self.plant.u_high)
             self.adapter.update(q, qdot, self.plant.qacc_view, u_known, self.control_period)
             self._lhs_ph.set_body_scales(np.maximum(self.adapter.scales, 0.05))
         e_pi = pi - pi_c

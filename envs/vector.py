@@ -69,13 +69,10 @@ class DACVectorEnv(VectorEnv):
         self.num_envs = N = int(num_envs)
         self.envs = [DACEnv(system, **kwargs) for _ in range(N)]
         e0 = self.envs[0]
-        if e0.shield is not None:
-            raise ValueError("shield='cbf' runs in the single env only (gymnasium.make), not in "
-                             "the vector env")
-        if e0.disturbed:
-            raise ValueError("obs_noise, torque_noise, delay, impulse, observe='q', excitation, "
-                             "pe_weight, mass_scale and adaptive run in the single env only "
-                             "(gymnasium.make), not in the vector env")
+        single = e0.single_env_features
+        if single:
+            raise ValueError(f"{', '.join(single)} run{'s' if len(single) == 1 else ''} in the "
+                             f"single env only (gymnasium.make), not in the vector env")
         self.single_observation_space = e0.observation_space
         self.single_action_space = e0.action_space
         self.observation_space = batch_space(e0.observation_space, N)

@@ -232,11 +232,9 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv | None:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
     disabled: a row whose episode ended is left unsimulated until reset); None for an env
-    with no vector form (the CBF shield and the disturbances obs_noise, torque_noise, delay
-    and impulse run in the single env only), which ``evaluate``
-    then runs one episode after another."""
-    u = env.unwrapped
-    if getattr(u, "shield", None) is not None or getattr(u, "disturbed", False):
+    with no vector form (``DACEnv.single_env_features``: the shield, the disturbances and
+    #13's controller-side features), which ``evaluate`` then runs one episode after another."""
+    if getattr(env.unwrapped, "single_env_features", ()):
         return None
     spec = env.spec if env.spec is not None else env.unwrapped.spec
     if spec is None:
