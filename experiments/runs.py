@@ -377,10 +377,18 @@ def check_fields(cfg: Any, minimums: dict[str, int]) -> None:
         v = getattr(cfg, name)
         if v is None and defaults.get(name) is None:
             continue
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise ValueError(f"--{name.replace('_', '-')} must be a whole number >= {low}, "
-                             f"got {v!r}")
-    out = getattr(cfg, "out", None)
+        check_whole(f"--{name.replace('_', '-')}", v, low)
+    check_out_folder(getattr(cfg, "out", None))
+
+
+def check_whole(flag: str, value: Any, low: int) -> None:
+    """``value`` must be an int (not a bool) >= ``low``; else a ValueError naming ``flag``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{flag} must be a whole number >= {low}, got {value!r}")
+
+
+def check_out_folder(out: Path | str | None) -> None:
+    """An output folder may be missing (it is created), not a file."""
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"--out {out} is a file; it must be a folder (created if missing)")
 

@@ -83,16 +83,14 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     if not rd.is_finished(run):
         raise rd.RunDirError(f"{run} has not finished training (no {rd.SUMMARY}); finish it "
                              f"first with `dacph train --resume {run}`")
-    if out is not None and Path(out).exists() and not Path(out).is_dir():
-        raise ValueError(f"--out {out} is a file; it must be a folder (created if missing)")
+    rd.check_out_folder(out)
     overrides = dict(env_overrides or {})
     check_eval_overrides(overrides)
     if "gains" in overrides:
         overrides["gains"] = tuple(overrides["gains"])
     env_kwargs = {**cfg.env_kwargs(), **overrides}
     n = cfg.eval_episodes if episodes is None else episodes
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"--episodes must be a whole number >= 1, got {n!r}")
+    rd.check_whole("--episodes", n, 1)
     latest = rd.latest_checkpoint(run)
     policy, ckpt_episode = load_policy(run, cfg)
     if ckpt_episode is None and latest is not None:
