@@ -49,7 +49,7 @@ def project_steps_per_s(hidden: int, steps: int, *, implementation: str = "fast"
     with tempfile.TemporaryDirectory() as tmp:
         cfg = TrainConfig(task=TASK, method=METHOD, seed=0, episodes=episodes, out=Path(tmp),
                           name="bench", sac=sac, env=tuple(f"{k}={v}" for k, v in ENV.items()),
-                          eval_every=0, eval_episodes=1,
+                          eval_every=0, eval_episodes=1, select="last",
                           curve_eval_episodes=1, checkpoint_every=0, record_episodes=0,
                           progress=False)
         run = train(cfg)

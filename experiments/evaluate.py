@@ -40,8 +40,19 @@ SUCCESS_RATIO = 1.10
 
 
 def eval_seeds(n: int) -> list[int]:
-    """Reset seeds of the ``n`` fixed evaluation states."""
+    """Reset seeds of the ``n`` fixed evaluation (test) states."""
     return [EVAL_SEED_BASE + i for i in range(n)]
+
+
+#: the learning curve's states: validation states, disjoint from the evaluation (test) states
+#: and the training resets, so that a policy selected on them is scored on states it was not
+#: chosen on
+VALIDATION_SEED_BASE = 20_000
+
+
+def validation_seeds(n: int) -> list[int]:
+    """Reset seeds of the ``n`` fixed validation states (learning curve, policy selection)."""
+    return [VALIDATION_SEED_BASE + i for i in range(n)]
 
 
 # ---------------------------------------------------------------------------- environments

@@ -127,6 +127,15 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
          f"- note: the oracle u* is not the optimum of the `{env['reward']}` reward (it pays "
          f"effort the reward may rate otherwise), so a cost ratio below 1 is possible."),
     ]
+    if s.get("select") == "best":
+        last = s.get("last_policy", {})
+        lines.append(f"- reported policy: the one selected on {len(s.get('validation_seeds', []))} "
+                     f"validation states (reset seeds from {s['validation_seeds'][0]}, disjoint "
+                     f"from the evaluation states), after episode {s.get('selected_episode')}; "
+                     f"the last policy (episode {s['episodes']}) scores cost ratio "
+                     f"{last.get('cost_ratio', float('nan')):.3f} on the same states")
+    elif s.get("select") == "last":
+        lines.append(f"- reported policy: the last one (episode {s['episodes']})")
     if s.get("episodes_to_threshold") is not None or "threshold" in s:
         lines.append(f"- first episode within {s.get('threshold', 1.1):g} x oracle: "
                      f"{s.get('episodes_to_threshold')}; relapses above "

@@ -276,6 +276,19 @@ class SACAgent:
         return out
 
     # ------------------------------------------------------------- persistence
+    def policy_snapshot(self) -> dict[str, Any]:
+        """A copy of what the evaluation policy ``act`` computes with (the averaged actor and
+        the observation statistics), for validated policy selection: ``load_policy_snapshot``
+        makes ``act`` that policy again. Training state (optimizer, critics, buffer) is not in it."""
+        return copy.deepcopy({"eval_net": self._eval_net.state_dict(),
+                              "normalizer": self.normalizer.state_dict()})
+
+    def load_policy_snapshot(self, snap: dict[str, Any]) -> None:
+        """Make ``act`` the policy of a ``policy_snapshot`` (for evaluation: with ``eval_ema``
+        off the evaluation network is the actor itself, which training would then continue)."""
+        self._eval_net.load_state_dict(snap["eval_net"])
+        self.normalizer.load_state_dict(snap["normalizer"])
+
     def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
         """A snapshot (deep copy) of everything needed to continue training exactly (RNG states
         excluded). A copy, not references: the optimizer updates its state in place."""

@@ -97,6 +97,10 @@ class CompareConfig:
     networks 64x64 and the batch 64 unless set here)."""
     eval_episodes: int | None = None
     """Final-evaluation states per run (None: 10; 5 with --quick)."""
+    select: Literal["best", "last"] = "best"
+    """The policy each learned run reports, the same for every method: ``best``, the one with
+    the lowest cost on the learning curve's validation states (disjoint from the evaluation
+    states); ``last``, the one at the end of the budget (``dacph train --select``)."""
     workers: int | None = None
     """Parallel runs on this machine: worker processes, or the CPUs of a local Ray (None:
     os.cpu_count())."""
@@ -141,6 +145,7 @@ class CompareConfig:
         proto = dict(QUICK_TRAIN if self.quick else FULL_TRAIN)
         if self.eval_episodes is not None:
             proto["eval_episodes"] = self.eval_episodes
+        proto["select"] = self.select
         if self.resolved_episodes() < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
         if self.resolved_seeds() < 1:
@@ -171,6 +176,8 @@ def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
              if r.get("eval_cost_ratio") not in (None, "")]
     ls = ev.learning_stats(curve)
     reached = ls["episodes_to_threshold"]
+    summ = rd.read_json(run / rd.SUMMARY) if (run / rd.SUMMARY).exists() else {}
+    last = summ.get("last_policy", {})
     return {
         "method": cfg.method, "seed": cfg.seed, "run": str(run),
         "eval_cost": cost, "oracle_cost": o_cost, "cost_ratio": ev.cost_ratio(cost, o_cost),
@@ -184,6 +191,10 @@ def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
         "train_wall_s": rd.csv_float(rows[-1].get("wall_time_s")) if rows else math.nan,
         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
         "train_falls": rd.training_falls(rows),
+        # the reported policy's episode (select="best": chosen on the validation states) and
+        # the last policy's cost ratio on the same evaluation states (nan: it is the reported one)
+        "selected_episode": summ.get("selected_episode"),
+        "last_cost_ratio": float(last.get("cost_ratio", math.nan)),
     }
 
 
@@ -336,7 +347,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         "episodes": cfg.resolved_episodes(),
         "quick": cfg.quick, "sac": cfg.resolved_sac().to_dict(),
         "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
-                                                       "eval_episodes")},
+                                                       "eval_episodes", "select")},
         "env": env_desc, "bootstrap": stats.bootstrap_backend(),
         "iqm": {k: {m: vars(e) for m, e in t.items()} for k, t in table.items()},
         "reached_threshold": reached,
@@ -387,7 +398,12 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
                  "benchmark's.")
     L += [f"- Evaluation: deterministic policy; learning-curve points every "
           f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} fixed "
-          f"states, final evaluation on {s['protocol']['eval_episodes']} fixed states.",
+          f"validation states, final evaluation on {s['protocol']['eval_episodes']} other fixed "
+          f"states (the test states).",
+          ("- Reported policy, the same rule for every learned method: the learning-curve point "
+           "with the lowest cost on the validation states (`select=best`); the last policy's "
+           "cost ratio is in the Runs table beside it." if s['protocol'].get("select") == "best"
+           else "- Reported policy: the last one of each run (`select=last`)."),
           f"- Statistics: interquartile mean (rliable `aggregate_iqm`) over seeds with 95 % "
           f"bootstrap CIs; bootstrap: {s['bootstrap']}.", ""]
 
@@ -426,12 +442,14 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     L.append("")
 
     L += ["## Runs", "", "| method | seed | eval cost | cost ratio | RMS u-u* | steady-state err | "
-          "eval falls | episodes to 1.1x | train env steps | run wall [s] | reused |",
-          "|---|---|---|---|---|---|---|---|---|---|---|"]
+          "eval falls | episodes to 1.1x | policy of episode | last policy's ratio | "
+          "train env steps | run wall [s] | reused |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         L.append(f"| {r['method']} | {r['seed']} | {r['eval_cost']:.3f} | {r['cost_ratio']:.3f} | "
                  f"{r['rms_u_minus_oracle']:.4f} | {r['steady_state_error']:.5f} | {r['falls']} | "
                  f"{r['episodes_to_threshold'] if r['episodes_to_threshold'] is not None else 'never'} | "
+                 f"{_dash(r.get('selected_episode'))} | {_dash(r.get('last_cost_ratio'), '.3f')} | "
                  f"{r['env_steps']} | {r['train_wall_s']:.0f} | {'yes' if r['reused'] else 'no'} |")
     L += ["", "## Files", ""] + [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs] + [
           "- `summary.json` (IQM table, protocol), `results.csv` (one row per run), `curves.csv` "
@@ -443,6 +461,13 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"reused from an earlier compare). Run wall = the training loop's own wall time "
           f"(metrics.csv), {s['run_wall_s_sum']:.0f} s summed over runs.", ""]
     return "\n".join(L)
+
+
+def _dash(v: Any, spec: str = "") -> str:
+    """``v`` formatted, or '-' for None / nan (a baseline has no selected episode)."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec)
 
 
 def main() -> None:

@@ -21,7 +21,9 @@ from experiments.protocols.train import TrainConfig, agent_specs, make_training_
 
 
 def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=None):
-    """The run's policy from its newest checkpoint (a baseline for lhs / oracle runs)."""
+    """(policy, its episode): the run's reported policy from its newest checkpoint, the one
+    selected on the validation states under ``select='best'`` (a baseline for lhs / oracle
+    runs, episode None)."""
     if cfg.method not in ev.LEARNED_METHODS:
         return make_baseline(cfg.method), None
     latest = rd.load_latest_checkpoint(run)
@@ -40,6 +42,12 @@ def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=
         agent.load_state_dict(ckpt["agent"])
     except CheckpointMismatch as e:
         raise rd.RunDirError(f"checkpoint {latest[1]} does not fit {run / rd.CONFIG}: {e}") from e
+    if cfg.select == "best":  # the policy training selected on the validation states
+        if ckpt.get("best_policy") is None:
+            raise rd.RunDirError(f"checkpoint {latest[1]} holds no selected policy (the run "
+                                 f"selects on validation states, select='best')")
+        agent.load_policy_snapshot(ckpt["best_policy"])
+        return agent, ckpt["progress"]["best_episode"]
     return agent, latest[0]
 
 
@@ -92,9 +100,8 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     n = cfg.eval_episodes if episodes is None else episodes
     rd.check_whole("--episodes", n, 1)
     latest = rd.latest_checkpoint(run)
-    policy, ckpt_episode = load_policy(run, cfg)
-    if ckpt_episode is None and latest is not None:
-        ckpt_episode = latest[0]
+    policy, policy_episode = load_policy(run, cfg)
+    ckpt_episode = latest[0] if latest is not None else None
     rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy, episodes=n,
                                             env_kwargs=env_kwargs, keep_traces=record)
     tag_items = [f"{k}={_tag(v)}" for k, v in sorted(overrides.items())]
@@ -104,6 +111,8 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     rd.write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
     summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed,
                "episodes": ckpt_episode, "checkpoint_episode": ckpt_episode,
+               "policy_episode": policy_episode if policy_episode is not None else ckpt_episode,
+               "select": cfg.select,
                "run": str(run), "overrides": overrides, "env_kwargs": env_kwargs,
                **ev.eval_summary(rolls, oracle), "eval_seeds": ev.eval_seeds(n)}
     if record:

@@ -242,7 +242,8 @@ def run_paper(cfg: PaperConfig) -> Path:
                            out=out / "runs", name=f"{TASK}__dac__{cfg.seed}",
                            env=tuple(cfg.env) + (f"gains={list(cfg.gains)}",),
                            sac=cfg.resolved_sac(), progress=cfg.progress,
-                           reuse_stale=cfg.reuse_stale, **(QUICK_TRAIN if cfg.quick else {}))
+                           reuse_stale=cfg.reuse_stale, select="last",  # the paper's protocol
+                           **(QUICK_TRAIN if cfg.quick else {}))
         run = train_or_reuse(tcfg)
     t_train = time.perf_counter() - t_start
     policy, ckpt_episode = load_run_policy(run)

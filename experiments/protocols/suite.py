@@ -68,6 +68,9 @@ class SuiteConfig:
     """Extra environment keywords KEY=VALUE for every task and method (e.g. ``reward=port``)."""
     sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
     """SAC hyperparameters, the same for every task and learned method."""
+    select: Literal["best", "last"] = "best"
+    """The policy each learned run reports (``dacph compare --select``): ``best`` on the
+    validation states, or ``last``."""
     workers: int | None = None
     """Parallel runs on this machine: worker processes, or the CPUs of a local Ray (None:
     os.cpu_count())."""
@@ -107,7 +110,8 @@ class SuiteConfig:
         return cmp.CompareConfig(task=task, out=Path(self.out) / task, quick=self.quick,
                                  methods=self.methods, seeds=seeds, first_seed=self.first_seed,
                                  episodes=episodes,
-                                 env=self.env, sac=self.sac, workers=self.workers,
+                                 env=self.env, sac=self.sac, select=self.select,
+                                 workers=self.workers,
                                  backend=self.backend, address=self.address,
                                  record=self.record, bootstrap_reps=self.bootstrap_reps,
                                  reuse_stale=self.reuse_stale, progress=False)

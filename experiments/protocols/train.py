@@ -37,7 +37,7 @@ import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -79,10 +79,19 @@ class TrainConfig:
     """SAC hyperparameters (the same for every learned method)."""
     eval_every: int = 1
     """Evaluate the deterministic policy every this many training episodes (0: never)."""
-    curve_eval_episodes: int = 5
-    """Evaluation states per learning-curve point (the first of the fixed evaluation states)."""
+    curve_eval_episodes: int = 10
+    """Validation states per learning-curve point (``experiments.evaluate.validation_seeds``:
+    disjoint from the final evaluation's states and from the training resets)."""
     eval_episodes: int = 10
-    """Evaluation states of the final evaluation (eval.csv, summary.json)."""
+    """Evaluation (test) states of the final evaluation (eval.csv, summary.json)."""
+    select: Literal["best", "last"] = "best"
+    """Which policy a learned run reports. ``best``: the deterministic policy of the
+    learning-curve point with the lowest cost on the validation states (the latest of equal
+    ones), chosen during training and scored on the evaluation states it was not chosen on;
+    ``last``: the policy at the end of the budget. A run with ``best`` also scores its last
+    policy (summary.json's ``last_policy``). Measured on arm2-reach, where consecutive
+    evaluations of one run swung 1.0-1.6x the oracle and one state of ten where a final
+    policy fell cost 12x on the mean."""
     checkpoint_every: int = 5
     """Checkpoint every this many episodes (and always at the end)."""
     keep_checkpoints: int = 2
@@ -116,6 +125,7 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig fields {unknown}; known: {sorted(known)}")
         d = dict(d)
+        d.setdefault("select", "last")  # a run made before selection reported its last policy
         d["out"] = Path(d.get("out", "runs"))
         d["env"] = tuple(d.get("env", ()))
         d["sac"] = SACConfig.from_dict(d.get("sac", {}))
@@ -127,6 +137,12 @@ class TrainConfig:
         rd.check_fields(self, {"seed": 0, "episodes": 1, "eval_every": 0, "checkpoint_every": 0,
                                "record_episodes": 0, "eval_episodes": 1,
                                "curve_eval_episodes": 1, "keep_checkpoints": 1})
+        if self.select not in ("best", "last"):
+            raise ValueError(f"--select must be 'best' or 'last', got {self.select!r}")
+        if self.select == "best" and not self.eval_every:
+            raise ValueError("--select best picks a policy on the learning curve's validation "
+                             "states, and --eval-every 0 turns the curve off; give "
+                             "--eval-every N (N >= 1) or --select last")
         if self.seed >= 2**32:
             raise ValueError(f"seed must be below 2**32 (numpy's seed range), got {self.seed}")
         if "residual_scale" in self.env_kwargs() and self.method != "residual":
@@ -232,6 +248,8 @@ class _Progress:
     train_time_s: float = 0.0  # wall time in collection + updates
     eval_time_s: float = 0.0   # wall time in learning-curve evaluations
     rows: list[dict[str, Any]] = field(default_factory=list)
+    best_episode: int | None = None       # the selected policy's learning-curve point
+    best_eval_cost: float | None = None   # its cost on the validation states
 
 
 # ---------------------------------------------------------------------------- the loop
@@ -347,11 +365,13 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
 
     eval_env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
     oracle_env = ev.make_env(cfg.task, "oracle", cfg.env_kwargs())
-    curve_seeds = ev.eval_seeds(cfg.curve_eval_episodes)
+    curve_seeds = ev.validation_seeds(cfg.curve_eval_episodes)
     # the curve's states as one batch, built once (none when the curve is off)
     eval_vec = ev.vector_like(eval_env, len(curve_seeds)) if cfg.eval_every else None
     oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
     policy = agent if learned else make_baseline(cfg.method)
+    selecting = learned and cfg.select == "best"
+    best = checkpoint.get("best_policy") if checkpoint is not None else None
 
     bar = _progress_bar(cfg, prog.episode)
     # fall=restart: a fall resets the plant and the episode goes on until its length is used
@@ -409,12 +429,15 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                     prog.eval_time_s += time.perf_counter() - t_eval
                     row.update(eval_cost=c, oracle_cost=oracle_curve_cost,
                                eval_cost_ratio=ev.cost_ratio(c, oracle_curve_cost))
+                    if selecting and (prog.best_eval_cost is None or c <= prog.best_eval_cost):
+                        prog.best_episode, prog.best_eval_cost = prog.episode, c
+                        best = agent.policy_snapshot()
                 row["wall_time_s"] = prog.train_time_s + prog.eval_time_s
                 prog.rows.append(row)
                 rd.write_csv(run / rd.METRICS, prog.rows)
                 done = prog.episode >= cfg.episodes
                 if done or (cfg.checkpoint_every and prog.episode % cfg.checkpoint_every == 0):
-                    _save_checkpoint(run, cfg, prog, agent, env)
+                    _save_checkpoint(run, cfg, prog, agent, env, best)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(ret=f"{ep_return:.1f}", eval=_fmt(row.get("eval_cost")),
@@ -431,14 +454,28 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     if prog.episode < cfg.episodes:
         return run  # interrupted on purpose (stop_after); `resume` continues
     if rd.latest_checkpoint(run) is None or rd.latest_checkpoint(run)[0] < prog.episode:
-        _save_checkpoint(run, cfg, prog, agent, env)
-    _finish(run, cfg, policy, prog)
+        _save_checkpoint(run, cfg, prog, agent, env, best)
+    _finish(run, cfg, policy, prog, best)
     return run
 
 
-def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress) -> dict[str, Any]:
-    """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last)."""
+def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
+            best: dict | None = None) -> dict[str, Any]:
+    """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last).
+    With a selected policy (``best``) the last one is scored first, on the same states."""
     env_kwargs = cfg.env_kwargs()
+    selection: dict[str, Any] = {}
+    if best is not None:
+        last, last_oracle, _ = ev.evaluate_policy(cfg.task, cfg.method, policy,
+                                                  episodes=cfg.eval_episodes,
+                                                  env_kwargs=env_kwargs)
+        last_summary = ev.eval_summary(last, last_oracle)
+        selection = {"select": "best", "selected_episode": prog.best_episode,
+                     "selected_validation_cost": prog.best_eval_cost,
+                     "last_policy": {k: last_summary[k] for k in LAST_POLICY_KEYS}}
+        policy.load_policy_snapshot(best)
+    elif cfg.method in ev.LEARNED_METHODS:
+        selection = {"select": "last", "selected_episode": prog.episode}
     rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy,
                                             episodes=cfg.eval_episodes, env_kwargs=env_kwargs,
                                             keep_traces=cfg.record_episodes)
@@ -448,7 +485,9 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress) -> dict[str, A
     summary: dict[str, Any] = {
         "task": cfg.task, "method": cfg.method, "seed": cfg.seed, "episodes": prog.episode,
         **ev.eval_summary(rolls, oracle),
+        **selection,
         "eval_seeds": ev.eval_seeds(cfg.eval_episodes),
+        "validation_seeds": ev.validation_seeds(cfg.curve_eval_episodes) if cfg.eval_every else [],
         "env_kwargs": env_kwargs,
         "env_steps": prog.env_steps,
         "train_time_s": prog.train_time_s,
@@ -470,12 +509,13 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress) -> dict[str, A
 
 
 def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAgent | None,
-                     seeded: SeededResets) -> None:
+                     seeded: SeededResets, best: dict | None = None) -> None:
     ckpt = {
         "format": 1,
         "episode": prog.episode,
         "config": cfg.to_dict(),
         "agent": agent.state_dict() if agent is not None else None,
+        "best_policy": best,  # the selected policy so far (select="best"), else None
         "rng": _rng_state(),
         "reset_stream": seeded.state(),
         "progress": dataclasses.asdict(prog),
@@ -484,6 +524,11 @@ def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAge
     rd.prune_checkpoints(run, cfg.keep_checkpoints)
     if os.environ.get(KILL_AFTER_CHECKPOINT) == str(prog.episode):
         os.kill(os.getpid(), signal.SIGKILL)  # fault injection: a crash at a known point
+
+
+#: what summary.json keeps of the last policy's evaluation when another one was selected
+LAST_POLICY_KEYS = ("eval_cost_mean", "cost_ratio", "eval_rms_u_minus_oracle_mean",
+                    "eval_terminated_mean", "eval_steady_state_error_mean")
 
 
 #: fault injection for the resume test: ``DACPH_KILL_AFTER_CHECKPOINT=N`` makes training kill
