@@ -493,6 +493,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
     tally = RunTally(cfgs, progress=progress, desc=desc)
     pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                   initializer=init_worker)
+    restore = _sigterm_raises()
     try:
         futures = {pool.submit(job, c.to_dict()): i for i, c in enumerate(cfgs)}
         for fut in cf.as_completed(futures):
@@ -505,11 +506,32 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
                 tally.done(i, run, reused, wall)
     except BaseException:
         # interrupted (Ctrl-C) or broken pool: stop the workers now; runs are atomic and resume
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list(getattr(pool, "_processes", {}).values()):
+        # (the processes first: shutdown forgets them, ``_processes`` becomes None)
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for proc in procs:
             proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
         raise
     finally:
+        restore()
         tally.close()
     pool.shutdown(wait=True)
     return tally.outcome()
+
+
+def _sigterm_raises() -> Callable[[], None]:
+    """Make SIGTERM (``kill PID``, a batch scheduler's stop) raise SystemExit in the pool's
+    parent, so that the workers are terminated with it (by default the parent dies at once and
+    its workers go on training as orphans); returns the function that puts the old handler
+    back. A no-op outside the main thread, where signal handlers cannot be set."""
+    import signal  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(signum, frame):  # noqa: ARG001
+        raise SystemExit(128 + signum)
+
+    old = signal.signal(signal.SIGTERM, stop)
+    return lambda: signal.signal(signal.SIGTERM, old)

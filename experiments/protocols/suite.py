@@ -162,7 +162,9 @@ def _scores(tasks, compares) -> tuple[list[dict[str, Any]], list[str]]:
                          "score": oracle / cost if cost > 0 else math.nan,
                          "rms_u_minus_oracle": rd.csv_float(r["rms_u_minus_oracle"]),
                          "falls": int(r["falls"]),
-                         "episodes_to_threshold": r["episodes_to_threshold"] or None})
+                         "episodes_to_threshold": r["episodes_to_threshold"] or None,
+                         "selected_episode": r.get("selected_episode") or None,
+                         "last_cost_ratio": rd.csv_float(r.get("last_cost_ratio") or "nan")})
     methods = list(dict.fromkeys(r["method"] for r in rows))
     return rows, methods
 
@@ -190,6 +192,11 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
                                      title="normalized score (oracle cost / cost), IQM and 95 % CI")
     within = {(t, m): sum(r["cost_ratio"] <= TARGET_RATIO for r in rows
                           if r["task"] == t and r["method"] == m) for t in tasks for m in methods}
+    # the same count for the last policy of each run (where another one was reported)
+    within_last = {(t, m): sum((r["last_cost_ratio"] if math.isfinite(r["last_cost_ratio"])
+                                else r["cost_ratio"]) <= TARGET_RATIO for r in rows
+                               if r["task"] == t and r["method"] == m)
+                   for t in tasks for m in methods}
     rd.write_csv(out / "scores.csv", rows)
     summary = {
         "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "seed_list": seeds,
@@ -200,6 +207,8 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         "aggregate_iqm": {m: vars(e) for m, e in agg.items()},
         "per_task_iqm": {t: {m: vars(e) for m, e in v.items()} for t, v in per_task.items()},
         "within_target": {f"{t}/{m}": k for (t, m), k in within.items()},
+        "within_target_last_policy": {f"{t}/{m}": k for (t, m), k in within_last.items()},
+        "select": cfg.select,
         "target_ratio": TARGET_RATIO, "bootstrap": stats.bootstrap_backend(),
         "wall_time_s": {"runs": t_runs, "total": time.perf_counter() - t0},
         "backend": cfg.backend, "address": cfg.address,
@@ -213,12 +222,13 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     falls = {(t, m): sum(r["falls"] for r in rows if r["task"] == t and r["method"] == m)
              for t in tasks for m in methods}
     rd.atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
-                                         within, falls, compares, [fig, bars]))
+                                         within, falls, compares, [fig, bars], within_last))
     return path
 
 
 def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, compares,
-              figs) -> str:
+              figs, within_last) -> str:
+    best = cfg.select == "best"
     L = ["# dacph suite: leaderboard", "",
          f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds ({s['seed_list'][0]}.."
          f"{s['seed_list'][-1]}" + (", none used to tune a task)" if s["seed_list"][0] >= FIRST_FRESH_SEED
@@ -231,12 +241,20 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
          f"bound). 'within {TARGET_RATIO}x': seeds whose final cost is at most {TARGET_RATIO}x the "
          "oracle's. IQM over seeds (over seeds x tasks for the aggregate) with 95 % stratified "
          f"bootstrap CIs ({s['bootstrap']}). IQM at fewer than 4 runs is the plain mean.", "",
+         ("Reported policy, the same rule for every learned method: the learning-curve point "
+          "with the lowest cost on the validation states, which are disjoint from the evaluation "
+          "states the scores come from (`--select best`); the last column counts the runs whose "
+          "last policy is within the target." if best else
+          "Reported policy: the last one of each run (`--select last`)."), "",
          "## Aggregate over tasks", "",
-         md_row(["method", "normalized score IQM [95 % CI]", f"runs within {TARGET_RATIO}x"]),
-         "|---|---|---|"]
+         md_row(["method", "normalized score IQM [95 % CI]", f"runs within {TARGET_RATIO}x"]
+                + ([f"last policy within {TARGET_RATIO}x"] if best else [])),
+         "|---|---|---|" + ("---|" if best else "")]
     for m in methods:
         k = sum(within[(t, m)] for t in tasks)
-        L.append(md_row([m, agg[m].fmt(".3g"), f"{k}/{n_seeds * len(tasks)}"]))
+        kl = sum(within_last[(t, m)] for t in tasks)
+        L.append(md_row([m, agg[m].fmt(".3g"), f"{k}/{n_seeds * len(tasks)}"]
+                        + ([f"{kl}/{n_seeds * len(tasks)}"] if best else [])))
     L += ["", "## Per task", "",
           md_row(["task", "budget [episodes]", *methods]), "|---" * (len(methods) + 2) + "|"]
     for t in tasks:

@@ -204,3 +204,34 @@ def test_stats_iqm_and_bands():
     assert np.all(lo <= m) and np.all(m <= hi) and stats.monotonic_fraction(m) == 1.0
     t = np.linspace(0, 10, 201)
     assert settling_time(t, np.exp(-t)) == pytest.approx(3.0, abs=0.1)
+
+
+def test_a_terminated_compare_takes_its_workers_with_it(tmp_path):
+    """SIGTERM to a compare (``kill PID``) ends its worker processes too; the interrupted runs
+    stay resumable (no worker goes on training as an orphan)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    cmd = [sys.executable, "-m", "experiments.cli", "compare", "--task", "pendulum",
+           "--methods", "dac", "e2e", "--seeds", "1", "--episodes", "200", "--workers", "2",
+           "--out", str(tmp_path / "cmp"), "--no-progress", "--sac.hidden-sizes", "16", "16"]
+    proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[2],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    parent = psutil.Process(proc.pid)
+    deadline = time.monotonic() + 120
+    runs = tmp_path / "cmp" / "runs"
+    # wait until both runs are training (each has written its first metrics row)
+    while time.monotonic() < deadline and len(list(runs.glob("*/metrics.csv"))) < 2:
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        time.sleep(0.5)
+    workers = [c for c in parent.children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
+    assert len(workers) == 2, [c.cmdline() for c in parent.children(recursive=True)]
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) != 0
+    gone, alive = psutil.wait_procs(workers, timeout=30)
+    assert not alive, f"orphaned workers: {[p.pid for p in alive]}"
+    assert not any(rd.is_finished(r) for r in runs.iterdir())

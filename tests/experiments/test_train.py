@@ -350,3 +350,39 @@ def test_a_run_that_fails_later_is_marked_failed_and_never_blocks_a_corrected_re
     monkeypatch.setattr(ev, "evaluate", real)
     with pytest.warns(RuntimeWarning, match="held a failed run"):
         assert rd.is_finished(train(replace(cfg, name="t")))
+
+
+# ---------------------------------------------------------------------------- policy selection
+def test_the_reported_policy_is_the_one_with_the_lowest_validation_cost(tmp_path, reference):
+    from experiments import evaluate as ev
+    from experiments.protocols.evaluate import load_run_policy
+
+    rows = rd.read_csv(reference / rd.METRICS)
+    costs = [(float(r["eval_cost"]), int(r["episode"])) for r in rows]
+    best_cost = min(c for c, _ in costs)
+    expected = max(e for c, e in costs if c == best_cost)  # the latest of equal ones
+    s = json.loads((reference / rd.SUMMARY).read_text())
+    assert s["select"] == "best" and s["selected_episode"] == expected
+    assert s["validation_seeds"] and not set(s["validation_seeds"]) & set(s["eval_seeds"])
+    # the loaded policy is that episode's: it reproduces its validation cost
+    cfg = TrainConfig.from_dict(rd.read_config(reference))
+    policy, episode = load_run_policy(reference)
+    assert episode == expected
+    env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
+    again = ev.mean_cost(ev.evaluate(env, policy, s["validation_seeds"]))
+    assert again == pytest.approx(best_cost, rel=1e-9)
+    # the last policy's scores are those of the same training reported with select="last"
+    # (selection never changes training)
+    last_run = train(tiny(tmp_path, select="last"))
+    last = json.loads((last_run / rd.SUMMARY).read_text())
+    assert last["select"] == "last" and last["selected_episode"] == cfg.episodes
+    assert last["eval_cost_mean"] == pytest.approx(s["last_policy"]["eval_cost_mean"], rel=1e-6)
+    assert last["cost_ratio"] == pytest.approx(s["last_policy"]["cost_ratio"], rel=1e-6)
+    assert (results(rd.read_csv(last_run / rd.METRICS))
+            == results(rd.read_csv(reference / rd.METRICS)))
+
+
+def test_selecting_without_a_learning_curve_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="--select best.*--eval-every 0"):
+        tiny(tmp_path, eval_every=0).validate()
+    tiny(tmp_path, eval_every=0, select="last").validate()
