@@ -246,3 +246,45 @@ class LQRLHS:
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         pass
+
+
+def momentum_lqr_gains(model: MechanicalPH, *, control_period: float, q_weight: float,
+                       p_weight: float, u_weight: float, z_weight: float | None = 1.0,
+                       q_eq=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Gains (K21, K22, K_I) of the momentum law from a discrete-time LQR.
+
+    The momentum law cancels dH/dq, so about q_eq its closed loop is the double integrator
+    e_q' = M^-1 e_p, e_p' = Pi (M = M(q_eq)); with the integrator state z_q = int e_q it is
+    augmented by z_q' = e_q. The LQR of that loop sampled at ``control_period`` (zero-order
+    hold) under the cost q_weight |e_q|^2 + p_weight |e_p|^2 + u_weight |u|^2
+    (+ z_weight |z_q|^2) gives Pi = F_e e_q + F_v qdot + F_z z_q, i.e. K21 = F_e,
+    K22 = F_v M^-1 and the p-rows of K_I = [F_z, 0] (no integral of e_p: the paper's K_I
+    acts on it too, which pulls a chain back toward its initial pose). ``z_weight=None``: no
+    integrator (K_I None). The input cost is on u = B^+ Pi.
+
+    Full matrices, so each joint's gains account for the links it carries: scalar gains that
+    suit a 2-link arm make a 5-link chain's oracle fall.
+    """
+    from scipy.linalg import expm, solve_discrete_are
+
+    n = model.n
+    q_eq = np.zeros(n) if q_eq is None else np.asarray(q_eq, float)
+    M = model.mass_matrix(q_eq)
+    Minv = np.linalg.inv(M)
+    Z, I = np.zeros((n, n)), np.eye(n)
+    A = np.block([[Z, I], [Z, Z]])  # state (e_q, qdot), input Pi: qddot = M^-1 Pi
+    Bc = np.vstack([Z, Minv])
+    E = expm(np.block([[A, Bc], [np.zeros((n, 3 * n))]]) * control_period)
+    Ad, Bd = E[:2 * n, :2 * n], E[:2 * n, 2 * n:]
+    Qx = np.block([[q_weight * I, Z], [Z, p_weight * M @ M]])  # |e_p|^2 = |M qdot|^2
+    Binv = np.linalg.pinv(model.B)
+    R = u_weight * Binv.T @ Binv
+    if z_weight is not None:
+        Ad = np.block([[Ad, np.zeros((2 * n, n))], [control_period * I, Z, I]])
+        Bd = np.vstack([Bd, Z])
+        Qx = np.block([[Qx, np.zeros((2 * n, n))], [np.zeros((n, 2 * n)), z_weight * I]])
+    P = solve_discrete_are(Ad, Bd, Qx * control_period, R * control_period)
+    F = -np.linalg.solve(R * control_period + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    K21, K22 = F[:, :n], F[:, n:2 * n] @ Minv
+    K_I = None if z_weight is None else np.hstack([F[:, 2 * n:], Z])
+    return K21, K22, K_I

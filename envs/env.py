@@ -18,6 +18,7 @@ import numpy as np
 
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
                    MomentumLHS, OracleMap, lhs_input)
+from dacph.lhs import momentum_lqr_gains
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
@@ -126,8 +127,11 @@ class DACEnv(gym.Env):
               | residual (obs as dac, action du, u = B^+ Pi_c + du)
       gains: (K21, K22) for the momentum law or (Kp, Kd) for computed torque (scalars, diagonals
              or matrices); cart-pole: (Q diagonal, R) of the LQR. Unstable gains raise ValueError.
+             'lqr' (momentum law): full matrices from the discrete LQR of the linearized loop
+             under the task's evaluation-cost weights (``dacph.lhs.momentum_lqr_gains``).
       lhs: momentum (the paper's) | computed_torque (fully actuated systems)
-      integrator: False | True (the paper's K_I, kron'ed to n dofs) | an explicit K_I matrix
+      integrator: False | True (the paper's K_I, kron'ed to n dofs; with gains='lqr' the same
+             LQR's integral gain on e_q) | an explicit K_I matrix
       reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both | tolerance (bounded, in
               (0, 1]) | tolerance_effort (the state part bounded, minus w_u |u|^2) | alive (1 - the state
               cost); reward_weights (q, p, u, c[, port])
@@ -471,6 +475,8 @@ class DACEnv(gym.Env):
 
     def _make_lhs(self, system, gains, law, integrator, *, ph=None):
         ph = self.ph if ph is None else ph
+        if isinstance(gains, str):
+            gains, integrator = self._lqr_gains(system, gains, law, integrator, ph)
         if gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == _DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
         #: the LHS design in use (``dacph generalize`` retunes from it)
@@ -501,6 +507,21 @@ class DACEnv(gym.Env):
         else:
             K_I = np.asarray(integrator, float)
         return MomentumLHS(ph, *gains, K_I=K_I)
+
+    def _lqr_gains(self, system, gains, law, integrator, ph):
+        """gains='lqr': the momentum law's (K21, K22) from the discrete LQR of its linearized
+        loop under the task's own evaluation-cost weights (``dacph.lhs.momentum_lqr_gains``);
+        with integrator=True its K_I from the same design (the integral of e_q weighted 1)."""
+        if gains != "lqr":
+            raise ValueError(f"gains must be a pair of gains or 'lqr', got {gains!r}")
+        if system == "cartpole" or law != "momentum":
+            raise ValueError(f"gains='lqr' designs the momentum law's gains (lhs='momentum' on "
+                             f"a fully actuated system), got lhs={law!r} on the {system}")
+        W = self.task.W
+        K21, K22, K_I = momentum_lqr_gains(
+            ph, control_period=self.control_period, q_weight=W.q, p_weight=W.p, u_weight=W.u,
+            z_weight=1.0 if integrator is True else None)
+        return (K21.tolist(), K22.tolist()), (K_I.tolist() if integrator is True else integrator)
 
     # --- gymnasium API --------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -20,11 +20,18 @@ CHAIN_DAMPING = 0.02  # N.m.s, default viscous friction per joint
 GRAVITY = 9.81
 
 
+#: the smallest actuator range of a chain joint (N.m). Twice the holding torque alone gave the
+#: tip 0.88 N.m, where an input error of 0.5 N.m (57 % of its range) cost the oracle 43x on
+#: chain3 under every LHS design tried; with 3 N.m, 1.02x (the LQR design of the chain tasks)
+CHAIN_MIN_TORQUE = 3.0
+
+
 def chain_torque_limit(i: int, n_links: int) -> float:
     """Actuator range of joint i (N.m): twice the static torque that holds the links above it
-    horizontal, so every reachable target is attainable with margin."""
+    horizontal, so every reachable target is attainable with margin, and at least
+    CHAIN_MIN_TORQUE."""
     links_above = n_links - i
-    return 2.0 * GRAVITY * LINK_MASS * LINK_LENGTH * links_above**2 / 2.0
+    return max(2.0 * GRAVITY * LINK_MASS * LINK_LENGTH * links_above**2 / 2.0, CHAIN_MIN_TORQUE)
 
 
 def chain_joint(i: int) -> str:

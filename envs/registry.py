@@ -22,13 +22,10 @@ _ARM = {"fall": "terminate", "fall_limit": ARM_FALL_LIMIT}
 #: arm2-reach, DAC seed 0, 64x64: with episodes ending at a fall, 45 episodes were 5,900 env
 #: steps and DAC stayed at 52-88x the oracle; with full-length episodes, 1.5-2x from episode 28)
 _ARM_TRAINING = {"fall": "none"}
-#: the bounded reward the cart-pole and the arms train on (see TaskSpec.reason); the arms' omits
-#: the effort term (the evaluation cost keeps it: holding an arm against gravity costs about
-#: 1 per step of W_u |u|^2, which flattened the bounded reward and the arms fell)
+#: the bounded reward pendulum-hard trains on (see its TaskSpec.reason)
 _BOUNDED = {"reward": "tolerance"}
 #: the cart-pole's: the state part bounded, effort charged in full (see the cartpole's reason)
 _BOUNDED_STATE = {"reward": "tolerance_effort"}
-_BOUNDED_ARM = {"reward": "tolerance", "reward_weights": [1.0, 0.1, 0.0, 1.0]}
 #: the 2-link arm's LHS: the paper's momentum law with its integrator, and a 10 N.m actuator
 #: (the oracle needs at most 8.5 N.m on the evaluation states). Measured on arm2-reach with the
 #: oracle plus a constant input error: under computed torque (Kp 16, Kd 8) 0.5 N.m on joint 1
@@ -42,6 +39,10 @@ _BOUNDED_ARM = {"reward": "tolerance", "reward_weights": [1.0, 0.1, 0.0, 1.0]}
 _ARM2 = {"lhs": "momentum", "integrator": True, "reward": "tolerance_effort",
          "reward_weights": [1.0, 0.1, 0.002, 1.0]}
 _ARM2_LIMIT = 10.0
+#: the chains' LHS: the momentum law with gains from the LQR of its linearized loop under the
+#: task's own cost weights, and that LQR's integral gain (envs.DACEnv gains='lqr'); arm2's reward
+_CHAIN = {"lhs": "momentum", "gains": "lqr", "integrator": True, "reward": "tolerance_effort",
+          "reward_weights": [1.0, 0.1, 0.002, 1.0]}
 
 
 @dataclass(frozen=True)
@@ -139,14 +140,21 @@ _SPECS = [
              "arm2-reach with Coulomb friction 1 N.m per joint and a -30 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("arm", "hard"), training=_ARM_TRAINING),
-    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 3}, 45,
-             "generated planar 3-link chain: reach and hold random joint targets",
-             "arm2-reach's reward and fall handling with the computed-torque LHS (at the "
-             "momentum law's default gains with the integrator chain3's lhs and oracle cost "
-             "20-36x their computed-torque costs and chain5's oracle fell)", tags=("arm", "chain"), training=_ARM_TRAINING),
-    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_BOUNDED_ARM, **_ARM, "n_links": 5}, 45,
+    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARM, **_CHAIN, "n_links": 3}, 45,
+             "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
+             "with LQR gains and an integrator)",
+             "arm2-reach's reward and fall handling; the momentum law with full-matrix gains "
+             "from the LQR of its linearized loop under the task's cost weights, and its "
+             "integral gain on e_q: with the oracle plus 0.5 N.m on the base / the tip joint / "
+             "1 N.m on all, 1.03 / 1.02 / 1.24x its cost (computed torque Kp 16, Kd 8: 16.8 / "
+             "263 / 263x, falls); the scalar momentum gains made chain5's oracle fall; every "
+             "motor at least 3 N.m (the tip's was 0.88)", tags=("arm", "chain"),
+             training=_ARM_TRAINING),
+    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_ARM, **_CHAIN, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
-             "as chain3-reach", tags=("arm", "chain"), training=_ARM_TRAINING),
+             "as chain3-reach (the oracle plus 0.5 N.m on the base / the tip: 1.01 / 1.02x; 1 N.m "
+             "on all: 9.3x, one fall of ten; computed torque: 3.5 / 94 / 93x)",
+             tags=("arm", "chain"), training=_ARM_TRAINING),
 ]
 
 #: measured: the mean evaluation cost of lhs and oracle on each task's 10 evaluation states
@@ -159,8 +167,8 @@ _REFERENCE = {
     "arm2-reach": {"lhs": 67.1558164, "oracle": 73.79079807},
     "arm2-track": {"lhs": 96.67063541, "oracle": 104.9473534},
     "arm2-hard": {"lhs": 279.0220602, "oracle": 150.9425383},
-    "chain3-reach": {"lhs": 56.82689486, "oracle": 42.18117829},
-    "chain5-reach": {"lhs": 223.4320833, "oracle": 207.5231264},
+    "chain3-reach": {"lhs": 27.97280649, "oracle": 28.06009155},
+    "chain5-reach": {"lhs": 227.3174442, "oracle": 228.1524438},
 }
 
 #: task name -> TaskSpec

@@ -149,3 +149,43 @@ def test_computed_torque_is_M_qddot_plus_bias():
     expected = ph.mass_matrix(q) @ qddot + ph.bias(q, qdot)
     np.testing.assert_allclose(lhs.pi_c(q, ph.momentum(q, qdot), ref, qdot), expected, atol=1e-12)
     np.testing.assert_allclose(lhs.pi_c(q, ph.momentum(q, qdot), ref), expected, atol=1e-12)
+
+
+def test_momentum_lqr_gains_are_optimal_for_the_sampled_loop():
+    """The LQR gains of the chains' LHS: simulate the sampled linear loop they were designed
+    for and check that no nearby gain does better on the same quadratic cost."""
+    from dacph.lhs import momentum_lqr_gains
+    from envs.models import model_path
+
+    ph = dacph.MechanicalPH.from_mjcf(model_path("chain", n_links=3))
+    n, Ts = 3, 0.01
+    K21, K22, K_I = momentum_lqr_gains(ph, control_period=Ts, q_weight=1.0, p_weight=0.1,
+                                       u_weight=0.01, z_weight=1.0)
+    assert np.all(K_I[:, n:] == 0)
+    M = ph.mass_matrix(np.zeros(n))
+    F = np.hstack([K21, K22 @ M, K_I[:, :n]])  # Pi = F (e_q, qdot, z_q)
+    # the sampled plant: e_q'' = M^-1 Pi under a zero-order hold, z_q' = e_q (Euler)
+    Z, I = np.zeros((n, n)), np.eye(n)
+    A = np.block([[Z, I], [Z, Z]])
+    E = expm(np.block([[A, np.vstack([Z, np.linalg.inv(M)])], [np.zeros((n, 3 * n))]]) * Ts)
+    Ad = np.block([[E[:2 * n, :2 * n], np.zeros((2 * n, n))], [Ts * I, Z, I]])
+    Bd = np.vstack([E[:2 * n, 2 * n:], Z])
+    assert np.abs(np.linalg.eigvals(Ad + Bd @ F)).max() < 1.0
+
+    rng = np.random.default_rng(0)
+    x0s = rng.normal(size=(8, 3 * n)) * np.r_[np.full(n, 0.5), np.full(n, 1.0), np.zeros(n)]
+
+    def cost(G):  # summed over the initial states, 30 s each
+        total, X = 0.0, x0s.T.copy()
+        for _ in range(3000):
+            U, P = G @ X, M @ X[n:2 * n]
+            total += (np.sum(X[:n] ** 2) + 0.1 * np.sum(P ** 2) + 0.01 * np.sum(U ** 2)
+                      + np.sum(X[2 * n:] ** 2)) * Ts
+            X = Ad @ X + Bd @ U
+        return total
+
+    best = cost(F)
+    for _ in range(4):
+        dF = F * rng.normal(scale=0.05, size=F.shape)  # 5 % on each entry
+        assert np.abs(np.linalg.eigvals(Ad + Bd @ (F + dF))).max() < 1.0
+        assert cost(F + dF) > best

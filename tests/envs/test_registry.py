@@ -57,7 +57,13 @@ def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     # the arm's design: the momentum law with the paper's integrator, 10 N.m motors
     assert type(env.lhs).__name__ == "MomentumLHS" and env.lhs.K_Ip is not None
     assert np.all(env.action_space.high == 10.0) and np.all(env.plant.u_high == 10.0)
-    assert type(envs.make("chain3-reach").unwrapped.lhs).__name__ == "ComputedTorqueLHS"
+    # the chains': the momentum law with LQR gains (full matrices) and its integral gain on
+    # e_q only, every motor at least 3 N.m
+    chain3 = envs.make("chain3-reach").unwrapped
+    assert type(chain3.lhs).__name__ == "MomentumLHS" and chain3.lhs.K21.shape == (3, 3)
+    assert np.count_nonzero(chain3.lhs.K21 - np.diag(np.diag(chain3.lhs.K21))) > 0
+    assert np.all(chain3.lhs.K_Ip[:, 3:] == 0) and np.all(np.diag(chain3.lhs.K_Ip[:, :3]) < 0)
+    assert chain3.plant.u_high.min() == 3.0 and chain3.task.w.u == 0.002
     assert envs.make("arm2-hard", reward="port").unwrapped.task.reward_mode == "port"
     chain = envs.make("chain5-reach").unwrapped
     assert chain.n == 5 and np.all(chain.task.fall_limit == envs.registry.ARM_FALL_LIMIT)
