@@ -107,7 +107,8 @@ def test_cost_is_minus_the_state_reward_until_a_fall_and_charges_the_fall_in_ful
 
 
 def test_tolerance_reward_is_bounded_one_at_the_target_and_tenth_at_the_margin():
-    env = envs.make("chain3-reach").unwrapped  # plain tolerance, no effort term
+    env = envs.make("chain3-reach", reward="tolerance",  # plain tolerance, no effort term
+                    reward_weights=[1.0, 0.1, 0.0, 1.0]).unwrapped
     env.reset(seed=0)
     t, n = env.task, env.n
     zero = np.zeros(n)

@@ -212,7 +212,7 @@ def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
 
 @pytest.mark.parametrize("task, reward, training, unit", [
     ("arm2-reach", "tolerance_effort", ", training episodes `fall=none`", "N.m"),
-    ("chain3-reach", "tolerance", ", training episodes `fall=none`", "N.m"),
+    ("chain3-reach", "tolerance_effort", ", training episodes `fall=none`", "N.m"),
     ("cartpole", "tolerance_effort", "", "N")])
 def test_a_runs_report_states_its_tasks_design_and_units(tmp_path, task, reward, training, unit):
     """The report reads the resolved design, not only the user's keywords (it used to print
