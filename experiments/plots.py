@@ -82,24 +82,29 @@ def _soft_band(ax, limit=np.pi / 4):
 
 # ---------------------------------------------------------------------------- a run's figure
 def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, title: str,
-                          threshold: float) -> Path:
-    """A run's learning curve from its metrics.csv rows: training cost and evaluation cost ratio
-    per episode. Written like every file of a run directory (fsync'ed, renamed)."""
+                          threshold: float, selected: int | None = None) -> Path:
+    """A run's learning curve from its metrics.csv rows: training cost and the validation
+    cost ratio per episode, the reported policy's episode marked (``selected``). Written like
+    every file of a run directory (fsync'ed, renamed)."""
     ep = [r["episode"] for r in rows]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     a1.plot(ep, [max(r["cost"], 1e-9) for r in rows], ".-", label="training episode cost")
     ev = [(r["episode"], r["eval_cost"], r["oracle_cost"]) for r in rows
           if r.get("eval_cost") is not None]
     if ev:
-        a1.plot([e for e, _, _ in ev], [c for _, c, _ in ev], "o-", label="eval cost")
-        a1.plot([e for e, _, _ in ev], [o for _, _, o in ev], "k--", label="oracle (eval states)")
+        a1.plot([e for e, _, _ in ev], [c for _, c, _ in ev], "o-", label="validation cost")
+        a1.plot([e for e, _, _ in ev], [o for _, _, o in ev], "k--",
+                label="oracle (validation states)")
         a2.plot([e for e, _, _ in ev], [c / o if o else float("nan") for _, c, o in ev], "o-")
+        pick = [(e, c / o) for e, c, o in ev if e == selected and o]
+        if pick:
+            a2.plot(*pick[0], "*", color="tab:red", ms=14, label=f"reported policy (episode {selected})")
     a2.axhline(threshold, color="g", ls=":", label=f"{threshold:g} x oracle")
     a2.axhline(1.0, color="k", ls="--", lw=0.8)
     a1.set_yscale("log")
     a2.set_yscale("log")
     a1.set_ylabel("cost = -return")
-    a2.set_ylabel("eval cost / oracle cost")
+    a2.set_ylabel("validation cost / oracle cost")
     a2.set_xlabel("training episode")
     a1.legend(fontsize=8)
     a2.legend(fontsize=8)

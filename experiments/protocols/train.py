@@ -498,6 +498,7 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     }
     plots.learning_curve_figure(prog.rows, run / rd.FIGURES / "learning_curve.png",
                                 threshold=ev.SUCCESS_RATIO,
+                                selected=prog.best_episode if best is not None else None,
                                 title=f"{cfg.task} / {cfg.method} / seed {cfg.seed}")
     written, why = ev.save_recordings(run / rd.ROLLOUTS, env, rolls, prefix=cfg.method)
     summary["rollouts"] = [str(Path(p).relative_to(run)) for p in written]
