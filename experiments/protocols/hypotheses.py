@@ -327,7 +327,7 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
                "bootstrap": stats.bootstrap_backend(), "runs": len(cfgs),
                "budgets": {c.task: c.episodes for c in cfgs},
                "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
-                                                              "eval_episodes")},
+                                                              "eval_episodes", "select")},
                "runs_reused": int(sum(d["reused"] for d in done)),
                "experiments": {e: {k: v for k, v in s.items() if k != "_iqm"}
                                for e, s in sections.items()},
@@ -379,8 +379,11 @@ def _markdown(cfg, designs, sections, s, fig) -> str:
          "Budget (training episodes): " + ", ".join(f"{t} {e}" for t, e in s["budgets"].items())
          + f". Evaluation: the task's own cost (whatever the training reward) on "
          f"{s['protocol']['eval_episodes']} fixed states at the end, a learning-curve point every "
-         f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} states"
-         ". One SAC for every run"
+         f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} "
+         "validation states (other states)"
+         + ("; each run reports the policy of its lowest validation cost"
+            if s['protocol'].get('select') == "best" else "; each run reports its last policy")
+         + ". One SAC for every run"
          + (" (**--quick**: compare --quick's 64x64 SAC and evaluation, 3 seeds: a smoke-level "
             "verdict)" if cfg.quick else "") + f". SAC: {s['sac']}.", "",
          "Verdict from P(A better than B), rliable's probability of improvement (Mann-Whitney "
