@@ -169,6 +169,12 @@ def _scores(tasks, compares) -> tuple[list[dict[str, Any]], list[str]]:
     return rows, methods
 
 
+def _within(rows, tasks, methods, ratio) -> dict[tuple[str, str], int]:
+    """(task, method) -> runs whose ``ratio(row)`` is within TARGET_RATIO x the oracle."""
+    return {(t, m): sum(ratio(r) <= TARGET_RATIO for r in rows
+                        if r["task"] == t and r["method"] == m) for t in tasks for m in methods}
+
+
 def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t0: float) -> Path:
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
@@ -190,13 +196,10 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         title=f"dacph suite: {len(tasks)} tasks x {n_seeds} seeds", target=1 / TARGET_RATIO)
     bars = plots.suite_scores_figure(per_task, agg, out / rd.FIGURES / "scores_by_task.png",
                                      title="normalized score (oracle cost / cost), IQM and 95 % CI")
-    within = {(t, m): sum(r["cost_ratio"] <= TARGET_RATIO for r in rows
-                          if r["task"] == t and r["method"] == m) for t in tasks for m in methods}
-    # the same count for the last policy of each run (where another one was reported)
-    within_last = {(t, m): sum((r["last_cost_ratio"] if math.isfinite(r["last_cost_ratio"])
-                                else r["cost_ratio"]) <= TARGET_RATIO for r in rows
-                               if r["task"] == t and r["method"] == m)
-                   for t in tasks for m in methods}
+    within = _within(rows, tasks, methods, lambda r: r["cost_ratio"])
+    # the same count for the last policy of each run (nan: the last policy is the reported one)
+    within_last = _within(rows, tasks, methods, lambda r: (
+        r["last_cost_ratio"] if math.isfinite(r["last_cost_ratio"]) else r["cost_ratio"]))
     rd.write_csv(out / "scores.csv", rows)
     summary = {
         "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "seed_list": seeds,

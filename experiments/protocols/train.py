@@ -464,21 +464,22 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last).
     With a selected policy (``best``) the last one is scored first, on the same states."""
     env_kwargs = cfg.env_kwargs()
-    selection: dict[str, Any] = {}
-    if best is not None:
-        last, last_oracle, _ = ev.evaluate_policy(cfg.task, cfg.method, policy,
-                                                  episodes=cfg.eval_episodes,
-                                                  env_kwargs=env_kwargs)
-        last_summary = ev.eval_summary(last, last_oracle)
-        selection = {"select": "best", "selected_episode": prog.best_episode,
-                     "selected_validation_cost": prog.best_eval_cost,
-                     "last_policy": {k: last_summary[k] for k in LAST_POLICY_KEYS}}
+    last = None
+    if best is not None:  # the last policy on the evaluation states, then the selected one
+        last = ev.evaluate(ev.make_env(cfg.task, cfg.method, env_kwargs), policy,
+                           ev.eval_seeds(cfg.eval_episodes))
         policy.load_policy_snapshot(best)
-    elif cfg.method in ev.LEARNED_METHODS:
-        selection = {"select": "last", "selected_episode": prog.episode}
     rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy,
                                             episodes=cfg.eval_episodes, env_kwargs=env_kwargs,
                                             keep_traces=cfg.record_episodes)
+    selection: dict[str, Any] = {}
+    if last is not None:  # scored against the same oracle rollouts as the selected policy
+        last_summary = ev.eval_summary(last, oracle)
+        selection = {"select": "best", "selected_episode": prog.best_episode,
+                     "selected_validation_cost": prog.best_eval_cost,
+                     "last_policy": {k: last_summary[k] for k in LAST_POLICY_KEYS}}
+    elif cfg.method in ev.LEARNED_METHODS:
+        selection = {"select": "last", "selected_episode": prog.episode}
     rd.write_csv(run / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
     curve = [(r["episode"], r["eval_cost_ratio"]) for r in prog.rows
              if r.get("eval_cost_ratio") is not None]
