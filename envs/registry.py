@@ -26,23 +26,26 @@ _ARM_TRAINING = {"fall": "none"}
 _BOUNDED = {"reward": "tolerance"}
 #: the cart-pole's: the state part bounded, effort charged in full (see the cartpole's reason)
 _BOUNDED_STATE = {"reward": "tolerance_effort"}
-#: the 2-link arm's LHS: the paper's momentum law with its integrator, and a 10 N.m actuator
-#: (the oracle needs at most 8.5 N.m on the evaluation states). Measured on arm2-reach with the
-#: oracle plus a constant input error: under computed torque (Kp 16, Kd 8) 0.5 N.m on joint 1
-#: (1.7 % of the old +-30 N.m range) cost 2.2x the oracle and 2 N.m on joint 2 22x, so no learned
-#: map came near 1.2x; under the momentum law with the integrator 1.09x and 1.54x
-#: its training reward: the bounded state part with the effort charged at a fifth of the
-#: cost's weight (holding the arm costs at most about 0.15 per step of it, against up to 1 of
-#: the tolerance). Without effort the residual policy learned the reach and then drifted to
-#: 2-3x the oracle on effort the reward did not see; at the cost's own weight (0.01) it never
-#: held (10x) (tuning seeds 0, 10 and 11)
-_ARM2 = {"lhs": "momentum", "integrator": True, "reward": "tolerance_effort",
+#: the arms' LHS (arm2 and the chains): the momentum law with full-matrix gains from the LQR of
+#: its linearized loop under the task's own cost weights, and that LQR's integral gain on e_q
+#: (envs.DACEnv gains='lqr'). Measured with the oracle plus a constant input error, cost over the
+#: oracle's own on arm2-reach: 0.5 N.m on joint 1 / 2 N.m on joint 2 / 1 N.m on both 1.02 / 1.05 /
+#: 1.06x (the paper's scalar gains with the integrator: 1.09 / 1.54 / 1.43x; computed torque, Kp 16,
+#: Kd 8: 2.2 / 22x); on chain3 0.5 N.m on the base / the tip / 1 N.m on all 1.03 / 1.02 / 1.24x
+#: (computed torque 16.8 / 263 / 263x). Its training reward: the bounded state part with the
+#: effort charged at a fifth of the cost's weight (holding the arm costs at most about 0.15 per
+#: step of it, against up to 1 of the tolerance). Without effort the residual policy learned the
+#: reach and then drifted to 2-3x the oracle on effort the reward did not see; at the cost's own
+#: weight (0.01) it never held (10x) (arm2-reach, tuning seeds 0, 10 and 11)
+_ARMS = {"lhs": "momentum", "gains": "lqr", "integrator": True, "reward": "tolerance_effort",
          "reward_weights": [1.0, 0.1, 0.002, 1.0]}
+#: the residual method's range on the arms: du within +-30 % of the motors' half range. With the
+#: full range the residual policy fell: chain3-reach seed 10 47x the oracle (one fall in 10),
+#: arm2-reach seeds 10 and 11 10-50x on the validation states; with 30 % (tuned on arm2-reach,
+#: seeds 0, 10 and 11 of the earlier design) chain3-reach held from every state, 0.96-1.27x
+_ARM_METHODS = {"residual": {"residual_scale": 0.3}}
+#: the 2-link arm's motors (N.m): the oracle needs at most 8.5 N.m on the evaluation states
 _ARM2_LIMIT = 10.0
-#: the chains' LHS: the momentum law with gains from the LQR of its linearized loop under the
-#: task's own cost weights, and that LQR's integral gain (envs.DACEnv gains='lqr'); arm2's reward
-_CHAIN = {"lhs": "momentum", "gains": "lqr", "integrator": True, "reward": "tolerance_effort",
-          "reward_weights": [1.0, 0.1, 0.002, 1.0]}
 
 
 @dataclass(frozen=True)
@@ -66,13 +69,17 @@ class TaskSpec:
     reference: dict[str, float] = field(default_factory=dict)
     tags: tuple[str, ...] = ()
     training: dict[str, Any] = field(default_factory=dict)
+    methods: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def env_kwargs(self, overrides: dict[str, Any] | None = None, *,
                    training: bool = False) -> dict[str, Any]:
         """The design's keywords (with the training-only ones if ``training``) and a method's
         or user's overrides on top. A ``friction`` dict is merged field by field onto the
-        design's (``friction={"coulomb": 0.3}`` on arm2-reach keeps its 10 N.m torque limit)."""
-        return merge_overrides({**self.kwargs, **(self.training if training else {})}, overrides)
+        design's (``friction={"coulomb": 0.3}`` on arm2-reach keeps its 10 N.m torque limit).
+        The method named by ``overrides["method"]`` gets its own keywords (``methods``) too."""
+        own = self.methods.get((overrides or {}).get("method"), {})
+        return merge_overrides({**self.kwargs, **own, **(self.training if training else {})},
+                               overrides)
 
 
 def merge_overrides(base: dict[str, Any], overrides: dict[str, Any] | None) -> dict[str, Any]:
@@ -120,41 +127,41 @@ _SPECS = [
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("cartpole", "underactuated", "hard")),
-    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARM, **_ARM2, **_ARM2_SIZED}, 45,
-             "planar 2-link arm: reach and hold random joint targets (momentum LHS with the "
-             "paper's integrator, 10 N.m motors)",
-             "the paper's momentum LHS with its integrator: under computed torque (Kp 16, Kd 8) "
-             "a constant input error of 0.5 N.m cost 2.2x the oracle and 2 N.m on joint 2 22x, "
-             "with the integrator 1.09x and 1.54x; 10 N.m motors (the oracle needs at most "
-             "8.5 N.m; +-30 N.m of exploration spun the arm); tolerance of the state part (0.1 "
-             "at a state cost of 0.125 n per step) minus the effort at a fifth of the cost's "
-             "weight (without effort the residual drifted to 2-3x the oracle, at the cost's "
-             "weight it never held); a joint past 3 pi / 4 ends an evaluation episode",
-             tags=("arm",), training=_ARM_TRAINING),
+    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARM, **_ARMS, **_ARM2_SIZED}, 45,
+             "planar 2-link arm: reach and hold random joint targets (momentum LHS with LQR gains "
+             "and an integrator, 10 N.m motors)",
+             "the momentum law with full-matrix gains from the LQR of its linearized loop under "
+             "the task's cost weights, and its integral gain on e_q: with the oracle plus 0.5 N.m "
+             "on joint 1 / 2 N.m on joint 2 / 1 N.m on both, 1.02 / 1.05 / 1.06x its cost (the "
+             "paper's scalar gains with the integrator: 1.09 / 1.54 / 1.43x; computed torque, Kp "
+             "16, Kd 8: 2.2 / 22x); 10 N.m motors (the oracle needs at most 8.5 N.m; +-30 N.m of "
+             "exploration spun the arm); tolerance of the state part (0.1 at a state cost of "
+             "0.125 n per step) minus the effort at a fifth of the cost's weight (without effort "
+             "the residual drifted to 2-3x the oracle, at the cost's weight it never held); a "
+             "joint past 3 pi / 4 ends an evaluation episode",
+             tags=("arm",), training=_ARM_TRAINING, methods=_ARM_METHODS),
     TaskSpec("arm2-track", "dacph/Arm2-v0",
-             {**_ARM, **_ARM2, **_ARM2_SIZED, "task": "track"}, 45,
+             {**_ARM, **_ARMS, **_ARM2_SIZED, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
              "as arm2-reach, with a moving reference", tags=("arm", "tracking"),
-             training=_ARM_TRAINING),
-    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARM, **_ARM2, **_ARM2_HARD}, 45,
+             training=_ARM_TRAINING, methods=_ARM_METHODS),
+    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARM, **_ARMS, **_ARM2_HARD}, 45,
              "arm2-reach with Coulomb friction 1 N.m per joint and a -30 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
-             tags=("arm", "hard"), training=_ARM_TRAINING),
-    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARM, **_CHAIN, "n_links": 3}, 45,
+             tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM_METHODS),
+    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARM, **_ARMS, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
              "with LQR gains and an integrator)",
-             "arm2-reach's reward and fall handling; the momentum law with full-matrix gains "
-             "from the LQR of its linearized loop under the task's cost weights, and its "
-             "integral gain on e_q: with the oracle plus 0.5 N.m on the base / the tip joint / "
+             "arm2-reach's design: with the oracle plus 0.5 N.m on the base / the tip joint / "
              "1 N.m on all, 1.03 / 1.02 / 1.24x its cost (computed torque Kp 16, Kd 8: 16.8 / "
              "263 / 263x, falls); the scalar momentum gains made chain5's oracle fall; every "
              "motor at least 3 N.m (the tip's was 0.88)", tags=("arm", "chain"),
-             training=_ARM_TRAINING),
-    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_ARM, **_CHAIN, "n_links": 5}, 45,
+             training=_ARM_TRAINING, methods=_ARM_METHODS),
+    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_ARM, **_ARMS, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
              "as chain3-reach (the oracle plus 0.5 N.m on the base / the tip: 1.01 / 1.02x; 1 N.m "
              "on all: 9.3x, one fall of ten; computed torque: 3.5 / 94 / 93x)",
-             tags=("arm", "chain"), training=_ARM_TRAINING),
+             tags=("arm", "chain"), training=_ARM_TRAINING, methods=_ARM_METHODS),
 ]
 
 #: measured: the mean evaluation cost of lhs and oracle on each task's 10 evaluation states
@@ -164,9 +171,9 @@ _REFERENCE = {
     "pendulum-hard": {"lhs": 1059.127199, "oracle": 102.2023832},
     "cartpole": {"lhs": 1.319218017, "oracle": 1.318224858},
     "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
-    "arm2-reach": {"lhs": 67.1558164, "oracle": 73.79079807},
-    "arm2-track": {"lhs": 96.67063541, "oracle": 104.9473534},
-    "arm2-hard": {"lhs": 279.0220602, "oracle": 150.9425383},
+    "arm2-reach": {"lhs": 84.21584809, "oracle": 84.44075624},
+    "arm2-track": {"lhs": 115.312715, "oracle": 115.8106677},
+    "arm2-hard": {"lhs": 412.0693983, "oracle": 188.0690666},
     "chain3-reach": {"lhs": 27.97280649, "oracle": 28.06009155},
     "chain5-reach": {"lhs": 227.3174442, "oracle": 228.1524438},
 }

@@ -59,7 +59,9 @@ def cmd_list() -> None:
         print(f"  {'':<14} {spec.env_id}: {spec.description}; LHS {law}; cost weights "
               f"(q, p, u, c) = {env.task.W.as_list()}, fall {env.task.fall}, boundary cost "
               f"{env.task.boundary_cost():.4g}/step"
-              + "".join(f"; training episodes: {k}={v}" for k, v in spec.training.items()))
+              + "".join(f"; training episodes: {k}={v}" for k, v in spec.training.items())
+              + "".join(f"; method {m}: " + ", ".join(f"{k}={v}" for k, v in kw.items())
+                        for m, kw in spec.methods.items()))
     print("\nmethods (--method):")
     desc = {
         "dac": "SAC on (x, Pi_c) -> u: the paper's data-assisted control",

@@ -65,7 +65,7 @@ def env_description(env_kwargs: dict[str, Any], task: str = "pendulum") -> dict[
     spec = ev.task_table()[task]
     return {"reward": t.reward_mode, "weights": [t.w.q, t.w.p, t.w.u, t.w.constraint],
             "cost_weights": t.W.as_list(), "tolerance_margin": t.tolerance_margin,
-            "design": spec.reason, "task_kwargs": spec.kwargs,
+            "design": spec.reason, "task_kwargs": spec.kwargs, "task_methods": spec.methods,
             "fall": t.fall, "fall_limit": float(np.max(t.fall_limit)),
             "soft_limit": float(np.max(t.soft_limit)), "boundary_cost": float(t.boundary_cost()),
             "fall_charge": float(t.fall_charge()),

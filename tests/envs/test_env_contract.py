@@ -135,11 +135,11 @@ def test_residual_scale_narrows_the_residuals_range_and_only_applies_to_residual
     env = envs.make("arm2-reach", method="residual", residual_scale=0.2)  # 10 N.m motors
     np.testing.assert_allclose(env.action_space.high, [2.0, 2.0])
     lhs = envs.make("arm2-reach", method="residual", residual_scale=0.2)
-    env.reset(seed=0)
-    lhs.reset(seed=0)
+    env.reset(seed=3)  # a state whose LHS input is inside the motors' range (seed 0 saturates)
+    lhs.reset(seed=3)
     u_lhs = lhs.step(np.zeros(2, np.float32))[4]["u"]  # du = 0: the LHS law's input
     _, _, _, _, info = env.step(np.array([3.0, -2.0], np.float32))  # 3 is clipped to 2
-    assert np.abs(u_lhs).max() > 1.0
+    assert np.abs(u_lhs).max() > 1.0 and np.abs(u_lhs).max() < 8.0
     np.testing.assert_allclose(info["u"], np.clip(u_lhs + [2.0, -2.0], -10, 10), atol=1e-9)
     with pytest.raises(ValueError, match="residual_scale applies to method 'residual' only"):
         envs.make("arm2-reach", method="dac", residual_scale=0.2)

@@ -54,11 +54,12 @@ def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     assert env.task.fall == "terminate" and env.task.reward_mode == "tolerance_effort"
     assert env.task.w.u == 0.002 and env.task.W.u == 0.01  # effort in the reward, a fifth
     assert env.base_friction.coulomb == 1.0 and env.base_friction.gear_error == pytest.approx(-0.3)
-    # the arm's design: the momentum law with the paper's integrator, 10 N.m motors
+    # the arms' design (arm2 and the chains): the momentum law with LQR gains (full matrices)
+    # and its integral gain on e_q only; arm2 has 10 N.m motors, every chain motor >= 3 N.m
     assert type(env.lhs).__name__ == "MomentumLHS" and env.lhs.K_Ip is not None
+    assert np.count_nonzero(env.lhs.K21 - np.diag(np.diag(env.lhs.K21))) > 0
+    assert np.all(env.lhs.K_Ip[:, 2:] == 0) and np.all(np.diag(env.lhs.K_Ip[:, :2]) < 0)
     assert np.all(env.action_space.high == 10.0) and np.all(env.plant.u_high == 10.0)
-    # the chains': the momentum law with LQR gains (full matrices) and its integral gain on
-    # e_q only, every motor at least 3 N.m
     chain3 = envs.make("chain3-reach").unwrapped
     assert type(chain3.lhs).__name__ == "MomentumLHS" and chain3.lhs.K21.shape == (3, 3)
     assert np.count_nonzero(chain3.lhs.K21 - np.diag(np.diag(chain3.lhs.K21))) > 0
@@ -79,3 +80,19 @@ def test_training_only_keywords_apply_to_training_episodes_alone():
     assert ev.make_env("arm2-reach", "dac", {"fall": "terminate"}, training=True
                        ).unwrapped.task.fall == "terminate"
     assert ev.make_env("pendulum", "dac", training=True).unwrapped.task.fall == "terminate"
+
+
+def test_a_methods_own_keywords_apply_to_that_method_alone():
+    """The arms' residual runs with du in +-30 % of the motors' half range (its training and its
+    evaluation); dac and the references never see the keyword, and a user's value wins."""
+    for name in ("arm2-reach", "arm2-hard", "chain3-reach"):
+        assert envs.TASKS[name].methods == {"residual": {"residual_scale": 0.3}}
+        for training in (False, True):
+            res = ev.make_env(name, "residual", training=training).unwrapped
+            assert res.residual_scale == 0.3
+            assert np.allclose(res.action_space.high, 0.3 * res.plant.u_high)
+    assert np.all(ev.make_env("arm2-reach", "dac").unwrapped.action_space.high == 10.0)
+    assert ev.make_env("arm2-reach", "lhs").unwrapped.method == "dac"  # the references run as dac
+    assert ev.make_env("arm2-reach", "residual", {"residual_scale": 1.0}
+                       ).unwrapped.residual_scale == 1.0
+    assert ev.make_env("pendulum", "residual").unwrapped.residual_scale == 1.0
