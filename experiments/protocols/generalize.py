@@ -355,7 +355,8 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
                      "cache": str(out / "evals" / f"{run.name}.json")})
     rows = _pool(jobs, cfg)
     rows += _baseline_rows(task, base_kw, grid, oracle, n, cfg.threshold)
-    return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs})}
+    return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs}),
+            "select": sorted({c.select for c, _ in runs})}
 
 
 def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, Any]]:
@@ -450,6 +451,12 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
     return report
 
 
+#: how a run's reported policy was chosen (``TrainConfig.select``), as the report states it
+SELECT_TEXT = {"best": "the learning-curve point with the lowest cost on the validation states "
+                       "(`select=best`)",
+               "last": "the policy at the end of the budget (`select=last`)"}
+
+
 def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[str]:
     grid, n = sec["grid"], sec["episodes"]
     L = [f"## {task}", "",
@@ -457,6 +464,9 @@ def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[s
          f"{sec['seeds']}; baselines lhs and oracle. {n} fixed evaluation states per condition, "
          "the same for every method; no policy retrained. The oracle is rerun at each condition "
          "(it knows that condition's friction, not its noise, delay or pushes).",
+         "- Each run's reported policy: "
+         + " and ".join(SELECT_TEXT[k] for k in sec.get("select", []) if k in SELECT_TEXT)
+         + " (the run's `select`), the policy its own report scores.",
          "- Cost: the task's own evaluation cost; cost / oracle uses the oracle at the same "
          "condition. The oracle is a reference, not a bound: under a state reward a learned "
          "policy can cost less.",

@@ -48,6 +48,8 @@ def test_every_run_and_baseline_is_scored_at_every_condition(gen):
         assert len([r for r in rows if r["method"] == m]) == len(grid)
     text = report.read_text()
     assert "## pendulum" in text and "Robustness score" in text
+    # the compare's runs report their validated policy (its default), and the report says so
+    assert "`select=best`" in text and "`select=last`" not in text
     s = json.loads((root / "gen" / rd.SUMMARY).read_text())
     assert set(s["tasks"]["pendulum"]["robustness"]) == {"dac", "e2e", RANDOMIZED, "lhs", "oracle"}
     for fig in s["figures"]:
