@@ -55,6 +55,7 @@ def cmd_list() -> None:
               f"{env.task.reward_mode:<16} {ref.get('lhs', float('nan')):>9.4g} "
               f"{ref.get('oracle', float('nan')):>9.4g} {ratio:>10}  {fr}")
         law = type(env.lhs).__name__.replace("LHS", "")
+        law += " (LQR gains)" if spec.kwargs.get("gains") == "lqr" else ""
         law += " + integrator" if getattr(env.lhs, "K_Ip", None) is not None else ""
         print(f"  {'':<14} {spec.env_id}: {spec.description}; LHS {law}; cost weights "
               f"(q, p, u, c) = {env.task.W.as_list()}, fall {env.task.fall}, boundary cost "
