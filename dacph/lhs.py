@@ -199,9 +199,14 @@ class LQRLHS:
     Pi_c = B w, w = w_eq - K (q - q_eq, qdot), so Pi_c is in range(B) (attainable) for any
     state; the port error on unactuated rows (e.g. the pole joint's friction) is unattainable.
     Q: weight on (q, qdot) errors (2n, 2n or diagonal); R: weight on w (nu, nu or diagonal).
+    integral: None, or a weight per coordinate of q (n,) on the integral of its error z_q =
+    int (q - q_d) dt in an augmented LQR (0: that coordinate is not integrated). The integral
+    rejects a constant input error (an RHS the law does not know) that would otherwise leave
+    a steady offset. Then ``K_Ip`` (n, 2n) maps z = int (e_q, e_p) dt to its part of Pi_c, as
+    the momentum law's integrator does (its e_p columns are zero).
     """
 
-    def __init__(self, model: MechanicalPH, Q, R, *, q_eq=None):
+    def __init__(self, model: MechanicalPH, Q, R, *, q_eq=None, integral=None):
         from scipy.linalg import solve_continuous_are
 
         n, B = model.n, model.B
@@ -221,31 +226,59 @@ class LQRLHS:
         self.B_lin = np.vstack([np.zeros((n, nu)), Minv @ B])
         Q = _as_matrix(Q, 2 * n, "Q")
         R = _as_matrix(R, nu, "R")
-        P = solve_continuous_are(self.A, self.B_lin, Q, R)
-        self.K = np.linalg.solve(R, self.B_lin.T @ P)
+        self.K_Ip = None
+        if integral is None:
+            P = solve_continuous_are(self.A, self.B_lin, Q, R)
+            self.K = np.linalg.solve(R, self.B_lin.T @ P)
+        else:
+            w_i = np.broadcast_to(np.asarray(integral, float), (n,))
+            if not (np.isfinite(w_i).all() and (w_i >= 0).all() and (w_i > 0).any()):
+                raise ValueError(f"integral must hold {n} non-negative weights, at least one "
+                                 f"positive, got {integral!r}")
+            S = np.eye(n)[w_i > 0]  # the integrated coordinates
+            m = S.shape[0]
+            A = np.block([[self.A, np.zeros((2 * n, m))],
+                          [np.hstack([S, np.zeros((m, n))]), np.zeros((m, m))]])
+            Bl = np.vstack([self.B_lin, np.zeros((m, nu))])
+            Qa = np.block([[Q, np.zeros((2 * n, m))], [np.zeros((m, 2 * n)), np.diag(w_i[w_i > 0])]])
+            P = solve_continuous_are(A, Bl, Qa, R)
+            K = np.linalg.solve(R, Bl.T @ P)
+            self.K, K_z = K[:, :2 * n], K[:, 2 * n:]
+            self.eigenvalues_integrator = _require_hurwitz(A - Bl @ K, "the integral-augmented LQR loop")
+            self._K_zS = K_z @ S  # (nu, n): w's integral part is -K_zS z_q
+            self.K_Ip = np.hstack([-B @ self._K_zS, np.zeros((n, n))])
         self.K_s = self.A - self.B_lin @ self.K
         self.eigenvalues = _require_hurwitz(self.K_s, "the LQR loop A - B K")
-        self.z = np.zeros(0)
+        self.z = np.zeros(2 * n)
 
     def reset(self) -> None:
-        pass
+        """Zero the integral state z."""
+        self.z = np.zeros(2 * self.model.n)
 
     def input(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         """w (nu,): the actuator command that realizes Pi_c = B w."""
         qdot = self.model.velocity(q, p) if qdot is None else np.asarray(qdot, float)
         e = np.concatenate([np.asarray(q, float) - ref.q, qdot - ref.qdot])
-        return self.w_eq - self.K @ e
+        w = self.w_eq - self.K @ e
+        return w if self.K_Ip is None else w - self._K_zS @ self.z[:self.model.n]
 
     def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         return self.model.B @ self.input(q, p, ref, qdot)
 
     def pi_c_batch(self, Q, P, ref: Reference, QD, Z=None) -> np.ndarray:
-        """:meth:`pi_c` of every row (N, n); ``ref`` holds (N, n) arrays."""
+        """:meth:`pi_c` of every row (N, n); ``ref`` holds (N, n) arrays, ``Z`` the (N, 2n)
+        integral states."""
         E = np.concatenate([Q - ref.q, QD - ref.qdot], axis=1)
-        return (self.w_eq - E @ self.K.T) @ self.model.B.T
+        out = (self.w_eq - E @ self.K.T) @ self.model.B.T
+        return out if self.K_Ip is None else out + Z @ self.K_Ip.T
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
-        pass
+        """Integrate zdot = (e_q, e_p) over dt seconds (forward Euler; only e_q's integrated
+        coordinates act)."""
+        if self.K_Ip is not None:
+            p_d = self.model.mass_matrix(ref.q) @ ref.qdot if ref.moving else 0.0
+            self.z = self.z + dt * np.concatenate([np.asarray(q, float) - ref.q,
+                                                   np.asarray(p, float) - p_d])
 
 
 def momentum_lqr_gains(model: MechanicalPH, *, control_period: float, q_weight: float,

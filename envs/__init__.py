@@ -19,7 +19,7 @@ KEYWORDS = {
     "method": f"one of {METHODS}",
     "gains": "(k21, k22) momentum law, (kp, kd) computed torque, (Q diag, R) cart-pole LQR",
     "lhs": f"one of {LHS_LAWS} (fully actuated systems)",
-    "integrator": "False | True (the paper's K_I) | K_I matrix",
+    "integrator": "False | True (the paper's K_I; the cart-pole: its LQR with the integral of the cart's position) | K_I matrix",
     "reward": "state | port | both | tolerance (bounded, in (0, 1]) | tolerance_effort "
               "(the state part bounded, minus w_u |u|^2) | alive (1 - the state cost)",
     "reward_weights": "(w_q, w_p, w_u, w_constraint[, w_port])",

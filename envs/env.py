@@ -25,6 +25,8 @@ from .plant import MujocoPlant
 from .tasks import ArmTask, CartPoleTask, PendulumTask
 
 METHODS = ("dac", "e2e", "residual")
+#: the cart-pole LQR's weight on the integral of the cart's position error (integrator=True)
+CARTPOLE_INTEGRAL_WEIGHT = 10.0
 #: the residual's range du in +-RESIDUAL_SCALE x the input's half range (keyword residual_scale)
 RESIDUAL_SCALE = 1.0
 LHS_LAWS = ("momentum", "computed_torque")
@@ -131,7 +133,8 @@ class DACEnv(gym.Env):
              under the task's evaluation-cost weights (``dacph.lhs.momentum_lqr_gains``).
       lhs: momentum (the paper's) | computed_torque (fully actuated systems)
       integrator: False | True (the paper's K_I, kron'ed to n dofs; with gains='lqr' the same
-             LQR's integral gain on e_q) | an explicit K_I matrix
+             LQR's integral gain on e_q; on the cart-pole its LQR augmented with the integral
+             of the cart's position error) | an explicit K_I matrix
       reward: state (the paper's) | port (-w |Pi - Pi_c|^2) | both | tolerance (bounded, in
               (0, 1]) | tolerance_effort (the state part bounded, minus w_u |u|^2) | alive (1 - the state
               cost); reward_weights (q, p, u, c[, port])
@@ -492,10 +495,17 @@ class DACEnv(gym.Env):
             raise ValueError(f"gains must be a pair {pair} of finite numbers (scalars, diagonals "
                              f"or matrices), got {gains!r}")
         if system == "cartpole":
-            if integrator not in (False, None):
-                raise ValueError("integrator is not available for the cart-pole LQR LHS; use integrator=False")
             Q, R = gains
-            return LQRLHS(ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R)
+            if integrator in (False, None, "off"):
+                integral = None
+            elif integrator is True:  # the integral of the cart's position error
+                integral = [CARTPOLE_INTEGRAL_WEIGHT, 0.0]
+            else:
+                raise ValueError(f"integrator on the cart-pole's LQR must be True or False "
+                                 f"(True: the LQR augmented with the integral of the cart's "
+                                 f"position error), got {integrator!r}")
+            return LQRLHS(ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R,
+                          integral=integral)
         if law == "computed_torque":
             if integrator not in (False, None):
                 raise ValueError("integrator is only available with lhs='momentum'")

@@ -26,6 +26,13 @@ _ARM_TRAINING = {"fall": "none"}
 _BOUNDED = {"reward": "tolerance"}
 #: the cart-pole's: the state part bounded, effort charged in full (see the cartpole's reason)
 _BOUNDED_STATE = {"reward": "tolerance_effort"}
+#: the cart-pole's LHS: its LQR augmented with the integral of the cart's position error (weight
+#: 10, envs.env.CARTPOLE_INTEGRAL_WEIGHT). Cost of the oracle plus a constant input error of
+#: 0.3 / 1 / 2 N over its own: 1.01 / 1.16 / 1.61x (without the integral 1.30 / 4.36 / 14.4x: a
+#: bias leaves a steady cart offset); the oracle's own cost rises from 1.32 to 1.67 (integral
+#: weight 1: 1.05 / 1.55 / 3.2x, oracle 1.43; 100: 1.005 / 1.04 / 1.17x, oracle 2.51). White
+#: input noise is not rejected: 0.3 N costs 1.36x (1.44x without)
+_CART_LHS = {"integrator": True}
 #: the arms' LHS (arm2 and the chains): the momentum law with full-matrix gains from the LQR of
 #: its linearized loop under the task's own cost weights, and that LQR's integral gain on e_q
 #: (envs.DACEnv gains='lqr'). Measured with the oracle plus a constant input error, cost over the
@@ -114,16 +121,18 @@ _SPECS = [
              "state reward DAC stayed at 5-11x the oracle over 45 episodes, with this one "
              "0.5-1.6x from episode 30, seed 0)",
              tags=("hard", "pendulum")),
-    TaskSpec("cartpole", "dacph/CartPole-v0", _BOUNDED_STATE, 45,
-             "underactuated cart-pole: balance upright, cart near 0 (LQR LHS)",
-             "tolerance of the state part (0.1 at a state cost of 0.1 per step) minus the effort "
+    TaskSpec("cartpole", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CART_LHS}, 45,
+             "underactuated cart-pole: balance upright, cart near 0 (LQR LHS with the integral "
+             "of the cart's position error)",
+             "the LQR with an integral of the cart's position: the oracle plus a constant 1 N "
+             "input error costs 1.16x its cost, 4.4x without (a steady cart offset); tolerance of the state part (0.1 at a state cost of 0.1 per step) minus the effort "
              "w_u |u|^2 unbounded: with effort inside the bounded reward a saturated first input "
              "cost no more than a gentle one and DAC plateaued at 2.9-3.1x the oracle, with "
              "effort outside at 1.3-1.5x (default SAC, seed 0); with the state reward SAC never "
              "balanced in 40 episodes; the cart leaving |x| > 2.4 m or the pole past 0.8 rad "
              "ends the episode",
              tags=("cartpole", "underactuated")),
-    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CARTPOLE_HARD}, 45,
+    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CART_LHS, **_CARTPOLE_HARD}, 45,
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("cartpole", "underactuated", "hard")),
@@ -169,8 +178,8 @@ _SPECS = [
 _REFERENCE = {
     "pendulum": {"lhs": 47.5127355, "oracle": 45.65033077},
     "pendulum-hard": {"lhs": 1059.127199, "oracle": 102.2023832},
-    "cartpole": {"lhs": 1.319218017, "oracle": 1.318224858},
-    "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
+    "cartpole": {"lhs": 1.669635859, "oracle": 1.667992747},
+    "cartpole-hard": {"lhs": 19.44946106, "oracle": 11.66460731},
     "arm2-reach": {"lhs": 84.21584809, "oracle": 84.44075624},
     "arm2-track": {"lhs": 115.312715, "oracle": 115.8106677},
     "arm2-hard": {"lhs": 412.0693983, "oracle": 188.0690666},

@@ -92,8 +92,8 @@ def conditions(task: str, env_kwargs: dict[str, Any] | None = None) -> list[Cond
           Condition("gear_+20", "actuator", "gear +20 %", {"friction": {"gear_error": 0.2}})]
     for name, label, f in (("gains_fast", "2x faster", 2.0), ("gains_slow", "2x slower", 0.5)):
         c.append(Condition(name, "retuned LHS", label, {"gains": retuned_gains(env, f)}))
-    if env.lhs_law == "momentum":
-        on = env._integrating
+    if env.lhs_law in ("momentum", "lqr"):  # the laws with an integrator (the cart-pole's LQR
+        on = env._integrating                # integrates the cart's position error)
         c.append(Condition("integrator_off" if on else "integrator_on", "retuned LHS",
                            "integrator off" if on else "integrator on", {"integrator": not on}))
     if env.task.TARGET_VARIES and env.system in ("arm2", "chain") and not env.task.tracking:

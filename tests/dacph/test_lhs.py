@@ -109,6 +109,33 @@ def test_cartpole_lqr_pi_c_is_attainable_and_stabilizing():
     assert pi_c[1] == 0.0 and pi_c[0] != 0.0  # in range(B): no force on the pole joint
 
 
+def _cart_offset(integrator, bias=1.0):
+    """The cart's position error after 20 s of the LHS input from rest at the target, under a
+    constant force bias on the cart the law does not know."""
+    env = DACEnv("cartpole", integrator=integrator, episode_seconds=20.0,
+                 friction={"bias": [bias, 0.0]})
+    _, info = env.reset(seed=0, options={"qpos": [0.0, 0.0], "qvel": [0.0, 0.0]})
+    for _ in range(env.max_steps):
+        _, _, term, trunc, info = env.step(info["next_u_lhs"])
+        assert not term
+    return abs(info["e_q"][0])
+
+
+def test_cartpole_lqr_integral_removes_the_steady_cart_offset_of_a_constant_bias():
+    without, with_integral = _cart_offset(False), _cart_offset(True)
+    assert without > 0.05  # a 1 N bias holds the cart off its target
+    assert with_integral < 1e-3 * without
+    ph = dacph.MechanicalPH.from_mjcf(CartPole.path)
+    lhs = dacph.LQRLHS(ph, np.diag([10, 50, 1, 1]), 0.1, integral=[10.0, 0.0])
+    assert np.all(lhs.eigenvalues_integrator.real < 0) and lhs.eigenvalues_integrator.size == 5
+    assert np.all(lhs.K_Ip[1] == 0) and np.all(lhs.K_Ip[:, 2:] == 0)  # a cart force, from z_x
+    for bad in ([0.0, 0.0], [-1.0, 0.0], [float("nan"), 1.0]):
+        with pytest.raises(ValueError, match="integral must hold 2 non-negative weights"):
+            dacph.LQRLHS(ph, np.diag([10, 50, 1, 1]), 0.1, integral=bad)
+    with pytest.raises(ValueError, match="integrator on the cart-pole's LQR must be True or False"):
+        DACEnv("cartpole", integrator=[[1.0]])
+
+
 def test_oracle_input_compensates_viscous_friction(pendulum):
     friction = dacph.Friction(viscous=0.1)
     u = dacph.oracle_input(np.array([2.0]), np.array([0.5]), pendulum.actuation, friction)

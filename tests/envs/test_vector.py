@@ -16,6 +16,8 @@ CONFIGS = [
     ("dacph/CartPole-v0", dict(reward="both", episode_seconds=0.4)),
     ("dacph/CartPole-v0", dict(reward="tolerance", friction={"coulomb": [0.5, 0.0]},
                                episode_seconds=0.4)),
+    ("dacph/CartPole-v0", dict(method="residual", integrator=True, reward="tolerance_effort",
+                               friction={"bias": [0.5, 0.0]}, episode_seconds=0.4)),
     ("dacph/Arm2-v0", dict(reward="tolerance", fall="terminate", fall_limit=0.9,
                            episode_seconds=0.3)),
     ("dacph/ArmN-v0", dict(n_links=3, lhs="momentum", friction={"bias": 0.05}, episode_seconds=0.2)),

@@ -95,12 +95,12 @@ def test_a_second_generalize_reuses_every_runs_grid(gen):
     assert _rows(root) == first
 
 
-def test_the_arms_grid_has_unseen_targets_and_the_cartpole_no_integrator():
+def test_the_arms_grid_has_unseen_targets_and_the_cartpole_none():
     arm = {c.name: c for c in conditions("arm2-reach")}
     assert arm["targets_unseen"].kwargs["target_range"][0] == pytest.approx(math.pi / 4)
     assert "integrator_off" in arm  # arm2-reach runs the integrator: the grid switches it off
     cart = {c.name for c in conditions("cartpole")}
-    assert "targets_unseen" not in cart and not any(n.startswith("integrator") for n in cart)
+    assert "targets_unseen" not in cart and "integrator_off" in cart  # its LQR's cart integral
     pend = {c.name: c.kwargs for c in conditions("pendulum")}
     # the paper's (-0.5, -1.5) twice as fast: K21 x 4, K22 x 2 (same damping ratio)
     assert pend["gains_fast"]["gains"] == (-2.0, -3.0)
