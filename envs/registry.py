@@ -132,9 +132,11 @@ _SPECS = [
              "balanced in 40 episodes; the cart leaving |x| > 2.4 m or the pole past 0.8 rad "
              "ends the episode",
              tags=("cartpole", "underactuated")),
-    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CART_LHS, **_CARTPOLE_HARD}, 45,
+    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CARTPOLE_HARD}, 45,
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
-             "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle",
+             "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle, and the "
+             "plain LQR: the cart's integral would reject the RHS's constant part, which this "
+             "variant leaves to learning (with it lhs is 1.67x, without 1.81x)",
              tags=("cartpole", "underactuated", "hard")),
     TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARM, **_ARMS, **_ARM2_SIZED}, 45,
              "planar 2-link arm: reach and hold random joint targets (momentum LHS with LQR gains "
@@ -179,7 +181,7 @@ _REFERENCE = {
     "pendulum": {"lhs": 47.5127355, "oracle": 45.65033077},
     "pendulum-hard": {"lhs": 1059.127199, "oracle": 102.2023832},
     "cartpole": {"lhs": 1.669635859, "oracle": 1.667992747},
-    "cartpole-hard": {"lhs": 19.44946106, "oracle": 11.66460731},
+    "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
     "arm2-reach": {"lhs": 84.21584809, "oracle": 84.44075624},
     "arm2-track": {"lhs": 115.312715, "oracle": 115.8106677},
     "arm2-hard": {"lhs": 412.0693983, "oracle": 188.0690666},
