@@ -66,6 +66,11 @@ def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     assert np.all(chain3.lhs.K_Ip[:, 3:] == 0) and np.all(np.diag(chain3.lhs.K_Ip[:, :3]) < 0)
     assert chain3.plant.u_high.min() == 3.0 and chain3.task.w.u == 0.002
     assert envs.make("arm2-hard", reward="port").unwrapped.task.reward_mode == "port"
+    # the cart-pole's LQR integrates the cart's position; the hard variant's plain LQR does not
+    cart, cart_hard = envs.make("cartpole").unwrapped, envs.make("cartpole-hard").unwrapped
+    assert type(cart.lhs).__name__ == "LQRLHS" and cart.lhs.K_Ip is not None
+    assert np.count_nonzero(cart.lhs.K_Ip) == 1 and cart.lhs.K_Ip[0, 0] != 0  # cart force, from z_x
+    assert cart_hard.lhs.K_Ip is None
     chain = envs.make("chain5-reach").unwrapped
     assert chain.n == 5 and np.all(chain.task.fall_limit == envs.registry.ARM_FALL_LIMIT)
 
