@@ -140,11 +140,19 @@ def test_traced_episodes_run_sequentially_and_the_rest_as_a_batch():
 
 
 def test_evaluate_policy_batched_equals_sequential_with_its_oracle():
+    """To rounding: the arm's full-matrix LQR gains sum in another order in the batch (relative
+    differences of about 3e-16 measured)."""
     a = ev.evaluate_policy("arm2-reach", "lhs", make_baseline("lhs"), episodes=3, batched=False)
     b = ev.evaluate_policy("arm2-reach", "lhs", make_baseline("lhs"), episodes=3)
     for seq, bat in zip(a[:2], b[:2]):
-        assert [r.metrics for r in seq] == [r.metrics for r in bat]
-    assert ev.eval_summary(*a[:2]) == ev.eval_summary(*b[:2])
+        assert [r.seed for r in seq] == [r.seed for r in bat] == ev.eval_seeds(3)
+        for x, y in zip(seq, bat):
+            assert x.metrics.keys() == y.metrics.keys()
+            for k, v in x.metrics.items():
+                assert y.metrics[k] == pytest.approx(v, rel=1e-12, abs=1e-15), (x.seed, k)
+    sa, sb = ev.eval_summary(*a[:2]), ev.eval_summary(*b[:2])
+    assert sa.keys() == sb.keys()
+    assert sb == pytest.approx(sa, rel=1e-12, abs=1e-15)
 
 
 def test_act_batch_calls_a_batched_policy_once_and_others_per_row():
