@@ -17,7 +17,6 @@ from typing import Any
 
 #: the hard limit of the arms' joints (rad): past it an arm is "fallen" (3 pi / 4)
 ARM_FALL_LIMIT = 2.356
-_ARM = {"fall": "terminate", "fall_limit": ARM_FALL_LIMIT}
 #: the arms' training episodes run their full length: a fall does not end them (measured on
 #: arm2-reach, DAC seed 0, 64x64: with episodes ending at a fall, 45 episodes were 5,900 env
 #: steps and DAC stayed at 52-88x the oracle; with full-length episodes, 1.5-2x from episode 28)
@@ -43,9 +42,11 @@ _CART_LHS = {"integrator": True}
 #: effort charged at a fifth of the cost's weight (holding the arm costs at most about 0.15 per
 #: step of it, against up to 1 of the tolerance). Without effort the residual policy learned the
 #: reach and then drifted to 2-3x the oracle on effort the reward did not see; at the cost's own
-#: weight (0.01) it never held (10x) (arm2-reach, tuning seeds 0, 10 and 11)
+#: weight (0.01) it never held (10x) (arm2-reach, tuning seeds 0, 10 and 11). A joint past the
+#: hard limit ends an evaluation episode
 _ARMS = {"lhs": "momentum", "gains": "lqr", "integrator": True, "reward": "tolerance_effort",
-         "reward_weights": [1.0, 0.1, 0.002, 1.0]}
+         "reward_weights": [1.0, 0.1, 0.002, 1.0], "fall": "terminate",
+         "fall_limit": ARM_FALL_LIMIT}
 #: the residual method's range on the arms: du within +-30 % of the motors' half range. With the
 #: full range the residual policy fell: chain3-reach seed 10 47x the oracle (one fall in 10),
 #: arm2-reach seeds 10 and 11 10-50x on the validation states; with 30 % (tuned on arm2-reach,
@@ -125,7 +126,8 @@ _SPECS = [
              "underactuated cart-pole: balance upright, cart near 0 (LQR LHS with the integral "
              "of the cart's position error)",
              "the LQR with an integral of the cart's position: the oracle plus a constant 1 N "
-             "input error costs 1.16x its cost, 4.4x without (a steady cart offset); tolerance of the state part (0.1 at a state cost of 0.1 per step) minus the effort "
+             "input error costs 1.16x its cost, 4.4x without (a steady cart offset); tolerance "
+             "of the state part (0.1 at a state cost of 0.1 per step) minus the effort "
              "w_u |u|^2 unbounded: with effort inside the bounded reward a saturated first input "
              "cost no more than a gentle one and DAC plateaued at 2.9-3.1x the oracle, with "
              "effort outside at 1.3-1.5x (default SAC, seed 0); with the state reward SAC never "
@@ -138,7 +140,7 @@ _SPECS = [
              "plain LQR: the cart's integral would reject the RHS's constant part, which this "
              "variant leaves to learning (with it lhs is 1.67x, without 1.81x)",
              tags=("cartpole", "underactuated", "hard")),
-    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARM, **_ARMS, **_ARM2_SIZED}, 45,
+    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARMS, **_ARM2_SIZED}, 45,
              "planar 2-link arm: reach and hold random joint targets (momentum LHS with LQR gains "
              "and an integrator, 10 N.m motors)",
              "the momentum law with full-matrix gains from the LQR of its linearized loop under "
@@ -152,15 +154,15 @@ _SPECS = [
              "joint past 3 pi / 4 ends an evaluation episode",
              tags=("arm",), training=_ARM_TRAINING, methods=_ARM_METHODS),
     TaskSpec("arm2-track", "dacph/Arm2-v0",
-             {**_ARM, **_ARMS, **_ARM2_SIZED, "task": "track"}, 45,
+             {**_ARMS, **_ARM2_SIZED, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
              "as arm2-reach, with a moving reference", tags=("arm", "tracking"),
              training=_ARM_TRAINING, methods=_ARM_METHODS),
-    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARM, **_ARMS, **_ARM2_HARD}, 45,
+    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARMS, **_ARM2_HARD}, 45,
              "arm2-reach with Coulomb friction 1 N.m per joint and a -30 % gear error",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
              tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM_METHODS),
-    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARM, **_ARMS, "n_links": 3}, 45,
+    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
              "with LQR gains and an integrator)",
              "arm2-reach's design: with the oracle plus 0.5 N.m on the base / the tip joint / "
@@ -168,7 +170,7 @@ _SPECS = [
              "263 / 263x, falls); the scalar momentum gains made chain5's oracle fall; every "
              "motor at least 3 N.m (the tip's was 0.88)", tags=("arm", "chain"),
              training=_ARM_TRAINING, methods=_ARM_METHODS),
-    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_ARM, **_ARMS, "n_links": 5}, 45,
+    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
              "as chain3-reach (the oracle plus 0.5 N.m on the base / the tip: 1.01 / 1.02x; 1 N.m "
              "on all: 9.3x, one fall of ten; computed torque: 3.5 / 94 / 93x)",

@@ -376,7 +376,7 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"{s['episodes']} training episodes each, the same training initial states per seed and "
           f"the same fixed evaluation states for every method.",
           f"- Task design ({cfg.task}): {env['design']}; keywords {env['task_kwargs'] or 'none'}"
-          + "".join(f"; method `{m}`'s own: {kw}" for m, kw in env.get("task_methods", {}).items()
+          + "".join(f"; method `{m}`'s own: {kw}" for m, kw in env["task_methods"].items()
                     if m in s["methods"]) + ".",
           f"- Evaluation cost (the task's own, the same for every method whatever its training "
           f"reward): sum over steps of W_q |e_q|^2 + W_p |e_p|^2 + W_u |u|^2 + W_c f(q), W = "

@@ -465,7 +465,7 @@ def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[s
          "the same for every method; no policy retrained. The oracle is rerun at each condition "
          "(it knows that condition's friction, not its noise, delay or pushes).",
          "- Each run's reported policy: "
-         + " and ".join(SELECT_TEXT[k] for k in sec.get("select", []) if k in SELECT_TEXT)
+         + " and ".join(SELECT_TEXT[k] for k in sec["select"])
          + " (the run's `select`), the policy its own report scores.",
          "- Cost: the task's own evaluation cost; cost / oracle uses the oracle at the same "
          "condition. The oracle is a reference, not a bound: under a state reward a learned "
