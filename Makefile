@@ -19,5 +19,6 @@ $(VENV)/.installed: pyproject.toml
 bench: install
 	$(BIN)/dacph compare --quick --task pendulum --out $(OUT)
 
+# one pytest-xdist worker per core (at most 4), a test file to a worker (tests/conftest.py)
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --maxprocesses 4 --dist loadfile

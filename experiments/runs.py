@@ -356,6 +356,24 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
 
 
 # ---------------------------------------------------------------------------- worker pool
+#: what every worker imports before its first job (torch, TorchRL, MuJoCo, Pinocchio: about 9 s
+#: of CPU on the 2-core machine), once per driver process in the forkserver
+WORKER_PRELOAD = ["experiments.protocols.train", "experiments.evaluate", "envs"]
+
+
+def worker_context():
+    """The multiprocessing context of the process pools: ``forkserver`` where the platform has
+    it, its server importing WORKER_PRELOAD once so that each pool's workers fork with those
+    modules loaded instead of importing them again (a ``spawn`` worker pays the imports itself,
+    at every pool); ``spawn`` elsewhere. Neither forks the driver, whose threads (progress bars,
+    Ray, torch) a fork would copy mid-flight."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(WORKER_PRELOAD)  # no effect once this process's server runs
+    return ctx
+
+
 def init_worker() -> None:
     """One torch thread per worker; TorchRL's info logging off (it would break the progress bar)."""
     import logging  # noqa: PLC0415
@@ -476,7 +494,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
     module-level function (the workers import it by name) that returns (run directory, reused?,
     wall seconds).
 
-    ``backend="process"``: a spawn-context process pool of ``workers`` processes (default
+    ``backend="process"``: a process pool (``worker_context``) of ``workers`` processes (default
     ``os.cpu_count()``) on this machine. ``backend="ray"``: one Ray task per run (one CPU each,
     retried from its checkpoint when its worker dies), on a local Ray of ``workers`` CPUs or,
     with ``address``, on that cluster (:mod:`experiments.ray_backend`).
@@ -491,7 +509,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
                                    address=address)
     workers = worker_count(workers, len(cfgs))
     tally = RunTally(cfgs, progress=progress, desc=desc)
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(),
                                   initializer=init_worker)
     restore = _sigterm_raises()
     try:

@@ -4,7 +4,7 @@ Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfi
 ``oracle`` (no learning, run through the same training loop so their rows come from the same
 training initial states). Each (method, seed) is one training run in its own run directory
 ``out/runs/{task}__{method}__{seed}``; the runs go to the worker pool of
-:func:`experiments.runs.run_all` (spawn context, ``max_workers = os.cpu_count()``, one torch
+:func:`experiments.runs.run_all` (forkserver context, ``max_workers = os.cpu_count()``, one torch
 thread per worker; or one Ray task per run with ``--backend ray``, locally or on the cluster at
 ``--address``) with the train protocol's job. A finished run already in ``out/runs`` is
 reused and an interrupted one resumed, so an interrupted compare continues.

@@ -38,7 +38,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import math
-import multiprocessing as mp
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -366,7 +365,7 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, A
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), unit="run", desc="generalize", disable=not cfg.progress,
                dynamic_ncols=True)
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=rd.worker_context(),
                                   initializer=rd.init_worker)
     try:
         futures = [pool.submit(eval_job, j) for j in jobs]

@@ -228,10 +228,13 @@ def test_a_terminated_compare_takes_its_workers_with_it(tmp_path):
     while time.monotonic() < deadline and len(list(runs.glob("*/metrics.csv"))) < 2:
         assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
         time.sleep(0.5)
-    workers = [c for c in parent.children(recursive=True) if "spawn_main" in " ".join(c.cmdline())]
-    assert len(workers) == 2, [c.cmdline() for c in parent.children(recursive=True)]
+    # the pool's workers are forked by the compare's forkserver (experiments.runs.worker_context)
+    children = parent.children(recursive=True)
+    server = [c for c in children if c.ppid() == proc.pid and "forkserver" in " ".join(c.cmdline())]
+    workers = [c for c in children if c.ppid() in {s.pid for s in server}]
+    assert len(server) == 1 and len(workers) == 2, [(c.ppid(), c.cmdline()) for c in children]
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60) != 0
-    gone, alive = psutil.wait_procs(workers, timeout=30)
+    gone, alive = psutil.wait_procs(workers + server, timeout=30)
     assert not alive, f"orphaned workers: {[p.pid for p in alive]}"
     assert not any(rd.is_finished(r) for r in runs.iterdir())
