@@ -63,7 +63,8 @@ class TaskSpec:
     name: the CLI name (``--task``); env_id: the Gymnasium id; kwargs: the design's keywords;
     episodes: the training budget (episodes); description: one line; reason: why the design
     is what it is (reports print it); reference: the evaluation cost of ``lhs`` and ``oracle``
-    on the task's 10 fixed evaluation states (reproduced by a test); tags: for filtering;
+    on the task's fixed evaluation states (``experiments.evaluate.EVAL_EPISODES`` of them;
+    reproduced by a test); tags: for filtering;
     training: keywords of the training episodes only, on top of kwargs (evaluation runs on
     kwargs alone), e.g. ``fall="none"`` so that a training episode runs its full length.
     """
@@ -104,9 +105,14 @@ def merge_overrides(base: dict[str, Any], overrides: dict[str, Any] | None) -> d
 _PENDULUM_HARD = {"friction": {"viscous": 0.1, "coulomb": 0.5, "gear_error": -0.2}}
 _CARTPOLE_HARD = {"friction": {"viscous": [0.1, 0.01], "coulomb": [1.0, 0.0], "gear_error": -0.3}}
 #: the integrator rejects the constant part of an RHS error: Coulomb 0.5 N.m and -20 % gear left
-#: lhs at 1.3x the oracle, so the hard arm has 1 N.m and -30 %
-_ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 1.0, "gear_error": -0.3,
-                           "torque_limit": _ARM2_LIMIT}}
+#: lhs at 1.3x the oracle. The gear error is what the LHS's loop feels; the motors are sized so
+#: that they deliver arm2-reach's 10 N.m after it (20 N.m at -50 %). Measured on the 50
+#: evaluation states, lhs / oracle and falls (lhs, oracle): 1 N.m and -30 % on 10 N.m motors
+#: 1.45x, falls 14 and 8 (the oracle fell: its input saturated at the 7 N.m delivered); on 15 N.m
+#: 1.31x, none; Coulomb 2 N.m 1.17x; actuator lag 0.05 s 1.23x; viscous 0.5 1.28x; -40 % on 15 /
+#: 17 N.m 1.68x (lhs falls once) / 1.49x; -50 % on 20 N.m 1.87x, none
+_ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 1.0, "gear_error": -0.5,
+                           "torque_limit": 2 * _ARM2_LIMIT}}
 _ARM2_SIZED = {"friction": {"torque_limit": _ARM2_LIMIT}}
 
 _SPECS = [
@@ -159,8 +165,12 @@ _SPECS = [
              "as arm2-reach, with a moving reference", tags=("arm", "tracking"),
              training=_ARM_TRAINING, methods=_ARM_METHODS),
     TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARMS, **_ARM2_HARD}, 45,
-             "arm2-reach with Coulomb friction 1 N.m per joint and a -30 % gear error",
-             "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle",
+             "arm2-reach with Coulomb friction 1 N.m per joint and a -50 % gear error (20 N.m "
+             "motors that deliver 10 N.m)",
+             "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle (1.87x): "
+             "the gear error halves what the LHS commands, and the motors are sized so that the "
+             "oracle never saturates (with -30 % on 10 N.m motors it fell from 8 of the 50 "
+             "evaluation states)",
              tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM_METHODS),
     TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
@@ -177,18 +187,18 @@ _SPECS = [
              tags=("arm", "chain"), training=_ARM_TRAINING, methods=_ARM_METHODS),
 ]
 
-#: measured: the mean evaluation cost of lhs and oracle on each task's 10 evaluation states
+#: measured: the mean evaluation cost of lhs and oracle on each task's 50 evaluation states
 #: (tests/envs/test_registry.py reproduces them; rerun it after changing a design)
 _REFERENCE = {
-    "pendulum": {"lhs": 47.5127355, "oracle": 45.65033077},
-    "pendulum-hard": {"lhs": 1059.127199, "oracle": 102.2023832},
-    "cartpole": {"lhs": 1.669635859, "oracle": 1.667992747},
-    "cartpole-hard": {"lhs": 19.67613436, "oracle": 10.89326712},
-    "arm2-reach": {"lhs": 84.21584809, "oracle": 84.44075624},
-    "arm2-track": {"lhs": 115.312715, "oracle": 115.8106677},
-    "arm2-hard": {"lhs": 412.0693983, "oracle": 188.0690666},
-    "chain3-reach": {"lhs": 27.97280649, "oracle": 28.06009155},
-    "chain5-reach": {"lhs": 227.3174442, "oracle": 228.1524438},
+    "pendulum": {"lhs": 66.8474781, "oracle": 64.1983139},
+    "pendulum-hard": {"lhs": 1173.643669, "oracle": 134.8464914},
+    "cartpole": {"lhs": 3.892904071, "oracle": 3.889780903},
+    "cartpole-hard": {"lhs": 21.93639286, "oracle": 13.26135584},
+    "arm2-reach": {"lhs": 146.0490213, "oracle": 147.0934975},
+    "arm2-track": {"lhs": 294.0665422, "oracle": 300.4286639},
+    "arm2-hard": {"lhs": 1003.7085, "oracle": 535.6981022},
+    "chain3-reach": {"lhs": 35.86988984, "oracle": 35.93305188},
+    "chain5-reach": {"lhs": 702.6716147, "oracle": 703.512718},
 }
 
 #: task name -> TaskSpec

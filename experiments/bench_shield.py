@@ -21,7 +21,7 @@ CASES = [
     # the task's 10 N.m motors: holding the arm against gravity takes up to 8.6 N.m inside
     # |q| <= 1 and 9.8 N.m inside 1.5, so a limit beyond about 1 rad leaves nothing to brake
     ("arm2-reach, 10 N.m motors", "arm2-reach", {}, 1.0),
-    ("arm2-hard, 10 N.m, Coulomb 1 N.m, gear -30 % (OOD)", "arm2-hard", {}, 1.0),
+    ("arm2-hard, 20 N.m, Coulomb 1 N.m, gear -50 % (OOD)", "arm2-hard", {}, 1.0),
 ]
 
 

@@ -38,8 +38,8 @@ def cmd_list() -> None:
     import envs  # noqa: PLC0415
 
     print("tasks (--task): each task's design is the same for every method; cost = the task's "
-          "evaluation cost\n(info['cost'], whatever the training reward), mean over its 10 fixed "
-          "evaluation states")
+          "evaluation cost\n(info['cost'], whatever the training reward), mean over its "
+          f"{ev.EVAL_EPISODES} fixed evaluation states")
     print(f"  {'task':<14} {'budget':>6} {'steps':>5} {'Ts [s]':>6} {'reward':<9} "
           f"{'lhs cost':>9} {'oracle':>9} {'lhs/oracle':>10}  friction")
     for name, spec in tasks.items():

@@ -32,6 +32,12 @@ if TYPE_CHECKING:
     from envs import DACVectorEnv
 
 EVAL_SEED_BASE = 10_000
+#: the number of evaluation states of a run's final evaluation and of the registry's reference
+#: costs. 50, not 10: where a fall is possible one fall is about 8x on a 10-state mean, and the
+#: first 10 states misstated the tasks (cartpole's oracle 1.67 on 10 states, 3.89 on 50;
+#: chain5-reach's falls of learned policies came from states 2 and 8 alone, where the oracle
+#: itself swings to 1.8 rad of the 2.36 rad limit). 50 states of the arms take about 15 s.
+EVAL_EPISODES = 50
 LEARNED_METHODS = ("dac", "e2e", "residual")
 BASELINE_METHODS = ("lhs", "oracle")
 ALL_METHODS = LEARNED_METHODS + BASELINE_METHODS

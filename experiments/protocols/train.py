@@ -82,8 +82,9 @@ class TrainConfig:
     curve_eval_episodes: int = 10
     """Validation states per learning-curve point (``experiments.evaluate.validation_seeds``:
     disjoint from the final evaluation's states and from the training resets)."""
-    eval_episodes: int = 10
-    """Evaluation (test) states of the final evaluation (eval.csv, summary.json)."""
+    eval_episodes: int = ev.EVAL_EPISODES
+    """Evaluation (test) states of the final evaluation (eval.csv, summary.json); the
+    registry's reference costs are on this many."""
     select: Literal["best", "last"] = "best"
     """Which policy a learned run reports. ``best``: the deterministic policy of the
     learning-curve point with the lowest cost on the validation states (the latest of equal

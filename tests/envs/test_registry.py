@@ -20,14 +20,14 @@ def _reference(name):
     out = {}
     for m in ("lhs", "oracle"):
         env = ev.make_env(name, m)
-        out[m] = ev.mean_cost(ev.evaluate(env, make_baseline(m), ev.eval_seeds(10)))
+        out[m] = ev.mean_cost(ev.evaluate(env, make_baseline(m), ev.eval_seeds(ev.EVAL_EPISODES)))
     return out
 
 
 @pytest.mark.parametrize("name", list(envs.TASKS))
 def test_reference_costs_are_reproduced(name):
     """`dacph list` prints the registry's lhs and oracle costs: they must be what running the
-    two baselines on the task's 10 evaluation states gives today."""
+    two baselines on the task's evaluation states gives today."""
     spec = envs.TASKS[name]
     got = _reference(name)
     assert spec.reference, f"{name} has no reference costs"
@@ -42,6 +42,16 @@ def test_hard_variants_make_learning_the_rhs_matter(name):
     assert ref["lhs"] >= 1.5 * ref["oracle"], (name, ref)
 
 
+def test_the_hard_arms_oracle_holds_on_every_evaluation_state():
+    """arm2-hard's motors are sized for its gear error: the oracle, which inverts the RHS, never
+    saturates into a fall (with -30 % on 10 N.m motors it fell from 8 of the 50 states), so its
+    reference cost is not a fall's boundary charge."""
+    rolls = ev.evaluate(ev.make_env("arm2-hard", "oracle"), make_baseline("oracle"),
+                        ev.eval_seeds(ev.EVAL_EPISODES))
+    assert not any(r.metrics["hard_violation"] for r in rolls)
+    assert len(rolls) == 50
+
+
 def test_unknown_task_lists_the_known_ones():
     with pytest.raises(ValueError, match="unknown task 'hopper'; known tasks: pendulum, pendulum-hard"):
         envs.make("hopper")
@@ -53,7 +63,10 @@ def test_a_task_design_applies_and_a_user_keyword_goes_on_top():
     env = envs.make("arm2-hard").unwrapped
     assert env.task.fall == "terminate" and env.task.reward_mode == "tolerance_effort"
     assert env.task.w.u == 0.002 and env.task.W.u == 0.01  # effort in the reward, a fifth
-    assert env.base_friction.coulomb == 1.0 and env.base_friction.gear_error == pytest.approx(-0.3)
+    assert env.base_friction.coulomb == 1.0 and env.base_friction.gear_error == pytest.approx(-0.5)
+    # the hard arm's 20 N.m motors deliver arm2-reach's 10 N.m after the -50 % gear error
+    assert np.all(env.action_space.high == 20.0) and np.all(env.plant.u_high == 20.0)
+    env = envs.make("arm2-reach").unwrapped
     # the arms' design (arm2 and the chains): the momentum law with LQR gains (full matrices)
     # and its integral gain on e_q only; arm2 has 10 N.m motors, every chain motor >= 3 N.m
     assert type(env.lhs).__name__ == "MomentumLHS" and env.lhs.K_Ip is not None
