@@ -52,6 +52,12 @@ _ARMS = {"lhs": "momentum", "gains": "lqr", "integrator": True, "reward": "toler
 #: arm2-reach seeds 10 and 11 10-50x on the validation states; with 30 % (tuned on arm2-reach,
 #: seeds 0, 10 and 11 of the earlier design) chain3-reach held from every state, 0.96-1.27x
 _ARM_METHODS = {"residual": {"residual_scale": 0.3}}
+#: arm2-hard's residual range: its RHS needs more than 30 %. Along the oracle's rollouts (20
+#: evaluation states) |u* - u_lhs| on the shoulder is 3.2 / 7.8 / 9.5 / 11.3 N.m (median, 90th,
+#: 99th percentile, max), past +-6 N.m (30 % of 20 N.m) on 19 % of the steps, so a residual
+#: within 30 % cannot represent the map (seed 10 at 30 %: 1.63x the oracle); +-12 N.m covers it
+#: (arm2-reach: at most 1.4 N.m, chain5 0.8 N.m). Chosen from the baselines' rollouts alone
+_ARM2_HARD_METHODS = {"residual": {"residual_scale": 0.6}}
 #: the 2-link arm's motors (N.m): the oracle needs at most 8.5 N.m on the evaluation states
 _ARM2_LIMIT = 10.0
 
@@ -171,7 +177,7 @@ _SPECS = [
              "the gear error halves what the LHS commands, and the motors are sized so that the "
              "oracle never saturates (with -30 % on 10 N.m motors it fell from 8 of the 50 "
              "evaluation states)",
-             tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM_METHODS),
+             tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM2_HARD_METHODS),
     TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
              "with LQR gains and an integrator)",

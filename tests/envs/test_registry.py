@@ -101,14 +101,15 @@ def test_training_only_keywords_apply_to_training_episodes_alone():
 
 
 def test_a_methods_own_keywords_apply_to_that_method_alone():
-    """The arms' residual runs with du in +-30 % of the motors' half range (its training and its
-    evaluation); dac and the references never see the keyword, and a user's value wins."""
-    for name in ("arm2-reach", "arm2-hard", "chain3-reach"):
-        assert envs.TASKS[name].methods == {"residual": {"residual_scale": 0.3}}
+    """The arms' residual runs with du in +-30 % of the motors' half range (arm2-hard's in 60 %,
+    its training and its evaluation); dac and the references never see the keyword, and a
+    user's value wins."""
+    for name, scale in (("arm2-reach", 0.3), ("arm2-hard", 0.6), ("chain3-reach", 0.3)):
+        assert envs.TASKS[name].methods == {"residual": {"residual_scale": scale}}
         for training in (False, True):
             res = ev.make_env(name, "residual", training=training).unwrapped
-            assert res.residual_scale == 0.3
-            assert np.allclose(res.action_space.high, 0.3 * res.plant.u_high)
+            assert res.residual_scale == scale
+            assert np.allclose(res.action_space.high, scale * res.plant.u_high)
     assert np.all(ev.make_env("arm2-reach", "dac").unwrapped.action_space.high == 10.0)
     assert ev.make_env("arm2-reach", "lhs").unwrapped.method == "dac"  # the references run as dac
     assert ev.make_env("arm2-reach", "residual", {"residual_scale": 1.0}
