@@ -374,6 +374,13 @@ def worker_context():
     return ctx
 
 
+def process_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """The process pool every protocol runs its jobs on: ``workers`` processes of
+    ``worker_context``, each set up by ``init_worker``."""
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(),
+                                  initializer=init_worker)
+
+
 def init_worker() -> None:
     """One torch thread per worker; TorchRL's info logging off (it would break the progress bar)."""
     import logging  # noqa: PLC0415
@@ -494,7 +501,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
     module-level function (the workers import it by name) that returns (run directory, reused?,
     wall seconds).
 
-    ``backend="process"``: a process pool (``worker_context``) of ``workers`` processes (default
+    ``backend="process"``: a process pool (``process_pool``) of ``workers`` processes (default
     ``os.cpu_count()``) on this machine. ``backend="ray"``: one Ray task per run (one CPU each,
     retried from its checkpoint when its worker dies), on a local Ray of ``workers`` CPUs or,
     with ``address``, on that cluster (:mod:`experiments.ray_backend`).
@@ -509,8 +516,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
                                    address=address)
     workers = worker_count(workers, len(cfgs))
     tally = RunTally(cfgs, progress=progress, desc=desc)
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(),
-                                  initializer=init_worker)
+    pool = process_pool(workers)
     restore = _sigterm_raises()
     try:
         futures = {pool.submit(job, c.to_dict()): i for i, c in enumerate(cfgs)}

@@ -365,8 +365,7 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, A
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), unit="run", desc="generalize", disable=not cfg.progress,
                dynamic_ncols=True)
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=rd.worker_context(),
-                                  initializer=rd.init_worker)
+    pool = rd.process_pool(workers)
     try:
         futures = [pool.submit(eval_job, j) for j in jobs]
         for fut in cf.as_completed(futures):
