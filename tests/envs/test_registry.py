@@ -1,4 +1,6 @@
 """The task registry: names, designs and the reference costs it states."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -16,12 +18,15 @@ def test_every_required_task_is_registered():
         assert spec.episodes >= 1 and spec.description and spec.reason
 
 
+@functools.cache
+def _rollouts(name, method):
+    """The baseline ``method``'s episodes on the task's evaluation states (run once per file)."""
+    return ev.evaluate(ev.make_env(name, method), make_baseline(method),
+                       ev.eval_seeds(ev.EVAL_EPISODES))
+
+
 def _reference(name):
-    out = {}
-    for m in ("lhs", "oracle"):
-        env = ev.make_env(name, m)
-        out[m] = ev.mean_cost(ev.evaluate(env, make_baseline(m), ev.eval_seeds(ev.EVAL_EPISODES)))
-    return out
+    return {m: ev.mean_cost(_rollouts(name, m)) for m in ("lhs", "oracle")}
 
 
 @pytest.mark.parametrize("name", list(envs.TASKS))
@@ -46,8 +51,7 @@ def test_the_hard_arms_oracle_holds_on_every_evaluation_state():
     """arm2-hard's motors are sized for its gear error: the oracle, which inverts the RHS, never
     saturates into a fall (with -30 % on 10 N.m motors it fell from 8 of the 50 states), so its
     reference cost is not a fall's boundary charge."""
-    rolls = ev.evaluate(ev.make_env("arm2-hard", "oracle"), make_baseline("oracle"),
-                        ev.eval_seeds(ev.EVAL_EPISODES))
+    rolls = _rollouts("arm2-hard", "oracle")
     assert not any(r.metrics["hard_violation"] for r in rolls)
     assert len(rolls) == 50
 
