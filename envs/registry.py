@@ -58,7 +58,9 @@ _ARM_METHODS = {"residual": {"residual_scale": 0.3}}
 #: within 30 % cannot represent the map (seed 10 at 30 %: 1.63x the oracle); +-12 N.m covers it
 #: (arm2-reach: at most 1.4 N.m, chain5 0.8 N.m). Chosen from the baselines' rollouts alone
 _ARM2_HARD_METHODS = {"residual": {"residual_scale": 0.6}}
-#: the 2-link arm's motors (N.m): the oracle needs at most 8.5 N.m on the evaluation states
+#: the 2-link arm's motors (N.m): the oracle needs at most 8.5 N.m on the first 10 evaluation
+#: states; on the 50 it reaches the limit on arm2-reach and arm2-track (and falls from state
+#: 10024 of arm2-track, the shoulder saturated), so these motors are due for resizing
 _ARM2_LIMIT = 10.0
 
 
