@@ -58,6 +58,13 @@ _ARM_METHODS = {"residual": {"residual_scale": 0.3}}
 #: within 30 % cannot represent the map (seed 10 at 30 %: 1.63x the oracle); +-12 N.m covers it
 #: (arm2-reach: at most 1.4 N.m, chain5 0.8 N.m). Chosen from the baselines' rollouts alone
 _ARM2_HARD_METHODS = {"residual": {"residual_scale": 0.6}}
+#: arm2-hard's SAC, for every learned method: a critic burn-in of 10,000 updates (about 10 of
+#: the 45 episodes) before the actor and alpha move. Without it the residual policy, which
+#: starts at the LHS law (1.80x the oracle on the validation states), went to 4-7x after its
+#: first episode of updates and stayed above 2x on tuning seeds 13 and 14 (2.24x and 1.79x on
+#: the 50 evaluation states); with it 0.86x and 1.01x. Tuned on those two seeds alone; the
+#: README reports fresh seeds 15-19 and DAC and E2E under the same setting
+_ARM2_HARD_SAC = {"actor_warmup": 10_000}
 #: the 2-link arm's motors (N.m): the oracle needs at most 8.5 N.m on the first 10 evaluation
 #: states; on the 50 it reaches the limit on arm2-reach and arm2-track (and falls from state
 #: 10024 of arm2-track, the shoulder saturated), so these motors are due for resizing
@@ -74,7 +81,11 @@ class TaskSpec:
     on the task's fixed evaluation states (``experiments.evaluate.EVAL_EPISODES`` of them;
     reproduced by a test); tags: for filtering;
     training: keywords of the training episodes only, on top of kwargs (evaluation runs on
-    kwargs alone), e.g. ``fall="none"`` so that a training episode runs its full length.
+    kwargs alone), e.g. ``fall="none"`` so that a training episode runs its full length;
+    methods: a method's own keywords, by method name;
+    sac: the task's own SAC settings (``agents.SACConfig`` field -> value), the same for every
+    learned method: ``experiments.evaluate.task_sac`` puts them on the fields a run leaves at
+    ``SACConfig()``'s defaults.
     """
 
     name: str
@@ -87,6 +98,7 @@ class TaskSpec:
     tags: tuple[str, ...] = ()
     training: dict[str, Any] = field(default_factory=dict)
     methods: dict[str, dict[str, Any]] = field(default_factory=dict)
+    sac: dict[str, Any] = field(default_factory=dict)
 
     def env_kwargs(self, overrides: dict[str, Any] | None = None, *,
                    training: bool = False) -> dict[str, Any]:
@@ -179,7 +191,8 @@ _SPECS = [
              "the gear error halves what the LHS commands, and the motors are sized so that the "
              "oracle never saturates (with -30 % on 10 N.m motors it fell from 8 of the 50 "
              "evaluation states)",
-             tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM2_HARD_METHODS),
+             tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM2_HARD_METHODS,
+             sac=_ARM2_HARD_SAC),
     TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
              "with LQR gains and an integrator)",

@@ -62,7 +62,9 @@ def cmd_list() -> None:
               f"{env.task.boundary_cost():.4g}/step"
               + "".join(f"; training episodes: {k}={v}" for k, v in spec.training.items())
               + "".join(f"; method {m}: " + ", ".join(f"{k}={v}" for k, v in kw.items())
-                        for m, kw in spec.methods.items()))
+                        for m, kw in spec.methods.items())
+              + ("; SAC (every learned method): " + ", ".join(
+                  f"{k}={v}" for k, v in spec.sac.items()) if spec.sac else ""))
     print("\nmethods (--method):")
     desc = {
         "dac": "SAC on (x, Pi_c) -> u: the paper's data-assisted control",

@@ -29,6 +29,7 @@ import numpy as np
 from agents.policy import Policy, act_batch
 
 if TYPE_CHECKING:
+    from agents.sac import SACConfig
     from envs import DACVectorEnv
 
 EVAL_SEED_BASE = 10_000
@@ -67,6 +68,21 @@ def task_table() -> dict[str, Any]:
     import envs  # registers the ids
 
     return envs.TASKS
+
+
+def task_sac(task: str, sac: "SACConfig") -> "SACConfig":
+    """``sac`` with the task's own SAC settings (``TaskSpec.sac``, ``dacph list``) on the fields
+    it leaves at ``SACConfig()``'s defaults, so a setting a user gives explicitly wins. One
+    SACConfig per task, the same for every learned method (DESIGN 3.5)."""
+    from dataclasses import replace  # noqa: PLC0415
+
+    from agents.sac import SACConfig  # noqa: PLC0415
+
+    check_task(task)
+    default = SACConfig()
+    own = {k: v for k, v in task_table()[task].sac.items()
+           if getattr(sac, k) == getattr(default, k)}
+    return replace(sac, **own) if own else sac
 
 
 def env_method(method: str) -> str:

@@ -128,7 +128,9 @@ class CompareConfig:
         return list(range(self.first_seed, self.first_seed + self.resolved_seeds()))
 
     def resolved_sac(self) -> SACConfig:
-        return quick_sac(self.sac) if self.quick else self.sac
+        """The SAC of every learned run: --quick's small SAC, else ``sac`` with the task's own
+        settings (``dacph list``) on the fields it leaves at their defaults."""
+        return quick_sac(self.sac) if self.quick else ev.task_sac(self.task, self.sac)
 
     def resolved_episodes(self) -> int:
         ev.check_task(self.task)
@@ -155,7 +157,8 @@ class CompareConfig:
         order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
         cfgs = [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
-                            env=tuple(self.env), sac=self.resolved_sac(), progress=False,
+                            env=tuple(self.env), sac=self.resolved_sac(),
+                            task_sac=not self.quick, progress=False,
                             reuse_stale=self.reuse_stale, **proto)
                 for m in order for s in self.seed_list()]
         for c in {c.method: c for c in cfgs}.values():  # bad keywords fail here, once a method
@@ -389,7 +392,9 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
           f"extra env keywords {env['kwargs'] or 'none'}.",
           f"- SAC (identical for {', '.join(learned) or 'no learned method'}): {s['sac']}."]
-    L += sac_changes(s["sac"], SAC_REASONS)
+    own = {} if cfg.quick else {k: "the task's own setting, `dacph list`"
+                                for k in ev.task_table()[cfg.task].sac}
+    L += sac_changes(s["sac"], {**SAC_REASONS, **own})
     if cfg.quick:
         t = TrainConfig()
         L.append(f"- **Quick protocol**, identical for every method: a learning-curve point every "

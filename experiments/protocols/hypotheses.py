@@ -245,7 +245,8 @@ class HypothesesConfig:
                         cfgs[name] = TrainConfig(
                             task=arm.task, method=arm.method, seed=s, episodes=episodes,
                             out=Path(self.out) / "runs", name=name, env=arm.env,
-                            sac=replace(sac0, **dict(arm.sac)), progress=False,
+                            sac=replace(sac0, **dict(arm.sac)), task_sac=not self.quick,
+                            progress=False,
                             reuse_stale=self.reuse_stale, **proto)
         checked = set()
         for c in cfgs.values():  # bad settings fail here, before anything runs

@@ -67,7 +67,8 @@ class SuiteConfig:
     env: tuple[str, ...] = ()
     """Extra environment keywords KEY=VALUE for every task and method (e.g. ``reward=port``)."""
     sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
-    """SAC hyperparameters, the same for every task and learned method."""
+    """SAC hyperparameters, the same for every learned method; a task's own settings
+    (``dacph list``) go on the fields left at their defaults (not with --quick)."""
     select: Literal["best", "last"] = "best"
     """The policy each learned run reports (``dacph compare --select``): ``best`` on the
     validation states, or ``last``."""
@@ -205,7 +206,9 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "seed_list": seeds,
         "quick": cfg.quick,
         "episodes": {t: compares[t].resolved_episodes() for t in tasks},
-        "sac": compares[tasks[0]].resolved_sac().to_dict(), "env": list(cfg.env),
+        "sac": (cmp.quick_sac(cfg.sac) if cfg.quick else cfg.sac).to_dict(),
+        "task_sac": {t: compares[t].resolved_sac().to_dict() for t in tasks},
+        "env": list(cfg.env),
         "score": "oracle cost / cost (task's evaluation cost)",
         "aggregate_iqm": {m: vars(e) for m, e in agg.items()},
         "per_task_iqm": {t: {m: vars(e) for m, e in v.items()} for t, v in per_task.items()},
@@ -263,6 +266,9 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
     for t in tasks:
         cells = [f"{per_task[t][m].fmt('.3g')} ({within[(t, m)]}/{n_seeds})" for m in methods]
         L.append(md_row([t, s["episodes"][t], *cells]))
+    own = {t: {k: v for k, v in s["task_sac"][t].items() if s["sac"].get(k) != v} for t in tasks}
+    L += [f"- `{t}` runs with its own SAC settings (`dacph list`), for every learned method: "
+          + ", ".join(f"`{k}` = {v}" for k, v in kw.items()) for t, kw in own.items() if kw]
     L += ["", "Cells: normalized score IQM [95 % CI] (seeds within "
           f"{TARGET_RATIO}x of the oracle's cost).", "",
           "## Per task: cost / oracle, RMS |u - u*|, episodes to 1.1x the oracle, falls", "",

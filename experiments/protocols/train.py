@@ -76,7 +76,8 @@ class TrainConfig:
     """Extra environment keywords as KEY=VALUE (VALUE parsed as JSON, else a string), e.g.
     ``--env fall=none reward=port`` or ``--env 'gains=[-2,-5]'``."""
     sac: SACConfig = field(default_factory=SACConfig)
-    """SAC hyperparameters (the same for every learned method)."""
+    """SAC hyperparameters (the same for every learned method). The task's own settings
+    (``dacph list``) go on the fields left at ``SACConfig()``'s defaults."""
     eval_every: int = 1
     """Evaluate the deterministic policy every this many training episodes (0: never)."""
     curve_eval_episodes: int = 10
@@ -101,6 +102,9 @@ class TrainConfig:
     """Final-evaluation episodes saved as Rerun recordings (if experiments.recording exists)."""
     progress: bool = True
     """Show a progress bar."""
+    task_sac: tyro.conf.Suppress[bool] = True
+    """Put the task's own SAC settings on ``sac`` (False: ``sac`` as given, as the --quick
+    protocols do: their small SAC replaces the task's)."""
     reuse_stale: tyro.conf.Suppress[bool] = False
     """Reuse (or resume) a run in this place even when its provenance differs: made by other
     code or under another task design (set by compare, suite and paper's ``--reuse-stale``)."""
@@ -108,6 +112,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.episodes is None and self.task in ev.task_table():
             object.__setattr__(self, "episodes", ev.task_table()[self.task].episodes)
+        if self.task_sac and self.task in ev.task_table():
+            object.__setattr__(self, "sac", ev.task_sac(self.task, self.sac))
 
     def env_kwargs(self) -> dict[str, Any]:
         return parse_env_kwargs(self.env)
@@ -130,7 +136,10 @@ class TrainConfig:
         d["out"] = Path(d.get("out", "runs"))
         d["env"] = tuple(d.get("env", ()))
         d["sac"] = SACConfig.from_dict(d.get("sac", {}))
-        return cls(**d)
+        d.setdefault("task_sac", False)  # a run made before tasks had SAC settings
+        cfg = cls(**d)
+        object.__setattr__(cfg, "sac", d["sac"])  # the SAC the run was made with, exactly
+        return cfg
 
     def validate(self) -> None:
         ev.check_task(self.task)

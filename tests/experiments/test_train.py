@@ -386,3 +386,32 @@ def test_selecting_without_a_learning_curve_is_refused(tmp_path):
     with pytest.raises(ValueError, match="--select best.*--eval-every 0"):
         tiny(tmp_path, eval_every=0).validate()
     tiny(tmp_path, eval_every=0, select="last").validate()
+
+
+def test_a_tasks_own_sac_settings_reach_its_runs_and_an_explicit_setting_wins(tmp_path):
+    """arm2-hard's critic burn-in (TaskSpec.sac) holds alpha at its initial value through a
+    short run; a warmup given explicitly replaces it; --quick's SAC and other tasks keep
+    SACConfig()'s; a stored run's SAC is read back as it was written."""
+    from envs import TASKS  # noqa: PLC0415
+    from experiments.protocols.compare import CompareConfig  # noqa: PLC0415
+
+    warmup = TASKS["arm2-hard"].sac["actor_warmup"]
+    short = dict(task="arm2-hard", episodes=2, env=("episode_seconds=0.3",), eval_every=0,
+                 select="last")
+    alphas = {}
+    for label, sac in (("task's", TINY_SAC), ("explicit", replace(TINY_SAC, actor_warmup=1))):
+        run = train(tiny(tmp_path, name=label.replace("'", ""), sac=sac, **short))
+        cfg = json.loads((run / "config.json").read_text())
+        assert cfg["sac"]["actor_warmup"] == (warmup if label == "task's" else 1)
+        alphas[label] = [float(r["alpha"]) for r in rd.read_csv(run / "metrics.csv")]
+    assert alphas["task's"] == pytest.approx([TINY_SAC.alpha_init] * 2, rel=1e-6)  # they waited
+    assert all(abs(a - TINY_SAC.alpha_init) > 1e-4 for a in alphas["explicit"])
+    assert tiny(tmp_path).sac == TINY_SAC  # the pendulum has no settings of its own
+    quick = CompareConfig(task="arm2-hard", quick=True, out=tmp_path / "q").train_configs()
+    assert {c.sac.actor_warmup for c in quick} == {0}
+    full = CompareConfig(task="arm2-hard", out=tmp_path / "f").train_configs()
+    assert {c.sac.actor_warmup for c in full} == {warmup}
+    old = tiny(tmp_path, task="arm2-hard").to_dict()
+    old["sac"]["actor_warmup"] = 0
+    del old["task_sac"]  # a config.json written before tasks had SAC settings
+    assert TrainConfig.from_dict(old).sac.actor_warmup == 0
