@@ -190,7 +190,8 @@ _SPECS = [
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle (1.87x): "
              "the gear error halves what the LHS commands, and the motors are sized so that the "
              "oracle never saturates (with -30 % on 10 N.m motors it fell from 8 of the 50 "
-             "evaluation states)",
+             "evaluation states); the critics train 10,000 updates before the actor moves "
+             "(without it the residual policy left the LHS law for 4-7x the oracle)",
              tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM2_HARD_METHODS,
              sac=_ARM2_HARD_SAC),
     TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 3}, 45,
