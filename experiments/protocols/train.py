@@ -77,7 +77,8 @@ class TrainConfig:
     ``--env fall=none reward=port`` or ``--env 'gains=[-2,-5]'``."""
     sac: SACConfig = field(default_factory=SACConfig)
     """SAC hyperparameters (the same for every learned method). The task's own settings
-    (``dacph list``) go on the fields left at ``SACConfig()``'s defaults."""
+    (``dacph list``) go on the fields left at ``SACConfig()``'s defaults: a value given equal to
+    the default cannot be told from none (``--sac.actor-warmup 1`` is, in effect, no burn-in)."""
     eval_every: int = 1
     """Evaluate the deterministic policy every this many training episodes (0: never)."""
     curve_eval_episodes: int = 10
