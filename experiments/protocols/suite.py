@@ -267,11 +267,12 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
         cells = [f"{per_task[t][m].fmt('.3g')} ({within[(t, m)]}/{n_seeds})" for m in methods]
         L.append(md_row([t, s["episodes"][t], *cells]))
     own = {t: {k: v for k, v in s["task_sac"][t].items() if s["sac"].get(k) != v} for t in tasks}
+    L += ["", "Cells: normalized score IQM [95 % CI] (seeds within "
+          f"{TARGET_RATIO}x of the oracle's cost).", ""]
     L += [f"- `{t}` runs with its own SAC settings (`dacph list`), for every learned method: "
           + ", ".join(f"`{k}` = {v}" for k, v in kw.items()) for t, kw in own.items() if kw]
-    L += ["", "Cells: normalized score IQM [95 % CI] (seeds within "
-          f"{TARGET_RATIO}x of the oracle's cost).", "",
-          "## Per task: cost / oracle, RMS |u - u*|, episodes to 1.1x the oracle, falls", "",
+    L += [""] if any(own.values()) else []
+    L += ["## Per task: cost / oracle, RMS |u - u*|, episodes to 1.1x the oracle, falls", "",
           "IQM [95 % CI] over seeds, from each task's compare report (linked below, with its "
           "learning curves). Episodes to 1.1x: first learning-curve point within 10 % of the "
           "oracle's cost (budget + 1 when never); falls: evaluation episodes ended by a fall, "
