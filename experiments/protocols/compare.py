@@ -392,9 +392,10 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"episodes of {env['episode_seconds']} s, input range {fmt_range(env['u_low'], env['u_high'])}; "
           f"extra env keywords {env['kwargs'] or 'none'}.",
           f"- SAC (identical for {', '.join(learned) or 'no learned method'}): {s['sac']}."]
-    own = {} if cfg.quick else {k: "the task's own setting, `dacph list`"
-                                for k in ev.task_table()[cfg.task].sac}
-    L += sac_changes(s["sac"], {**SAC_REASONS, **own})
+    # the reasons: --quick's for its changes, the task's own for its settings; a user's own
+    # setting has none to state
+    L += sac_changes(s["sac"], SAC_REASONS if cfg.quick else {
+        k: "the task's own setting, `dacph list`" for k in ev.task_table()[cfg.task].sac})
     if cfg.quick:
         t = TrainConfig()
         L.append(f"- **Quick protocol**, identical for every method: a learning-curve point every "

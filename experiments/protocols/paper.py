@@ -369,7 +369,7 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
           "- Fall handling: "
           + fall_text(env, otherwise="no termination, the pendulum may fall and spin."),
           f"- SAC: {tcfg.sac.to_dict()}",
-          *sac_changes(tcfg.sac.to_dict(), SAC_REASONS),
+          *sac_changes(tcfg.sac.to_dict(), SAC_REASONS if cfg.quick else {}),
           f"- Gains: (k21, k2) = {g} in training, (a), (b); {ga} in (c). K_I = [[-2, -1.5], "
           "[-1.5, -2]] in (b): only its p-row acts (no input produces a q-row force).", ""]
 
