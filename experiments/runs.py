@@ -292,7 +292,9 @@ def config_diff(saved: dict[str, Any], current: dict[str, Any], prefix: str = ""
 
 # ---------------------------------------------------------------------------- reuse
 #: config keys that do not change a run's results (ignored when reusing a run)
-_NOT_RESULT_KEYS = ("out", "name", "progress", "reuse_stale")
+#: (task_sac says whether the task's SAC settings were put on ``sac``; ``sac`` itself, which
+#: is compared, is what the run used)
+_NOT_RESULT_KEYS = ("out", "name", "progress", "reuse_stale", "task_sac")
 #: the project's code: a change in any of these files makes earlier runs stale
 _SOURCE_DIRS = ("dacph", "envs", "agents", "experiments", "assets")
 
@@ -319,7 +321,8 @@ def code_provenance() -> dict[str, str]:
     return {"package_version": version, "source_hash": source_hash()}
 
 
-def _result_config(d: dict[str, Any]) -> dict[str, Any]:
+def result_config(d: dict[str, Any]) -> dict[str, Any]:
+    """A config dict without the keys that do not change a run's results."""
     return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
 
 
@@ -336,7 +339,7 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
             raise RunDirError(f"{run} exists but is not a run directory (no {CONFIG}); "
                               "move it away or choose another --out")
         return "new"  # only empty folders: a run killed before it wrote its config
-    diff = config_diff(_result_config(read_config(run)), _result_config(cfg.to_dict()))
+    diff = config_diff(result_config(read_config(run)), result_config(cfg.to_dict()))
     if diff and (run / FAILED).is_file():  # a failed run never blocks a corrected rerun
         set_aside_failed(run)
         return "new"

@@ -137,7 +137,6 @@ class TrainConfig:
         d["out"] = Path(d.get("out", "runs"))
         d["env"] = tuple(d.get("env", ()))
         d["sac"] = SACConfig.from_dict(d.get("sac", {}))
-        d.setdefault("task_sac", False)  # a run made before tasks had SAC settings
         cfg = cls(**d)
         object.__setattr__(cfg, "sac", d["sac"])  # the SAC the run was made with, exactly
         return cfg
@@ -299,7 +298,7 @@ def resume(run: Path, *, stop_after: int | None = None) -> Path:
     latest = rd.load_latest_checkpoint(run)
     ckpt = latest[2] if latest else None
     if ckpt is not None:
-        diff = rd.config_diff(ckpt["config"], cfg.to_dict())
+        diff = rd.config_diff(rd.result_config(ckpt["config"]), rd.result_config(cfg.to_dict()))
         if diff:
             raise rd.RunDirError(f"checkpoint {latest[1]} does not match {run / rd.CONFIG}: "
                                  + "; ".join(diff))

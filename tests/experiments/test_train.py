@@ -158,6 +158,23 @@ def test_a_truncated_newest_checkpoint_falls_back_to_the_previous_good_one(tmp_p
     assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
 
 
+def test_a_run_written_before_tasks_had_sac_settings_still_resumes(tmp_path, reference):
+    """config.json and checkpoints without the ``task_sac`` flag (runs made before it existed):
+    resume finds no difference in what the run computes and ends as the uninterrupted run."""
+    import torch  # noqa: PLC0415
+
+    run = train(tiny(tmp_path), stop_after=2)
+    cfg = json.loads((run / rd.CONFIG).read_text())
+    del cfg["task_sac"]
+    (run / rd.CONFIG).write_text(json.dumps(cfg))
+    for path in (run / rd.CHECKPOINTS).glob("*.pt"):
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        del ckpt["config"]["task_sac"]
+        rd.atomic_torch_save(path, ckpt)
+    resume(run)
+    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+
+
 def test_mismatched_checkpoint_says_what_differs(tmp_path):
     run = train(tiny(tmp_path, episodes=2, checkpoint_every=1), stop_after=1)
     cfg = json.loads((run / rd.CONFIG).read_text())
