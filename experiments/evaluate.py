@@ -20,7 +20,7 @@ on the single env one after another.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Callable
 
 import gymnasium as gym
@@ -74,8 +74,6 @@ def task_sac(task: str, sac: "SACConfig") -> "SACConfig":
     """``sac`` with the task's own SAC settings (``TaskSpec.sac``, ``dacph list``) on the fields
     it leaves at ``SACConfig()``'s defaults, so a setting a user gives explicitly wins. One
     SACConfig per task, the same for every learned method (DESIGN 3.5)."""
-    from dataclasses import replace  # noqa: PLC0415
-
     from agents.sac import SACConfig  # noqa: PLC0415
 
     check_task(task)

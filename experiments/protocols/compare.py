@@ -158,7 +158,7 @@ class CompareConfig:
         cfgs = [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
                             env=tuple(self.env), sac=self.resolved_sac(),
-                            task_sac=not self.quick, progress=False,
+                            task_sac=False, progress=False,  # resolved_sac has applied them
                             reuse_stale=self.reuse_stale, **proto)
                 for m in order for s in self.seed_list()]
         for c in {c.method: c for c in cfgs}.values():  # bad keywords fail here, once a method
