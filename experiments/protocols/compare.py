@@ -64,7 +64,8 @@ SAC_REASONS = {k: "wall time (--quick)" for k in ("hidden_sizes", "batch_size", 
 #: The quick evaluation protocol (TrainConfig overrides), identical for every method: a
 #: learning-curve point every 3 episodes on 3 fixed states, final evaluation on 5 states.
 QUICK_TRAIN = dict(eval_every=3, curve_eval_episodes=3, eval_episodes=5, record_episodes=0)
-#: Full protocol: TrainConfig's defaults (every episode, 5 curve states, 10 final states).
+#: Full protocol: TrainConfig's defaults (a curve point every episode on 10 validation states,
+#: final evaluation on ``experiments.evaluate.EVAL_EPISODES`` states, the registry's).
 FULL_TRAIN: dict[str, Any] = dict(record_episodes=0)
 
 @dataclass(frozen=True)
@@ -96,7 +97,8 @@ class CompareConfig:
     """SAC hyperparameters for every learned method (default: SACConfig(); --quick makes the
     networks 64x64 and the batch 64 unless set here)."""
     eval_episodes: int | None = None
-    """Final-evaluation states per run (None: 10; 5 with --quick)."""
+    """Final-evaluation states per run (None: the registry's 50, ``dacph list``; 5 with
+    --quick)."""
     select: Literal["best", "last"] = "best"
     """The policy each learned run reports, the same for every method: ``best``, the one with
     the lowest cost on the learning curve's validation states (disjoint from the evaluation

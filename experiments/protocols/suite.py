@@ -69,6 +69,9 @@ class SuiteConfig:
     sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
     """SAC hyperparameters, the same for every learned method; a task's own settings
     (``dacph list``) go on the fields left at their defaults (not with --quick)."""
+    eval_episodes: int | None = None
+    """Final-evaluation states per run (None: the registry's 50, ``dacph list``; 5 with
+    --quick). The leaderboard's scores divide by the oracle's cost on the same states."""
     select: Literal["best", "last"] = "best"
     """The policy each learned run reports (``dacph compare --select``): ``best`` on the
     validation states, or ``last``."""
@@ -111,7 +114,8 @@ class SuiteConfig:
         return cmp.CompareConfig(task=task, out=Path(self.out) / task, quick=self.quick,
                                  methods=self.methods, seeds=seeds, first_seed=self.first_seed,
                                  episodes=episodes,
-                                 env=self.env, sac=self.sac, select=self.select,
+                                 env=self.env, sac=self.sac, eval_episodes=self.eval_episodes,
+                                 select=self.select,
                                  workers=self.workers,
                                  backend=self.backend, address=self.address,
                                  record=self.record, bootstrap_reps=self.bootstrap_reps,

@@ -217,7 +217,8 @@ def test_a_terminated_compare_takes_its_workers_with_it(tmp_path):
     import psutil
 
     cmd = [sys.executable, "-m", "experiments.cli", "compare", "--task", "pendulum",
-           "--methods", "dac", "e2e", "--seeds", "1", "--episodes", "200", "--workers", "2",
+           "--methods", "dac", "e2e", "--seeds", "1", "--episodes", "2000", "--workers", "2",
+           "--env", "episode_seconds=0.5",
            "--out", str(tmp_path / "cmp"), "--no-progress", "--sac.hidden-sizes", "16", "16"]
     proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[2],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -18,14 +18,16 @@ TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5,
                      min_updates_per_episode=20)
 #: one task per system: pendulum, cart-pole, 2-link arm (tracking), generated chain
 TASKS = ("pendulum-hard", "cartpole", "arm2-track", "chain3-reach")
+#: final-evaluation states per run (the registry's 50 would spend most of the fixture's time)
+EVAL = 4
 
 
 @pytest.fixture(scope="module")
 def suite_out(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("suite")
     run_suite(SuiteConfig(tasks=TASKS, out=out, seeds=1, episodes=2, sac=TINY_SAC,
-                          env=("episode_seconds=0.3",), workers=2, progress=False,
-                          bootstrap_reps=100))
+                          env=("episode_seconds=0.3",), eval_episodes=EVAL, workers=2,
+                          progress=False, bootstrap_reps=100))
     return out
 
 
@@ -46,6 +48,7 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     from experiments import evaluate as ev  # noqa: PLC0415
     n = json.loads((suite_out / TASKS[0] / "runs" / f"{TASKS[0]}__lhs__10" / rd.SUMMARY
                     ).read_text())["eval_episodes"]
+    assert n == EVAL  # --eval-episodes reaches every run
     for t in TASKS:
         for m in ("lhs", "oracle"):
             env = ev.make_env(t, m, {"episode_seconds": 0.3})
@@ -77,8 +80,8 @@ def test_each_task_has_its_compare_report_and_a_side_by_side_recording(suite_out
 def test_suite_is_resumable_and_reuses_finished_runs(suite_out):
     s0 = json.loads((suite_out / "summary.json").read_text())
     run_suite(SuiteConfig(tasks=TASKS[:1], out=suite_out, seeds=1, episodes=2, sac=TINY_SAC,
-                          env=("episode_seconds=0.3",), workers=1, progress=False,
-                          bootstrap_reps=100))
+                          env=("episode_seconds=0.3",), eval_episodes=EVAL, workers=1,
+                          progress=False, bootstrap_reps=100))
     task_summary = json.loads((suite_out / TASKS[0] / "summary.json").read_text())
     assert task_summary["runs_reused"] == task_summary["runs"] == 5
     s1 = json.loads((suite_out / "summary.json").read_text())
