@@ -120,14 +120,15 @@ def _run_one(job: Callable[[dict[str, Any]], tuple[str, bool, float]],
 
 def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool, float]], *,
             workers: int | None, progress: bool, desc: str,
-            address: str | None) -> list[dict[str, Any]]:
+            address: str | None,
+            on_done: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """:func:`experiments.runs.run_all` on Ray: one task per config, results in ``cfgs``
-    order, failures raised together at the end."""
+    order, ``on_done`` in the driver as each ends well, failures raised together at the end."""
     with connected(address, workers) as ray:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(_run_one)
         refs: dict[Any, int] = {}
         pending: list[Any] = []
-        tally = rd.RunTally(cfgs, progress=progress, desc=desc)
+        tally = rd.RunTally(cfgs, progress=progress, desc=desc, on_done=on_done)
         try:
             for i, c in enumerate(cfgs):
                 d = c.to_dict()

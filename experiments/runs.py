@@ -464,10 +464,12 @@ def backend_description(backend: str, address: str | None, workers: int | None,
 class RunTally:
     """Progress bar, results and failures of :func:`run_all`, the same for every backend."""
 
-    def __init__(self, cfgs: Sequence[Any], *, progress: bool, desc: str) -> None:
+    def __init__(self, cfgs: Sequence[Any], *, progress: bool, desc: str,
+                 on_done: Callable[[int, dict[str, Any]], None] | None = None) -> None:
         from tqdm.auto import tqdm  # noqa: PLC0415
 
         self.cfgs = cfgs
+        self.on_done = on_done
         self.results: dict[int, dict[str, Any]] = {}
         self.failed: list[str] = []
         self.bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress,
@@ -478,6 +480,8 @@ class RunTally:
         self.results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
         self.bar.set_postfix_str(f"{c.task}/{c.method}/s{c.seed}" + (" (reused)" if reused else ""))
         self.bar.update(1)
+        if self.on_done is not None:
+            self.on_done(i, self.results[i])
 
     def fail(self, i: int, e: BaseException) -> None:
         c = self.cfgs[i]
@@ -498,11 +502,14 @@ class RunTally:
 
 def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool, float]], *,
             workers: int | None, progress: bool, desc: str = "compare",
-            backend: str = "process", address: str | None = None) -> list[dict[str, Any]]:
+            backend: str = "process", address: str | None = None,
+            on_done: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run ``job(cfg.to_dict())`` for every config (a TrainConfig: ``to_dict``, ``name``,
     ``task``, ``method``, ``seed``); one dict per run, in ``cfgs`` order. ``job`` is a
     module-level function (the workers import it by name) that returns (run directory, reused?,
-    wall seconds).
+    wall seconds). ``on_done(i, result)`` is called in this process as each run ends well,
+    while the others go on (the suite reports a task as soon as its runs are in); what it
+    raises ends the whole call, as an interruption does.
 
     ``backend="process"``: a process pool (``process_pool``) of ``workers`` processes (default
     ``os.cpu_count()``) on this machine. ``backend="ray"``: one Ray task per run (one CPU each,
@@ -516,9 +523,9 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
         from experiments import ray_backend  # noqa: PLC0415
 
         return ray_backend.run_all(cfgs, job, workers=workers, progress=progress, desc=desc,
-                                   address=address)
+                                   address=address, on_done=on_done)
     workers = worker_count(workers, len(cfgs))
-    tally = RunTally(cfgs, progress=progress, desc=desc)
+    tally = RunTally(cfgs, progress=progress, desc=desc, on_done=on_done)
     pool = process_pool(workers)
     restore = _sigterm_raises()
     try:

@@ -4,8 +4,10 @@ Each task is a ``dacph compare`` of its own (``out/TASK/``: report.md, figures, 
 runs/), with the same methods, seeds, SAC settings and protocol for every task; the task's own
 budget and design come from the registry (``dacph list``). All runs of all tasks go to one
 worker pool (or one Ray, ``--backend ray [--address HOST:PORT]``), so the cores stay busy
-across tasks; an interrupted suite reuses finished runs and
-resumes unfinished ones when started again with the same ``--out``.
+across tasks. A task's report is written as soon as its last run ends, with a partial
+leaderboard of the tasks reported so far (it names the tasks still running); an interrupted
+suite reuses finished runs and resumes unfinished ones when started again with the same
+``--out``.
 
 Across tasks the score of a run is its **normalized score** oracle cost / cost on the task's
 own evaluation cost (1 = the oracle's cost, above 1 = cheaper than the oracle, towards 0 =
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -140,17 +143,40 @@ def run_suite(cfg: SuiteConfig) -> Path:
         for c in cfgs:
             rd.run_state(c)
     flat = [c for t in tasks for c in plan[t]]
-    done = rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
-                      backend=cfg.backend, address=cfg.address)
-    t_runs = time.perf_counter() - t0
-    by_task, i = {}, 0
-    for t in tasks:
-        by_task[t] = done[i: i + len(plan[t])]
-        i += len(plan[t])
-    reports = {}
-    for t in tasks:
+    first = {t: sum(len(plan[u]) for u in tasks[:j]) for j, t in enumerate(tasks)}
+    ended: dict[int, dict[str, Any]] = {}
+    reports: dict[str, Path] = {}
+
+    def report(t: str) -> None:
         t1 = time.perf_counter()
-        reports[t] = cmp.report_compare(compares[t], plan[t], by_task[t], t_runs=t_runs, t0=t1)
+        i = first[t]
+        reports[t] = cmp.report_compare(compares[t], plan[t], [ended[j] for j in range(
+            i, i + len(plan[t]))], t_runs=t1 - t0, t0=t1)
+
+    def on_done(i: int, result: dict[str, Any]) -> None:
+        """A task's report as soon as its last run is in, and the leaderboard of the tasks
+        reported so far while others still run (a long suite that stops leaves both)."""
+        ended[i] = result
+        t = flat[i].task
+        if any(j not in ended for j in range(first[t], first[t] + len(plan[t]))):
+            return
+        try:
+            report(t)
+            waiting = [u for u in tasks if u not in reports]
+            if waiting:
+                _leaderboard(cfg, [u for u in tasks if u in reports], compares, reports,
+                             t_runs=time.perf_counter() - t0, t0=t0, pending=waiting)
+        except Exception as e:  # noqa: BLE001 - the runs go on; the end of the suite retries
+            reports.pop(t, None)
+            warnings.warn(f"the report of {t} failed while other runs go on ({type(e).__name__}: "
+                          f"{e}); it is written again when every run has ended", stacklevel=1)
+
+    rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
+               backend=cfg.backend, address=cfg.address, on_done=on_done)
+    t_runs = time.perf_counter() - t0
+    for t in tasks:
+        if t not in reports:
+            report(t)
     return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
 
 
@@ -180,7 +206,10 @@ def _within(rows, tasks, methods, ratio) -> dict[tuple[str, str], int]:
                         if r["task"] == t and r["method"] == m) for t in tasks for m in methods}
 
 
-def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t0: float) -> Path:
+def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t0: float,
+                 pending: list[str] | tuple[str, ...] = ()) -> Path:
+    """leaderboard.md, summary.json, scores.csv and the figures over ``tasks``; ``pending``:
+    the suite's tasks whose runs are still going (a partial leaderboard, which says so)."""
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     rows, methods = _scores(tasks, compares)
@@ -207,7 +236,8 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         r["last_cost_ratio"] if math.isfinite(r["last_cost_ratio"]) else r["cost_ratio"]))
     rd.write_csv(out / "scores.csv", rows)
     summary = {
-        "tasks": list(tasks), "methods": methods, "seeds": n_seeds, "seed_list": seeds,
+        "tasks": list(tasks), "pending_tasks": list(pending),
+        "methods": methods, "seeds": n_seeds, "seed_list": seeds,
         "quick": cfg.quick,
         "episodes": {t: compares[t].resolved_episodes() for t in tasks},
         "sac": (cmp.quick_sac(cfg.sac) if cfg.quick else cfg.sac).to_dict(),
@@ -239,8 +269,14 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
 def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, compares,
               figs, within_last) -> str:
     best = cfg.select == "best"
-    L = ["# dacph suite: leaderboard", "",
-         f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds ({s['seed_list'][0]}.."
+    pending = s["pending_tasks"]
+    L = ["# dacph suite: leaderboard" + (" (partial)" if pending else ""), ""]
+    if pending:
+        L += [f"**Partial: {len(tasks)} of {len(tasks) + len(pending)} tasks reported; not in it: "
+              f"{', '.join(pending)}, whose runs had not all ended well when this was written.** "
+              "The suite rewrites this file as each task's runs end, and the whole of it at the end "
+              "(an interrupted suite, or one with failed runs, resumes with the same command).", ""]
+    L += [f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds ({s['seed_list'][0]}.."
          f"{s['seed_list'][-1]}" + (", none used to tune a task)" if s["seed_list"][0] >= FIRST_FRESH_SEED
                                     else "; seeds below 10 were used to tune task designs)")
          + (" (**--quick**: budgets capped at "

@@ -58,6 +58,7 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     oracle = [float(r["score"]) for r in rows if r["method"] == "oracle"]
     assert oracle == pytest.approx([1.0] * len(TASKS), rel=1e-9)  # deterministic baselines
     board = (suite_out / "leaderboard.md").read_text()
+    assert "partial" not in board.splitlines()[0] and s["pending_tasks"] == []
     for t in TASKS:
         assert f"| {t} | 2 |" in board
     for fig in s["figures"]:
@@ -127,3 +128,41 @@ def test_compare_reports_name_each_tasks_units_and_limits(suite_out):
     assert "u*\\| [N] |" in cart and "steady-state error [m, rad]" in cart  # markdown escapes |
     assert "|slider| <= 2.4 m, |hinge| <= 0.8 rad" in cart and "<= inf" not in cart
     assert "u*\\| [N.m] |" in pend and "|hinge| <= 0.7854 rad" in pend
+
+
+def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the_others(tmp_path):
+    """One worker runs pendulum's two baselines, then cartpole's. When pendulum's first run has
+    ended, cartpole's oracle run folder gets a stray file, so that run fails when it starts.
+    Pendulum's report and a partial leaderboard naming cartpole as pending must be on disk
+    although the suite as a whole fails."""
+    import threading  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    out = tmp_path / "suite"
+    first = out / "pendulum" / "runs" / "pendulum__lhs__10" / rd.SUMMARY
+    stray = out / "cartpole" / "runs" / "cartpole__oracle__10" / "notes.txt"
+
+    def break_cartpole():
+        deadline = time.monotonic() + 300
+        while not first.exists() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        stray.parent.mkdir(parents=True, exist_ok=True)
+        stray.write_text("not a run")
+
+    spoiler = threading.Thread(target=break_cartpole, daemon=True)
+    spoiler.start()
+    with pytest.raises(RuntimeError, match=r"(?s)1 of 4 runs failed.*cartpole__oracle__10: RunDirError"):
+        run_suite(SuiteConfig(tasks=("pendulum", "cartpole"), methods=("lhs", "oracle"), out=out,
+                              episodes=1, seeds=1, env=("episode_seconds=0.3",), eval_episodes=2,
+                              workers=1, record=0, progress=False, bootstrap_reps=50))
+    spoiler.join(timeout=5)
+    assert (out / "pendulum" / "report.md").is_file()
+    assert not (out / "cartpole" / "report.md").exists()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["tasks"] == ["pendulum"] and s["pending_tasks"] == ["cartpole"]
+    board = (out / "leaderboard.md").read_text()
+    assert board.startswith("# dacph suite: leaderboard (partial)")
+    assert "1 of 2 tasks reported; not in it: cartpole, whose runs had not all ended" in board
+    assert [r["task"] for r in rd.read_csv(out / "scores.csv")] == ["pendulum", "pendulum"]
+    # cartpole's lhs run ended well and is kept for the next suite
+    assert rd.is_finished(out / "cartpole" / "runs" / "cartpole__lhs__10")
