@@ -326,6 +326,32 @@ def result_config(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in _NOT_RESULT_KEYS}
 
 
+def finished_runs(folder: Path) -> list[Path]:
+    """The finished run directories anywhere under ``folder``: a compare's ``runs/``, a suite's
+    ``TASK/runs/``, a hypotheses' ``runs/`` (a run is a folder of ``runs/`` with a config)."""
+    return [f.parent for f in sorted(Path(folder).rglob(CONFIG))
+            if f.parent.parent.name == "runs" and is_finished(f.parent)]
+
+
+def same_runs(cfgs: Sequence[Any], folders: Sequence[Path]) -> dict[str, Path]:
+    """Config name -> a finished run under ``folders`` (searched in order) with exactly that
+    config's result keys (task, method, seed, budget, environment, SAC, protocol: everything
+    but where it is written), for the configs (TrainConfigs) that have one."""
+    index: dict[tuple, list[tuple[Path, dict[str, Any]]]] = {}
+    for folder in folders:
+        for run in finished_runs(folder):
+            d = result_config(read_config(run))
+            index.setdefault((d.get("task"), d.get("method"), d.get("seed")), []).append((run, d))
+    found = {}
+    for c in cfgs:
+        want = result_config(c.to_dict())
+        for run, d in index.get((want["task"], want["method"], want["seed"]), []):
+            if not config_diff(d, want):
+                found[c.name] = run
+                break
+    return found
+
+
 def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
     """What ``cfg.out / cfg.name`` holds (``cfg``: a TrainConfig): ``"new"`` (nothing usable),
     ``"finished"`` or ``"interrupted"``. Raises RunDirError when it holds something else or

@@ -43,7 +43,9 @@ The experiments (``--experiments``):
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
-the command runs again). Writes ``report.md``, ``summary.json``, ``results.csv`` and
+the command runs again); ``--runs-from DIR`` uses, instead, the finished runs of a suite or
+compare folder that have exactly a planned run's configuration (a suite on the same seeds
+holds every H1 run). Writes ``report.md``, ``summary.json``, ``results.csv`` and
 ``figures/hypotheses.png``.
 """
 from __future__ import annotations
@@ -205,6 +207,12 @@ class HypothesesConfig:
     reuse_stale: bool = False
     """Reuse finished runs in --out even when other code or another task design made them
     (their provenance.json differs); by default such a run is refused with the difference."""
+    runs_from: tuple[Path, ...] = ()
+    """Folders (a suite's, a compare's, another hypotheses') whose finished runs are used, in
+    place of training, wherever one has exactly a planned run's configuration (task, method,
+    seed, budget, environment, SAC, protocol): a suite on the same seeds already holds H1's DAC
+    and E2E runs and the default DAC run the other experiments compare against. Their
+    provenance is checked as --out's runs are (--reuse-stale accepts other code's)."""
 
     def resolved_tasks(self) -> tuple[str, ...]:
         tasks = self.tasks or (QUICK_H1_TASKS if self.quick else tuple(ev.task_table()))
@@ -270,12 +278,19 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     rd.check_fields(cfg, {"workers": 1, "bootstrap_reps": 20, "seeds": 1, "first_seed": 0,
                           "episodes": 1})
     designs, cfgs, names = cfg.plan()
-    for c in cfgs:
+    for folder in cfg.runs_from:
+        if not Path(folder).is_dir():
+            raise FileNotFoundError(f"--runs-from {folder}: no such folder")
+    found = rd.same_runs(cfgs, cfg.runs_from)
+    # a run found elsewhere is read (and its provenance checked) where it is
+    actual = [replace(c, out=found[c.name].parent, name=found[c.name].name)
+              if c.name in found else c for c in cfgs]
+    for c in actual:
         rd.run_state(c)
-    done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+    done = rd.run_all(actual, train_job, workers=cfg.workers, progress=cfg.progress,
                       desc="hypotheses")
     t_runs = time.perf_counter() - t0
-    by_name = {c.name: cmp.run_result(d["run"], c) for c, d in zip(cfgs, done)}
+    by_name = {c.name: cmp.run_result(d["run"], a) for c, a, d in zip(cfgs, actual, done)}
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     seeds = cfg.seed_list()
@@ -330,6 +345,8 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
                "protocol": {k: getattr(cfgs[0], k) for k in ("eval_every", "curve_eval_episodes",
                                                               "eval_episodes", "select")},
                "runs_reused": int(sum(d["reused"] for d in done)),
+               "runs_from": {str(f): sum(Path(r).is_relative_to(Path(f)) for r in found.values())
+                             for f in cfg.runs_from},
                "experiments": {e: {k: v for k, v in s.items() if k != "_iqm"}
                                for e, s in sections.items()},
                "wall_time_s": {"runs": t_runs, "total": wall}, "figure": str(fig)}
@@ -416,7 +433,8 @@ def _markdown(cfg, designs, sections, s, fig) -> str:
     L += ["", "## Files", "", f"- `{Path(fig).relative_to(cfg.out)}`",
           "- `results.csv` (one row per experiment, setting and seed), `summary.json`, `runs/`", "",
           f"Wall time: {s['wall_time_s']['total']:.0f} s ({s['runs']} runs, {s['runs_reused']} "
-          "reused).", ""]
+          "reused" + "".join(f"; {k} of them the finished runs of `{f}`"
+                             for f, k in s["runs_from"].items()) + ").", ""]
     return "\n".join(L)
 
 

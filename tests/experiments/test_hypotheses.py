@@ -96,3 +96,42 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv,
     assert cli_main(["hypotheses", "--out", str(out), *argv]) == 2
     assert match in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
+    """A quick compare on seeds 10-11 holds H1's pendulum runs for seeds 10 and 11; hypotheses on
+    seeds 11-12 with --runs-from it reads seed 11's from there (the compare's own numbers) and
+    trains only seed 12's. A run that differs in any result key is not taken."""
+    from dataclasses import replace  # noqa: PLC0415
+
+    from experiments.protocols.compare import CompareConfig, run_compare  # noqa: PLC0415
+
+    cmp_out, out = tmp_path / "cmp", tmp_path / "hyp"
+    run_compare(CompareConfig(task="pendulum", out=cmp_out, quick=True, first_seed=10, seeds=2,
+                              methods=("dac", "e2e", "oracle"), episodes=1, sac=TINY_SAC,
+                              record=0, workers=2, progress=False, bootstrap_reps=50))
+    run_hypotheses(HypothesesConfig(out=out, experiments=("h1",), tasks=("pendulum",),
+                                    first_seed=11, seeds=2, episodes=1, sac=TINY_SAC, quick=True,
+                                    workers=2, progress=False, bootstrap_reps=50,
+                                    runs_from=(cmp_out,)))
+    s = json.loads((out / rd.SUMMARY).read_text())
+    assert s["runs_from"] == {str(cmp_out): 2}
+    assert sorted(p.name for p in (out / "runs").iterdir()) == [
+        "pendulum__dac__default__12", "pendulum__e2e__default__12"]
+    theirs = {(r["method"], r["seed"]): r for r in rd.read_csv(cmp_out / "results.csv")}
+    for r in rd.read_csv(out / "results.csv"):
+        if r["seed"] == "11":
+            assert Path(r["run"]).parent == cmp_out / "runs"
+            mine = theirs[(r["method"], "11")]
+            assert r["eval_cost"] == mine["eval_cost"] and r["run"] == mine["run"]
+    # the matching is on every result key: another environment or budget is not the same run
+    (c,) = [c for c in HypothesesConfig(experiments=("h1",), tasks=("pendulum",), first_seed=11,
+                                        seeds=2, episodes=1, sac=TINY_SAC, quick=True).plan()[1]
+            if c.method == "dac" and c.seed == 11]
+    assert rd.same_runs([c], [cmp_out]) == {c.name: cmp_out / "runs" / "pendulum__dac__11"}
+    assert rd.same_runs([replace(c, env=("episode_seconds=1",))], [cmp_out]) == {}
+    assert rd.same_runs([replace(c, episodes=2)], [cmp_out]) == {}
+    with pytest.raises(FileNotFoundError, match="--runs-from .*nowhere: no such folder"):
+        run_hypotheses(HypothesesConfig(out=tmp_path / "x", experiments=("h1",), quick=True,
+                                        tasks=("pendulum",), runs_from=(tmp_path / "nowhere",)))
+    assert not (tmp_path / "x").exists()
