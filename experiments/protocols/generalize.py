@@ -179,10 +179,7 @@ def find_runs(folder: Path, task: str | None = None) -> list[tuple[TrainConfig, 
     """The finished learned runs under ``folder`` (a compare's ``runs/``, a suite's
     ``TASK/runs/``), as (config, run directory), sorted by task, method and seed."""
     found = []
-    for cfg_file in sorted(Path(folder).rglob(rd.CONFIG)):
-        run = cfg_file.parent
-        if run.parent.name != "runs" or not rd.is_finished(run):
-            continue
+    for run in rd.finished_runs(folder):
         cfg = TrainConfig.from_dict(rd.read_config(run))
         if cfg.method in ev.LEARNED_METHODS and (task is None or cfg.task == task):
             found.append((cfg, run))
