@@ -276,7 +276,9 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
               f"{', '.join(pending)}, whose runs had not all ended well when this was written.** "
               "The suite rewrites this file as each task's runs end, and the whole of it at the end "
               "(an interrupted suite, or one with failed runs, resumes with the same command).", ""]
-    L += [f"{len(tasks)} tasks x {len(methods)} methods x {n_seeds} seeds ({s['seed_list'][0]}.."
+    n = lambda k, word: f"{k} {word}" + ("" if k == 1 else "s")  # noqa: E731
+    L += [f"{n(len(tasks), 'task')} x {n(len(methods), 'method')} x {n(n_seeds, 'seed')} "
+          f"({s['seed_list'][0]}.."
          f"{s['seed_list'][-1]}" + (", none used to tune a task)" if s["seed_list"][0] >= FIRST_FRESH_SEED
                                     else "; seeds below 10 were used to tune task designs)")
          + (" (**--quick**: budgets capped at "
