@@ -99,15 +99,15 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv,
 
 
 def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
-    """A quick compare on seeds 10-11 holds H1's pendulum runs for seeds 10 and 11; hypotheses on
-    seeds 11-12 with --runs-from it reads seed 11's from there (the compare's own numbers) and
-    trains only seed 12's. A run that differs in any result key is not taken."""
+    """A quick compare on seed 11 holds H1's pendulum runs for seed 11; hypotheses on seeds 11-12
+    with --runs-from it reads seed 11's from there (the compare's own numbers) and trains only
+    seed 12's. A run that differs in any result key is not taken."""
     from dataclasses import replace  # noqa: PLC0415
 
     from experiments.protocols.compare import CompareConfig, run_compare  # noqa: PLC0415
 
     cmp_out, out = tmp_path / "cmp", tmp_path / "hyp"
-    run_compare(CompareConfig(task="pendulum", out=cmp_out, quick=True, first_seed=10, seeds=2,
+    run_compare(CompareConfig(task="pendulum", out=cmp_out, quick=True, first_seed=11, seeds=1,
                               methods=("dac", "e2e", "oracle"), episodes=1, sac=TINY_SAC,
                               record=0, workers=2, progress=False, bootstrap_reps=50))
     run_hypotheses(HypothesesConfig(out=out, experiments=("h1",), tasks=("pendulum",),
