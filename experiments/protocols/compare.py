@@ -468,8 +468,8 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"initial state, side by side; `rollouts/*.rrd`: one per method (`dacph view FILE`)", "",
           f"Wall time: {s['wall_time_s']['total']:.0f} s in all ({s['wall_time_s']['runs']:.0f} s "
           f"of runs on {s['ran_on']}; {s['runs_reused']} of {s['runs']} runs "
-          f"reused from an earlier compare). Run wall = the training loop's own wall time "
-          f"(metrics.csv), {s['run_wall_s_sum']:.0f} s summed over runs.", ""]
+          f"finished before this command started and reused). Run wall = the training loop's "
+          f"own wall time (metrics.csv), {s['run_wall_s_sum']:.0f} s summed over runs.", ""]
     return "\n".join(L)
 
 
