@@ -27,8 +27,10 @@ protocols pass their own job, e.g. ``protocols.train.train_job``).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import csv
 import dataclasses
+import fcntl
 import functools
 import hashlib
 import importlib.metadata
@@ -38,11 +40,12 @@ import math
 import multiprocessing as mp
 import os
 import re
+import socket
 import tempfile
 import warnings
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import torch
 
@@ -182,6 +185,51 @@ def new_run_dir(out: Path, name: str) -> Path:
     for sub in ("", FIGURES, ROLLOUTS, CHECKPOINTS):
         (run / sub).mkdir(parents=True, exist_ok=True)
     return run
+
+
+# ---------------------------------------------------------------------------- one process a run
+#: the locks this process holds (lock file paths): ``run_lock`` is reentrant within a process
+_HELD: set[str] = set()
+LOCKS = ".locks"
+
+
+@contextlib.contextmanager
+def run_lock(run: Path) -> Iterator[None]:
+    """Hold the run directory ``run`` for this process while it trains or resumes it.
+
+    An exclusive ``fcntl.flock`` on ``run.parent/.locks/NAME.lock`` (beside the run, so it can
+    be taken before the run exists), released by the operating system when the process ends,
+    however it ends: a killed worker's run can be resumed at once. A second process (another
+    ``dacph suite`` on the same --out, a ``dacph train --resume`` of a run a suite is training)
+    gets a RunDirError naming the holder instead of writing into the same files. Reentrant
+    within a process. On a network filesystem the lock is only as good as its flock."""
+    run = Path(run)
+    path = run.parent / LOCKS / f"{run.name}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    key = str(path.resolve())
+    if key in _HELD:
+        yield
+        return
+    f = open(path, "a+")  # noqa: SIM115 - held open for the lock's lifetime
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "a process that did not say its pid"
+        f.close()
+        raise RunDirError(f"{run} is being trained by another process ({holder}); wait for it "
+                          "to end or stop it (its runs resume)") from None
+    try:
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()} on {socket.gethostname()}")
+        f.flush()
+        _HELD.add(key)
+        yield
+    finally:
+        _HELD.discard(key)
+        fcntl.flock(f, fcntl.LOCK_UN)
+        f.close()
 
 
 # ---------------------------------------------------------------------------- reading runs

@@ -271,10 +271,11 @@ def train(cfg: TrainConfig, *, stop_after: int | None = None) -> Path:
     """
     cfg.validate()
     name = cfg.name or rd.run_name(cfg.task, cfg.method, cfg.seed)
-    run = rd.new_run_dir(cfg.out, name)
-    rd.write_json(run / rd.CONFIG, cfg.to_dict())
-    rd.write_json(run / rd.PROVENANCE, provenance(cfg))
-    return _run(run, cfg, checkpoint=None, stop_after=stop_after)
+    with rd.run_lock(Path(cfg.out) / name):
+        run = rd.new_run_dir(cfg.out, name)
+        rd.write_json(run / rd.CONFIG, cfg.to_dict())
+        rd.write_json(run / rd.PROVENANCE, provenance(cfg))
+        return _run(run, cfg, checkpoint=None, stop_after=stop_after)
 
 
 def provenance(cfg: TrainConfig) -> dict[str, Any]:
@@ -290,6 +291,11 @@ def provenance(cfg: TrainConfig) -> dict[str, Any]:
 def resume(run: Path, *, stop_after: int | None = None) -> Path:
     """Continue an interrupted run from its newest checkpoint to its own budget."""
     run = rd.require_run_dir(run)
+    with rd.run_lock(run):
+        return _resume(run, stop_after=stop_after)
+
+
+def _resume(run: Path, *, stop_after: int | None) -> Path:
     if rd.is_finished(run):
         raise rd.RunDirError(f"run {run} is already finished ({rd.SUMMARY} exists); nothing to "
                              f"resume. Evaluate it with `dacph eval {run}` or train a new run.")
@@ -309,14 +315,18 @@ def train_or_reuse(cfg: TrainConfig) -> Path:
     """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
     trained otherwise (see :func:`experiments.runs.run_state`)."""
     run = Path(cfg.out) / cfg.name
-    state = rd.run_state(cfg, provenance(cfg))
-    if state == "finished":
+    if rd.is_finished(run):  # final (summary.json is written last): read without the lock,
+        rd.run_state(cfg, provenance(cfg))  # which a read-only folder could not hold
         return run
-    if state == "interrupted":
-        return resume(run)
-    if run.exists():
-        shutil.rmtree(run)  # empty folders only (checked by run_state)
-    return train(cfg)
+    with rd.run_lock(run):  # decided and done by one process (rd.run_lock)
+        state = rd.run_state(cfg, provenance(cfg))
+        if state == "finished":
+            return run
+        if state == "interrupted":
+            return resume(run)
+        if run.exists():
+            shutil.rmtree(run)  # empty folders only (checked by run_state)
+        return train(cfg)
 
 
 def train_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:

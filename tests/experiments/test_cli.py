@@ -80,7 +80,7 @@ def test_train_with_several_seeds_prints_the_table(tmp_path, capsys):
     seeds = sorted(int(line.split()[2]) for line in out.splitlines()
                    if line.split()[1:2] == ["oracle"] and line.split()[0] == "pendulum")
     assert seeds == [0, 1]  # one table row per seed
-    assert len(list(tmp_path.iterdir())) == 2
+    assert len([p for p in tmp_path.iterdir() if p.name != rd.LOCKS]) == 2
 
 
 def test_parse_seeds():

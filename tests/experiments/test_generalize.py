@@ -78,7 +78,7 @@ def test_conditions_reach_the_plant(gen):
 
 
 def test_the_randomized_policy_was_trained_with_randomize(gen):
-    runs = list((gen[0] / "gen" / "runs").iterdir())
+    runs = [p for p in (gen[0] / "gen" / "runs").iterdir() if p.name != rd.LOCKS]
     assert len(runs) == 2
     cfg = rd.read_config(runs[0])
     assert any(e.startswith("randomize=") for e in cfg["env"]) and cfg["method"] == "dac"

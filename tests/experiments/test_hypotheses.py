@@ -46,7 +46,7 @@ def test_every_claim_has_a_verdict_and_an_interval(hyp):
 def test_runs_are_shared_between_experiments(hyp):
     # h1's dac@pendulum, reward=state and gamma=0.99 under the paper's gains are one setting;
     # so are reward=port and the integrator experiment's "off"
-    names = sorted(p.name for p in (hyp / "runs").iterdir())
+    names = sorted(p.name for p in (hyp / "runs").iterdir() if p.name != rd.LOCKS)
     settings = {n.rsplit("__", 1)[0] for n in names}
     assert len(names) == 2 * len(settings)
     assert "pendulum__dac__default" in settings and "pendulum__dac__gamma-0.99" not in settings
@@ -116,7 +116,7 @@ def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
                                     runs_from=(cmp_out,)))
     s = json.loads((out / rd.SUMMARY).read_text())
     assert s["runs_from"] == {str(cmp_out): 2}
-    assert sorted(p.name for p in (out / "runs").iterdir()) == [
+    assert sorted(p.name for p in (out / "runs").iterdir() if p.name != rd.LOCKS) == [
         "pendulum__dac__default__12", "pendulum__e2e__default__12"]
     theirs = {(r["method"], r["seed"]): r for r in rd.read_csv(cmp_out / "results.csv")}
     for r in rd.read_csv(out / "results.csv"):

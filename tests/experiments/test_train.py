@@ -105,6 +105,35 @@ def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
     assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
 
 
+def test_a_run_another_process_holds_is_refused_until_that_process_ends(tmp_path):
+    """A second process training the same run would interleave its files with the first's.
+    While another process holds the run (rd.run_lock), resume and train_or_reuse refuse it and
+    name the holder; once the holder is killed the operating system releases the lock and the
+    run resumes to the end."""
+    from experiments.protocols.train import train_or_reuse  # noqa: PLC0415
+
+    cfg = tiny(tmp_path, method="lhs", env=("episode_seconds=0.5",))
+    run = train(cfg, stop_after=2)
+    assert not rd.is_finished(run)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from experiments import runs as rd\n"
+         f"with rd.run_lock(rd.Path({str(run)!r})):\n print('held', flush=True); time.sleep(600)"],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        for attempt in (lambda: resume(run), lambda: train_or_reuse(cfg)):
+            with pytest.raises(rd.RunDirError, match=rf"{re.escape(str(run))} is being trained by "
+                                                     rf"another process \(pid {holder.pid} on "):
+                attempt()
+        assert not rd.is_finished(run) and [e for e, _ in rd.list_checkpoints(run)] == [2]
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
+    assert train_or_reuse(cfg) == run and rd.is_finished(run)
+    # a finished run is read without the lock (a read-only folder could not take it)
+    assert train_or_reuse(cfg) == run
+
+
 def test_evaluation_is_deterministic_and_overrides_go_to_their_own_folder(tmp_path, reference):
     s1, f1 = evaluate_run(reference, out=tmp_path / "a")
     s2, f2 = evaluate_run(reference, out=tmp_path / "b")
