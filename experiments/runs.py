@@ -219,6 +219,16 @@ def run_lock(run: Path) -> Iterator[None]:
         f.close()
         raise RunDirError(f"{run} is being trained by another process ({holder}); wait for it "
                           "to end or stop it (its runs resume)") from None
+    except OSError as e:  # a filesystem without locks (ENOLCK): train unguarded, and say so
+        f.close()
+        warnings.warn(f"cannot lock {path} ({e}); {run} is trained without the guard against "
+                      "a second process training it", stacklevel=3)
+        _HELD.add(key)
+        try:
+            yield
+        finally:
+            _HELD.discard(key)
+        return
     try:
         f.seek(0)
         f.truncate()
