@@ -141,7 +141,7 @@ def _csv_value(v: Any) -> Any:
     if v is None:
         return ""
     if isinstance(v, float):
-        return repr(v)  # round-trips exactly
+        return repr(float(v))  # round-trips exactly (numpy 2 spells np.float64 'np.float64(x)')
     return v
 
 

@@ -227,6 +227,15 @@ def test_atomic_write_leaves_no_temporary_files(tmp_path):
     assert rd.read_csv(tmp_path / "a.csv") == [{"episode": "1", "v": "0.1"}]
 
 
+def test_csv_floats_read_back_as_numbers_whatever_their_type(tmp_path):
+    """numpy 2's repr of np.float64 is 'np.float64(x)': a compare's curves.csv held such
+    strings, which no CSV reader takes as a number."""
+    x = float(np.float64(2) / 3)
+    rd.write_csv(tmp_path / "c.csv", [{"a": np.float64(2) / 3, "b": np.float32(0.5), "c": x}])
+    (row,) = rd.read_csv(tmp_path / "c.csv")
+    assert float(row["a"]) == x and float(row["b"]) == 0.5 and float(row["c"]) == x
+
+
 def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
     """config.json holds only the user's settings; provenance.json pins what they resolve to
     (the task's design) and the code. A finished run whose provenance differs is refused with
