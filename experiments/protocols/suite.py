@@ -225,11 +225,13 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     top = max([1.5] + [float(np.nanmax(v)) * 1.05 for v in mat.values() if np.isfinite(v).any()])
     taus = np.linspace(0.0, top, 121)
     profiles = {m: stats.performance_profile(mat[m], taus) for m in methods}
+    part = f" (partial: {len(tasks)} of {len(tasks) + len(pending)} tasks)" if pending else ""
     fig = plots.performance_profile_figure(
         taus, profiles, out / rd.FIGURES / "performance_profile.png",
-        title=f"dacph suite: {len(tasks)} tasks x {n_seeds} seeds", target=1 / TARGET_RATIO)
+        title=f"dacph suite: {len(tasks)} tasks x {n_seeds} seeds" + part, target=1 / TARGET_RATIO)
     bars = plots.suite_scores_figure(per_task, agg, out / rd.FIGURES / "scores_by_task.png",
-                                     title="normalized score (oracle cost / cost), IQM and 95 % CI")
+                                     title="normalized score (oracle cost / cost), IQM and 95 % CI"
+                                           + part)
     within = _within(rows, tasks, methods, lambda r: r["cost_ratio"])
     # the same count for the last policy of each run (nan: the last policy is the reported one)
     within_last = _within(rows, tasks, methods, lambda r: (
