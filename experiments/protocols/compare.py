@@ -14,7 +14,7 @@ see :mod:`experiments.stats`) of the final evaluation cost, the cost ratio to th
 RMS |u - u*|, the steady-state error and the episodes to within 10 % of the oracle's cost.
 
 Writes ``report.md``, ``summary.json``, ``results.csv`` (one row per run), ``curves.csv``,
-``figures/*.png`` and ``rollouts/*.rrd`` (each method's final policy, seed 0, first evaluation
+``figures/*.png`` and ``rollouts/*.rrd`` (each method's final policy, first seed, first evaluation
 state) into ``out``.
 
 The SAC and the quick protocol defined here (``DEFAULT_SAC``, ``quick_sac``, ``QUICK_TRAIN``,
@@ -113,7 +113,8 @@ class CompareConfig:
     """With --backend ray: HOST:PORT of a running Ray cluster's head (``ray start --head``)
     to run on; --out must be on a filesystem every node sees (README)."""
     record: int = 1
-    """Final-policy rollouts per method saved as .rrd (seed 0, the first evaluation states)."""
+    """Final-policy rollouts per method saved as .rrd (the first seed, the first evaluation
+    states)."""
     bootstrap_reps: int = 2000
     """Bootstrap replications of the confidence intervals of the final metrics."""
     progress: bool = True
@@ -288,7 +289,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     band_ret = band(curves_ret)
     ref = {m: float(np.nanmean(curves_cost[m][1])) for m in ev.BASELINE_METHODS if m in curves_cost}
 
-    # --- final-policy rollouts of every method (seed 0) from the same evaluation states: the
+    # --- final-policy rollouts of every method (first seed) from the same evaluation states: the
     # one farthest from the target among the first five first (the figure shows it), then others
     from experiments.recording import save_comparison, save_rollout  # noqa: PLC0415
 
@@ -310,7 +311,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
             rrd.append(save_rollout(out / rd.ROLLOUTS / f"{m}_seed{c.seed}_eval{i:02d}_seed{r.seed}.rrd",
                                     env.unwrapped.mj_model, qpos=r.qpos, times=r.times,
                                     infos=r.infos, episode=i, reset_info=r.reset_info))
-    # every method's final policy (seed 0) from the same initial state, side by side in one file
+    # every method's final policy (first seed) from the same initial state, side by side in one file
     rrd.insert(0, save_comparison(out / rd.ROLLOUTS / f"comparison_{cfg.task}_seed{show[0]}.rrd",
                                   env.unwrapped.mj_model, side_by_side,
                                   recording_name=f"{cfg.task}: every method from state {show[0]}"))
@@ -334,7 +335,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     if traces:
         figs.append(plots.methods_rollout_figure(
             traces, fdir / "final_rollouts.png",
-            title=f"{cfg.task}: final policies (seed 0), evaluation state {show[0]} "
+            title=f"{cfg.task}: final policies (seed {cfg.first_seed}), evaluation state {show[0]} "
                   f"($q_0$ = {next(iter(traces.values())).q[0]:+.3f} rad)"))
 
     # --- files
@@ -464,8 +465,9 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     L += ["", "## Files", ""] + [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs] + [
           "- `summary.json` (IQM table, protocol), `results.csv` (one row per run), `curves.csv` "
           "(learning curves), `runs/*/` (each run's config, metrics, eval, checkpoints)",
-          f"- `rollouts/comparison_*.rrd`: every method's final policy (seed 0) from the same "
-          f"initial state, side by side; `rollouts/*.rrd`: one per method (`dacph view FILE`)", "",
+          f"- `rollouts/comparison_*.rrd`: every method's final policy (seed {cfg.first_seed}) "
+          "from the same initial state, side by side; `rollouts/*.rrd`: one per method "
+          "(`dacph view FILE`)", "",
           f"Wall time: {s['wall_time_s']['total']:.0f} s in all ({s['wall_time_s']['runs']:.0f} s "
           f"of runs on {s['ran_on']}; {s['runs_reused']} of {s['runs']} runs "
           f"finished before this command started and reused). Run wall = the training loop's "

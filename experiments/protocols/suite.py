@@ -88,7 +88,7 @@ class SuiteConfig:
     """With --backend ray: HOST:PORT of a running Ray cluster's head (``ray start --head``)
     to run on; --out must be on a filesystem every node sees (README)."""
     record: int = 1
-    """Per task: final-policy rollouts per method saved as .rrd (seed 0)."""
+    """Per task: final-policy rollouts per method saved as .rrd (the first seed)."""
     bootstrap_reps: int = 2000
     """Bootstrap replications of the confidence intervals."""
     progress: bool = True
