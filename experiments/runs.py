@@ -221,25 +221,22 @@ def run_lock(run: Path) -> Iterator[None]:
                           "to end or stop it (its runs resume)") from None
     except OSError as e:  # a filesystem without locks (ENOLCK): train unguarded, and say so
         f.close()
+        f = None
         warnings.warn(f"cannot lock {path} ({e}); {run} is trained without the guard against "
                       "a second process training it", stacklevel=3)
-        _HELD.add(key)
-        try:
-            yield
-        finally:
-            _HELD.discard(key)
-        return
     try:
-        f.seek(0)
-        f.truncate()
-        f.write(f"pid {os.getpid()} on {socket.gethostname()}")
-        f.flush()
+        if f is not None:
+            f.seek(0)
+            f.truncate()
+            f.write(f"pid {os.getpid()} on {socket.gethostname()}")
+            f.flush()
         _HELD.add(key)
         yield
     finally:
         _HELD.discard(key)
-        fcntl.flock(f, fcntl.LOCK_UN)
-        f.close()
+        if f is not None:
+            fcntl.flock(f, fcntl.LOCK_UN)
+            f.close()
 
 
 # ---------------------------------------------------------------------------- reading runs

@@ -143,22 +143,23 @@ def run_suite(cfg: SuiteConfig) -> Path:
         for c in cfgs:
             rd.run_state(c)
     flat = [c for t in tasks for c in plan[t]]
-    first = {t: sum(len(plan[u]) for u in tasks[:j]) for j, t in enumerate(tasks)}
+    # each task's place in ``flat``
+    span = {t: range(sum(len(plan[u]) for u in tasks[:j]), sum(len(plan[u]) for u in tasks[:j + 1]))
+            for j, t in enumerate(tasks)}
     ended: dict[int, dict[str, Any]] = {}
     reports: dict[str, Path] = {}
 
     def report(t: str) -> None:
         t1 = time.perf_counter()
-        i = first[t]
-        reports[t] = cmp.report_compare(compares[t], plan[t], [ended[j] for j in range(
-            i, i + len(plan[t]))], t_runs=t1 - t0, t0=t1)
+        reports[t] = cmp.report_compare(compares[t], plan[t], [ended[j] for j in span[t]],
+                                        t_runs=t1 - t0, t0=t1)
 
     def on_done(i: int, result: dict[str, Any]) -> None:
         """A task's report as soon as its last run is in, and the leaderboard of the tasks
         reported so far while others still run (a long suite that stops leaves both)."""
         ended[i] = result
         t = flat[i].task
-        if any(j not in ended for j in range(first[t], first[t] + len(plan[t]))):
+        if any(j not in ended for j in span[t]):
             return
         try:
             report(t)
@@ -276,8 +277,9 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
     if pending:
         L += [f"**Partial: {len(tasks)} of {len(tasks) + len(pending)} tasks reported; not in it: "
               f"{', '.join(pending)}, whose runs had not all ended well when this was written.** "
-              "The suite rewrites this file as each task's runs end, and the whole of it at the end "
-              "(an interrupted suite, or one with failed runs, resumes with the same command).", ""]
+              "The suite rewrites this file as each task's runs end, and the whole of it at the "
+              "end (an interrupted suite, or one with failed runs, resumes with the same "
+              "command).", ""]
     n = lambda k, word: f"{k} {word}" + ("" if k == 1 else "s")  # noqa: E731
     L += [f"{n(len(tasks), 'task')} x {n(len(methods), 'method')} x {n(n_seeds, 'seed')} "
           f"({s['seed_list'][0]}.."
