@@ -12,14 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import matplotlib
-import matplotlib.ticker
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from experiments.runs import atomic_write_bytes  # noqa: E402
+from experiments.runs import atomic_write_bytes
 
 DPI = 130
 #: one color per method, fixed so every figure agrees
@@ -29,6 +24,23 @@ Q_LABEL = r"$x_1 = q$ [rad]"
 P_LABEL = r"$x_2 = p$ [kg$\cdot$m$^2$/s]"
 TAU_LABEL = r"$\tau$ [N$\cdot$m]"
 PIC_LABEL = r"$\Pi_{c,2}$ [N$\cdot$m]"
+
+
+_PLT = None
+
+
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend, imported with the first figure (about 1 s) rather
+    than with this module, which the CLI's parsing imports."""
+    global _PLT
+    if _PLT is None:
+        import matplotlib  # noqa: PLC0415
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt  # noqa: PLC0415
+
+        _PLT = plt
+    return _PLT
 
 
 @dataclass
@@ -62,7 +74,7 @@ def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=DPI, bbox_inches="tight")
-    plt.close(fig)
+    _pyplot().close(fig)
     tmp.replace(path)
     return path
 
@@ -87,7 +99,7 @@ def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, titl
     cost ratio per episode, the reported policy's episode marked (``selected``). Written like
     every file of a run directory (fsync'ed, renamed)."""
     ep = [r["episode"] for r in rows]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, (a1, a2) = _pyplot().subplots(2, 1, figsize=(7, 6), sharex=True)
     a1.plot(ep, [max(r["cost"], 1e-9) for r in rows], ".-", label="training episode cost")
     ev = [(r["episode"], r["eval_cost"], r["oracle_cost"]) for r in rows
           if r.get("eval_cost") is not None]
@@ -112,7 +124,7 @@ def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, titl
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
+    _pyplot().close(fig)
     atomic_write_bytes(Path(path), buf.getvalue())
     return Path(path)
 
@@ -120,8 +132,8 @@ def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, titl
 # ---------------------------------------------------------------------------- paper figures
 def rollouts_figure(traces: Sequence[Trace], path: Path, *, title: str) -> Path:
     """Paper Fig. 10 sims: x1, x2 and (tau, tau*) of every rollout over time."""
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
-    cmap = plt.get_cmap("viridis")
+    fig, axes = _pyplot().subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    cmap = _pyplot().get_cmap("viridis")
     for k, tr in enumerate(traces):
         c = cmap(k / max(len(traces) - 1, 1))
         axes[0].plot(tr.t, tr.q, color=c, lw=1.2)
@@ -146,7 +158,7 @@ def rollouts_figure(traces: Sequence[Trace], path: Path, *, title: str) -> Path:
 
 def gains_figure(groups: Mapping[str, Sequence[Trace]], path: Path, *, title: str) -> Path:
     """Paper 'effect of k21, k2': x1 and x2 of every rollout, one color per gain set."""
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    fig, axes = _pyplot().subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for (label, traces), color in zip(groups.items(), ("tab:blue", "tab:orange", "tab:green")):
         for k, tr in enumerate(traces):
             kw = dict(color=color, lw=1.0, alpha=0.75, label=label if k == 0 else None)
@@ -164,7 +176,7 @@ def gains_figure(groups: Mapping[str, Sequence[Trace]], path: Path, *, title: st
 
 def integrator_figure(without: Trace, with_int: Trace, path: Path, *, title: str) -> Path:
     """Paper 'effect of LHS integrator': x1, Pi_c and tau without (left) and with (right) K_I."""
-    fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True, sharey="row")
+    fig, axes = _pyplot().subplots(3, 2, figsize=(10, 7), sharex=True, sharey="row")
     for col, (tr, name) in enumerate(((without, "without integrator"), (with_int, r"with integrator $K_I$"))):
         ax = axes[:, col]
         ax[0].plot(tr.t, tr.q, color="tab:blue", lw=1.4)
@@ -195,7 +207,7 @@ def moving_reward_figure(episodes: np.ndarray, returns: np.ndarray, mean: np.nda
                          title: str, symlog: bool | None = None) -> Path:
     """Paper 'moving average reward': per-episode return, moving average and its 95 % band
     (symlog axis when ``symlog`` or, if None, when the returns span more than two decades)."""
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _pyplot().subplots(figsize=(7, 4))
     ax.plot(episodes, returns, "o", ms=3, color="tab:gray", alpha=0.6, label="episode return")
     ax.plot(episodes, mean, color="tab:blue", lw=1.8, label=f"moving average (window {window})")
     ax.fill_between(episodes, lo, hi, color="tab:blue", alpha=0.2, label="95 % confidence band")
@@ -219,7 +231,7 @@ def learning_curves_figure(curves: Mapping[str, tuple[np.ndarray, np.ndarray, np
                            ) -> Path:
     """One line per method: ``curves[m] = (episodes, center, lo, hi)`` with a shaded band;
     ``hlines`` draws constant references (e.g. the oracle's and lhs's cost)."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    fig, ax = _pyplot().subplots(figsize=(7.5, 4.5))
     for m, (x, c, lo, hi) in curves.items():
         color = METHOD_COLORS.get(m)
         ax.plot(x, c, color=color, lw=1.8, label=m, ls="--" if m == "oracle" else "-")
@@ -245,8 +257,11 @@ def interval_figure(table: Mapping[str, Mapping[str, Any]], metrics: Sequence[tu
     ``table[metric][method]`` is an ``experiments.stats.Estimate``; ``metrics`` = (key, label);
     metrics in ``log`` get a log axis (when all their values are positive)."""
     methods = list(dict.fromkeys(m for key, _ in metrics for m in table.get(key, {})))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.1 * len(metrics), 0.45 * len(methods) + 1.6),
-                             sharey=True, squeeze=False)
+    from matplotlib import ticker  # noqa: PLC0415
+
+    fig, axes = _pyplot().subplots(1, len(metrics),
+                                   figsize=(3.1 * len(metrics), 0.45 * len(methods) + 1.6),
+                                   sharey=True, squeeze=False)
     for ax, (key, label) in zip(axes[0], metrics):
         for row, m in enumerate(methods):
             est = table.get(key, {}).get(m)
@@ -262,9 +277,9 @@ def interval_figure(table: Mapping[str, Mapping[str, Any]], metrics: Sequence[tu
         lows = [e.lo for e in table.get(key, {}).values() if np.isfinite(e.lo)]
         if key in log and lows and min(lows) > 0:
             ax.set_xscale("log")
-            ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-            ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.xaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(ticker.NullFormatter())
         ax.use_sticky_edges = False  # let the margin show intervals that sit at the axis limit
         ax.margins(x=0.08)
         ax.set_xlabel(label + (" (log)" if ax.get_xscale() == "log" else ""), fontsize=9)
@@ -277,7 +292,7 @@ def interval_figure(table: Mapping[str, Mapping[str, Any]], metrics: Sequence[tu
 
 def methods_rollout_figure(traces: Mapping[str, Trace], path: Path, *, title: str) -> Path:
     """One evaluation state, every method's final policy: x1, x2 and tau over time."""
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    fig, axes = _pyplot().subplots(3, 1, figsize=(7, 7), sharex=True)
     for m, tr in traces.items():
         color = METHOD_COLORS.get(m)
         ls = "--" if m == "oracle" else "-"
@@ -299,7 +314,7 @@ def methods_rollout_figure(traces: Mapping[str, Trace], path: Path, *, title: st
 def performance_profile_figure(taus: np.ndarray, profiles: Mapping[str, np.ndarray], path: Path,
                                *, title: str, target: float | None = None) -> Path:
     """rliable-style performance profiles: fraction of runs with normalized score > tau."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = _pyplot().subplots(figsize=(6.4, 4.2))
     for m, prof in profiles.items():
         ax.plot(taus, prof, label=m, lw=2)
     if target is not None:
@@ -317,7 +332,7 @@ def suite_scores_figure(per_task: Mapping[str, Mapping[str, Any]], aggregate: Ma
     """Per-task and aggregate normalized scores: IQM points with 95 % CI bars per method."""
     tasks = list(per_task) + ["aggregate"]
     methods = list(aggregate)
-    fig, ax = plt.subplots(figsize=(max(6.4, 0.9 * len(tasks) + 2), 4.2))
+    fig, ax = _pyplot().subplots(figsize=(max(6.4, 0.9 * len(tasks) + 2), 4.2))
     width = 0.8 / max(len(methods), 1)
     for k, m in enumerate(methods):
         xs, ys, lo, hi = [], [], [], []
@@ -349,7 +364,7 @@ def degradation_figure(grid: Sequence[Any], table: Mapping[str, Mapping[str, Any
     methods = list(dict.fromkeys(m for v in table.values() for m in v))
     cols = min(3, max(1, len(groups)))
     rows = math.ceil(max(1, len(groups)) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.2 * rows), squeeze=False,
+    fig, axes = _pyplot().subplots(rows, cols, figsize=(4.4 * cols, 3.2 * rows), squeeze=False,
                              sharey=True)
     for ax, g in zip(axes.flat, groups):
         conds = ([nominal] if nominal is not None else []) + [c for c in grid if c.group == g]
@@ -384,7 +399,7 @@ def hypotheses_figure(panels: Mapping[str, tuple[str, Mapping[str, Any]]], path:
     each setting's IQM and 95 % CI as a horizontal interval."""
     n = max(1, len(panels))
     rows = max([len(v[1]) for v in panels.values()] + [1])
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 0.42 * rows + 1.8), squeeze=False)
+    fig, axes = _pyplot().subplots(1, n, figsize=(4.2 * n, 0.42 * rows + 1.8), squeeze=False)
     for ax, (exp, (metric, table)) in zip(axes[0], panels.items()):
         for row, (label, est) in enumerate(table.items()):
             if est is None or not np.isfinite(est.point):

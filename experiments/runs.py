@@ -47,7 +47,6 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-import torch
 
 CONFIG = "config.json"
 PROVENANCE = "provenance.json"
@@ -132,6 +131,8 @@ def csv_float(v) -> float:
 
 
 def atomic_torch_save(path: Path, obj: Any) -> None:
+    import torch  # noqa: PLC0415 - torch loads on first use, not with the CLI
+
     buf = io.BytesIO()
     torch.save(obj, buf)
     atomic_write_bytes(path, buf.getvalue())
@@ -286,6 +287,8 @@ def list_checkpoints(run: Path) -> list[tuple[int, Path]]:
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Load a checkpoint file, or raise RunDirError naming the file and what is wrong."""
+    import torch  # noqa: PLC0415
+
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupt file
@@ -441,8 +444,11 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
 
 # ---------------------------------------------------------------------------- worker pool
 #: what every worker imports before its first job (torch, TorchRL, MuJoCo, Pinocchio: about 9 s
-#: of CPU on the 2-core machine), once per driver process in the forkserver
-WORKER_PRELOAD = ["experiments.protocols.train", "experiments.evaluate", "envs"]
+#: of CPU on the 2-core machine), once per driver process in the forkserver. The protocols
+#: import torch only where a run starts (so that the CLI parses without it): the SAC agent is
+#: named here for the workers to have it loaded.
+WORKER_PRELOAD = ["experiments.protocols.train", "experiments.evaluate", "envs",
+                  "agents.sac.agent"]
 
 
 def worker_context():
@@ -468,6 +474,8 @@ def process_pool(workers: int) -> cf.ProcessPoolExecutor:
 def init_worker() -> None:
     """One torch thread per worker; TorchRL's info logging off (it would break the progress bar)."""
     import logging  # noqa: PLC0415
+
+    import torch  # noqa: PLC0415
 
     torch.set_num_threads(1)
     try:

@@ -18,21 +18,34 @@ from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import numpy as np
-from rliable import metrics as rl_metrics
 
 _RLIABLE = "rliable.library.get_interval_estimates (stratified percentile bootstrap)"
-try:  # rliable.library needs a working `arch`
-    from rliable import library as rly
+rl_metrics = None  # rliable.metrics, imported on first use (it loads scipy: about 1.5 s)
+rly = None  # rliable.library where it imports, else None (the numpy bootstrap)
+_backend = ""
 
-    _backend = _RLIABLE
-except Exception as _err:  # noqa: BLE001 - any import-time failure of arch/pandas
-    rly = None
-    _backend = (f"numpy stratified percentile bootstrap (rliable.library unavailable: "
-                f"{type(_err).__name__}: {' '.join(str(_err).split())[:80]})")
+
+def _load_rliable() -> None:
+    """Import rliable on first use rather than with this module, which every report and the
+    CLI's parsing import."""
+    global rl_metrics, rly, _backend
+    if rl_metrics is not None:
+        return
+    from rliable import metrics  # noqa: PLC0415
+
+    try:  # rliable.library needs a working `arch`
+        from rliable import library  # noqa: PLC0415
+
+        rly, _backend = library, _RLIABLE
+    except Exception as err:  # noqa: BLE001 - any import-time failure of arch/pandas
+        _backend = (f"numpy stratified percentile bootstrap (rliable.library unavailable: "
+                    f"{type(err).__name__}: {' '.join(str(err).split())[:80]})")
+    rl_metrics = metrics
 
 
 def bootstrap_backend() -> str:
     """Which bootstrap produced the intervals (rliable's, or the numpy fallback and why)."""
+    _load_rliable()
     return _backend
 
 
@@ -72,6 +85,7 @@ class Estimate:
 def iqm(scores: np.ndarray) -> float:
     """Interquartile mean of ``scores`` ([runs] or [runs, tasks]), rliable's aggregate_iqm."""
     s = _as_runs_tasks(scores)
+    _load_rliable()
     return float(rl_metrics.aggregate_iqm(s))
 
 
@@ -103,6 +117,7 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str =
     Non-finite scores (e.g. a never-reached threshold stored as nan) are dropped per method; a
     method with no finite score gets a nan estimate. One run gives a zero-width interval.
     """
+    _load_rliable()
     funcs = {"iqm": rl_metrics.aggregate_iqm, "mean": rl_metrics.aggregate_mean,
              "median": rl_metrics.aggregate_median}
     if aggregate not in funcs:
@@ -200,6 +215,7 @@ def probability_of_improvement(x, y, *, reps: int = REPS, ci: float = CI, seed: 
     sx, sy = sx[np.isfinite(sx).all(axis=1)], sy[np.isfinite(sy).all(axis=1)]
     if not (len(sx) and len(sy)):
         return Estimate(math.nan, math.nan, math.nan)
+    _load_rliable()
     func = rl_metrics.probability_of_improvement
     point = float(func(sx, sy))
     if rly is not None:

@@ -11,10 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from agents import SACAgent, make_baseline
-from agents.sac import CheckpointMismatch
+from agents import make_baseline
 from experiments import evaluate as ev
 from experiments import runs as rd
 from experiments.protocols.train import TrainConfig, agent_specs, make_training_env
@@ -36,6 +33,8 @@ def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=
         env = make_training_env(cfg)
         observation_spec, action_spec = agent_specs(env)
         env.close()
+    from agents.sac import CheckpointMismatch, SACAgent  # noqa: PLC0415 - torch on first use
+
     agent = SACAgent(cfg.sac, observation_spec=observation_spec, action_spec=action_spec,
                      name=cfg.method)
     try:
@@ -85,6 +84,8 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
 
     Writes eval.csv and summary.json to ``out`` (default ``RUN/evals/<tag>``, the tag naming
     the overrides, ``default`` for none); returns (summary, folder)."""
+    import torch  # noqa: PLC0415
+
     torch.set_num_threads(1)
     run = rd.require_run_dir(Path(run_dir))
     cfg = TrainConfig.from_dict(rd.read_config(run))

@@ -354,7 +354,7 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
     tr, integ = s["training"], s["integrator"]
     g, ga = tuple(cfg.gains), tuple(cfg.gains_alt)
     env = s["env"]
-    L = [f"# DAC-pH pendulum: the paper's Sec. 4 regenerated", ""]
+    L = ["# DAC-pH pendulum: the paper's Sec. 4 regenerated", ""]
     L += [f"One DAC policy (SAC on (q, p, Pi_c) -> tau) trained for {tr['episodes']} episodes "
           f"(seed {tcfg.seed}, run `{s['train_run']}`, checkpoint of episode "
           f"{tr['checkpoint_episode']}), then reused without retraining in (a)-(d). "
@@ -486,8 +486,8 @@ def _report(cfg: PaperConfig, tcfg: TrainConfig, s: dict, figs: list[Path]) -> s
     L += ["Notes:", "", *notes, ""]
     L += ["## Files", ""] + [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs] + [
           "- `summary.json` (every number above), `rollouts.csv` (one row per rollout)",
-          f"- `rollouts/*.rrd`: Rerun recordings (`dacph view FILE`), training curve in "
-          f"`rollouts/training_curve.rrd`", f"- training run: `{s['train_run']}`", "",
+          "- `rollouts/*.rrd`: Rerun recordings (`dacph view FILE`), training curve in "
+          "`rollouts/training_curve.rrd`", f"- training run: `{s['train_run']}`", "",
           f"Wall time: training {s['wall_time_s']['train']:.0f} s, total "
           f"{s['wall_time_s']['total']:.0f} s.", ""]
     return "\n".join(L)

@@ -37,20 +37,22 @@ import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import gymnasium as gym
 import numpy as np
-import torch
 import tyro
-from torchrl.data import Bounded, Unbounded
 
-from agents import SACAgent, SACConfig, make_baseline
-from agents.sac import CheckpointMismatch
+from agents import SACConfig, make_baseline
 from experiments import evaluate as ev
 from experiments import plots
 from experiments import runs as rd
 from experiments.report import write_run_report
+
+if TYPE_CHECKING:
+    from torchrl.data import Bounded, Unbounded
+
+    from agents.sac import SACAgent
 
 TRAIN_RESET_STREAM = 1  # SeedSequence key of the training reset seeds (eval uses fixed seeds)
 
@@ -226,6 +228,9 @@ def make_training_env(cfg: TrainConfig) -> SeededResets:
 
 def agent_specs(env: gym.Env) -> tuple[Unbounded, Bounded]:
     """TorchRL specs of the env's flat observation and bounded action (what SACAgent takes)."""
+    import torch  # noqa: PLC0415 - torch and TorchRL load with the first run, not with the CLI
+    from torchrl.data import Bounded, Unbounded  # noqa: PLC0415
+
     box = env.action_space
     return (Unbounded(shape=env.observation_space.shape, dtype=torch.float32),
             Bounded(low=torch.as_tensor(box.low, dtype=torch.float32),
@@ -235,17 +240,23 @@ def agent_specs(env: gym.Env) -> tuple[Unbounded, Bounded]:
 
 # ---------------------------------------------------------------------------- state
 def _rng_state() -> dict[str, Any]:
+    import torch  # noqa: PLC0415
+
     return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
             "python": random.getstate()}
 
 
 def _set_rng_state(s: dict[str, Any]) -> None:
+    import torch  # noqa: PLC0415
+
     torch.set_rng_state(s["torch"])
     np.random.set_state(s["numpy"])
     random.setstate(s["python"])
 
 
 def _seed_everything(seed: int) -> None:
+    import torch  # noqa: PLC0415
+
     torch.manual_seed(seed)
     np.random.seed(seed)
     random.seed(seed)
@@ -358,6 +369,10 @@ def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: in
 
 def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
              stop_after: int | None) -> Path:
+    import torch  # noqa: PLC0415
+
+    from agents.sac import CheckpointMismatch, SACAgent  # noqa: PLC0415
+
     torch.set_num_threads(1)
     if checkpoint is None:
         _seed_everything(cfg.seed)
