@@ -134,6 +134,29 @@ def test_a_run_another_process_holds_is_refused_until_that_process_ends(tmp_path
     assert train_or_reuse(cfg) == run
 
 
+def test_a_filesystem_without_locks_trains_unguarded_and_says_so(tmp_path, monkeypatch):
+    """Where flock fails (ENOLCK: some network filesystems) the run is trained all the same,
+    with a warning that names the lock file; the run then equals one trained with the lock."""
+    import errno  # noqa: PLC0415
+
+    real = rd.fcntl.flock
+
+    def no_locks(f, op):
+        if op & rd.fcntl.LOCK_EX:
+            raise OSError(errno.ENOLCK, "No locks available")
+        return real(f, op)
+
+    cfg = tiny(tmp_path / "unlocked", method="lhs", env=("episode_seconds=0.5",))
+    monkeypatch.setattr(rd.fcntl, "flock", no_locks)
+    with pytest.warns(UserWarning, match=r"cannot lock .*lhs\.lock .*No locks available.* "
+                                         r"trained without the guard"):
+        run = train(cfg)
+    monkeypatch.setattr(rd.fcntl, "flock", real)
+    assert rd.is_finished(run)
+    locked = train(replace(cfg, out=tmp_path / "locked"))
+    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(locked / rd.METRICS))
+
+
 def test_evaluation_is_deterministic_and_overrides_go_to_their_own_folder(tmp_path, reference):
     s1, f1 = evaluate_run(reference, out=tmp_path / "a")
     s2, f2 = evaluate_run(reference, out=tmp_path / "b")
