@@ -40,6 +40,7 @@ import math
 import multiprocessing as mp
 import os
 import re
+import shutil
 import socket
 import tempfile
 import warnings
@@ -189,9 +190,12 @@ def new_run_dir(out: Path, name: str) -> Path:
 
 
 # ---------------------------------------------------------------------------- one process a run
-#: the locks this process holds (lock file paths): ``run_lock`` is reentrant within a process
+#: the locks this process holds (lock file paths): ``run_lock`` and ``folder_lock`` are
+#: reentrant within a process
 _HELD: set[str] = set()
 LOCKS = ".locks"
+#: the lock file of a whole output folder (``folder_lock``); no run is named so
+FOLDER_LOCK = "_folder.lock"
 
 
 @contextlib.contextmanager
@@ -200,12 +204,37 @@ def run_lock(run: Path) -> Iterator[None]:
 
     An exclusive ``fcntl.flock`` on ``run.parent/.locks/NAME.lock`` (beside the run, so it can
     be taken before the run exists), released by the operating system when the process ends,
-    however it ends: a killed worker's run can be resumed at once. A second process (another
-    ``dacph suite`` on the same --out, a ``dacph train --resume`` of a run a suite is training)
-    gets a RunDirError naming the holder instead of writing into the same files. Reentrant
-    within a process. On a network filesystem the lock is only as good as its flock."""
+    however it ends: a killed worker's run can be resumed at once. A second process (a
+    ``dacph train --resume`` of a run a suite is training) gets a RunDirError naming the holder
+    instead of writing into the same files. Reentrant within a process. On a network
+    filesystem the lock is only as good as its flock."""
     run = Path(run)
-    path = run.parent / LOCKS / f"{run.name}.lock"
+    with _exclusive(run.parent / LOCKS / f"{run.name}.lock", what=str(run),
+                    doing="is being trained by another process", owner=""):
+        yield
+
+
+@contextlib.contextmanager
+def folder_lock(out: Path, verb: str) -> Iterator[None]:
+    """Hold the output folder ``out`` of a protocol (``verb``: suite, compare, ...) for this
+    process, as ``run_lock`` holds a run: a second ``dacph suite`` (or any protocol) writing
+    into the same folder is refused at its start, naming the holder, instead of training the
+    runs the first has not reached and rewriting its reports beside it."""
+    out = Path(out)
+    new = not out.exists()
+    try:
+        with _exclusive(out / LOCKS / FOLDER_LOCK, what=str(out),
+                        doing="is being written by another process", owner=f": dacph {verb}"):
+            yield
+    finally:  # a protocol that failed before writing (an unreachable Ray cluster) leaves no
+        # folder behind: only the lock was in it, and this process made it
+        if new and out.is_dir() and [p.name for p in out.iterdir()] == [LOCKS] and \
+                [p.name for p in (out / LOCKS).iterdir()] == [FOLDER_LOCK]:
+            shutil.rmtree(out, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _exclusive(path: Path, *, what: str, doing: str, owner: str) -> Iterator[None]:
     path.parent.mkdir(parents=True, exist_ok=True)
     key = str(path.resolve())
     if key in _HELD:
@@ -218,18 +247,18 @@ def run_lock(run: Path) -> Iterator[None]:
         f.seek(0)
         holder = f.read().strip() or "a process that did not say its pid"
         f.close()
-        raise RunDirError(f"{run} is being trained by another process ({holder}); wait for it "
-                          "to end or stop it (its runs resume)") from None
-    except OSError as e:  # a filesystem without locks (ENOLCK): train unguarded, and say so
+        raise RunDirError(f"{what} {doing} ({holder}); wait for it to end or stop it (its "
+                          "runs resume)") from None
+    except OSError as e:  # a filesystem without locks (ENOLCK): go on unguarded, and say so
         f.close()
         f = None
-        warnings.warn(f"cannot lock {path} ({e}); {run} is trained without the guard against "
-                      "a second process training it", stacklevel=3)
+        warnings.warn(f"cannot lock {path} ({e}); {what} is written without the guard against "
+                      "a second process writing it", stacklevel=4)
     try:
         if f is not None:
             f.seek(0)
             f.truncate()
-            f.write(f"pid {os.getpid()} on {socket.gethostname()}")
+            f.write(f"pid {os.getpid()} on {socket.gethostname()}{owner}")
             f.flush()
         _HELD.add(key)
         yield

@@ -257,9 +257,10 @@ def run_compare(cfg: CompareConfig) -> Path:
     cfgs = cfg.train_configs()
     for c in cfgs:  # fail before starting anything if out/runs holds other runs
         rd.run_state(c)
-    done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
-                      backend=cfg.backend, address=cfg.address)
-    return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
+    with rd.folder_lock(cfg.out, "compare"):
+        done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+                          backend=cfg.backend, address=cfg.address)
+        return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
 
 
 def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[str, Any]], *,

@@ -295,6 +295,13 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
                          "compare first, or use --quick")
     grids = {t: _grid(cfg, t, [(c, r) for c, r in found if c.task == t])
              for t in dict.fromkeys(c.task for c, _ in found)}  # bad conditions fail here
+    with rd.folder_lock(out, "generalize"):  # one protocol a folder (rd.folder_lock)
+        return _train_and_evaluate(cfg, found, grids, out, t0)
+
+
+def _train_and_evaluate(cfg: GeneralizeConfig, found: list[tuple[TrainConfig, Path]],
+                        grids: dict[str, tuple[list[Condition], dict[str, Any]]], out: Path,
+                        t0: float) -> Path:
     if cfg.randomized:
         rcfgs = _randomized_configs(found, out, reuse_stale=cfg.reuse_stale)
         for c in rcfgs:
@@ -308,8 +315,7 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
     for task, (grid, base_kw) in grids.items():
         runs = [(c, r) for c, r in found if c.task == task]
         sections[task] = _task_grid(cfg, task, runs, grid, base_kw, out)
-    report = _write(cfg, sections, out, t_train=t_train, t0=t0)
-    return report
+    return _write(cfg, sections, out, t_train=t_train, t0=t0)
 
 
 def _grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]]

@@ -287,6 +287,12 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
               if c.name in found else c for c in cfgs]
     for c in actual:
         rd.run_state(c)
+    with rd.folder_lock(cfg.out, "hypotheses"):  # one protocol a folder (rd.folder_lock)
+        return _run_and_report(cfg, designs, cfgs, names, found, actual, t0)
+
+
+def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, t0: float
+                    ) -> Path:
     done = rd.run_all(actual, train_job, workers=cfg.workers, progress=cfg.progress,
                       desc="hypotheses")
     t_runs = time.perf_counter() - t0

@@ -226,6 +226,11 @@ def run_paper(cfg: PaperConfig) -> Path:
     torch.set_num_threads(1)
     t_start = time.perf_counter()
     cfg.validate()
+    with rd.folder_lock(cfg.out, "paper"):  # one protocol a folder (rd.folder_lock)
+        return _run_paper(cfg, t_start)
+
+
+def _run_paper(cfg: PaperConfig, t_start: float) -> Path:
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     (out / rd.ROLLOUTS).mkdir(parents=True, exist_ok=True)

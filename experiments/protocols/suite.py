@@ -172,13 +172,14 @@ def run_suite(cfg: SuiteConfig) -> Path:
             warnings.warn(f"the report of {t} failed while other runs go on ({type(e).__name__}: "
                           f"{e}); it is written again when every run has ended", stacklevel=1)
 
-    rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
-               backend=cfg.backend, address=cfg.address, on_done=on_done)
-    t_runs = time.perf_counter() - t0
-    for t in tasks:
-        if t not in reports:
-            report(t)
-    return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
+    with rd.folder_lock(cfg.out, "suite"):  # one suite a folder: a second is refused here
+        rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
+                   backend=cfg.backend, address=cfg.address, on_done=on_done)
+        t_runs = time.perf_counter() - t0
+        for t in tasks:
+            if t not in reports:
+                report(t)
+        return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
 
 
 # ---------------------------------------------------------------------------- leaderboard

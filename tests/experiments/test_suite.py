@@ -166,3 +166,38 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
     assert [r["task"] for r in rd.read_csv(out / "scores.csv")] == ["pendulum", "pendulum"]
     # cartpole's lhs run ended well and is kept for the next suite
     assert rd.is_finished(out / "cartpole" / "runs" / "cartpole__lhs__10")
+
+
+@pytest.mark.parametrize("verb,argv", [
+    ("suite", ["--quick", "--tasks", "pendulum", "--seeds", "1"]),
+    ("compare", ["--quick", "--seeds", "1"]),
+    ("hypotheses", ["--quick", "--seeds", "2"]),
+    ("paper", ["--quick"]),
+])
+def test_a_second_protocol_on_a_folder_in_use_is_refused_before_it_trains(verb, argv, tmp_path,
+                                                                          capsys):
+    """Two processes writing one output folder would train the runs the first has not reached
+    beside it and rewrite its reports (it happened: a second ``dacph suite`` on the full
+    suite's folder). While another process holds the folder, every protocol is refused at its
+    start, naming the holder, and writes nothing; once the holder is gone the folder is free."""
+    import subprocess  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    out = tmp_path / "out"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import time; from experiments import runs as rd\n"
+         f"with rd.folder_lock(rd.Path({str(out)!r}), 'suite'):\n"
+         " print('held', flush=True); time.sleep(600)"],
+        cwd=Path(__file__).resolve().parents[2], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert cli_main([verb, *argv, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"{out} is being written by another process (pid {holder.pid} on " in err
+        assert ": dacph suite)" in err
+        assert [p.name for p in out.iterdir()] == [rd.LOCKS]  # nothing but the holder's lock
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
+    with rd.folder_lock(out, verb):  # released with the holder's process
+        pass

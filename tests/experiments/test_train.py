@@ -149,7 +149,7 @@ def test_a_filesystem_without_locks_trains_unguarded_and_says_so(tmp_path, monke
     cfg = tiny(tmp_path / "unlocked", method="lhs", env=("episode_seconds=0.5",))
     monkeypatch.setattr(rd.fcntl, "flock", no_locks)
     with pytest.warns(UserWarning, match=r"cannot lock .*lhs\.lock .*No locks available.* "
-                                         r"trained without the guard"):
+                                         r"written without the guard"):
         run = train(cfg)
     monkeypatch.setattr(rd.fcntl, "flock", real)
     assert rd.is_finished(run)
