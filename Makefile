@@ -1,12 +1,14 @@
 # Two entry points, both self-contained on a fresh clone (see README):
 #   make bench   install into .venv, then run the quick benchmark (the main job)
 #   make test    install into .venv, then run the test suite
+# and the long one behind the README's full tables:
+#   make full    the full suite, hypotheses and generalization study (hours; resumable)
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= runs/quick
 
-.PHONY: install bench test
+.PHONY: install bench test full
 install: $(VENV)/.installed
 
 # torch 2.13.0 first: it is a CPU build on this machine's disk; the pyproject range accepts it.
@@ -22,3 +24,18 @@ bench: install
 # one pytest-xdist worker per core (at most 4), a test file to a worker (tests/conftest.py)
 test: install
 	$(BIN)/python -m pytest -n auto --maxprocesses 4 --dist loadfile
+
+# The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget,
+# the paper's claims (reading the suite's identical H1 runs), then every task's suite runs over
+# the generalization grid. About 17 h on 2 cores; each step reuses and resumes what an earlier
+# call left, so `make full` again continues where it stopped. FULL: the parent folder.
+FULL ?= runs
+GEN_TASKS ?= pendulum pendulum-hard cartpole-hard arm2-hard cartpole arm2-reach arm2-track \
+	chain3-reach chain5-reach
+full: install
+	$(BIN)/dacph suite --first-seed 15 --seeds 5 --out $(FULL)/suite-full
+	$(BIN)/dacph hypotheses --first-seed 15 --runs-from $(FULL)/suite-full --out $(FULL)/hyp-full
+	for t in $(GEN_TASKS); do \
+		$(BIN)/dacph generalize --runs $(FULL)/suite-full --task $$t --out $(FULL)/gen-full/$$t \
+			|| exit 1; \
+	done
