@@ -25,10 +25,10 @@ bench: install
 test: install
 	$(BIN)/python -m pytest -n auto --maxprocesses 4 --dist loadfile
 
-# The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget,
-# the paper's claims (reading the suite's identical H1 runs), then every task's suite runs over
-# the generalization grid. An estimated 17 h on 2 cores; each step reuses and resumes what an earlier
-# call left, so `make full` again continues where it stopped. FULL: the parent folder.
+# The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
+# paper's claims (reading the suite's identical H1 runs), then every task's suite runs over the
+# generalization grid. An estimated 17 h on 2 cores; each step reuses and resumes what an
+# earlier call left, so `make full` again continues where it stopped. FULL: the parent folder.
 FULL ?= runs
 GEN_TASKS ?= pendulum pendulum-hard cartpole-hard arm2-hard cartpole arm2-reach arm2-track \
 	chain3-reach chain5-reach
