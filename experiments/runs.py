@@ -471,6 +471,18 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
     return "finished" if is_finished(run) else "interrupted"
 
 
+def plan_line(states: Sequence[str], what: str = "runs") -> str:
+    """What a protocol is about to do, from its runs' ``run_state``: e.g. "225 runs: 62
+    finished (read, not trained again), 3 interrupted (resumed from their last checkpoint),
+    160 to train" (a suite that resumes across days says where it stands)."""
+    n = {k: sum(s == k for s in states) for k in ("finished", "interrupted", "new")}
+    parts = [f"{n['finished']} finished (read, not trained again)"] if n["finished"] else []
+    parts += [f"{n['interrupted']} interrupted (resumed from their last checkpoint)"
+              ] if n["interrupted"] else []
+    parts += [f"{n['new']} to train"] if n["new"] else []
+    return f"{len(states)} {what}: " + ", ".join(parts)
+
+
 # ---------------------------------------------------------------------------- worker pool
 #: what every worker imports before its first job (torch, TorchRL, MuJoCo, Pinocchio: about 9 s
 #: of CPU on the 2-core machine), once per driver process in the forkserver. The protocols

@@ -255,9 +255,10 @@ def run_compare(cfg: CompareConfig) -> Path:
     t0 = time.perf_counter()
     rd.check_backend(cfg.backend, cfg.address)
     cfgs = cfg.train_configs()
-    for c in cfgs:  # fail before starting anything if out/runs holds other runs
-        rd.run_state(c)
-    with rd.folder_lock(cfg.out, "compare"):
+    states = [rd.run_state(c) for c in cfgs]  # fails before anything starts if out/runs
+    with rd.folder_lock(cfg.out, "compare"):     # holds other runs
+        if cfg.progress:
+            print(rd.plan_line(states), flush=True)
         done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
                           backend=cfg.backend, address=cfg.address)
         return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)

@@ -285,9 +285,10 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     # a run found elsewhere is read (and its provenance checked) where it is
     actual = [replace(c, out=found[c.name].parent, name=found[c.name].name)
               if c.name in found else c for c in cfgs]
-    for c in actual:
-        rd.run_state(c)
+    states = [rd.run_state(c) for c in actual]
     with rd.folder_lock(cfg.out, "hypotheses"):  # one protocol a folder (rd.folder_lock)
+        if cfg.progress:
+            print(rd.plan_line(states), flush=True)
         return _run_and_report(cfg, designs, cfgs, names, found, actual, t0)
 
 

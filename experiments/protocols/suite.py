@@ -139,10 +139,8 @@ def run_suite(cfg: SuiteConfig) -> Path:
         raise ValueError("the suite's normalized score needs the oracle: keep 'oracle' in --methods")
     compares = {t: cfg.compare_config(t) for t in tasks}
     plan = {t: c.train_configs() for t, c in compares.items()}  # validates before anything runs
-    for cfgs in plan.values():
-        for c in cfgs:
-            rd.run_state(c)
     flat = [c for t in tasks for c in plan[t]]
+    states = [rd.run_state(c) for c in flat]
     # each task's place in ``flat``
     span = {t: range(sum(len(plan[u]) for u in tasks[:j]), sum(len(plan[u]) for u in tasks[:j + 1]))
             for j, t in enumerate(tasks)}
@@ -173,6 +171,9 @@ def run_suite(cfg: SuiteConfig) -> Path:
                           f"{e}); it is written again when every run has ended", stacklevel=1)
 
     with rd.folder_lock(cfg.out, "suite"):  # one suite a folder: a second is refused here
+        if cfg.progress:
+            print(rd.plan_line(states, f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}"),
+                  flush=True)
         rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
                    backend=cfg.backend, address=cfg.address, on_done=on_done)
         t_runs = time.perf_counter() - t0

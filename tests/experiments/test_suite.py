@@ -130,7 +130,8 @@ def test_compare_reports_name_each_tasks_units_and_limits(suite_out):
     assert "u*\\| [N.m] |" in pend and "|hinge| <= 0.7854 rad" in pend
 
 
-def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the_others(tmp_path):
+def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the_others(tmp_path,
+                                                                                         capsys):
     """One worker runs pendulum's two baselines, then cartpole's. When pendulum's first run has
     ended, cartpole's oracle run folder gets a stray file, so that run fails when it starts.
     Pendulum's report and a partial leaderboard naming cartpole as pending must be on disk
@@ -164,8 +165,16 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
     assert board.startswith("# dacph suite: leaderboard (partial)")
     assert "1 of 2 tasks reported; not in it: cartpole, whose runs had not all ended" in board
     assert [r["task"] for r in rd.read_csv(out / "scores.csv")] == ["pendulum", "pendulum"]
-    # cartpole's lhs run ended well and is kept for the next suite
+    # cartpole's lhs run ended well and is kept for the next suite, which says so at its start
     assert rd.is_finished(out / "cartpole" / "runs" / "cartpole__lhs__10")
+    stray.unlink()
+    capsys.readouterr()
+    run_suite(SuiteConfig(tasks=("pendulum", "cartpole"), methods=("lhs", "oracle"), out=out,
+                          episodes=1, seeds=1, env=("episode_seconds=0.3",), eval_episodes=2,
+                          workers=1, record=0, progress=True, bootstrap_reps=50))
+    assert capsys.readouterr().out.splitlines()[0] == (
+        "4 runs in 2 tasks: 3 finished (read, not trained again), 1 to train")
+    assert "partial" not in (out / "leaderboard.md").read_text().splitlines()[0]
 
 
 @pytest.mark.parametrize("verb,argv", [
