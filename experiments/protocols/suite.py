@@ -240,6 +240,7 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     within_last = _within(rows, tasks, methods, lambda r: (
         r["last_cost_ratio"] if math.isfinite(r["last_cost_ratio"]) else r["cost_ratio"]))
     rd.write_csv(out / "scores.csv", rows)
+    task_summary = {t: rd.read_json(Path(compares[t].out) / "summary.json") for t in tasks}
     summary = {
         "tasks": list(tasks), "pending_tasks": list(pending),
         "methods": methods, "seeds": n_seeds, "seed_list": seeds,
@@ -256,6 +257,10 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         "select": cfg.select,
         "target_ratio": TARGET_RATIO, "bootstrap": stats.bootstrap_backend(),
         "wall_time_s": {"runs": t_runs, "total": time.perf_counter() - t0},
+        # the runs' own training-loop wall time over every call that made them (a suite resumed
+        # across days took far longer than its last call), and how many that call reused
+        **{k: sum(task_summary[t][k] for t in tasks) for k in ("run_wall_s_sum", "runs_reused",
+                                                              "runs")},
         "backend": cfg.backend, "address": cfg.address,
         "ran_on": rd.backend_description(cfg.backend, cfg.address, cfg.workers,
                                          sum(len(compares[t].train_configs()) for t in tasks)),
@@ -293,8 +298,8 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
          "Score of a run: oracle cost / cost, both on the task's own evaluation cost "
          "(1 = the oracle's cost; above 1 = cheaper than the oracle, which is a reference, not a "
          f"bound). 'within {TARGET_RATIO}x': seeds whose final cost is at most {TARGET_RATIO}x the "
-         "oracle's. IQM over seeds (over seeds x tasks for the aggregate) with 95 % stratified "
-         f"bootstrap CIs ({s['bootstrap']}). IQM at fewer than 4 runs is the plain mean.", "",
+         "oracle's. IQM over seeds (over seeds x tasks for the aggregate) with 95 % CIs from "
+         f"{s['bootstrap']}. IQM at fewer than 4 runs is the plain mean.", "",
          ("Reported policy, the same rule for every learned method: the learning-curve point "
           "with the lowest cost on the validation states, which are disjoint from the evaluation "
           "states the scores come from (`--select best`); the last column counts the runs whose "
@@ -337,8 +342,11 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
     L += [f"- `{Path(p).relative_to(cfg.out)}`" for p in figs]
     L += [f"- `{t}/report.md`: {ev.task_table()[t].description}" for t in tasks]
     L += ["- `scores.csv` (one row per task, method and seed), `summary.json`", "",
-          f"Wall time: {s['wall_time_s']['total']:.0f} s ({s['wall_time_s']['runs']:.0f} s "
-          f"of runs on {s['ran_on']}).",
+          f"Wall time of this call: {s['wall_time_s']['total']:.0f} s "
+          f"({s['wall_time_s']['runs']:.0f} s of runs on {s['ran_on']}; {s['runs_reused']} of "
+          f"{s['runs']} runs finished before it started and were reused). The runs' own "
+          f"training loops took {s['run_wall_s_sum'] / 3600:.2f} h of worker time in all "
+          "(metrics.csv's wall time summed over runs, whichever call made them).",
           ""]
     return "\n".join(L)
 

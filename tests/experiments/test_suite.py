@@ -86,6 +86,13 @@ def test_suite_is_resumable_and_reuses_finished_runs(suite_out):
     task_summary = json.loads((suite_out / TASKS[0] / "summary.json").read_text())
     assert task_summary["runs_reused"] == task_summary["runs"] == 5
     s1 = json.loads((suite_out / "summary.json").read_text())
+    # the runs' own time is kept through the reuse: this call trained nothing
+    assert s1["runs_reused"] == s1["runs"] == 5
+    assert s1["run_wall_s_sum"] == task_summary["run_wall_s_sum"] > 0
+    assert s0["run_wall_s_sum"] > s1["run_wall_s_sum"]  # four tasks' runs against one's
+    board = (suite_out / "leaderboard.md").read_text()
+    assert (f"5 of 5 runs finished before it started and were reused). The runs' own training "
+            f"loops took {s1['run_wall_s_sum'] / 3600:.2f} h of worker time") in board
     a0 = s0["per_task_iqm"][TASKS[0]]["dac"]["point"]
     a1 = s1["per_task_iqm"][TASKS[0]]["dac"]["point"]
     assert math.isclose(a0, a1, rel_tol=1e-12)
