@@ -50,27 +50,24 @@ HEAVY = ("torch", "torchrl", "tensordict", "matplotlib", "rliable")
 def test_parsing_listing_and_refusing_load_no_torch_matplotlib_or_rliable(tmp_path):
     """`dacph --help`, `dacph list` and a refused flag answer in about a second: torch,
     TorchRL, matplotlib and rliable load where a run, a figure or a statistic starts. A fresh
-    interpreter (this one has them loaded) parses, lists and refuses, then trains a tiny run,
-    which loads what it needs (not rliable: one run computes no CI) and finishes."""
+    interpreter, since this one has them loaded; the runs of the other tests use the same
+    functions, so a missing import on first use fails there."""
     code = (
         "import sys\n"
         "from experiments import runs as rd\n"
         "from experiments.cli import main\n"
-        f"heavy = lambda: sorted(m for m in {HEAVY!r} if m in sys.modules)\n"
         "out = sys.argv[1]\n"
         "codes = [main(['list']), main(['train', '--task', 'nope', '--out', out])]\n"
         "try:\n"
         "    main(['suite', '--help'])\n"
         "except SystemExit as e:\n"
         "    codes.append(e.code)\n"
-        "print('loaded:', codes, heavy(), rd.Path(out).exists())\n"
-        f"codes = main(['train', '--out', out, '--name', 'r', *{TINY!r}])\n"
-        "print('loaded:', codes, heavy(), rd.is_finished(rd.Path(out) / 'r'))\n")
+        f"print('loaded:', codes, sorted(m for m in {HEAVY!r} if m in sys.modules), "
+        "rd.Path(out).exists())\n")
     lines = subprocess.run([sys.executable, "-c", code, str(tmp_path / "runs")],
                            capture_output=True, text=True, check=True).stdout.splitlines()
-    lines = [line for line in lines if line.startswith("loaded: ")]
-    assert lines[0] == "loaded: [0, 2, 0] [] False"  # and nothing written for the unknown task
-    assert lines[1] == "loaded: 0 ['matplotlib', 'tensordict', 'torch', 'torchrl'] True"
+    # and nothing written for the unknown task
+    assert [line for line in lines if line.startswith("loaded: ")] == ["loaded: [0, 2, 0] [] False"]
 
 
 def test_train_then_eval_from_the_command_line(tmp_path, capsys):
