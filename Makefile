@@ -28,14 +28,17 @@ test: install
 # The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
 # paper's claims (reading the suite's identical H1 runs), then every task's suite runs over the
 # generalization grid. An estimated 17 h on 2 cores; each step reuses and resumes what an
-# earlier call left, so `make full` again continues where it stopped. FULL: the parent folder.
+# earlier call left, so `make full` again continues where it stopped. FULL: the parent folder;
+# FLAGS: added to every command (FLAGS=--reuse-stale takes runs that older code made).
 FULL ?= runs
+FLAGS ?=
 GEN_TASKS ?= pendulum pendulum-hard cartpole-hard arm2-hard cartpole arm2-reach arm2-track \
 	chain3-reach chain5-reach
 full: install
-	$(BIN)/dacph suite --first-seed 15 --seeds 5 --out $(FULL)/suite-full
-	$(BIN)/dacph hypotheses --first-seed 15 --runs-from $(FULL)/suite-full --out $(FULL)/hyp-full
+	$(BIN)/dacph suite --first-seed 15 --seeds 5 --out $(FULL)/suite-full $(FLAGS)
+	$(BIN)/dacph hypotheses --first-seed 15 --runs-from $(FULL)/suite-full \
+		--out $(FULL)/hyp-full $(FLAGS)
 	for t in $(GEN_TASKS); do \
 		$(BIN)/dacph generalize --runs $(FULL)/suite-full --task $$t --out $(FULL)/gen-full/$$t \
-			|| exit 1; \
+			$(FLAGS) || exit 1; \
 	done
