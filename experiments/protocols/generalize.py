@@ -240,13 +240,9 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     """One run's grid (a worker's job): rows of ``_row``, cached in ``job['cache']``."""
     from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
 
-    cache = Path(job["cache"])
-    key = {**{k: job[k] for k in ("run", "checkpoint", "episodes", "threshold")},
-           "conditions": [vars(c) for c in job["grid"]]}  # a changed condition is re-evaluated
-    if cache.is_file():
-        saved = rd.read_json(cache)
-        if saved.get("key") == jsonable(key):
-            return saved["rows"]
+    cached = _cached_rows(job)
+    if cached is not None:
+        return cached
     rd.init_worker()
     policy, _ = load_run_policy(Path(job["run"]))
     seeds, rows = ev.eval_seeds(job["episodes"]), []
@@ -255,8 +251,25 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
         rolls = ev.evaluate(env, policy, seeds)
         oracle = job["oracle"][cond.name]
         rows.append(_row(job["label"], job["seed"], cond, rolls, oracle, job["threshold"]))
-    rd.write_json(cache, {"key": jsonable(key), "rows": rows})
+    rd.write_json(Path(job["cache"]), {"key": _cache_key(job), "rows": rows})
     return rows
+
+
+def _cache_key(job: dict[str, Any]) -> Any:
+    """What a cached grid was evaluated for: the run, its checkpoint, the states, the
+    threshold and every condition (a changed condition is evaluated again)."""
+    return jsonable({**{k: job[k] for k in ("run", "checkpoint", "episodes", "threshold")},
+                     "conditions": [vars(c) for c in job["grid"]]})
+
+
+def _cached_rows(job: dict[str, Any]) -> list[dict[str, Any]] | None:
+    """The job's rows from ``OUT/evals/RUN.json`` when they were evaluated for this job."""
+    cache = Path(job["cache"])
+    if cache.is_file():
+        saved = rd.read_json(cache)
+        if saved.get("key") == _cache_key(job):
+            return saved["rows"]
+    return None
 
 
 def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path, *,
@@ -304,9 +317,12 @@ def _train_and_evaluate(cfg: GeneralizeConfig, found: list[tuple[TrainConfig, Pa
                         t0: float) -> Path:
     if cfg.randomized:
         rcfgs = _randomized_configs(found, out, reuse_stale=cfg.reuse_stale)
+        states = []
         for c in rcfgs:
             c.validate()
-            rd.run_state(c)
+            states.append(rd.run_state(c))
+        if cfg.progress:
+            print(rd.plan_line(states, "randomized dac runs"), flush=True)
         done = rd.run_all(rcfgs, train_job, workers=cfg.workers, progress=cfg.progress,
                           desc="randomized dac")
         found += [(c, Path(d["run"])) for c, d in zip(rcfgs, done)]
@@ -365,6 +381,11 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, A
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     workers = rd.worker_count(cfg.workers, len(jobs))
+    if cfg.progress and jobs:
+        cached = sum(_cached_rows(j) is not None for j in jobs)
+        print(f"{jobs[0]['task']}: {len(jobs)} runs' grids ({len(jobs[0]['grid'])} conditions x "
+              f"{jobs[0]['episodes']} states): {cached} cached in {Path(jobs[0]['cache']).parent} "
+              f"(read), {len(jobs) - cached} to evaluate", flush=True)
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), unit="run", desc="generalize", disable=not cfg.progress,
                dynamic_ncols=True)

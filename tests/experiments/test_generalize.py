@@ -84,15 +84,23 @@ def test_the_randomized_policy_was_trained_with_randomize(gen):
     assert any(e.startswith("randomize=") for e in cfg["env"]) and cfg["method"] == "dac"
 
 
-def test_a_second_generalize_reuses_every_runs_grid(gen):
+def test_a_second_generalize_reuses_every_runs_grid(gen, capsys):
     root, _ = gen
     evals = sorted((root / "gen" / "evals").glob("*.json"))
     before = {p: p.stat().st_mtime_ns for p in evals}
     first = _rows(root)
+    capsys.readouterr()
     run_generalize(GeneralizeConfig(runs=root / "cmp", out=root / "gen", conditions=PICK,
-                                    workers=1, progress=False, bootstrap_reps=50))
+                                    workers=1, progress=True, bootstrap_reps=50))
     assert {p: p.stat().st_mtime_ns for p in evals} == before
     assert _rows(root) == first
+    # and it says so at its start (2 dac, 2 e2e and 2 dac+rand runs; nominal and PICK; 2 states)
+    out = capsys.readouterr().out.splitlines()
+    assert out[:2] == ["2 randomized dac runs: 2 finished (read, not trained again)",
+                       f"pendulum: {len(evals)} runs' grids ({len(PICK) + 1} conditions x 2 "
+                       f"states): {len(evals)} cached in {root / 'gen' / 'evals'} (read), "
+                       "0 to evaluate"]
+    assert len(evals) == 6
 
 
 def test_the_arms_grid_has_unseen_targets_and_the_cartpole_none():
