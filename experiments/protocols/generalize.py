@@ -380,29 +380,28 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
 def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, Any]]:
     from tqdm.auto import tqdm  # noqa: PLC0415
 
-    workers = rd.worker_count(cfg.workers, len(jobs))
+    cached = [_cached_rows(j) for j in jobs]  # read once, here: cached grids go to no worker
+    todo = [i for i, c in enumerate(cached) if c is None]
     if cfg.progress and jobs:
-        cached = sum(_cached_rows(j) is not None for j in jobs)
         print(f"{jobs[0]['task']}: {len(jobs)} runs' grids ({len(jobs[0]['grid'])} conditions x "
-              f"{jobs[0]['episodes']} states): {cached} cached in {Path(jobs[0]['cache']).parent} "
-              f"(read), {len(jobs) - cached} to evaluate", flush=True)
-    rows: list[dict[str, Any]] = []
-    bar = tqdm(total=len(jobs), unit="run", desc="generalize", disable=not cfg.progress,
-               dynamic_ncols=True)
-    pool = rd.process_pool(workers)
+              f"{jobs[0]['episodes']} states): {len(jobs) - len(todo)} cached in "
+              f"{Path(jobs[0]['cache']).parent} (read), {len(todo)} to evaluate", flush=True)
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run", desc="generalize",
+               disable=not cfg.progress, dynamic_ncols=True)
+    pool = rd.process_pool(rd.worker_count(cfg.workers, max(len(todo), 1)))
     try:
-        futures = [pool.submit(eval_job, j) for j in jobs]
-        for fut in cf.as_completed(futures):
+        futures = {i: pool.submit(eval_job, jobs[i]) for i in todo}
+        for _ in cf.as_completed(futures.values()):
             bar.update(1)
-        for fut in futures:  # in job order; a failed job raises here, its finished peers cached
-            rows += fut.result()
+        for i in todo:  # a failed job raises here, its finished peers cached
+            cached[i] = futures[i].result()
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     finally:
         bar.close()
     pool.shutdown(wait=True)
-    return rows
+    return [r for rows in cached for r in rows]
 
 
 # ---------------------------------------------------------------------------- report
