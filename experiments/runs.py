@@ -602,21 +602,35 @@ class RunTally:
         self.on_done = on_done
         self.results: dict[int, dict[str, Any]] = {}
         self.failed: list[str] = []
+        # the bar counts the runs this call trains: a finished run that is read back (seconds)
+        # leaves the total, so that it skews neither the rate nor the time left
+        self.reused = 0
         self.bar = tqdm(total=len(cfgs), unit="run", desc=desc, disable=not progress,
                         dynamic_ncols=True)
 
-    def done(self, i: int, run: str | Path, reused: bool, wall: float) -> None:
+    def _postfix(self, i: int, what: str = "") -> None:
         c = self.cfgs[i]
+        self.bar.set_postfix_str(f"{c.task}/{c.method}/s{c.seed}{what}"
+                                 + (f"; {self.reused} reused" if self.reused else ""),
+                                 refresh=False)
+
+    def done(self, i: int, run: str | Path, reused: bool, wall: float) -> None:
         self.results[i] = {"run": Path(run), "reused": reused, "wall_s": wall}
-        self.bar.set_postfix_str(f"{c.task}/{c.method}/s{c.seed}" + (" (reused)" if reused else ""))
-        self.bar.update(1)
+        if reused:
+            self.reused += 1
+            self.bar.total -= 1
+            self._postfix(i, " (reused)")
+            self.bar.refresh()
+        else:
+            self._postfix(i)
+            self.bar.update(1)
         if self.on_done is not None:
             self.on_done(i, self.results[i])
 
     def fail(self, i: int, e: BaseException) -> None:
         c = self.cfgs[i]
         self.failed.append(f"{c.name}: {type(e).__name__}: {e}")
-        self.bar.set_postfix_str(f"{c.task}/{c.method}/s{c.seed} FAILED")
+        self._postfix(i, " FAILED")
         self.bar.update(1)
 
     def close(self) -> None:

@@ -493,3 +493,20 @@ def test_a_tasks_own_sac_settings_reach_its_runs_and_an_explicit_setting_wins(tm
     old["sac"]["actor_warmup"] = 0
     del old["task_sac"]  # a config.json written before tasks had SAC settings
     assert TrainConfig.from_dict(old).sac.actor_warmup == 0
+
+
+def test_the_progress_bar_counts_only_the_runs_it_trains(capsys):
+    """A finished run read back takes seconds: it leaves the bar's total, so the rate and the
+    time left are those of the runs being trained, and the postfix counts the reused ones."""
+    from types import SimpleNamespace
+
+    cfgs = [SimpleNamespace(task="pendulum", method="dac", seed=s, name=f"s{s}") for s in range(4)]
+    tally = rd.RunTally(cfgs, progress=True, desc="suite")
+    for i in (0, 2, 3):
+        tally.done(i, f"r{i}", reused=True, wall=0.0)
+    tally.done(1, "r1", reused=False, wall=60.0)
+    assert (tally.bar.n, tally.bar.total, tally.reused) == (1, 1, 3)
+    tally.close()
+    last = capsys.readouterr().err.split("\r")[-1]
+    assert "1/1" in last and "3 reused" in last
+    assert [r["reused"] for r in tally.outcome()] == [True, False, True, True]
