@@ -151,9 +151,9 @@ class DACEnv(gym.Env):
       task (arms): reach | track; target_range (arms): r or (lo, hi), see envs.KEYWORDS
       obs_noise, torque_noise, delay, impulse: evaluation disturbances (envs.KEYWORDS); the
              controller sees the noisy measurement, the cost and the port the true state. The
-             single env only: the vector env refuses them.
+             vector env runs them too, each row drawing from its own generator as this env does.
       observe, excitation, pe_weight, mass_scale, adaptive, gain_schedule, shield: the
-             single env only as well; ``single_env_features`` names those in use.
+             single env only; ``single_env_features`` names those in use.
     """
 
     metadata = {"render_modes": []}
@@ -320,7 +320,7 @@ class DACEnv(gym.Env):
                 raise ValueError(f"impulse interval must be at least one control period "
                                  f"({self.control_period} s), got {every!r}")
             self.impulse = (mag, steps)
-        #: a disturbance the vector env does not model (evaluation then runs episode by episode)
+        #: any disturbance in use (the step's input goes through _disturb_input)
         self.disturbed = (self.obs_noise is not None or self.torque_noise is not None
                           or self.delay > 0 or self.impulse is not None)
         self._commands: list[np.ndarray] = []
@@ -428,9 +428,7 @@ class DACEnv(gym.Env):
     def single_env_features(self) -> list[str]:
         """The keywords in use that only the single env runs: the vector env refuses them, and
         evaluation under them runs one episode after another."""
-        on = {"shield='cbf'": self.shield is not None, "obs_noise": self.obs_noise is not None,
-              "torque_noise": self.torque_noise is not None, "delay": self.delay > 0,
-              "impulse": self.impulse is not None, "observe='q'": self.observer is not None,
+        on = {"shield='cbf'": self.shield is not None, "observe='q'": self.observer is not None,
               "excitation": self.excitation is not None, "pe_weight": self.pe_reward is not None,
               "mass_scale": self.mass_scale is not None, "adaptive=True": self.adapter is not None,
               "gain_schedule": self._laws is not None}

@@ -100,6 +100,13 @@ class DACVectorEnv(VectorEnv):
         self._ended = np.zeros(N, bool)  # DISABLED mode: ended, not reset yet (left unstepped)
         self._obs = np.zeros((N,) + e0.observation_space.shape, np.float32)
         self._x = {}
+        # evaluation disturbances (DACEnv._make_disturbances), row by row from each
+        # sub-environment's own generator, drawn in the single env's order: torque noise, then
+        # the push's signs, in the step; the measurement noise on q, then qdot, at each new state
+        self._noise, self._torque_noise, self._impulse = e0.obs_noise, e0.torque_noise, e0.impulse
+        self._line = np.zeros((e0.delay, N, e0.plant.nu))  # the delay line, oldest first
+        self._disturbed = e0.disturbed
+        self._Qm, self._QDm = np.zeros((N, n)), np.zeros((N, n))  # the measured state
 
     # --- reset ----------------------------------------------------------------------------
     def reset(self, *, seed=None, options: dict | None = None):
@@ -125,7 +132,7 @@ class DACVectorEnv(VectorEnv):
                    for i in rows}
         for i in rows:
             self._load_row(i)
-        self._update_targets()
+        self._update_targets(reset=rows)
         self._needs_reset[rows] = False
         self._ended[rows] = False
         obs = self._observation()
@@ -151,6 +158,7 @@ class DACVectorEnv(VectorEnv):
         self._oracle.set_row(i, env.friction)
         self.Z[i] = 0.0
         self.steps[i] = 0
+        self._line[:, i] = 0.0
         self.q_target[i] = env.task.q_d
         self.phase[i] = getattr(env.task, "phase", 0.0)
         self.boundary[i] = env.task.boundary_cost()
@@ -171,34 +179,55 @@ class DACVectorEnv(VectorEnv):
         return out
 
     # --- the batched step -------------------------------------------------------------------
-    def _update_targets(self) -> None:
-        """State, reference, Pi_c and the baseline inputs of every row (DACEnv._update_targets)."""
-        ph, N = self.ph, self.num_envs
+    def _update_targets(self, *, reset=(), drawn=()) -> None:
+        """State, reference, Pi_c and the baseline inputs of every row (DACEnv._update_targets),
+        from the measured state under ``obs_noise``: the rows in ``reset`` take their
+        sub-environment's (its reset drew it), the rows in ``drawn`` draw theirs, the others
+        keep theirs."""
+        ph = self.ph
         Q, QD = self.plants.Q, self.plants.QD  # fresh arrays each period, never written in place
         P = ph.momentum_batch(Q, QD)
+        if self._noise is None:
+            Qm, QDm, Pm = Q, QD, P
+        else:
+            Qm, QDm = self._Qm.copy(), self._QDm.copy()
+            for i in reset:
+                Qm[i], QDm[i] = self.envs[i]._qm, self.envs[i]._qdotm
+            (s_q, s_v), n = self._noise, self.n
+            for i in drawn:
+                rng = self.envs[i].np_random
+                Qm[i] = Q[i] + rng.normal(0.0, s_q, n)
+                QDm[i] = QD[i] + rng.normal(0.0, s_v, n)
+            self._Qm, self._QDm = Qm, QDm
+            Pm = ph.momentum_batch(Qm, QDm)
         if self._track:
             ref = Reference(*self.task.sinusoid(self.q_target, self.phase, (self.steps * self.Ts)[:, None]))
             P_d = ph.momentum_batch(ref.q, ref.qdot)
         else:  # set points: one Reference over q_target (its rows change at resets)
             ref, P_d = self._hold, self._zeros
-        pi_c = self.lhs.pi_c_batch(Q, P, ref, QD, self.Z)
+        pi_c = self.lhs.pi_c_batch(Qm, Pm, ref, QDm, self.Z)
         self._x = x = {}  # a new dict: the step still reads the previous one
         x["q"], x["qdot"], x["p"], x["ref"], x["p_d"] = Q, QD, P, ref, P_d
         x["e_q"], x["e_p"] = Q - ref.q, (P - P_d if self._track else P)
+        x["qm"], x["qdotm"], x["pm"] = Qm, QDm, Pm  # what the controller sees (the true state without noise)
+        if self._noise is None:
+            x["e_qm"], x["e_pm"] = x["e_q"], x["e_p"]
+        else:
+            x["e_qm"], x["e_pm"] = Qm - ref.q, (Pm - P_d if self._track else Pm)
         x["pi_c"] = pi_c
         x["u_lhs"] = lhs_input(pi_c, ph.actuation)
-        x["u_star"] = self._oracle(pi_c, QD)
+        x["u_star"] = self._oracle(pi_c, QDm)
 
     def _observation(self) -> np.ndarray:
         x = self._x
         if self.method == "e2e":
-            parts = (x["q"], x["p"], x["ref"].q, x["p_d"])
+            parts = (x["qm"], x["pm"], x["ref"].q, x["p_d"])
             if self._track:
                 parts += (x["ref"].qdot, x["ref"].qddot)
         else:
             pi_c = x["pi_c"] if self._unactuated.size == 0 else x["pi_c"][:, self.envs[0].actuated]
-            parts = ((x["q"], x["p"], x["ref"].q, x["p_d"], pi_c) if self.envs[0]._obs_target
-                     else (x["q"], x["p"], pi_c))
+            parts = ((x["qm"], x["pm"], x["ref"].q, x["p_d"], pi_c) if self.envs[0]._obs_target
+                     else (x["qm"], x["pm"], pi_c))
         return np.concatenate(parts, axis=1, dtype=np.float32)
 
     def _as_action(self, u: np.ndarray) -> np.ndarray:
@@ -235,11 +264,16 @@ class DACVectorEnv(VectorEnv):
         x0 = self._x
         u_cmd = (x0["u_lhs"] + np.minimum(np.maximum(a, self._a_low), self._a_high)
                  if self.method == "residual" else a)
+        pushed = ()
+        if self._disturbed:
+            u_cmd, pushed = self._disturb_input(u_cmd, np.arange(N) if rows is None else rows)
         u, qacc, ok = self.plants.step(u_cmd, rows)
+        for i in pushed:  # a push lasts one period
+            self.plants.plants[i].push(None)
         pi = self.ph.rnea_batch(x0["q"], x0["qdot"], qacc)
         e_pi = pi - x0["pi_c"]
-        if self._K_I is not None:
-            dz = np.concatenate((x0["e_q"], x0["e_p"]), axis=1)
+        if self._K_I is not None:  # the integrator runs on the measured errors
+            dz = np.concatenate((x0["e_qm"], x0["e_pm"]), axis=1)
             if rows is not None:
                 dz[skipped] = 0.0
             self.Z = self.Z + self.Ts * dz
@@ -249,10 +283,17 @@ class DACVectorEnv(VectorEnv):
             self.steps[rows] += 1
         remaining = self.max_steps - self.steps
         diverged = ~ok
-        self._update_targets()
+        if self._noise is None:
+            self._update_targets()
+        else:  # rows stepped into a finite state measure it; rows reset here took their own
+            stepped = ok.copy() if rows is None else np.isin(np.arange(N), rows) & ok
+            self._update_targets(reset=resetting, drawn=np.flatnonzero(stepped))
         x = self._x
         if not ok.all():  # keep the last finite state of a diverged row (DACEnv does too)
-            for key in ("q", "qdot", "p", "p_d", "e_q", "e_p", "pi_c", "u_lhs", "u_star"):
+            if self._noise is not None:
+                self._Qm[diverged], self._QDm[diverged] = x0["qm"][diverged], x0["qdotm"][diverged]
+            for key in ("q", "qdot", "p", "p_d", "e_q", "e_p", "qm", "qdotm", "pm", "e_qm", "e_pm",
+                        "pi_c", "u_lhs", "u_star"):
                 x[key] = np.where(diverged[:, None], x0[key], x[key])
             x["ref"] = Reference(*(np.where(diverged[:, None], r0, r) for r, r0 in
                                    zip((x["ref"].q, x["ref"].qdot, x["ref"].qddot),
@@ -315,6 +356,28 @@ class DACVectorEnv(VectorEnv):
         else:
             self._ended |= terminated | truncated
         return obs.copy(), reward, terminated, truncated, info
+
+    def _disturb_input(self, u_cmd: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, list[int]]:
+        """DACEnv._disturb_input on the stepped ``rows``: the commands after the delay line and
+        torque noise, and the rows whose plant an impulse pushes during this period."""
+        u_cmd = np.array(u_cmd, float)
+        if len(self._line):
+            line, now = self._line, u_cmd.copy()
+            u_cmd[rows] = line[0, rows]
+            line[:-1, rows] = line[1:, rows]
+            line[-1, rows] = now[rows]
+        pushed = []
+        if self._torque_noise or self._impulse is not None:
+            sigma, n = self._torque_noise, self.n
+            mag, every = self._impulse if self._impulse is not None else (0.0, 0)
+            for i in rows:
+                rng = self.envs[i].np_random
+                if sigma:
+                    u_cmd[i] = u_cmd[i] + rng.normal(0.0, sigma, u_cmd[i].shape)
+                if every and self.steps[i] % every == every - 1:
+                    self.plants.plants[i].push(mag * rng.choice((-1.0, 1.0), size=n))
+                    pushed.append(i)
+        return u_cmd, pushed
 
     def close_extras(self, **kwargs):
         for env in self.envs:

@@ -263,8 +263,8 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv | None:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
     disabled: a row whose episode ended is left unsimulated until reset); None for an env
-    with no vector form (``DACEnv.single_env_features``: the shield, the disturbances and
-    #13's controller-side features), which ``evaluate`` then runs one episode after another."""
+    with no vector form (``DACEnv.single_env_features``: the shield and #13's
+    controller-side features), which ``evaluate`` then runs one episode after another."""
     if getattr(env.unwrapped, "single_env_features", ()):
         return None
     spec = env.spec if env.spec is not None else env.unwrapped.spec

@@ -68,20 +68,28 @@ def test_an_impulse_pushes_the_plant_at_its_interval_only():
     assert abs(q1[5] - q0[5]) > 1e-3
 
 
-def test_disturbances_run_in_the_single_env_and_evaluation_falls_back_to_it():
+@pytest.mark.parametrize("task", ["pendulum", "cartpole-hard", "arm2-reach"])
+def test_evaluation_under_disturbances_runs_batched_and_gives_the_sequential_numbers(task):
+    """The vector env runs the disturbances row by row from each episode's own generator, so
+    the batched evaluation (one vector rollout) equals the episode-by-episode one on the single
+    env: bit for bit on the baselines, with every disturbance of the generalize grid at once."""
     from agents import make_baseline
     from experiments import evaluate as ev
 
-    with pytest.raises(ValueError, match="single env only"):
-        gym.make_vec("dacph/Pendulum-v0", num_envs=2, delay=1)
-    env = ev.make_env("pendulum", "oracle", {"torque_noise": 0.1})
-    assert ev.vector_like(env, 2) is None
-    seeds = ev.eval_seeds(2)
-    a = ev.evaluate(env, make_baseline("oracle"), seeds)
-    b = ev.evaluate(env, make_baseline("oracle"), seeds, batched=False)
-    assert [r.metrics["cost"] for r in a] == [r.metrics["cost"] for r in b]  # seeded noise
-    clean = ev.evaluate(ev.make_env("pendulum", "oracle"), make_baseline("oracle"), seeds)
-    assert a[1].metrics["cost"] != clean[1].metrics["cost"]
+    env0 = ev.make_env(task, "oracle")
+    half = float(np.min(env0.unwrapped.plant.u_high))
+    kw = {"obs_noise": (0.02, 0.2), "torque_noise": 0.1 * half, "delay": 1,
+          "impulse": (0.5 * half, 2.0)}
+    seeds = ev.eval_seeds(3)
+    for method in ("lhs", "oracle"):
+        env = ev.make_env(task, method, kw)
+        assert ev.vector_like(env, 2) is not None
+        batched = ev.evaluate(env, make_baseline(method), seeds)
+        one_by_one = ev.evaluate(env, make_baseline(method), seeds, batched=False)
+        for a, b in zip(batched, one_by_one):
+            assert a.metrics == pytest.approx(b.metrics, rel=1e-9, abs=1e-12), (task, method)
+        clean = ev.evaluate(ev.make_env(task, method), make_baseline(method), seeds)
+        assert all(a.metrics["cost"] != c.metrics["cost"] for a, c in zip(batched, clean))
 
 
 def test_unseen_arm_targets_lie_in_the_stated_band():

@@ -21,6 +21,16 @@ CONFIGS = [
     ("dacph/Arm2-v0", dict(reward="tolerance", fall="terminate", fall_limit=0.9,
                            episode_seconds=0.3)),
     ("dacph/ArmN-v0", dict(n_links=3, lhs="momentum", friction={"bias": 0.05}, episode_seconds=0.2)),
+    # the evaluation disturbances: each row draws from its own generator in the single env's
+    # order, across resets that continue the stream (NEXT_STEP autoreset) too
+    ("dacph/Pendulum-v0", dict(method="residual", integrator=True, obs_noise=(0.02, 0.2),
+                               torque_noise=0.3, episode_seconds=0.6)),
+    ("dacph/CartPole-v0", dict(delay=2, impulse=(3.0, 0.06), torque_noise=0.5,
+                               obs_noise=0.01, episode_seconds=0.4)),
+    ("dacph/Arm2-v0", dict(method="e2e", task="track", fall="terminate", obs_noise=(0.01, 0.1),
+                           delay=1, impulse=(2.0, 0.05), episode_seconds=0.3)),
+    ("dacph/CartPole-v0", dict(method="residual", integrator=True, delay=1, obs_noise=0.005,
+                               episode_seconds=0.4)),
 ]
 COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
             "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi",
