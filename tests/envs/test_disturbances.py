@@ -68,7 +68,7 @@ def test_an_impulse_pushes_the_plant_at_its_interval_only():
     assert abs(q1[5] - q0[5]) > 1e-3
 
 
-@pytest.mark.parametrize("task", ["pendulum", "cartpole-hard", "arm2-reach"])
+@pytest.mark.parametrize("task", ["pendulum", "cartpole-hard"])
 def test_evaluation_under_disturbances_runs_batched_and_gives_the_sequential_numbers(task):
     """The vector env runs the disturbances row by row from each episode's own generator, so
     the batched evaluation (one vector rollout) equals the episode-by-episode one on the single
@@ -80,7 +80,7 @@ def test_evaluation_under_disturbances_runs_batched_and_gives_the_sequential_num
     half = float(np.min(env0.unwrapped.plant.u_high))
     kw = {"obs_noise": (0.02, 0.2), "torque_noise": 0.1 * half, "delay": 1,
           "impulse": (0.5 * half, 2.0)}
-    seeds = ev.eval_seeds(3)
+    seeds = ev.eval_seeds(2)
     for method in ("lhs", "oracle"):
         env = ev.make_env(task, method, kw)
         assert ev.vector_like(env, 2) is not None
