@@ -26,17 +26,21 @@ test: install
 	$(BIN)/python -m pytest -n auto --maxprocesses 4 --dist loadfile
 
 # The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
-# paper's claims (reading the suite's identical H1 runs), then every task's suite runs over the
-# generalization grid. An estimated 17 h on 2 cores; each step reuses and resumes what an
-# earlier call left, so `make full` again continues where it stopped. FULL: the parent folder;
-# FLAGS: added to every command (FLAGS=--reuse-stale takes runs that older code made).
+# paper's claims of #12 (H1, reading the suite's identical runs, and findings 1, 2 and 6), then
+# every task's suite runs over the generalization grid. About 20 h on 2 cores; each step reuses
+# and resumes what an earlier call left, so `make full` again continues where it stopped (each
+# command's first line says what is left and, where runs of the same task and method have
+# finished, how long it should take). FULL: the parent folder; FLAGS: added to every command
+# (FLAGS=--reuse-stale takes runs that older code made); HYP: the hypotheses experiments (the
+# H2-H4 ones, observer excitation adaptive schedule shield, add 40 pendulum runs, about 3 h).
 FULL ?= runs
 FLAGS ?=
+HYP ?= h1 reward integrator gamma
 GEN_TASKS ?= pendulum pendulum-hard cartpole-hard arm2-hard cartpole arm2-reach arm2-track \
 	chain3-reach chain5-reach
 full: install
 	$(BIN)/dacph suite --first-seed 15 --seeds 5 --out $(FULL)/suite-full $(FLAGS)
-	$(BIN)/dacph hypotheses --first-seed 15 --runs-from $(FULL)/suite-full \
+	$(BIN)/dacph hypotheses --first-seed 15 --experiments $(HYP) --runs-from $(FULL)/suite-full \
 		--out $(FULL)/hyp-full $(FLAGS)
 	for t in $(GEN_TASKS); do \
 		$(BIN)/dacph generalize --runs $(FULL)/suite-full --task $$t --out $(FULL)/gen-full/$$t \

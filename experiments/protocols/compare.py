@@ -258,7 +258,8 @@ def run_compare(cfg: CompareConfig) -> Path:
     states = [rd.run_state(c) for c in cfgs]  # fails before anything starts if out/runs
     with rd.folder_lock(cfg.out, "compare"):     # holds other runs
         if cfg.progress:
-            print(rd.plan_line(states), flush=True)
+            print(rd.plan_line(states, cfgs=cfgs, workers=rd.plan_workers(
+                cfg.backend, cfg.address, cfg.workers, len(cfgs))), flush=True)
         done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
                           backend=cfg.backend, address=cfg.address)
         return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)

@@ -322,7 +322,8 @@ def _train_and_evaluate(cfg: GeneralizeConfig, found: list[tuple[TrainConfig, Pa
             c.validate()
             states.append(rd.run_state(c))
         if cfg.progress:
-            print(rd.plan_line(states, "randomized dac runs"), flush=True)
+            print(rd.plan_line(states, "randomized dac runs", cfgs=rcfgs,
+                               workers=rd.worker_count(cfg.workers, len(rcfgs))), flush=True)
         done = rd.run_all(rcfgs, train_job, workers=cfg.workers, progress=cfg.progress,
                           desc="randomized dac")
         found += [(c, Path(d["run"])) for c, d in zip(rcfgs, done)]

@@ -288,7 +288,8 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     states = [rd.run_state(c) for c in actual]
     with rd.folder_lock(cfg.out, "hypotheses"):  # one protocol a folder (rd.folder_lock)
         if cfg.progress:
-            print(rd.plan_line(states), flush=True)
+            print(rd.plan_line(states, cfgs=actual,
+                               workers=rd.worker_count(cfg.workers, len(actual))), flush=True)
         return _run_and_report(cfg, designs, cfgs, names, found, actual, t0)
 
 

@@ -172,7 +172,9 @@ def run_suite(cfg: SuiteConfig) -> Path:
 
     with rd.folder_lock(cfg.out, "suite"):  # one suite a folder: a second is refused here
         if cfg.progress:
-            print(rd.plan_line(states, f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}"),
+            print(rd.plan_line(states, f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}",
+                               cfgs=flat, workers=rd.plan_workers(cfg.backend, cfg.address,
+                                                                  cfg.workers, len(flat))),
                   flush=True)
         rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
                    backend=cfg.backend, address=cfg.address, on_done=on_done)

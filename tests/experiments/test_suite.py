@@ -3,7 +3,9 @@ and its bad-input errors. Real libraries throughout; only the budgets are tiny."
 from __future__ import annotations
 
 import json
+import re
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -180,7 +182,8 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
                           episodes=1, seeds=1, env=("episode_seconds=0.3",), eval_episodes=2,
                           workers=1, record=0, progress=True, bootstrap_reps=50))
     assert capsys.readouterr().out.splitlines()[0] == (
-        "4 runs in 2 tasks: 3 finished (read, not trained again), 1 to train")
+        "4 runs in 2 tasks: 3 finished (read, not trained again), 1 to train; 1 not timed (no "
+        "finished run of their task and method yet)")
     assert "partial" not in (out / "leaderboard.md").read_text().splitlines()[0]
 
 
@@ -217,3 +220,33 @@ def test_a_second_protocol_on_a_folder_in_use_is_refused_before_it_trains(verb, 
         holder.wait(timeout=30)
     with rd.folder_lock(out, verb):  # released with the holder's process
         pass
+
+
+def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_method(suite_out):
+    """A second seed of every run in the fixture's folder: each is timed by its task and
+    method's finished seed (training loop and final evaluation, read from the run's files)."""
+    cfg = SuiteConfig(tasks=TASKS, out=suite_out, seeds=2, episodes=2, sac=TINY_SAC,
+                      env=("episode_seconds=0.3",), eval_episodes=EVAL)
+    flat = [c for t in TASKS for c in cfg.compare_config(t).train_configs()]
+    states = [rd.run_state(c) for c in flat]
+    assert sorted({(c.seed, s) for c, s in zip(flat, states)}) == [(10, "finished"), (11, "new")]
+    seconds = 0.0
+    for c in flat:
+        if c.seed == 10:
+            run = suite_out / c.task / "runs" / c.name
+            seconds += float(rd.read_csv(run / rd.METRICS)[-1]["wall_time_s"])
+            seconds += json.loads((run / rd.SUMMARY).read_text())["eval_time_s"]
+    line = rd.plan_line(states, "runs", cfgs=flat, workers=2)
+    m = re.fullmatch(r"40 runs: 20 finished \(read, not trained again\), 20 to train; about "
+                     r"([\d.]+) (s|min) of worker time for 20 of them at the pace of the finished "
+                     r"runs of their task and method \(about ([\d.]+) (s|min) on 2 workers\)", line)
+    assert m, line
+    unit = {"s": 1, "min": 60}
+    total, wall = float(m[1]) * unit[m[2]], float(m[3]) * unit[m[4]]
+    assert total == pytest.approx(seconds, abs=0.5 * unit[m[2]]) and seconds > 1
+    assert wall == pytest.approx(seconds / 2, abs=0.5 * unit[m[4]])
+    # with no finished run of a task and method, those runs are said to be untimed
+    fresh = [replace(c, seed=12, name=c.name.replace("__10", "__12")) for c in flat if c.seed == 10]
+    line = rd.plan_line(["new"] * len(fresh), cfgs=fresh, workers=None)
+    assert line == ("20 runs: 20 to train; 20 not timed (no finished run of their task and "
+                    "method yet)")
