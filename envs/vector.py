@@ -5,7 +5,10 @@ info keys); its episodes match the single env's step for step (a test checks it 
 What differs is the step's cost: the physics runs plant by plant (:class:`~envs.plant.PlantBatch`),
 but Pi_c, the port, the momentum, the oracle, the reward and the info are computed once for the
 whole batch (one batched Pinocchio RNEA per quantity, numpy on (N, n) arrays), so the Python the
-env adds per sub-environment shrinks as N grows.
+env adds per sub-environment shrinks as N grows. The evaluation disturbances (obs_noise,
+torque_noise, delay, impulse) run here too, each row drawing from its sub-environment's own
+generator in the single env's order; the controller-side features (the shield, the observer,
+excitation, R^PE, the mass error and adaptation, the gain schedule) are the single env's only.
 
 Autoreset is gymnasium's default (``AutoresetMode.NEXT_STEP``): the step after an episode
 ends resets that sub-environment and returns its first observation, with reward 0, no
