@@ -191,32 +191,29 @@ def _label(cfg: TrainConfig) -> str:
 
 
 # ---------------------------------------------------------------------------- evaluation
-def _oracle_data(task: str, env_kwargs: dict[str, Any], grid: list[Condition], n: int
-                 ) -> dict[str, dict[str, Any]]:
-    """Per condition: the oracle's rollouts (costs and tracking errors), the reference every
-    run is scored against (as one batch where the condition has a vector form)."""
+def oracle_job(job: dict[str, Any]) -> list[ev.Rollout]:
+    """The oracle's rollouts at one condition (a worker's job: ``task``, ``env_kwargs`` with
+    the condition's, ``episodes``), the reference every run is scored against there (as one
+    batch where the condition has a vector form)."""
     from agents import make_baseline  # noqa: PLC0415
 
-    seeds, out = ev.eval_seeds(n), {}
-    for c in grid:
-        env = ev.make_env(task, "oracle", _merged(env_kwargs, c.kwargs))
-        out[c.name] = ev.evaluate(env, make_baseline("oracle"), seeds)
-    return out
+    rd.init_worker()
+    env = ev.make_env(job["task"], "oracle", job["env_kwargs"])
+    return ev.evaluate(env, make_baseline("oracle"), ev.eval_seeds(job["episodes"]))
 
 
-def _baseline_rows(task, base_kw, grid, oracle, n, threshold) -> list[dict[str, Any]]:
-    """One row per baseline and condition (no seeds). The baselines run again here, one
-    episode after another on the single env, against the reference rollouts ``_oracle_data``
-    ran as one batch: the oracle's fidelity and cost ratio come out 0 and 1 only if the two
-    closed loops agree (a test checks it)."""
+def _baseline_rows(job: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per condition (no seed) for the baseline ``job['baseline']``. It runs again
+    here, one episode after another on the single env, against the reference rollouts that
+    ``oracle_job`` ran as one batch: the oracle's fidelity and cost ratio come out 0 and 1 only
+    if the two closed loops agree (a test checks it)."""
     from agents import make_baseline  # noqa: PLC0415
 
-    rows = []
-    for m in ev.BASELINE_METHODS:
-        for cond in grid:
-            env = ev.make_env(task, "oracle", _merged(base_kw, cond.kwargs))
-            rolls = ev.evaluate(env, make_baseline(m), ev.eval_seeds(n), batched=False)
-            rows.append(_row(m, -1, cond, rolls, oracle[cond.name], threshold))
+    rows, m = [], job["baseline"]
+    for cond in job["grid"]:
+        env = ev.make_env(job["task"], "oracle", _merged(job["env_kwargs"], cond.kwargs))
+        rolls = ev.evaluate(env, make_baseline(m), ev.eval_seeds(job["episodes"]), batched=False)
+        rows.append(_row(m, -1, cond, rolls, job["oracle"][cond.name], job["threshold"]))
     return rows
 
 
@@ -237,28 +234,34 @@ def _row(label: str, seed: int, cond: Condition, rolls: list[ev.Rollout],
 
 
 def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
-    """One run's grid (a worker's job): rows of ``_row``, cached in ``job['cache']``."""
+    """One run's grid, or a baseline's (``job['baseline']``), a worker's job: rows of
+    ``_row``, cached in ``job['cache']``."""
     from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
 
     cached = _cached_rows(job)
     if cached is not None:
         return cached
     rd.init_worker()
-    policy, _ = load_run_policy(Path(job["run"]))
-    seeds, rows = ev.eval_seeds(job["episodes"]), []
-    for cond in job["grid"]:
-        env = ev.make_env(job["task"], job["method"], _merged(job["env_kwargs"], cond.kwargs))
-        rolls = ev.evaluate(env, policy, seeds)
-        oracle = job["oracle"][cond.name]
-        rows.append(_row(job["label"], job["seed"], cond, rolls, oracle, job["threshold"]))
+    if "baseline" in job:
+        rows = _baseline_rows(job)
+    else:
+        policy, _ = load_run_policy(Path(job["run"]))
+        seeds, rows = ev.eval_seeds(job["episodes"]), []
+        for cond in job["grid"]:
+            env = ev.make_env(job["task"], job["method"], _merged(job["env_kwargs"], cond.kwargs))
+            rolls = ev.evaluate(env, policy, seeds)
+            oracle = job["oracle"][cond.name]
+            rows.append(_row(job["label"], job["seed"], cond, rolls, oracle, job["threshold"]))
     rd.write_json(Path(job["cache"]), {"key": _cache_key(job), "rows": rows})
     return rows
 
 
 def _cache_key(job: dict[str, Any]) -> Any:
-    """What a cached grid was evaluated for: the run, its checkpoint, the states, the
-    threshold and every condition (a changed condition is evaluated again)."""
-    return jsonable({**{k: job[k] for k in ("run", "checkpoint", "episodes", "threshold")},
+    """What a cached grid was evaluated for: the run and its checkpoint (a baseline: its
+    name, the task and the runs' keywords), the states, the threshold and every condition (a
+    changed condition is evaluated again)."""
+    keys = ("baseline", "task", "env_kwargs") if "baseline" in job else ("run", "checkpoint")
+    return jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold")},
                      "conditions": [vars(c) for c in job["grid"]]})
 
 
@@ -361,37 +364,49 @@ def _pick(grid: list[Condition], names: tuple[str, ...], task: str) -> list[Cond
 
 def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]],
                grid: list[Condition], base_kw: dict[str, Any], out: Path) -> dict[str, Any]:
-    """Every run of ``task`` over ``grid``: results rows (baselines included)."""
+    """Every run of ``task`` over ``grid``, and the baselines: results rows."""
     n = cfg.episodes or runs[0][0].eval_episodes
-    oracle = _oracle_data(task, base_kw, grid, n)
     jobs = []
     for c, run in runs:
         latest = rd.latest_checkpoint(run)
         jobs.append({"run": str(run), "checkpoint": latest[0] if latest else None, "episodes": n,
                      "threshold": cfg.threshold,
                      "task": task, "method": c.method, "label": _label(c), "seed": c.seed,
-                     "env_kwargs": c.env_kwargs(), "grid": grid, "oracle": oracle,
+                     "env_kwargs": c.env_kwargs(), "grid": grid,
                      "cache": str(out / "evals" / f"{run.name}.json")})
+    jobs += [{"baseline": m, "task": task, "env_kwargs": base_kw, "episodes": n,
+              "threshold": cfg.threshold, "grid": grid,
+              "cache": str(out / "evals" / f"{task}__{m}.json")} for m in ev.BASELINE_METHODS]
     rows = _pool(jobs, cfg)
-    rows += _baseline_rows(task, base_kw, grid, oracle, n, cfg.threshold)
     return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs}),
             "select": sorted({c.select for c, _ in runs})}
 
 
 def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, Any]]:
+    """The jobs' rows, in job order: the cached ones read, the others evaluated on a worker
+    pool, after the oracle's reference rollouts at each condition (computed there too, and
+    only when some job needs them)."""
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     cached = [_cached_rows(j) for j in jobs]  # read once, here: cached grids go to no worker
     todo = [i for i, c in enumerate(cached) if c is None]
-    if cfg.progress and jobs:
-        print(f"{jobs[0]['task']}: {len(jobs)} runs' grids ({len(jobs[0]['grid'])} conditions x "
-              f"{jobs[0]['episodes']} states): {len(jobs) - len(todo)} cached in "
+    task, grid, n = jobs[0]["task"], jobs[0]["grid"], jobs[0]["episodes"]
+    if cfg.progress:
+        runs = sum("baseline" not in j for j in jobs)
+        print(f"{task}: {runs} runs' and {len(jobs) - runs} baselines' grids ({len(grid)} "
+              f"conditions x {n} states): {len(jobs) - len(todo)} cached in "
               f"{Path(jobs[0]['cache']).parent} (read), {len(todo)} to evaluate", flush=True)
-    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run", desc="generalize",
+    if not todo:
+        return [r for rows in cached for r in rows]
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="grid", desc="generalize",
                disable=not cfg.progress, dynamic_ncols=True)
-    pool = rd.process_pool(rd.worker_count(cfg.workers, max(len(todo), 1)))
+    pool = rd.process_pool(rd.worker_count(cfg.workers, max(len(todo), len(grid))))
     try:
-        futures = {i: pool.submit(eval_job, jobs[i]) for i in todo}
+        base_kw = next(j["env_kwargs"] for j in jobs if "baseline" in j)
+        refs = [pool.submit(oracle_job, {"task": task, "episodes": n,
+                                         "env_kwargs": _merged(base_kw, c.kwargs)}) for c in grid]
+        oracle = {c.name: f.result() for c, f in zip(grid, refs)}
+        futures = {i: pool.submit(eval_job, {**jobs[i], "oracle": oracle}) for i in todo}
         for _ in cf.as_completed(futures.values()):
             bar.update(1)
         for i in todo:  # a failed job raises here, its finished peers cached
@@ -430,6 +445,7 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
     all_rows, summary, figs = [], {"tasks": {}, "threshold": cfg.threshold,
                                    "bootstrap": stats.bootstrap_backend()}, []
     L = ["# dacph generalize", ""]
+    across: dict[str, dict[str, Any]] = {}  # task -> robustness and nominal cost / oracle
     for task, sec in sections.items():
         rows, grid = sec["rows"], sec["grid"]
         all_rows += [{"task": task, **r} for r in rows]
@@ -458,6 +474,9 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
             "fidelity": {c: {m: vars(e) for m, e in v.items()} for c, v in fid.items()},
             "robustness": {m: vars(e) for m, e in robust.items()}}
         L += _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust)
+        across[task] = {"robustness": robust, "nominal": ratio["nominal"]}
+    if len(sections) > 1:
+        L[2:2] = _across_markdown(cfg, across)
     rd.write_csv(out / "results.csv", all_rows)
     wall = time.perf_counter() - t0
     summary["wall_time_s"] = {"training": t_train, "total": wall}
@@ -477,6 +496,27 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
 SELECT_TEXT = {"best": "the learning-curve point with the lowest cost on the validation states "
                        "(`select=best`)",
                "last": "the policy at the end of the budget (`select=last`)"}
+
+
+def _across_markdown(cfg: GeneralizeConfig, across: dict[str, dict[str, Any]]) -> list[str]:
+    """Every task's robustness score and nominal cost / oracle, one row per task (the sections
+    below hold each task's conditions)."""
+    present = {m for a in across.values() for m in a["robustness"]}
+    order = ("dac", "e2e", "residual", RANDOMIZED, *ev.BASELINE_METHODS)
+    methods = [m for m in order if m in present] + sorted(present - set(order))
+    head = [md_row(["task", *methods]), "|---" * (len(methods) + 1) + "|"]
+
+    def cells(key: str) -> list[str]:  # "-": the method has no run of that task
+        return [md_row([t, *(a[key][m].fmt(".3g") if m in a[key] else "-" for m in methods)])
+                for t, a in across.items()]
+
+    return (["## Across tasks", "",
+             f"Robustness score: the fraction of episodes over every non-nominal condition whose "
+             f"cost is at most {cfg.threshold:g}x the oracle's from the same state (IQM over "
+             "seeds, 95 % CI; each task's conditions are in its section).", "", *head,
+             *cells("robustness"), "",
+             "Cost / oracle at the nominal condition (IQM over seeds, 95 % CI):", "", *head,
+             *cells("nominal"), ""])
 
 
 def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[str]:

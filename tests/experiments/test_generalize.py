@@ -97,10 +97,40 @@ def test_a_second_generalize_reuses_every_runs_grid(gen, capsys):
     # and it says so at its start (2 dac, 2 e2e and 2 dac+rand runs; nominal and PICK; 2 states)
     out = capsys.readouterr().out.splitlines()
     assert out[:2] == ["2 randomized dac runs: 2 finished (read, not trained again)",
-                       f"pendulum: {len(evals)} runs' grids ({len(PICK) + 1} conditions x 2 "
-                       f"states): {len(evals)} cached in {root / 'gen' / 'evals'} (read), "
+                       f"pendulum: 6 runs' and 2 baselines' grids ({len(PICK) + 1} conditions "
+                       f"x 2 states): 8 cached in {root / 'gen' / 'evals'} (read), "
                        "0 to evaluate"]
-    assert len(evals) == 6
+    assert sorted(p.name for p in evals if "__dac__" not in p.name and "__e2e__" not in p.name
+                  and RANDOMIZED not in p.name) == ["pendulum__lhs.json", "pendulum__oracle.json"]
+
+
+def test_a_report_over_two_tasks_leads_with_a_table_across_them(gen, tmp_path):
+    """Runs of two tasks under one folder: one section each, and a first table of every task's
+    robustness score and nominal cost / oracle."""
+    import shutil  # noqa: PLC0415
+
+    shutil.copytree(gen[0] / "cmp", tmp_path / "two" / "pendulum")
+    run_compare(CompareConfig(task="cartpole", out=tmp_path / "two" / "cartpole",
+                              methods=("dac",), seeds=2, episodes=1, sac=TINY_SAC,
+                              env=("episode_seconds=0.5",), eval_episodes=2, record=0,
+                              workers=2, progress=False, bootstrap_reps=50))
+    report = run_generalize(GeneralizeConfig(runs=tmp_path / "two", out=tmp_path / "g",
+                                             conditions=("delay_1",), randomized=False,
+                                             workers=2, progress=False, bootstrap_reps=50))
+    text = report.read_text()
+    first = min(text.index("\n## pendulum"), text.index("\n## cartpole"))
+    head = text[:first]
+    assert "## Across tasks" in head
+    rows = [line for line in head.splitlines() if line.startswith(("| pendulum", "| cartpole"))]
+    assert [r.split("|")[1].strip() for r in rows] == ["cartpole", "pendulum"] * 2  # 2 tables
+    s = json.loads((tmp_path / "g" / rd.SUMMARY).read_text())
+    robust = s["tasks"]["cartpole"]["robustness"]
+    assert set(robust) == {"dac", "lhs", "oracle"}
+    header = next(line for line in head.splitlines() if line.startswith("| task"))
+    cols = [c.strip() for c in header.split("|")]
+    cells = dict(zip(cols, (c.strip() for c in rows[0].split("|"))))  # cartpole's robustness
+    assert cols[2:-1] == ["dac", "e2e", "lhs", "oracle"]
+    assert cells["e2e"] == "-" and cells["dac"].startswith(f"{robust['dac']['point']:.3g} [")
 
 
 def test_the_arms_grid_has_unseen_targets_and_the_cartpole_none():
