@@ -36,13 +36,8 @@ test: install
 FULL ?= runs
 FLAGS ?=
 HYP ?= h1 reward integrator gamma
-GEN_TASKS ?= pendulum pendulum-hard cartpole-hard arm2-hard cartpole arm2-reach arm2-track \
-	chain3-reach chain5-reach
 full: install
 	$(BIN)/dacph suite --first-seed 15 --seeds 5 --out $(FULL)/suite-full $(FLAGS)
 	$(BIN)/dacph hypotheses --first-seed 15 --experiments $(HYP) --runs-from $(FULL)/suite-full \
 		--out $(FULL)/hyp-full $(FLAGS)
-	for t in $(GEN_TASKS); do \
-		$(BIN)/dacph generalize --runs $(FULL)/suite-full --task $$t --out $(FULL)/gen-full/$$t \
-			$(FLAGS) || exit 1; \
-	done
+	$(BIN)/dacph generalize --runs $(FULL)/suite-full --out $(FULL)/gen-full $(FLAGS)
