@@ -404,8 +404,10 @@ def _markdown(cfg, designs, sections, s, fig) -> str:
          f"Seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} per setting; none used for tuning). "
          "Budget (training episodes): " + ", ".join(f"{t} {e}" for t, e in s["budgets"].items())
          + f". Evaluation: the task's own cost (whatever the training reward) on "
-         f"{s['protocol']['eval_episodes']} fixed states at the end, a learning-curve point every "
-         f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} "
+         f"{s['protocol']['eval_episodes']} fixed states at the end, a learning-curve point "
+         + ("every episode" if s['protocol']['eval_every'] == 1 else
+            f"every {s['protocol']['eval_every']} episodes")
+         + f" on {s['protocol']['curve_eval_episodes']} "
          "validation states (other states)"
          + ("; each run reports the policy of its lowest validation cost"
             if s['protocol'].get('select') == "best" else "; each run reports its last policy")
