@@ -37,6 +37,11 @@ def jsonable(o: Any) -> Any:
     return o
 
 
+def every(n: int, unit: str = "episode") -> str:
+    """"every episode" or "every 3 episodes"."""
+    return f"every {unit}" if n == 1 else f"every {n} {unit}s"
+
+
 def md_row(cells) -> str:
     """A markdown table row; '|' inside a cell (as in |u - u*|) is escaped."""
     return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"

@@ -37,7 +37,7 @@ from experiments import runs as rd
 from experiments import stats
 from experiments.protocols.evaluate import load_run_policy
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_job
-from experiments.report import (env_description, fall_text, fmt_range, jsonable, md_row,
+from experiments.report import (env_description, every, fall_text, fmt_range, jsonable, md_row,
                                 sac_changes)
 
 #: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
@@ -404,14 +404,14 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
         k: "the task's own setting, `dacph list`" for k in ev.task_table()[cfg.task].sac})
     if cfg.quick:
         t = TrainConfig()
-        L.append(f"- **Quick protocol**, identical for every method: a learning-curve point every "
-                 f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} "
-                 f"states instead of every {t.eval_every} on {t.curve_eval_episodes}, final "
+        L.append(f"- **Quick protocol**, identical for every method: a learning-curve point "
+                 f"{every(s['protocol']['eval_every'])} on {s['protocol']['curve_eval_episodes']} "
+                 f"states instead of {every(t.eval_every)} on {t.curve_eval_episodes}, final "
                  f"evaluation on {s['protocol']['eval_episodes']} states instead of "
                  f"{t.eval_episodes}, {s['seeds']} seeds: a smoke-level comparison, not the "
                  "benchmark's.")
-    L += [f"- Evaluation: deterministic policy; learning-curve points every "
-          f"{s['protocol']['eval_every']} episodes on {s['protocol']['curve_eval_episodes']} fixed "
+    L += [f"- Evaluation: deterministic policy; learning-curve points "
+          f"{every(s['protocol']['eval_every'])} on {s['protocol']['curve_eval_episodes']} fixed "
           f"validation states, final evaluation on {s['protocol']['eval_episodes']} other fixed "
           f"states (the test states).",
           ("- Reported policy, the same rule for every learned method: the learning-curve point "
@@ -427,8 +427,8 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
     for m in s["methods"]:
         cells = [table[k][m].fmt(".3g") for k, _ in FINAL_METRICS]
         L.append(md_row([m, *cells, f"{s['reached_threshold'][m]}/{s['seeds']}"]))
-    L += ["", f"Episodes to <= 1.1 x oracle: first learning-curve point (every "
-              f"{s['protocol']['eval_every']} episodes) whose cost is within 10 % of the oracle's "
+    L += ["", f"Episodes to <= 1.1 x oracle: first learning-curve point ("
+              f"{every(s['protocol']['eval_every'])}) whose cost is within 10 % of the oracle's "
               f"on the same states; a run that never got there counts as {s['episodes'] + 1} "
               "(budget + 1).", ""]
 

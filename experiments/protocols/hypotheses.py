@@ -67,7 +67,7 @@ from experiments import runs as rd
 from experiments import stats
 from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
-from experiments.report import jsonable, md_row
+from experiments.report import every, jsonable, md_row
 
 EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive",
                "schedule", "shield")
@@ -405,9 +405,7 @@ def _markdown(cfg, designs, sections, s, fig) -> str:
          "Budget (training episodes): " + ", ".join(f"{t} {e}" for t, e in s["budgets"].items())
          + f". Evaluation: the task's own cost (whatever the training reward) on "
          f"{s['protocol']['eval_episodes']} fixed states at the end, a learning-curve point "
-         + ("every episode" if s['protocol']['eval_every'] == 1 else
-            f"every {s['protocol']['eval_every']} episodes")
-         + f" on {s['protocol']['curve_eval_episodes']} "
+         f"{every(s['protocol']['eval_every'])} on {s['protocol']['curve_eval_episodes']} "
          "validation states (other states)"
          + ("; each run reports the policy of its lowest validation cost"
             if s['protocol'].get('select') == "best" else "; each run reports its last policy")
