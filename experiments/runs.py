@@ -510,7 +510,7 @@ def time_left(cfgs: Sequence[Any], states: Sequence[str], workers: int | None) -
     same task and method (the median of their :func:`run_seconds`; an interrupted run counts
     the share of its budget still to run), in worker hours and on ``workers`` runs at a time
     (None: not said); runs whose task and method have no finished run are counted apart.
-    "" when every run is finished."""
+    "" when every run is finished, or none is."""
     pace: dict[tuple[str, str], list[float]] = {}
     for c, st in zip(cfgs, states):
         if st == "finished":
@@ -518,7 +518,7 @@ def time_left(cfgs: Sequence[Any], states: Sequence[str], workers: int | None) -
             if math.isfinite(t):
                 pace.setdefault((c.task, c.method), []).append(t)
     todo = [(c, st) for c, st in zip(cfgs, states) if st != "finished"]
-    if not todo:
+    if not todo or not pace:  # nothing left, or nothing finished to time it by
         return ""
     total, untimed = 0.0, 0
     for c, st in todo:

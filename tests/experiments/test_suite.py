@@ -245,8 +245,12 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     total, wall = float(m[1]) * unit[m[2]], float(m[3]) * unit[m[4]]
     assert total == pytest.approx(seconds, abs=0.5 * unit[m[2]]) and seconds > 1
     assert wall == pytest.approx(seconds / 2, abs=0.5 * unit[m[4]])
-    # with no finished run of a task and method, those runs are said to be untimed
-    fresh = [replace(c, seed=12, name=c.name.replace("__10", "__12")) for c in flat if c.seed == 10]
-    line = rd.plan_line(["new"] * len(fresh), cfgs=fresh, workers=None)
-    assert line == ("20 runs: 20 to train; 20 not timed (no finished run of their task and "
-                    "method yet)")
+    # runs whose task and method have no finished run are said to be untimed; with no
+    # finished run at all (a new folder) nothing is said
+    pend = [c for c in flat if c.task == TASKS[0] and c.seed == 10]
+    other = [replace(c, seed=12, name=c.name.replace("__10", "__12"))
+             for c in flat if c.task != TASKS[0] and c.seed == 10]
+    line = rd.plan_line(["finished"] * 5 + ["new"] * 15, cfgs=pend + other, workers=None)
+    assert line == ("20 runs: 5 finished (read, not trained again), 15 to train; 15 not timed "
+                    "(no finished run of their task and method yet)")
+    assert rd.plan_line(["new"] * 15, cfgs=other, workers=2) == "15 runs: 15 to train"
