@@ -202,21 +202,6 @@ def oracle_job(job: dict[str, Any]) -> list[ev.Rollout]:
     return ev.evaluate(env, make_baseline("oracle"), ev.eval_seeds(job["episodes"]))
 
 
-def _baseline_rows(job: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per condition (no seed) for the baseline ``job['baseline']``. It runs again
-    here, one episode after another on the single env, against the reference rollouts that
-    ``oracle_job`` ran as one batch: the oracle's fidelity and cost ratio come out 0 and 1 only
-    if the two closed loops agree (a test checks it)."""
-    from agents import make_baseline  # noqa: PLC0415
-
-    rows, m = [], job["baseline"]
-    for cond in job["grid"]:
-        env = ev.make_env(job["task"], "oracle", _merged(job["env_kwargs"], cond.kwargs))
-        rolls = ev.evaluate(env, make_baseline(m), ev.eval_seeds(job["episodes"]), batched=False)
-        rows.append(_row(m, -1, cond, rolls, job["oracle"][cond.name], job["threshold"]))
-    return rows
-
-
 def _row(label: str, seed: int, cond: Condition, rolls: list[ev.Rollout],
          oracle: list[ev.Rollout], threshold: float) -> dict[str, Any]:
     cost = ev.mean_cost(rolls)
@@ -235,7 +220,12 @@ def _row(label: str, seed: int, cond: Condition, rolls: list[ev.Rollout],
 
 def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     """One run's grid, or a baseline's (``job['baseline']``), a worker's job: rows of
-    ``_row``, cached in ``job['cache']``."""
+    ``_row``, cached in ``job['cache']``.
+
+    A baseline (no seed) runs again here, one episode after another on the single env,
+    against the reference rollouts that ``oracle_job`` ran as one batch: the oracle's fidelity
+    and cost ratio come out 0 and 1 only if the two closed loops agree (a test checks it)."""
+    from agents import make_baseline  # noqa: PLC0415
     from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
 
     cached = _cached_rows(job)
@@ -243,15 +233,16 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
         return cached
     rd.init_worker()
     if "baseline" in job:
-        rows = _baseline_rows(job)
+        label, seed, method, batched = job["baseline"], -1, "oracle", False
+        policy = make_baseline(label)
     else:
+        label, seed, method, batched = job["label"], job["seed"], job["method"], True
         policy, _ = load_run_policy(Path(job["run"]))
-        seeds, rows = ev.eval_seeds(job["episodes"]), []
-        for cond in job["grid"]:
-            env = ev.make_env(job["task"], job["method"], _merged(job["env_kwargs"], cond.kwargs))
-            rolls = ev.evaluate(env, policy, seeds)
-            oracle = job["oracle"][cond.name]
-            rows.append(_row(job["label"], job["seed"], cond, rolls, oracle, job["threshold"]))
+    seeds, rows = ev.eval_seeds(job["episodes"]), []
+    for cond in job["grid"]:
+        env = ev.make_env(job["task"], method, _merged(job["env_kwargs"], cond.kwargs))
+        rolls = ev.evaluate(env, policy, seeds, batched=batched)
+        rows.append(_row(label, seed, cond, rolls, job["oracle"][cond.name], job["threshold"]))
     rd.write_json(Path(job["cache"]), {"key": _cache_key(job), "rows": rows})
     return rows
 
@@ -377,15 +368,16 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
     jobs += [{"baseline": m, "task": task, "env_kwargs": base_kw, "episodes": n,
               "threshold": cfg.threshold, "grid": grid,
               "cache": str(out / "evals" / f"{task}__{m}.json")} for m in ev.BASELINE_METHODS]
-    rows = _pool(jobs, cfg)
+    rows = _pool(jobs, cfg, base_kw)
     return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs}),
             "select": sorted({c.select for c, _ in runs})}
 
 
-def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, Any]]:
+def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, Any]
+          ) -> list[dict[str, Any]]:
     """The jobs' rows, in job order: the cached ones read, the others evaluated on a worker
-    pool, after the oracle's reference rollouts at each condition (computed there too, and
-    only when some job needs them)."""
+    pool, after the oracle's reference rollouts at each condition under the runs' keywords
+    ``base_kw`` (computed there too, and only when some job needs them)."""
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     cached = [_cached_rows(j) for j in jobs]  # read once, here: cached grids go to no worker
@@ -402,7 +394,6 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig) -> list[dict[str, A
                disable=not cfg.progress, dynamic_ncols=True)
     pool = rd.process_pool(rd.worker_count(cfg.workers, max(len(todo), len(grid))))
     try:
-        base_kw = next(j["env_kwargs"] for j in jobs if "baseline" in j)
         refs = [pool.submit(oracle_job, {"task": task, "episodes": n,
                                          "env_kwargs": _merged(base_kw, c.kwargs)}) for c in grid]
         oracle = {c.name: f.result() for c, f in zip(grid, refs)}
