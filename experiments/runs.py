@@ -223,15 +223,17 @@ def folder_lock(out: Path, verb: str) -> Iterator[None]:
     runs the first has not reached and rewriting its reports beside it."""
     out = Path(out)
     new = not out.exists()
-    try:
-        with _exclusive(out / LOCKS / FOLDER_LOCK, what=str(out),
-                        doing="is being written by another process", owner=f": dacph {verb}"):
+    with _exclusive(out / LOCKS / FOLDER_LOCK, what=str(out),
+                    doing="is being written by another process", owner=f": dacph {verb}"):
+        try:
             yield
-    finally:  # a protocol that failed before writing (an unreachable Ray cluster) leaves no
-        # folder behind: only the lock was in it, and this process made it
-        if new and out.is_dir() and [p.name for p in out.iterdir()] == [LOCKS] and \
-                [p.name for p in (out / LOCKS).iterdir()] == [FOLDER_LOCK]:
-            shutil.rmtree(out, ignore_errors=True)
+        finally:  # a protocol that failed before writing (an unreachable Ray cluster) leaves
+            # no folder behind: only the lock was in it, and this process made it. Removed
+            # while the lock is still held, so that a second process starting now is refused
+            # rather than taking a lock file that is about to be deleted under it.
+            if new and out.is_dir() and [p.name for p in out.iterdir()] == [LOCKS] and \
+                    [p.name for p in (out / LOCKS).iterdir()] == [FOLDER_LOCK]:
+                shutil.rmtree(out, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -702,6 +704,11 @@ class RunTally:
         self.bar.update(1)
 
     def close(self) -> None:
+        if self.bar.total == 0 and self.reused:  # every run was read back: a full bar of them
+            # (tqdm draws a total of 0 as no total at all, "0run")
+            self.bar.total = self.bar.n = self.reused
+            self.bar.bar_format = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}, all reused]"
+            self.bar.refresh()
         self.bar.close()
 
     def outcome(self) -> list[dict[str, Any]]:

@@ -254,3 +254,30 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     assert line == ("20 runs: 5 finished (read, not trained again), 15 to train; 15 not timed "
                     "(no finished run of their task and method yet)")
     assert rd.plan_line(["new"] * 15, cfgs=other, workers=2) == "15 runs: 15 to train"
+
+
+def test_a_folder_made_for_a_failed_protocol_is_removed_while_still_locked(tmp_path,
+                                                                         monkeypatch):
+    """A protocol that fails before writing leaves no folder behind. The folder is removed
+    while its lock is still held: a second process opening the lock in that instant is refused,
+    instead of taking a lock file that is then deleted under it."""
+    import fcntl  # noqa: PLC0415
+    import shutil  # noqa: PLC0415
+
+    out = tmp_path / "out"
+    seen = []
+
+    def rmtree(path, **kw):  # the real removal, after checking the lock from a second file
+        with open(out / rd.LOCKS / rd.FOLDER_LOCK) as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                seen.append("free")
+            except BlockingIOError:
+                seen.append("held")
+        real(path, **kw)
+
+    real = shutil.rmtree
+    monkeypatch.setattr(rd.shutil, "rmtree", rmtree)
+    with pytest.raises(ValueError, match="unreachable"), rd.folder_lock(out, "suite"):
+        raise ValueError("cluster unreachable")
+    assert seen == ["held"] and not out.exists()

@@ -510,3 +510,17 @@ def test_the_progress_bar_counts_only_the_runs_it_trains(capsys):
     last = capsys.readouterr().err.split("\r")[-1]
     assert "1/1" in last and "3 reused" in last
     assert [r["reused"] for r in tally.outcome()] == [True, False, True, True]
+
+
+def test_a_call_that_reuses_every_run_ends_on_a_full_bar(capsys):
+    """With every run read back the bar's total falls to 0, which tqdm draws as no total at
+    all ("0run"); closing shows the reused runs as a full bar instead."""
+    from types import SimpleNamespace
+
+    cfgs = [SimpleNamespace(task="pendulum", method="dac", seed=s, name=f"s{s}") for s in range(3)]
+    tally = rd.RunTally(cfgs, progress=True, desc="suite")
+    for i in range(3):
+        tally.done(i, f"r{i}", reused=True, wall=0.0)
+    tally.close()
+    last = capsys.readouterr().err.split("\r")[-1]
+    assert "3/3" in last and "all reused" in last and "0run" not in last
