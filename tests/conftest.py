@@ -10,3 +10,23 @@ import torch
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
+
+
+#: the longest test files, longest first (summed test time on 2 workers, session 19: registry
+#: 292 s, Ray backend 164 s, suite 126 s, train 106 s, hypotheses 88 s, batched eval 73 s,
+#: generalize 62 s). ``--dist loadfile`` hands files to the workers in collection order, and
+#: with these last in the alphabet one worker ran on alone for about a minute at the end; given
+#: first, the short files fill the gaps (longest-processing-time-first scheduling).
+LONGEST_FIRST = ("envs/test_registry.py", "experiments/test_ray_backend.py",
+                 "experiments/test_suite.py", "experiments/test_train.py",
+                 "experiments/test_hypotheses.py", "experiments/test_batched_eval.py",
+                 "experiments/test_generalize.py", "experiments/test_paper_compare.py")
+
+
+def pytest_collection_modifyitems(items):
+    """Run the files of ``LONGEST_FIRST`` first, in that order; each file's tests keep their
+    order, and the other files theirs."""
+    def rank(item):
+        path = item.nodeid.split("::")[0].removeprefix("tests/")
+        return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
+    items.sort(key=rank)  # stable
