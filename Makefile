@@ -27,7 +27,7 @@ test: install
 
 # The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
 # paper's claims of #12 (H1, reading the suite's identical runs, and findings 1, 2 and 6), then
-# every task's suite runs over the generalization grid. About 20 h on 2 cores; each step reuses
+# every task's suite runs over the generalization grid. About 22 h on 2 cores; each step reuses
 # and resumes what an earlier call left, so `make full` again continues where it stopped (each
 # command's first line says what is left and, where runs of the same task and method have
 # finished, how long it should take). FULL: the parent folder; FLAGS: added to every command
