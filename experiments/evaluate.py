@@ -368,7 +368,10 @@ def learning_stats(curve: list[tuple[int, float]], *, threshold: float = SUCCESS
     - ``relapses``: later evaluations above ``relapse_ratio`` x the oracle (falling back);
     - ``settled_episode``: first episode within ``threshold`` after which no evaluation relapses
       (the "reached and stayed" episode; None if the curve never settles);
-    - ``final_cost_ratio``, ``max_ratio_after_threshold``, ``evals_above_threshold_after``.
+    - ``final_cost_ratio``, ``max_ratio_after_threshold``, ``evals_above_threshold_after``;
+    - ``curve_geomean_ratio``: the geometric mean of the ratios over the whole curve, a
+      learning-speed measure that is never censored (lower: the curve sits lower, the earlier
+      and the further it falls); None for a curve with no finite positive ratio.
     """
     first = next((ep for ep, r in curve if r <= threshold), None)
     after = [r for ep, r in curve if first is not None and ep > first]
@@ -377,6 +380,7 @@ def learning_stats(curve: list[tuple[int, float]], *, threshold: float = SUCCESS
         if r <= threshold and all(later <= relapse_ratio for _, later in curve[i + 1:]):
             settled = ep
             break
+    positive = [r for _, r in curve if math.isfinite(r) and r > 0]
     return {
         "episodes_to_threshold": first,
         "settled_episode": settled,
@@ -386,6 +390,7 @@ def learning_stats(curve: list[tuple[int, float]], *, threshold: float = SUCCESS
         "evals_above_threshold_after": sum(r > threshold for r in after),
         "relapses": sum(r > relapse_ratio for r in after),
         "relapse_ratio": relapse_ratio,
+        "curve_geomean_ratio": float(np.exp(np.mean(np.log(positive)))) if positive else None,
     }
 
 

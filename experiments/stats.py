@@ -9,13 +9,20 @@ under pandas 3 (``deprecate_kwarg`` changed signature; the project pins pandas <
 imports but no longer takes the ``random_state`` keyword that rliable 1.2 passes. Where rliable's
 bootstrap cannot run we resample runs within each task ourselves (the same stratified percentile
 bootstrap, numpy only) and say so in :func:`bootstrap_backend`, which reports print.
+
+rliable 1.2's ``StratifiedBootstrap.update_indices`` draws its resamples from numpy's global
+generator (``np.random.choice``), not from the ``random_state`` it is handed, so its intervals
+moved with whatever had used that generator before (the same runs gave CIs that differed in the
+second or third digit from one report to the next). Every rliable call here runs with the global
+generator seeded from the call's seed and restored afterwards (``_seeded_global``).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Callable, Iterator, Mapping
 
 import numpy as np
 
@@ -47,6 +54,17 @@ def bootstrap_backend() -> str:
     """Which bootstrap produced the intervals (rliable's, or the numpy fallback and why)."""
     _load_rliable()
     return _backend
+
+
+@contextlib.contextmanager
+def _seeded_global(seed: int) -> Iterator[None]:
+    """numpy's global generator seeded with ``seed`` inside, and as it was after (see above)."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
 
 
 def _disable_rliable(err: Exception) -> None:
@@ -136,8 +154,8 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str =
             continue
         if rly is not None:
             try:
-                with warnings.catch_warnings():  # arch 7: "random_state is deprecated"
-                    warnings.simplefilter("ignore", FutureWarning)
+                with warnings.catch_warnings(), _seeded_global(seed + i):  # arch 7 warns:
+                    warnings.simplefilter("ignore", FutureWarning)  # "random_state is deprecated"
                     _, ivals = rly.get_interval_estimates(
                         {name: s}, lambda x: np.array([func(x)]), reps=reps,
                         confidence_interval_size=ci, random_state=np.random.RandomState(seed + i))
@@ -220,7 +238,7 @@ def probability_of_improvement(x, y, *, reps: int = REPS, ci: float = CI, seed: 
     point = float(func(sx, sy))
     if rly is not None:
         try:
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), _seeded_global(seed):
                 warnings.simplefilter("ignore", FutureWarning)
                 _, ivals = rly.get_interval_estimates(
                     {"x,y": [sx, sy]}, lambda a, b: np.array([func(a, b)]), reps=reps,

@@ -194,6 +194,8 @@ def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
         # never reached: censored at budget + 1 so the IQM does not silently drop the run
         "episodes_to_threshold_censored": reached if reached is not None else cfg.episodes + 1,
         "relapses": ls["relapses"], "final_curve_ratio": ls["final_cost_ratio"],
+        "curve_geomean_ratio": (math.nan if ls["curve_geomean_ratio"] is None
+                                else ls["curve_geomean_ratio"]),
         "train_wall_s": rd.csv_float(rows[-1].get("wall_time_s")) if rows else math.nan,
         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
         "train_falls": rd.training_falls(rows),

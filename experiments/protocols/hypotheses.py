@@ -104,13 +104,21 @@ class Comparison:
     lower: bool = True
 
 
+#: H1's two measures of learning speed, DAC against E2E on each task (lower is better)
+H1_METRICS = {
+    "episodes_to_threshold_censored": "DAC reaches 1.1x the oracle in fewer episodes than E2E",
+    "curve_geomean_ratio": "DAC's learning curve lies lower than E2E's (geometric mean of "
+                           "validation cost / oracle over the curve)"}
+
+
 def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Comparison]]:
     """The arms and comparisons of one experiment."""
     if experiment == "h1":
         arms = [Arm(f"{m}@{t}", t, m) for t in tasks for m in ("dac", "e2e")]
-        return arms, [Comparison("DAC reaches 1.1x the oracle in fewer episodes than E2E",
-                                 f"dac@{t}", f"e2e@{t}", "episodes_to_threshold_censored")
-                      for t in tasks]
+        # episodes to 1.1x is censored at budget + 1 where neither gets there; the curve's
+        # geometric mean cost / oracle orders any two curves, whether or not they reach it
+        return arms, [Comparison(claim, f"dac@{t}", f"e2e@{t}", metric)
+                      for metric, claim in H1_METRICS.items() for t in tasks]
     if experiment == "reward":
         arms = [Arm(f"reward={r}", "pendulum", env=() if r == "state" else (f"reward={r}",))
                 for r in ("state", "port", "both")]
@@ -309,7 +317,8 @@ def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, 
             rows += [{"experiment": exp, "arm": a.label, "task": a.task, "method": a.method,
                       **{k: r[k] for k in ("seed", "eval_cost", "oracle_cost", "cost_ratio",
                                            "rms_u_minus_oracle", "steady_state_error",
-                                           "episodes_to_threshold_censored", "falls", "run")}}
+                                           "episodes_to_threshold_censored",
+                                           "curve_geomean_ratio", "falls", "run")}}
                      for r in res[a.label]]
         metric_keys = sorted({c.metric for c in comps} | {"cost_ratio"})
         iqm = {k: stats.interval_estimates({a.label: np.array([r[k] for r in res[a.label]], float)
@@ -326,14 +335,15 @@ def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, 
                              "metric": c.metric, "p_improvement": vars(p), "verdict": verdict(p),
                              "better_iqm": vars(iqm[c.metric][c.better]),
                              "worse_iqm": vars(iqm[c.metric][c.worse])})
-        if exp == "h1" and len(comps) > 1:  # across tasks: P averaged over tasks, runs x tasks
-            mat = lambda m: np.array([[r["episodes_to_threshold_censored"]  # noqa: E731
-                                       for r in res[f"{m}@{t}"]] for t in _tasks(arms)]).T
-            p = stats.probability_of_improvement(-mat("dac"), -mat("e2e"), reps=cfg.bootstrap_reps)
-            verdicts.append({"claim": "across the tasks, DAC reaches 1.1x the oracle in fewer "
-                                      "episodes than E2E", "better": "dac", "worse": "e2e",
-                             "metric": "episodes_to_threshold_censored",
-                             "p_improvement": vars(p), "verdict": verdict(p)})
+        if exp == "h1" and len(_tasks(arms)) > 1:  # across tasks: P averaged over tasks
+            for metric, claim in H1_METRICS.items():
+                mat = lambda m: np.array([[r[metric] for r in res[f"{m}@{t}"]]  # noqa: E731
+                                          for t in _tasks(arms)]).T  # runs x tasks
+                p = stats.probability_of_improvement(-mat("dac"), -mat("e2e"),
+                                                     reps=cfg.bootstrap_reps)
+                verdicts.append({"claim": f"across the tasks, {claim}",
+                                 "better": "dac", "worse": "e2e", "metric": metric,
+                                 "p_improvement": vars(p), "verdict": verdict(p)})
         if exp == "gamma":
             verdicts += _gamma_verdicts(res, cfg.bootstrap_reps, iqm["cost_ratio"])
         main_metric = comps[0].metric if comps else "cost_ratio"
@@ -393,6 +403,7 @@ def _gamma_verdicts(res, reps: int, ratio: dict[str, stats.Estimate]) -> list[di
 
 
 LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
+          "curve_geomean_ratio": "curve's cost / oracle (geometric mean)",
           "rms_u_minus_oracle": "RMS |u - u*|",
           "eval_cost": "evaluation cost",
           "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle"}

@@ -3,6 +3,7 @@ between experiments, and bad input is refused before anything is written."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -135,3 +136,28 @@ def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
         run_hypotheses(HypothesesConfig(out=tmp_path / "x", experiments=("h1",), quick=True,
                                         tasks=("pendulum",), runs_from=(tmp_path / "nowhere",)))
     assert not (tmp_path / "x").exists()
+
+
+def test_h1_also_compares_whole_learning_curves(hyp):
+    """Episodes to 1.1x is censored where neither method gets there; H1's second measure, the
+    geometric mean of a run's validation cost / oracle over its curve, is read from each run's
+    metrics.csv, and has its verdicts per task and across tasks."""
+    rows = [r for r in rd.read_csv(hyp / "results.csv") if r["experiment"] == "h1"]
+    assert len(rows) == 4  # dac and e2e, 2 seeds
+    for r in rows:
+        curve = [float(m["eval_cost_ratio"]) for m in rd.read_csv(Path(r["run"]) / rd.METRICS)
+                 if m["eval_cost_ratio"]]
+        assert curve and float(r["curve_geomean_ratio"]) == pytest.approx(
+            math.prod(curve) ** (1 / len(curve)), rel=1e-9)
+    s = json.loads((hyp / rd.SUMMARY).read_text())
+    h1 = [v for v in s["experiments"]["h1"]["verdicts"] if v["metric"] == "curve_geomean_ratio"]
+    assert [v["better"] for v in h1] == ["dac@pendulum"]  # one task: no across-tasks row
+    assert "learning curve lies lower" in h1[0]["claim"] and h1[0]["p_improvement"] is not None
+
+
+def test_learning_stats_geometric_mean_skips_what_is_not_a_ratio():
+    from experiments import evaluate as ev  # noqa: PLC0415
+
+    got = ev.learning_stats([(1, 100.0), (2, 1.0), (3, float("nan")), (4, 0.1)])
+    assert got["curve_geomean_ratio"] == pytest.approx(10 ** (1 / 3))
+    assert ev.learning_stats([])["curve_geomean_ratio"] is None

@@ -206,6 +206,24 @@ def test_stats_iqm_and_bands():
     assert settling_time(t, np.exp(-t)) == pytest.approx(3.0, abs=0.1)
 
 
+def test_the_bootstrap_intervals_depend_on_their_seed_alone():
+    """rliable's stratified bootstrap draws from numpy's global generator, not the random_state
+    it is given: the same scores gave other CIs after anything else had used that generator.
+    Now the intervals are the same whatever ran before, and the global generator is left as
+    it was."""
+    x, y = np.array([9, 5, 12, 7, 11.0]), np.array([8, 6, 9, 10, 7.0])
+    got = []
+    for before in (1, 2, 3):
+        np.random.seed(before)
+        state = np.random.get_state()[1].copy()
+        got.append((stats.interval_estimates({"a": x, "b": y}, reps=500),
+                    stats.probability_of_improvement(-x, -y, reps=500)))
+        assert np.array_equal(np.random.get_state()[1], state)  # restored
+    assert got[0] == got[1] == got[2]
+    assert stats.interval_estimates({"b": y}, reps=500, seed=1) != \
+        stats.interval_estimates({"b": y}, reps=500, seed=2)
+
+
 def test_a_terminated_compare_takes_its_workers_with_it(tmp_path):
     """SIGTERM to a compare (``kill PID``) ends its worker processes too; the interrupted runs
     stay resumable (no worker goes on training as an orphan)."""
