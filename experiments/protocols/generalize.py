@@ -444,6 +444,7 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
         ratio = _estimates(rows, methods, grid, "cost_ratio", cfg.bootstrap_reps)
         retuned = [c for c in grid if c.group in FIDELITY_GROUPS]  # the fidelity table's rows
         fid = _estimates(rows, methods, retuned, "fidelity", cfg.bootstrap_reps)
+        umiss = _estimates(rows, methods, grid, "rms_u_minus_oracle", cfg.bootstrap_reps)
         falls = {c.name: {m: float(np.mean([r["fall_rate"] for r in rows if r["method"] == m
                                             and r["condition"] == c.name])) for m in methods}
                  for c in grid}
@@ -463,8 +464,10 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
             "seeds": sec["seeds"], "methods": methods,
             "cost_ratio": {c: {m: vars(e) for m, e in v.items()} for c, v in ratio.items()},
             "fidelity": {c: {m: vars(e) for m, e in v.items()} for c, v in fid.items()},
+            "rms_u_minus_oracle": {c: {m: vars(e) for m, e in v.items()}
+                                   for c, v in umiss.items()},
             "robustness": {m: vars(e) for m, e in robust.items()}}
-        L += _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust)
+        L += _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust)
         across[task] = {"robustness": robust, "nominal": ratio["nominal"]}
     if len(sections) > 1:
         L[2:2] = _across_markdown(cfg, across)
@@ -510,7 +513,7 @@ def _across_markdown(cfg: GeneralizeConfig, across: dict[str, dict[str, Any]]) -
              *cells("nominal"), ""])
 
 
-def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[str]:
+def _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust) -> list[str]:
     grid, n = sec["grid"], sec["episodes"]
     L = [f"## {task}", "",
          f"- Runs: {', '.join(m for m in methods if m not in ev.BASELINE_METHODS)}, seeds "
@@ -544,6 +547,15 @@ def _task_markdown(cfg, task, sec, methods, ratio, fid, falls, robust) -> list[s
     for c in grid:
         if c.group in FIDELITY_GROUPS:
             L.append(md_row([f"`{c.name}` {c.label}", *(fid[c.name][m].fmt(".3g") for m in methods)]))
+    L += ["", "### RMS \\|u - u*\\| at each condition (IQM [95 % CI] over seeds)", "",
+          "How far each input is from the oracle's u* = RHS^-1(Pi_c) at the same measured "
+          "state: the direct measure of whether the RHS map was learned (0 for the oracle; "
+          "for lhs, what the RHS it does not model asks for). u is the input applied: under "
+          "actuator lag, torque noise or a delay it is not the command, and even the oracle's "
+          "is not 0.",
+          "",
+          md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
+    L += [md_row([f"`{c.name}`", *(umiss[c.name][m].fmt(".3g") for m in methods)]) for c in grid]
     L += ["", "### Fall rate (fraction of evaluation episodes ended by a fall, mean over seeds)",
           "", md_row(["condition", *methods]), "|---" * (len(methods) + 1) + "|"]
     for c in grid:

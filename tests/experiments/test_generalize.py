@@ -70,6 +70,28 @@ def test_the_oracles_fidelity_is_zero_and_lhs_follows_the_design_closely(gen):
     assert lhs["coulomb_0.3"] > 3 * lhs["nominal"]
 
 
+def test_the_report_gives_rms_u_minus_u_star_at_every_condition(gen):
+    """RMS |u - u*| (whether the RHS map was learned) per method and condition, in summary.json
+    and the report: 0 for the oracle, and for lhs the friction compensation it lacks, which
+    Coulomb friction enlarges. u is the input applied: a delay puts last period's in it, so
+    there the oracle's is not 0."""
+    root, report = gen
+    s = json.loads((root / "gen" / rd.SUMMARY).read_text())["tasks"]["pendulum"]
+    umiss = s["rms_u_minus_oracle"]
+    assert set(umiss) == {"nominal", *PICK}
+    lhs_rows = {r["condition"]: rd.csv_float(r["rms_u_minus_oracle"])
+                for r in _rows(root) if r["method"] == "lhs"}
+    for c in umiss:
+        if c != "delay_1":
+            assert umiss[c]["oracle"]["point"] < 1e-6  # float32 actions
+        assert umiss[c]["lhs"]["point"] == pytest.approx(lhs_rows[c])  # one row: its value
+    assert umiss["coulomb_0.3"]["lhs"]["point"] > 2 * umiss["nominal"]["lhs"]["point"] > 0
+    assert umiss["delay_1"]["oracle"]["point"] > 1e-3
+    section = report.read_text().split("### RMS \\|u - u*\\|")[1].split("###")[0]
+    line = next(x for x in section.splitlines() if x.startswith("| `coulomb_0.3`"))
+    assert f"{umiss['coulomb_0.3']['lhs']['point']:.3g}" in line
+
+
 def test_conditions_reach_the_plant(gen):
     rows = _rows(gen[0])
     oracle = {r["condition"]: rd.csv_float(r["oracle_cost"]) for r in rows if r["method"] == "oracle"}
