@@ -36,6 +36,7 @@ kept in ``evals/`` as it finishes, so an interrupted generalize continues where 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import fnmatch
 import json
 import math
 import time
@@ -137,6 +138,10 @@ class GeneralizeConfig:
     task: str | None = None
     """With --quick: the task to train (default pendulum); with --runs: only this task's runs
     (default: every task found)."""
+    only: tuple[str, ...] = ()
+    """With --runs: only the runs whose folder name matches one of these shell patterns, e.g.
+    ``'pendulum__dac__reward-port__*'`` of a hypotheses folder, whose runs of one task differ in
+    their environment keywords (one generalize call takes one set; default: every run)."""
     out: Path = Path("runs/generalize")
     """Output folder: report.md, summary.json, results.csv, figures/, evals/ (and runs/ for the
     randomized policy, compare/ with --quick)."""
@@ -163,6 +168,9 @@ class GeneralizeConfig:
     def validate(self) -> None:
         if self.runs is not None and self.quick:
             raise ValueError("--quick trains its own runs; give --runs DIR or --quick, not both")
+        if self.only and self.runs is None:
+            raise ValueError("--only picks runs of --runs DIR; --quick evaluates the runs it "
+                             "trains, all of them")
         if self.runs is None and not self.quick:
             raise ValueError("give --runs DIR (a compare or suite folder) or --quick (a quick "
                              "compare of --task first)")
@@ -175,11 +183,15 @@ class GeneralizeConfig:
             ev.check_task(self.task)
 
 
-def find_runs(folder: Path, task: str | None = None) -> list[tuple[TrainConfig, Path]]:
+def find_runs(folder: Path, task: str | None = None, only: tuple[str, ...] = ()
+              ) -> list[tuple[TrainConfig, Path]]:
     """The finished learned runs under ``folder`` (a compare's ``runs/``, a suite's
-    ``TASK/runs/``), as (config, run directory), sorted by task, method and seed."""
+    ``TASK/runs/``), as (config, run directory), sorted by task, method and seed; with
+    ``only``, those whose folder name matches one of its shell patterns."""
     found = []
     for run in rd.finished_runs(folder):
+        if only and not any(fnmatch.fnmatchcase(run.name, p) for p in only):
+            continue
         cfg = TrainConfig.from_dict(rd.read_config(run))
         if cfg.method in ev.LEARNED_METHODS and (task is None or cfg.task == task):
             found.append((cfg, run))
@@ -295,11 +307,14 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
         cmp.run_compare(cmp.CompareConfig(task=task, out=source, quick=True,
                                           workers=cfg.workers, record=1,
                                           reuse_stale=cfg.reuse_stale, progress=cfg.progress))
-    found = find_runs(source, task)
+    found = find_runs(source, task, cfg.only)
     if not found:
+        hint = ("--only matches the run folders' names (TASK__METHOD__...__SEED)" if cfg.only
+                else "run dacph compare first, or use --quick")
         raise ValueError(f"no finished learned runs (dac, e2e, residual)"
-                         f"{f' of task {task}' if task else ''} under {source}; run dacph "
-                         "compare first, or use --quick")
+                         f"{f' of task {task}' if task else ''}"
+                         f"{f' named {list(cfg.only)}' if cfg.only else ''} under {source}; "
+                         f"{hint}")
     grids = {t: _grid(cfg, t, [(c, r) for c, r in found if c.task == t])
              for t in dict.fromkeys(c.task for c, _ in found)}  # bad conditions fail here
     with rd.folder_lock(out, "generalize"):  # one protocol a folder (rd.folder_lock)
@@ -333,11 +348,21 @@ def _grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]]
           ) -> tuple[list[Condition], dict[str, Any]]:
     """The conditions to evaluate ``task``'s runs at, and the runs' shared keywords."""
     base_kw = _merged(runs[0][0].env_kwargs(), {})
-    other = [str(r) for c, r in runs if _merged(c.env_kwargs(), {}) != base_kw]
+    other = [r.name for c, r in runs if _merged(c.env_kwargs(), {}) != base_kw]
     if other:
+        more = f" and {len(other) - 3} more" if len(other) > 3 else ""
         raise ValueError(f"the {task} runs under one folder must share their environment "
-                         f"keywords (randomize aside): {', '.join(other)} differ from "
-                         f"{runs[0][1]}")
+                         f"keywords (randomize aside): {', '.join(other[:3])}{more} differ "
+                         f"from {runs[0][1].name} (under {runs[0][1].parent}); evaluate one "
+                         "set at a time with --only PATTERN (their folder names)")
+    seen: dict[tuple[str, int], str] = {}
+    for c, r in runs:  # a method's seeds are its samples: two runs of one seed are two arms
+        twin = seen.setdefault((_label(c), c.seed), r.name)
+        if twin != r.name:
+            raise ValueError(f"two {task} runs of {_label(c)} seed {c.seed}: {twin} and {r.name} "
+                             "(under one folder each method has one run a seed: they differ "
+                             "in their SAC or budget); evaluate one set at a time with --only "
+                             "PATTERN (their folder names)")
     return _pick(conditions(task, base_kw), cfg.conditions, task), base_kw
 
 

@@ -167,8 +167,50 @@ def test_the_arms_grid_has_unseen_targets_and_the_cartpole_none():
     assert pend["gains_slow"]["gains"] == (-0.125, -0.75)
 
 
+def test_only_evaluates_the_runs_its_patterns_name(gen, tmp_path):
+    """A folder whose runs of one task differ in their keywords (a hypotheses folder) is refused
+    with --only named; --only then evaluates one set, and only those runs."""
+    import shutil  # noqa: PLC0415
+
+    mixed = tmp_path / "mixed"
+    shutil.copytree(gen[0] / "cmp" / "runs", mixed / "runs")
+    run_compare(CompareConfig(task="pendulum", out=tmp_path / "port", methods=("dac",), seeds=1,
+                              episodes=1, sac=TINY_SAC, env=("episode_seconds=1", "reward=port"),
+                              eval_episodes=2, record=0, workers=1, progress=False,
+                              bootstrap_reps=50))
+    (port_run,) = rd.finished_runs(tmp_path / "port")
+    shutil.copytree(port_run, mixed / "runs" / "pendulum__dac__reward-port__0")
+    with pytest.raises(ValueError, match="must share their environment keywords.*--only PATTERN"):
+        run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g0", randomized=False,
+                                        conditions=("delay_1",), progress=False))
+    assert not (tmp_path / "g0").exists()
+    run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g", randomized=False,
+                                    only=("*reward-port*",), conditions=("delay_1",),
+                                    workers=1, progress=False, bootstrap_reps=50))
+    rows = rd.read_csv(tmp_path / "g" / "results.csv")
+    assert {(r["method"], r["seed"]) for r in rows} == {("dac", "0"), ("lhs", "-1"),
+                                                        ("oracle", "-1")}
+    assert sorted(p.name for p in (tmp_path / "g" / "evals").iterdir()) == [
+        "pendulum__dac__reward-port__0.json", "pendulum__lhs.json", "pendulum__oracle.json"]
+    # runs of one method and seed that differ in their SAC (gamma) would pool as one arm
+    twin = mixed / "runs" / "pendulum__dac__gamma-0.9__0"
+    shutil.copytree(mixed / "runs" / "pendulum__dac__0", twin)
+    cfg = rd.read_config(twin)
+    cfg["sac"]["gamma"] = 0.9
+    rd.write_json(twin / rd.CONFIG, cfg)
+    with pytest.raises(ValueError, match="two pendulum runs of dac seed 0: pendulum__dac__0 "
+                                         "and pendulum__dac__gamma"):
+        run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g2", randomized=False,
+                                        only=("pendulum__dac__0", "*gamma*"), progress=False))
+    with pytest.raises(ValueError, match=r"residual\) named \['x\*'\] .*--only matches the run "
+                                         "folders' names"):
+        run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g1", only=("x*",),
+                                        progress=False))
+
+
 @pytest.mark.parametrize("argv, match", [
     ([], "give --runs DIR"),
+    (["--quick", "--only", "pendulum__dac__*"], "--only picks runs of --runs DIR"),
     (["--quick", "--runs", "."], "not both"),
     (["--runs", "/nonexistent/x"], "no such folder"),
     (["--quick", "--task", "pendulm"], "unknown task"),
