@@ -14,7 +14,9 @@ rliable 1.2's ``StratifiedBootstrap.update_indices`` draws its resamples from nu
 generator (``np.random.choice``), not from the ``random_state`` it is handed, so its intervals
 moved with whatever had used that generator before (the same runs gave CIs that differed in the
 second or third digit from one report to the next). Every rliable call here runs with the global
-generator seeded from the call's seed and restored afterwards (``_seeded_global``).
+generator seeded from the call's seed and restored afterwards (``_seeded_global``). Every method
+of a call draws from that same seed, so the same scores get the same interval whatever else the
+call holds (a seed offset by the method's place gave one arm two intervals in one report).
 """
 from __future__ import annotations
 
@@ -142,7 +144,7 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str =
         raise ValueError(f"unknown aggregate {aggregate!r}; accepted: {sorted(funcs)}")
     func = funcs[aggregate]
     out: dict[str, Estimate] = {}
-    for i, (name, scores) in enumerate(score_dict.items()):
+    for name, scores in score_dict.items():
         s = _as_runs_tasks(scores) if np.size(scores) else np.zeros((0, 1))
         s = s[np.isfinite(s).all(axis=1)] if s.size else s
         if s.shape[0] == 0:
@@ -154,17 +156,17 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str =
             continue
         if rly is not None:
             try:
-                with warnings.catch_warnings(), _seeded_global(seed + i):  # arch 7 warns:
+                with warnings.catch_warnings(), _seeded_global(seed):  # arch 7 warns:
                     warnings.simplefilter("ignore", FutureWarning)  # "random_state is deprecated"
                     _, ivals = rly.get_interval_estimates(
                         {name: s}, lambda x: np.array([func(x)]), reps=reps,
-                        confidence_interval_size=ci, random_state=np.random.RandomState(seed + i))
+                        confidence_interval_size=ci, random_state=np.random.RandomState(seed))
                 lo, hi = (float(v) for v in np.asarray(ivals[name]).reshape(2))
             except TypeError as err:  # rliable 1.2 against arch >= 8 (no random_state)
                 _disable_rliable(err)
         if rly is None:
             lo, hi = _numpy_bootstrap(s, lambda x: float(func(x)), reps, ci,
-                                      np.random.default_rng(seed + i))
+                                      np.random.default_rng(seed))
         out[name] = Estimate(point, lo, hi)
     return out
 

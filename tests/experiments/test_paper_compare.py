@@ -222,6 +222,10 @@ def test_the_bootstrap_intervals_depend_on_their_seed_alone():
     assert got[0] == got[1] == got[2]
     assert stats.interval_estimates({"b": y}, reps=500, seed=1) != \
         stats.interval_estimates({"b": y}, reps=500, seed=2)
+    # an arm's interval is its scores' alone, wherever it stands in the call (one report's two
+    # tables gave one arm two upper bounds when the seed was offset by the arm's place)
+    assert got[0][0]["b"] == stats.interval_estimates({"b": y}, reps=500)["b"] == \
+        stats.interval_estimates({"c": x, "d": x, "b": y}, reps=500)["b"]
 
 
 def test_a_terminated_compare_takes_its_workers_with_it(tmp_path):
