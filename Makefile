@@ -27,7 +27,9 @@ test: install
 
 # The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
 # paper's claims of #12 (H1, reading the suite's identical runs, and findings 1, 2 and 6), then
-# every task's suite runs over the generalization grid. About 22 h on 2 cores; each step reuses
+# every task's suite runs over the generalization grid, and the retuning claim under the port
+# reward (the hypotheses' port runs, and DAC on the port reward on pendulum-hard, over the same
+# grid; they need HYP's reward and integrator). About 23 h on 2 cores; each step reuses
 # and resumes what an earlier call left, so `make full` again continues where it stopped (each
 # command's first line says what is left and, where runs of the same task and method have
 # finished, how long it should take). FULL: the parent folder; FLAGS: added to every command
@@ -41,3 +43,10 @@ full: install
 	$(BIN)/dacph hypotheses --first-seed 15 --experiments $(HYP) --runs-from $(FULL)/suite-full \
 		--out $(FULL)/hyp-full $(FLAGS)
 	$(BIN)/dacph generalize --runs $(FULL)/suite-full --out $(FULL)/gen-full $(FLAGS)
+	$(BIN)/dacph generalize --runs $(FULL)/hyp-full --only 'pendulum__dac__reward-port__*' \
+		--no-randomized --out $(FULL)/gen-port $(FLAGS)
+	$(BIN)/dacph generalize --runs $(FULL)/hyp-full --no-randomized --out $(FULL)/gen-port-int \
+		--only 'pendulum__dac__reward-port_integrator-true__*' $(FLAGS)
+	$(BIN)/dacph compare --task pendulum-hard --methods dac --env reward=port --seeds 5 \
+		--first-seed 15 --out $(FULL)/port-hard $(FLAGS)
+	$(BIN)/dacph generalize --runs $(FULL)/port-hard --no-randomized --out $(FULL)/gen-port-hard $(FLAGS)
