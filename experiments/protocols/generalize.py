@@ -30,7 +30,7 @@ states):
 
 Across seeds: IQM with 95 % stratified-bootstrap CIs (``experiments.stats``). Writes
 ``report.md``, ``summary.json``, ``results.csv`` (one row per run and condition),
-``figures/degradation.png`` and ``figures/robustness.png`` into ``--out``; each run's grid is
+``figures/degradation.png``, ``figures/fidelity.png`` and ``figures/robustness.png`` into ``--out``; each run's grid is
 kept in ``evals/`` as it finishes, so an interrupted generalize continues where it stopped.
 """
 from __future__ import annotations
@@ -479,6 +479,12 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
             grid, ratio, out / rd.FIGURES / f"degradation{suffix}.png",
             title=f"{task}: cost / oracle at each condition (IQM, 95 % CI over "
                   f"{len(sec['seeds'])} seeds)"))
+        no_oracle = {c: {m: e for m, e in v.items() if m != "oracle"} for c, v in fid.items()}
+        figs.append(plots.interval_figure(  # the oracle's is 0 by construction: left out
+            no_oracle, [(c.name, f"{c.label}: RMS q - q_oracle (rad)") for c in retuned],
+            out / rd.FIGURES / f"fidelity{suffix}.png", log={c.name for c in retuned},
+            title=f"{task}: retuning fidelity, how closely each loop follows the LHS design in "
+                  f"use (IQM, 95 % CI over {len(sec['seeds'])} seeds)"))
         figs.append(plots.interval_figure(
             {"robustness": robust}, [("robustness", f"robustness score (episodes within "
                                                     f"{cfg.threshold:g}x the oracle)")],

@@ -52,6 +52,8 @@ def test_every_run_and_baseline_is_scored_at_every_condition(gen):
     assert "`select=best`" in text and "`select=last`" not in text
     s = json.loads((root / "gen" / rd.SUMMARY).read_text())
     assert set(s["tasks"]["pendulum"]["robustness"]) == {"dac", "e2e", RANDOMIZED, "lhs", "oracle"}
+    assert [Path(f).name for f in s["figures"]] == ["degradation.png", "fidelity.png",
+                                                    "robustness.png"]
     for fig in s["figures"]:
         assert Path(fig).stat().st_size > 10_000
 
