@@ -393,14 +393,16 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
     jobs += [{"baseline": m, "task": task, "env_kwargs": base_kw, "episodes": n,
               "threshold": cfg.threshold, "grid": grid,
               "cache": str(out / "evals" / f"{task}__{m}.json")} for m in ev.BASELINE_METHODS]
-    rows = _pool(jobs, cfg, base_kw)
+    rows, evaluated = _pool(jobs, cfg, base_kw)
     return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs}),
-            "select": sorted({c.select for c, _ in runs})}
+            "select": sorted({c.select for c, _ in runs}), "grids": len(jobs),
+            "evaluated": evaluated}
 
 
 def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, Any]
-          ) -> list[dict[str, Any]]:
-    """The jobs' rows, in job order: the cached ones read, the others evaluated on a worker
+          ) -> tuple[list[dict[str, Any]], int]:
+    """The jobs' rows, in job order, and how many grids were evaluated (not read): the cached
+    ones read, the others evaluated on a worker
     pool, after the oracle's reference rollouts at each condition under the runs' keywords
     ``base_kw`` (computed there too, and only when some job needs them)."""
     from tqdm.auto import tqdm  # noqa: PLC0415
@@ -414,7 +416,7 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, 
               f"conditions x {n} states): {len(jobs) - len(todo)} cached in "
               f"{Path(jobs[0]['cache']).parent} (read), {len(todo)} to evaluate", flush=True)
     if not todo:
-        return [r for rows in cached for r in rows]
+        return [r for rows in cached for r in rows], 0
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="grid", desc="generalize",
                disable=not cfg.progress, dynamic_ncols=True)
     pool = rd.process_pool(rd.worker_count(cfg.workers, max(len(todo), len(grid))))
@@ -433,7 +435,7 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, 
     finally:
         bar.close()
     pool.shutdown(wait=True)
-    return [r for rows in cached for r in rows]
+    return [r for rows in cached for r in rows], len(todo)
 
 
 # ---------------------------------------------------------------------------- report
@@ -503,15 +505,19 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
     if len(sections) > 1:
         L[2:2] = _across_markdown(cfg, across)
     rd.write_csv(out / "results.csv", all_rows)
+    grids = sum(sec["grids"] for sec in sections.values())
+    grids_new = sum(sec["evaluated"] for sec in sections.values())
     wall = time.perf_counter() - t0
     summary["wall_time_s"] = {"training": t_train, "total": wall}
+    summary["grids"] = {"total": grids, "evaluated": grids_new}
     summary["figures"] = [str(p) for p in figs]
     rd.write_json(out / rd.SUMMARY, jsonable(summary))
     L += ["## Files", ""] + [f"- `{Path(p).relative_to(out)}`" for p in figs] + [
         "- `results.csv`: one row per run (or baseline) and condition; `summary.json`; "
         "`evals/`: each run's grid (reused when generalize runs again)", "",
-        f"Wall time: {wall:.0f} s ({t_train:.0f} s of training, the quick compare and the "
-        f"randomized policy where they ran).", ""]
+        f"Wall time of this call: {wall:.0f} s ({t_train:.0f} s of training, the quick compare "
+        f"and the randomized policy where they ran; {grids_new} of {grids} grids evaluated, the "
+        "others read from `evals/`).", ""]
     report = out / rd.REPORT
     rd.atomic_write_text(report, "\n".join(L))
     return report

@@ -51,6 +51,7 @@ def test_every_run_and_baseline_is_scored_at_every_condition(gen):
     # the compare's runs report their validated policy (its default), and the report says so
     assert "`select=best`" in text and "`select=last`" not in text
     s = json.loads((root / "gen" / rd.SUMMARY).read_text())
+    assert s["grids"] == {"total": 8, "evaluated": 8}  # 6 runs' and 2 baselines', none cached
     assert set(s["tasks"]["pendulum"]["robustness"]) == {"dac", "e2e", RANDOMIZED, "lhs", "oracle"}
     assert [Path(f).name for f in s["figures"]] == ["degradation.png", "fidelity.png",
                                                     "robustness.png"]
@@ -118,6 +119,9 @@ def test_a_second_generalize_reuses_every_runs_grid(gen, capsys):
                                     workers=1, progress=True, bootstrap_reps=50))
     assert {p: p.stat().st_mtime_ns for p in evals} == before
     assert _rows(root) == first
+    # the report's wall time is this call's, and says that it read every grid
+    assert "0 of 8 grids evaluated, the others read from `evals/`" in \
+        (root / "gen" / rd.REPORT).read_text()
     # and it says so at its start (2 dac, 2 e2e and 2 dac+rand runs; nominal and PICK; 2 states)
     out = capsys.readouterr().out.splitlines()
     assert out[:2] == ["2 randomized dac runs: 2 finished (read, not trained again)",
