@@ -30,8 +30,9 @@ states):
 
 Across seeds: IQM with 95 % stratified-bootstrap CIs (``experiments.stats``). Writes
 ``report.md``, ``summary.json``, ``results.csv`` (one row per run and condition),
-``figures/degradation.png``, ``figures/fidelity.png`` and ``figures/robustness.png`` into ``--out``; each run's grid is
-kept in ``evals/`` as it finishes, so an interrupted generalize continues where it stopped.
+``figures/degradation.png``, ``figures/fidelity.png`` and ``figures/robustness.png`` into
+``--out``; each run's grid is kept in ``evals/`` as it finishes, so an interrupted generalize
+continues where it stopped.
 """
 from __future__ import annotations
 
