@@ -257,3 +257,12 @@ def probability_of_improvement(x, y, *, reps: int = REPS, ci: float = CI, seed: 
         draws[r] = func(ix, iy)
     a = (1 - ci) / 2
     return Estimate(point, float(np.quantile(draws, a)), float(np.quantile(draws, 1 - a)))
+
+
+def verdict(p: Estimate) -> str:
+    """The verdict a probability of improvement P(A better than B) gives: **supported** when its
+    CI lies above 0.5, **rejected** when it lies below (the data favour B), **inconclusive**
+    otherwise; "n/a" when there was nothing to compare."""
+    if not math.isfinite(p.point):
+        return "n/a"
+    return "supported" if p.lo > 0.5 else "rejected" if p.hi < 0.5 else "inconclusive"

@@ -447,15 +447,47 @@ def _estimates(rows, methods, grid, key, reps) -> dict[str, dict[str, stats.Esti
                      float) for m in methods}, reps=reps) for c in grid}
 
 
+def _pass_rates(rows, method: str) -> np.ndarray:
+    """One value a seed: ``method``'s fraction of episodes within the threshold over every
+    non-nominal condition (the robustness score's per-seed value)."""
+    seeds = sorted({r["seed"] for r in rows if r["method"] == method})
+    return np.array([np.mean([r["pass_rate"] for r in rows if r["method"] == method
+                              and r["seed"] == s and r["condition"] != "nominal"])
+                     for s in seeds])
+
+
 def _robustness(rows, methods, reps) -> dict[str, stats.Estimate]:
     """method -> IQM over seeds of the pass rate over every non-nominal condition."""
-    per = {}
-    for m in methods:
-        seeds = sorted({r["seed"] for r in rows if r["method"] == m})
-        per[m] = np.array([np.mean([r["pass_rate"] for r in rows if r["method"] == m
-                                    and r["seed"] == s and r["condition"] != "nominal"])
-                           for s in seeds])
-    return stats.interval_estimates(per, reps=reps)
+    return stats.interval_estimates({m: _pass_rates(rows, m) for m in methods}, reps=reps)
+
+
+def _verdicts(rows, methods, grid, reps) -> list[dict[str, Any]]:
+    """The study's two A-against-B claims, each a probability of improvement over seeds with its
+    95 % CI and verdict (``stats.verdict``): at every retuned design, each learned method
+    follows the design more closely than lhs (a lower retuning fidelity: the learned RHS map
+    carries over to gains it was not trained with, where lhs has no RHS map at all); and
+    ``dac+rand``'s robustness score is higher than dac's (randomized training generalizes)."""
+    learned = [m for m in methods if m not in ev.BASELINE_METHODS]
+    per = lambda m, c, key: np.array([r[key] for r in rows  # noqa: E731  one value a seed
+                                      if r["method"] == m and r["condition"] == c], float)
+    out = []
+    for c in (c for c in grid if c.group in FIDELITY_GROUPS and "lhs" in methods):
+        for m in learned:
+            p = stats.probability_of_improvement(-per(m, c.name, "fidelity"),
+                                                 -per("lhs", c.name, "fidelity"), reps=reps)
+            out.append({"claim": f"{m} follows the LHS design in use ({c.label}) more closely "
+                                 "than lhs",
+                        "better": m, "worse": "lhs", "condition": c.name,
+                        "metric": "fidelity", "p_improvement": vars(p),
+                        "verdict": stats.verdict(p)})
+    if RANDOMIZED in methods and "dac" in methods:
+        p = stats.probability_of_improvement(_pass_rates(rows, RANDOMIZED),
+                                             _pass_rates(rows, "dac"), reps=reps)
+        out.append({"claim": f"{RANDOMIZED} is more robust than dac (robustness score)",
+                    "better": RANDOMIZED, "worse": "dac", "condition": "every non-nominal",
+                    "metric": "robustness", "p_improvement": vars(p),
+                    "verdict": stats.verdict(p)})
+    return out
 
 
 def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path, *,
@@ -477,6 +509,7 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
                                             and r["condition"] == c.name])) for m in methods}
                  for c in grid}
         robust = _robustness(rows, methods, cfg.bootstrap_reps)
+        verdicts = _verdicts(rows, methods, grid, cfg.bootstrap_reps)
         suffix = f"_{task}" if len(sections) > 1 else ""
         figs.append(plots.degradation_figure(
             grid, ratio, out / rd.FIGURES / f"degradation{suffix}.png",
@@ -500,8 +533,8 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
             "fidelity": {c: {m: vars(e) for m, e in v.items()} for c, v in fid.items()},
             "rms_u_minus_oracle": {c: {m: vars(e) for m, e in v.items()}
                                    for c, v in umiss.items()},
-            "robustness": {m: vars(e) for m, e in robust.items()}}
-        L += _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust)
+            "robustness": {m: vars(e) for m, e in robust.items()}, "verdicts": verdicts}
+        L += _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust, verdicts)
         across[task] = {"robustness": robust, "nominal": ratio["nominal"]}
     if len(sections) > 1:
         L[2:2] = _across_markdown(cfg, across)
@@ -551,7 +584,8 @@ def _across_markdown(cfg: GeneralizeConfig, across: dict[str, dict[str, Any]]) -
              *cells("nominal"), ""])
 
 
-def _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust) -> list[str]:
+def _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust, verdicts
+                   ) -> list[str]:
     grid, n = sec["grid"], sec["episodes"]
     L = [f"## {task}", "",
          f"- Runs: {', '.join(m for m in methods if m not in ev.BASELINE_METHODS)}, seeds "
@@ -572,6 +606,17 @@ def _task_markdown(cfg, task, sec, methods, ratio, fid, umiss, falls, robust) ->
                     "the compare's seeds, budget and SAC otherwise.")
     L += ["### Robustness score", "", md_row(["method", "robustness [95 % CI]"]), "|---|---|"]
     L += [md_row([m, robust[m].fmt(".3g")]) for m in methods]
+    if verdicts:
+        L += ["", "### Verdicts", "",
+              "P(A better than B): rliable's probability of improvement over seeds (Mann-Whitney), "
+              "95 % stratified-bootstrap CI; **supported** when the CI lies above 0.5, "
+              "**rejected** below, inconclusive otherwise. lhs has no RHS map: a learned RHS "
+              "that carries over to a design follows it more closely than lhs does.", "",
+              md_row(["claim", "A", "B", "P(A better) [95 % CI]", "verdict"]),
+              "|---|---|---|---|---|"]
+        L += [md_row([v["claim"], v["better"], v["worse"],
+                      stats.Estimate(**v["p_improvement"]).fmt(".2g"), v["verdict"]])
+              for v in verdicts]
     L += ["", "### Cost / oracle at each condition (IQM [95 % CI] over seeds)", "",
           md_row(["condition", "group", *methods]), "|---" * (len(methods) + 2) + "|"]
     for c in grid:

@@ -273,12 +273,6 @@ class HypothesesConfig:
         return designs, list(cfgs.values()), names
 
 
-def verdict(p: stats.Estimate) -> str:
-    if not math.isfinite(p.point):
-        return "n/a"
-    return "supported" if p.lo > 0.5 else "rejected" if p.hi < 0.5 else "inconclusive"
-
-
 # ---------------------------------------------------------------------------- the command
 def run_hypotheses(cfg: HypothesesConfig) -> Path:
     rd.init_worker()
@@ -332,7 +326,8 @@ def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, 
                 sign * np.array([r[c.metric] for r in res[c.worse]], float),
                 reps=cfg.bootstrap_reps)
             verdicts.append({"claim": c.claim, "better": c.better, "worse": c.worse,
-                             "metric": c.metric, "p_improvement": vars(p), "verdict": verdict(p),
+                             "metric": c.metric, "p_improvement": vars(p),
+                             "verdict": stats.verdict(p),
                              "better_iqm": vars(iqm[c.metric][c.better]),
                              "worse_iqm": vars(iqm[c.metric][c.worse])})
         if exp == "h1" and len(_tasks(arms)) > 1:  # across tasks: P averaged over tasks
@@ -343,7 +338,7 @@ def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, 
                                                      reps=cfg.bootstrap_reps)
                 verdicts.append({"claim": f"across the tasks, {claim}",
                                  "better": "dac", "worse": "e2e", "metric": metric,
-                                 "p_improvement": vars(p), "verdict": verdict(p)})
+                                 "p_improvement": vars(p), "verdict": stats.verdict(p)})
         if exp == "gamma":
             verdicts += _gamma_verdicts(res, cfg.bootstrap_reps, iqm["cost_ratio"])
         main_metric = comps[0].metric if comps else "cost_ratio"
@@ -399,7 +394,7 @@ def _gamma_verdicts(res, reps: int, ratio: dict[str, stats.Estimate]) -> list[di
     return [{"claim": "the best gamma moves with the LHS design (finding 1): under the fast "
                       "gains their best gamma beats the paper design's best",
              "better": best["fast"], "worse": other, "metric": "cost_ratio", "best": best,
-             "p_improvement": vars(p), "verdict": verdict(p)}]
+             "p_improvement": vars(p), "verdict": stats.verdict(p)}]
 
 
 LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",

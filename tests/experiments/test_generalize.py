@@ -95,6 +95,51 @@ def test_the_report_gives_rms_u_minus_u_star_at_every_condition(gen):
     assert f"{umiss['coulomb_0.3']['lhs']['point']:.3g}" in line
 
 
+def _p_better(x: list[float], y: list[float]) -> float:
+    """P(a draw of x beats one of y), ties half: the Mann-Whitney statistic, written out."""
+    return sum((a > b) + 0.5 * (a == b) for a in x for b in y) / (len(x) * len(y))
+
+
+def test_each_claim_gets_a_verdict_from_its_own_rows(gen):
+    """The retuning claim (a learned method follows the design in use more closely than lhs)
+    at the training design and each retuned one, and dac+rand against dac on robustness: each
+    P is the Mann-Whitney statistic of the claim's own results.csv rows, and the report lists
+    it beside the verdict its CI gives."""
+    root, report = gen
+    rows = _rows(root)
+    verdicts = json.loads((root / "gen" / rd.SUMMARY).read_text())["tasks"]["pendulum"]["verdicts"]
+    fid = [v for v in verdicts if v["metric"] == "fidelity"]
+    assert {(v["better"], v["condition"]) for v in fid} == {
+        (m, c) for m in ("dac", "e2e", RANDOMIZED) for c in ("nominal", "gains_fast",
+                                                                "integrator_on")}
+    val = lambda m, c, k: [rd.csv_float(r[k]) for r in rows  # noqa: E731
+                           if r["method"] == m and r["condition"] == c]
+    for v in fid:
+        mine, lhs = val(v["better"], v["condition"], "fidelity"), val("lhs", v["condition"], "fidelity")
+        assert len(mine) == 2 and len(lhs) == 1
+        assert v["p_improvement"]["point"] == pytest.approx(_p_better([-a for a in mine], [-lhs[0]]))
+        p = v["p_improvement"]
+        assert p["lo"] <= p["point"] <= p["hi"]
+        assert v["verdict"] == ("supported" if p["lo"] > 0.5 else "rejected" if p["hi"] < 0.5
+                                else "inconclusive")
+
+    def pass_rates(m):
+        return [sum(rd.csv_float(r["pass_rate"]) for r in rows if r["method"] == m
+                    and r["seed"] == s and r["condition"] != "nominal") / len(PICK)
+                for s in sorted({r["seed"] for r in rows if r["method"] == m})]
+
+    (rob,) = [v for v in verdicts if v["metric"] == "robustness"]
+    assert (rob["better"], rob["worse"]) == (RANDOMIZED, "dac")
+    assert rob["p_improvement"]["point"] == pytest.approx(
+        _p_better(pass_rates(RANDOMIZED), pass_rates("dac")))
+    table = report.read_text().split("### Verdicts")[1].split("###")[0]
+    body = [x.split(" | ") for x in table.splitlines() if x.startswith("| ") and "---" not in x]
+    assert [c[1] for c in body[1:]].count(RANDOMIZED) == 4  # 3 fidelity rows and robustness
+    assert len(body) == 1 + len(verdicts)  # the header, then one row a claim
+    for v in verdicts:
+        assert any(v["claim"] in x and v["verdict"] in x for x in table.splitlines())
+
+
 def test_conditions_reach_the_plant(gen):
     rows = _rows(gen[0])
     oracle = {r["condition"]: rd.csv_float(r["oracle_cost"]) for r in rows if r["method"] == "oracle"}

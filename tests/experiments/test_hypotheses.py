@@ -13,7 +13,7 @@ from agents import SACConfig
 from experiments import runs as rd
 from experiments import stats
 from experiments.cli import main as cli_main
-from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses, verdict
+from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)
@@ -77,13 +77,13 @@ def test_every_experiment_plans_its_runs_and_validates_their_keywords():
 
 
 def test_the_verdict_follows_the_interval():
-    assert verdict(stats.Estimate(0.9, 0.6, 1.0)) == "supported"
-    assert verdict(stats.Estimate(0.1, 0.0, 0.4)) == "rejected"
-    assert verdict(stats.Estimate(0.6, 0.3, 0.9)) == "inconclusive"
+    assert stats.verdict(stats.Estimate(0.9, 0.6, 1.0)) == "supported"
+    assert stats.verdict(stats.Estimate(0.1, 0.0, 0.4)) == "rejected"
+    assert stats.verdict(stats.Estimate(0.6, 0.3, 0.9)) == "inconclusive"
     better = stats.probability_of_improvement(np.arange(5, 10.0), np.arange(0, 5.0), reps=200)
-    assert better.point > 0.9 and verdict(better) == "supported"
+    assert better.point > 0.9 and stats.verdict(better) == "supported"
     worse = stats.probability_of_improvement(np.arange(0, 5.0), np.arange(5, 10.0), reps=200)
-    assert verdict(worse) == "rejected"
+    assert stats.verdict(worse) == "rejected"
 
 
 @pytest.mark.parametrize("argv, match", [
