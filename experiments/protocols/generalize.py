@@ -40,6 +40,7 @@ import concurrent.futures as cf
 import fnmatch
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -261,20 +262,28 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _cache_key(job: dict[str, Any]) -> Any:
-    """What a cached grid was evaluated for: the run and its checkpoint (a baseline: its
-    name, the task and the runs' keywords), the states, the threshold and every condition (a
-    changed condition is evaluated again)."""
+    """What a cached grid was evaluated for: the run (its folder, resolved: the same run given
+    as a relative or an absolute path is one run) and its checkpoint (a baseline: its name,
+    the task and the runs' keywords), the states, the threshold and every condition (a changed
+    condition is evaluated again)."""
     keys = ("baseline", "task", "env_kwargs") if "baseline" in job else ("run", "checkpoint")
-    return jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold")},
-                     "conditions": [vars(c) for c in job["grid"]]})
+    key = jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold")},
+                    "conditions": [vars(c) for c in job["grid"]]})
+    if "run" in key:
+        key["run"] = os.path.realpath(key["run"])
+    return key
 
 
 def _cached_rows(job: dict[str, Any]) -> list[dict[str, Any]] | None:
-    """The job's rows from ``OUT/evals/RUN.json`` when they were evaluated for this job."""
+    """The job's rows from ``OUT/evals/RUN.json`` when they were evaluated for this job (a
+    cache written with the run's path as given, before keys were resolved, is resolved here)."""
     cache = Path(job["cache"])
     if cache.is_file():
         saved = rd.read_json(cache)
-        if saved.get("key") == _cache_key(job):
+        key = saved.get("key")
+        if isinstance(key, dict) and "run" in key:
+            key = {**key, "run": os.path.realpath(key["run"])}
+        if key == _cache_key(job):
             return saved["rows"]
     return None
 

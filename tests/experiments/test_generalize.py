@@ -177,6 +177,20 @@ def test_a_second_generalize_reuses_every_runs_grid(gen, capsys):
                   and RANDOMIZED not in p.name) == ["pendulum__lhs.json", "pendulum__oracle.json"]
 
 
+def test_the_same_runs_given_by_a_relative_path_read_every_cached_grid(gen, monkeypatch):
+    """A cached grid belongs to the run, not to how its path was typed: the fixture wrote its
+    caches with absolute paths; the same folders named relative to the working directory
+    evaluate nothing again."""
+    root, _ = gen
+    evals = sorted((root / "gen" / "evals").glob("*.json"))
+    before = {p: p.stat().st_mtime_ns for p in evals}
+    monkeypatch.chdir(root)
+    report = run_generalize(GeneralizeConfig(runs=Path("cmp"), out=Path("gen"), conditions=PICK,
+                                             workers=1, progress=False, bootstrap_reps=50))
+    assert {p: p.stat().st_mtime_ns for p in evals} == before
+    assert "0 of 8 grids evaluated" in Path(report).read_text()
+
+
 def test_a_report_over_two_tasks_leads_with_a_table_across_them(gen, tmp_path):
     """Runs of two tasks under one folder: one section each, and a first table of every task's
     robustness score and nominal cost / oracle."""
