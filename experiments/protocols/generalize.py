@@ -267,10 +267,14 @@ def _cache_key(job: dict[str, Any]) -> Any:
     the task and the runs' keywords), the states, the threshold and every condition (a changed
     condition is evaluated again)."""
     keys = ("baseline", "task", "env_kwargs") if "baseline" in job else ("run", "checkpoint")
-    key = jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold")},
-                    "conditions": [vars(c) for c in job["grid"]]})
-    if "run" in key:
-        key["run"] = os.path.realpath(key["run"])
+    return _resolved(jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold")},
+                               "conditions": [vars(c) for c in job["grid"]]}))
+
+
+def _resolved(key: Any) -> Any:
+    """A cache key with its run folder resolved (a baseline's key, or none, as it is)."""
+    if isinstance(key, dict) and "run" in key:
+        return {**key, "run": os.path.realpath(key["run"])}
     return key
 
 
@@ -280,10 +284,7 @@ def _cached_rows(job: dict[str, Any]) -> list[dict[str, Any]] | None:
     cache = Path(job["cache"])
     if cache.is_file():
         saved = rd.read_json(cache)
-        key = saved.get("key")
-        if isinstance(key, dict) and "run" in key:
-            key = {**key, "run": os.path.realpath(key["run"])}
-        if key == _cache_key(job):
+        if _resolved(saved.get("key")) == _cache_key(job):
             return saved["rows"]
     return None
 
@@ -449,11 +450,16 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, 
 
 
 # ---------------------------------------------------------------------------- report
+def _values(rows, method: str, condition: str, key: str) -> np.ndarray:
+    """``key`` of ``method``'s rows at ``condition``: one value a seed (a baseline: one)."""
+    return np.array([r[key] for r in rows if r["method"] == method
+                     and r["condition"] == condition], float)
+
+
 def _estimates(rows, methods, grid, key, reps) -> dict[str, dict[str, stats.Estimate]]:
     """condition -> method -> IQM [95 % CI] over seeds of ``key``."""
     return {c.name: stats.interval_estimates(
-        {m: np.array([r[key] for r in rows if r["method"] == m and r["condition"] == c.name],
-                     float) for m in methods}, reps=reps) for c in grid}
+        {m: _values(rows, m, c.name, key) for m in methods}, reps=reps) for c in grid}
 
 
 def _pass_rates(rows, method: str) -> np.ndarray:
@@ -470,20 +476,20 @@ def _robustness(rows, methods, reps) -> dict[str, stats.Estimate]:
     return stats.interval_estimates({m: _pass_rates(rows, m) for m in methods}, reps=reps)
 
 
-def _verdicts(rows, methods, grid, reps) -> list[dict[str, Any]]:
+def _verdicts(rows, methods, designs, reps) -> list[dict[str, Any]]:
     """The study's two A-against-B claims, each a probability of improvement over seeds with its
-    95 % CI and verdict (``stats.verdict``): at every retuned design, each learned method
+    95 % CI and verdict (``stats.verdict``): at every design of ``designs`` (the fidelity
+    table's conditions: the training design and the retuned ones), each learned method
     follows the design more closely than lhs (a lower retuning fidelity: the learned RHS map
     carries over to gains it was not trained with, where lhs has no RHS map at all); and
     ``dac+rand``'s robustness score is higher than dac's (randomized training generalizes)."""
     learned = [m for m in methods if m not in ev.BASELINE_METHODS]
-    per = lambda m, c, key: np.array([r[key] for r in rows  # noqa: E731  one value a seed
-                                      if r["method"] == m and r["condition"] == c], float)
     out = []
-    for c in (c for c in grid if c.group in FIDELITY_GROUPS and "lhs" in methods):
+    for c in designs if "lhs" in methods else []:
         for m in learned:
-            p = stats.probability_of_improvement(-per(m, c.name, "fidelity"),
-                                                 -per("lhs", c.name, "fidelity"), reps=reps)
+            p = stats.probability_of_improvement(-_values(rows, m, c.name, "fidelity"),
+                                                 -_values(rows, "lhs", c.name, "fidelity"),
+                                                 reps=reps)
             out.append({"claim": f"{m} follows the LHS design in use ({c.label}) more closely "
                                  "than lhs",
                         "better": m, "worse": "lhs", "condition": c.name,
@@ -514,11 +520,10 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
         retuned = [c for c in grid if c.group in FIDELITY_GROUPS]  # the fidelity table's rows
         fid = _estimates(rows, methods, retuned, "fidelity", cfg.bootstrap_reps)
         umiss = _estimates(rows, methods, grid, "rms_u_minus_oracle", cfg.bootstrap_reps)
-        falls = {c.name: {m: float(np.mean([r["fall_rate"] for r in rows if r["method"] == m
-                                            and r["condition"] == c.name])) for m in methods}
-                 for c in grid}
+        falls = {c.name: {m: float(np.mean(_values(rows, m, c.name, "fall_rate")))
+                          for m in methods} for c in grid}
         robust = _robustness(rows, methods, cfg.bootstrap_reps)
-        verdicts = _verdicts(rows, methods, grid, cfg.bootstrap_reps)
+        verdicts = _verdicts(rows, methods, retuned, cfg.bootstrap_reps)
         suffix = f"_{task}" if len(sections) > 1 else ""
         figs.append(plots.degradation_figure(
             grid, ratio, out / rd.FIGURES / f"degradation{suffix}.png",
