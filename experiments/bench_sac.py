@@ -39,7 +39,7 @@ def project_steps_per_s(hidden: int, steps: int, *, implementation: str = "fast"
                         compile: bool = False) -> float:
     """Env steps/s of ``dacph train`` (training time only: no evaluation, no checkpoints)."""
     from experiments.protocols.train import TrainConfig, train  # noqa: PLC0415
-    from experiments import runs as rd  # noqa: PLC0415
+    from experiments import rundirs as rd  # noqa: PLC0415
 
     sac = SACConfig(hidden_sizes=(hidden, hidden), batch_size=hidden, utd_ratio=1.0,
                     critic_layer_norm=False, min_updates_per_episode=0,

@@ -11,7 +11,7 @@
     dacph hypotheses [--quick]                     the paper's claims, one experiment and verdict each
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
-last part); see experiments/runs.py for their layout. The verbs' code: experiments/protocols/.
+last part); see experiments/rundirs.py for their layout. The verbs' code: experiments/protocols/.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from typing import Annotated, Callable, Literal
 import tyro
 
 from experiments import evaluate as ev
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments.protocols.evaluate import EVAL_FIXED, evaluate_run
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, resume as resume_run, train
 
@@ -274,10 +274,10 @@ def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
 
 # ---------------------------------------------------------------------------- main
 from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E402
-from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
-from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 from experiments.protocols.generalize import GeneralizeConfig, run_generalize  # noqa: E402
 from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses  # noqa: E402
+from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
+from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {

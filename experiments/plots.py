@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from experiments.runs import atomic_write_bytes
+from experiments.files import atomic_write_bytes
 
 DPI = 130
 #: one color per method, fixed so every figure agrees

@@ -2,7 +2,7 @@
 
 Each run is one Ray task that needs one CPU (``num_cpus=1``) and calls the same module-level job
 as the process pool (``protocols.train.train_job``) after the same worker setup
-(:func:`experiments.runs.init_worker`: one torch thread, TorchRL's info logging off).
+(:func:`experiments.workers.init_worker`: one torch thread, TorchRL's info logging off).
 
 Without an address a local Ray of ``workers`` CPUs (default ``os.cpu_count()``) starts in this
 process and stops when the runs have ended; with one, the driver joins that cluster
@@ -17,10 +17,10 @@ node mounts at the same path, and every node needs the same installation of this
 Failures: a run that raises is reported with the others at the end (Ray does not retry it, it
 would fail the same way). A worker that dies (SIGKILL, out of memory, a lost node) is a system
 failure: Ray runs the task again, up to :data:`MAX_RETRIES` times, and the job resumes the
-interrupted run directory from its newest checkpoint (``runs.run_state``: same configuration,
-no summary.json yet), so the work before that checkpoint is kept and the rows stay those of an
-uninterrupted run. Ctrl-C cancels every task that has not ended (their workers are killed;
-runs are atomic and resume on the next start).
+interrupted run directory from its newest checkpoint (``provenance.run_state``: same
+configuration, no summary.json yet), so the work before that checkpoint is kept and the rows
+stay those of an uninterrupted run. Ctrl-C cancels every task that has not ended (their
+workers are killed; runs are atomic and resume on the next start).
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from experiments import runs as rd
+from experiments.workers import BackendError, RunTally, init_worker
 
 #: how often Ray runs a task again after its worker died (Ray's own default is 3 as well)
 MAX_RETRIES = 3
@@ -49,8 +49,8 @@ def require_ray():
     try:
         import ray  # noqa: PLC0415
     except ImportError as e:
-        raise rd.BackendError(f"--backend ray needs Ray, which is not installed ({e}); install "
-                              f"the project's ray extra: {INSTALL_HINT}") from None
+        raise BackendError(f"--backend ray needs Ray, which is not installed ({e}); install "
+                           f"the project's ray extra: {INSTALL_HINT}") from None
     return ray
 
 
@@ -58,8 +58,8 @@ def parse_address(address: str) -> tuple[str, int]:
     """``HOST:PORT`` (a Ray head node's GCS address) as (host, port), or a BackendError."""
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise rd.BackendError(f"--address {address!r} is not HOST:PORT (a Ray head node's "
-                              f"address, e.g. 10.0.0.5:6379)")
+        raise BackendError(f"--address {address!r} is not HOST:PORT (a Ray head node's "
+                           f"address, e.g. 10.0.0.5:6379)")
     return host, int(port)
 
 
@@ -69,8 +69,8 @@ def check_reachable(address: str) -> None:
     try:
         socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
     except OSError as e:
-        raise rd.BackendError(f"cannot reach a Ray cluster at --address {address} "
-                              f"({type(e).__name__}: {e}); {START_HINT}") from None
+        raise BackendError(f"cannot reach a Ray cluster at --address {address} "
+                           f"({type(e).__name__}: {e}); {START_HINT}") from None
 
 
 @contextmanager
@@ -83,9 +83,9 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
         check_reachable(address)
     if ray.is_initialized():
         if address is not None:
-            raise rd.BackendError(f"Ray is already initialized in this process; --address "
-                                  f"{address} cannot join another cluster (call ray.shutdown() "
-                                  f"first, or leave --address out to use this one)")
+            raise BackendError(f"Ray is already initialized in this process; --address "
+                               f"{address} cannot join another cluster (call ray.shutdown() "
+                               f"first, or leave --address out to use this one)")
         yield ray
         return
     try:
@@ -104,7 +104,7 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
         hint = (f"; if that cluster uses token authentication, set RAY_AUTH_MODE=token and give "
                 f"this machine its token (~/.ray/auth_token or RAY_AUTH_TOKEN); {START_HINT}"
                 if address else "")
-        raise rd.BackendError(f"could not {where} ({type(e).__name__}: {e}){hint}") from None
+        raise BackendError(f"could not {where} ({type(e).__name__}: {e}){hint}") from None
     try:
         yield ray
     finally:
@@ -114,7 +114,7 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
 def _run_one(job: Callable[[dict[str, Any]], tuple[str, bool, float]],
              cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
     """One run in a Ray worker: the process pool's worker setup, then the job."""
-    rd.init_worker()
+    init_worker()
     return job(cfg_dict)
 
 
@@ -122,13 +122,13 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
             workers: int | None, progress: bool, desc: str,
             address: str | None,
             on_done: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """:func:`experiments.runs.run_all` on Ray: one task per config, results in ``cfgs``
+    """:func:`experiments.pool.run_all` on Ray: one task per config, results in ``cfgs``
     order, ``on_done`` in the driver as each ends well, failures raised together at the end."""
     with connected(address, workers) as ray:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(_run_one)
         refs: dict[Any, int] = {}
         pending: list[Any] = []
-        tally = rd.RunTally(cfgs, progress=progress, desc=desc, on_done=on_done)
+        tally = RunTally(cfgs, progress=progress, desc=desc, on_done=on_done)
         try:
             for i, c in enumerate(cfgs):
                 d = c.to_dict()

@@ -15,7 +15,8 @@ import numpy as np
 
 from agents import SACConfig
 from experiments import evaluate as ev
-from experiments import runs
+from experiments import rundirs
+from experiments.files import atomic_write_text
 
 
 # ---------------------------------------------------------------------------- pieces
@@ -150,7 +151,7 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
     if s.get("rollouts_note"):
         lines += ["", f"**The recordings failed**: {s['rollouts_note']}. The numbers above are "
                   f"complete; `dacph eval RUN --record N` records again."]
-    runs.atomic_write_text(Path(run) / runs.REPORT, "\n".join(lines) + "\n")
+    atomic_write_text(Path(run) / rundirs.REPORT, "\n".join(lines) + "\n")
 
 
 def fall_text(env: dict[str, Any], *, otherwise: str) -> str:

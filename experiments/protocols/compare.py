@@ -4,7 +4,7 @@ Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfi
 ``oracle`` (no learning, run through the same training loop so their rows come from the same
 training initial states). Each (method, seed) is one training run in its own run directory
 ``out/runs/{task}__{method}__{seed}``; the runs go to the worker pool of
-:func:`experiments.runs.run_all` (forkserver context, ``max_workers = os.cpu_count()``, one torch
+:func:`experiments.pool.run_all` (forkserver context, ``max_workers = os.cpu_count()``, one torch
 thread per worker; or one Ray task per run with ``--backend ray``, locally or on the cluster at
 ``--address``) with the train protocol's job. A finished run already in ``out/runs`` is
 reused and an interrupted one resumed, so an interrupted compare continues.
@@ -33,12 +33,18 @@ import numpy as np
 from agents import SACConfig
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
+from experiments.checks import check_fields
+from experiments.files import atomic_write_text, csv_float, read_csv, write_csv, write_json
+from experiments.planning import plan_line
+from experiments.pool import backend_description, check_backend, plan_workers, run_all
 from experiments.protocols.evaluate import load_run_policy
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_job
+from experiments.provenance import run_state
 from experiments.report import (env_description, every, fall_text, fmt_range, jsonable, md_row,
                                 sac_changes)
+from experiments.workers import init_worker, worker_count
 
 #: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
 #: learned method, DESIGN 3.5).
@@ -141,8 +147,8 @@ class CompareConfig:
 
     def train_configs(self) -> list[TrainConfig]:
         """One TrainConfig per (method, seed), learned methods first (they take longest)."""
-        rd.check_fields(self, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
-                               "first_seed": 0, "episodes": 1, "eval_episodes": 1})
+        check_fields(self, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
+                            "first_seed": 0, "episodes": 1, "eval_episodes": 1})
         for m in self.methods:
             ev.check_method(m)
         ev.check_task(self.task)
@@ -172,13 +178,13 @@ class CompareConfig:
 # ---------------------------------------------------------------------------- reading runs
 def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
     """Final metrics (from eval.csv) and learning statistics (from metrics.csv) of one run."""
-    evals = rd.read_csv(run / rd.EVAL)
+    evals = read_csv(run / rd.EVAL)
     mine = [r for r in evals if r["policy"] == cfg.method]
     oracle = [r for r in evals if r["policy"] == "oracle"]
-    mean = lambda rows, k: float(np.mean([rd.csv_float(r[k]) for r in rows]))  # noqa: E731
+    mean = lambda rows, k: float(np.mean([csv_float(r[k]) for r in rows]))  # noqa: E731
     cost, o_cost = mean(mine, "cost"), mean(oracle, "cost")
-    rows = rd.read_csv(run / rd.METRICS)
-    curve = [(int(r["episode"]), rd.csv_float(r["eval_cost_ratio"])) for r in rows
+    rows = read_csv(run / rd.METRICS)
+    curve = [(int(r["episode"]), csv_float(r["eval_cost_ratio"])) for r in rows
              if r.get("eval_cost_ratio") not in (None, "")]
     ls = ev.learning_stats(curve)
     reached = ls["episodes_to_threshold"]
@@ -196,7 +202,7 @@ def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
         "relapses": ls["relapses"], "final_curve_ratio": ls["final_cost_ratio"],
         "curve_geomean_ratio": (math.nan if ls["curve_geomean_ratio"] is None
                                 else ls["curve_geomean_ratio"]),
-        "train_wall_s": rd.csv_float(rows[-1].get("wall_time_s")) if rows else math.nan,
+        "train_wall_s": csv_float(rows[-1].get("wall_time_s")) if rows else math.nan,
         "env_steps": int(rows[-1]["env_steps"]) if rows else 0,
         "train_falls": rd.training_falls(rows),
         # the reported policy's episode (select="best": chosen on the validation states) and
@@ -210,9 +216,9 @@ def _curves(runs: list[tuple[TrainConfig, Path]], key: str) -> dict[str, tuple[n
     """method -> (episodes, values [seeds, episodes]) of a metrics.csv column (nan when absent)."""
     out: dict[str, tuple[np.ndarray, list]] = {}
     for cfg, run in runs:
-        rows = [r for r in rd.read_csv(run / rd.METRICS) if r.get(key) not in (None, "")]
+        rows = [r for r in read_csv(run / rd.METRICS) if r.get(key) not in (None, "")]
         eps = np.array([int(r["episode"]) for r in rows])
-        vals = np.array([rd.csv_float(r[key]) for r in rows])
+        vals = np.array([csv_float(r[key]) for r in rows])
         prev = out.setdefault(cfg.method, (eps, []))
         full = np.full(prev[0].size, np.nan)
         idx = {e: i for i, e in enumerate(prev[0])}
@@ -253,17 +259,17 @@ def final_metrics(env: dict[str, Any]) -> tuple[tuple[str, str], ...]:
 
 def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
-    rd.init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
+    init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
-    rd.check_backend(cfg.backend, cfg.address)
+    check_backend(cfg.backend, cfg.address)
     cfgs = cfg.train_configs()
-    states = [rd.run_state(c) for c in cfgs]  # fails before anything starts if out/runs
+    states = [run_state(c) for c in cfgs]  # fails before anything starts if out/runs
     with rd.folder_lock(cfg.out, "compare"):     # holds other runs
         if cfg.progress:
-            print(rd.plan_line(states, cfgs=cfgs, workers=rd.plan_workers(
+            print(plan_line(states, cfgs=cfgs, workers=plan_workers(
                 cfg.backend, cfg.address, cfg.workers, len(cfgs))), flush=True)
-        done = rd.run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
-                          backend=cfg.backend, address=cfg.address)
+        done = run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+                       backend=cfg.backend, address=cfg.address)
         return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
 
 
@@ -350,8 +356,8 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
             for ep, val in zip(e, row):
                 curve_rows.append({"method": m, "seed": cfg.seed_list()[s], "episode": int(ep),
                                    "eval_cost": val})
-    rd.write_csv(out / "curves.csv", curve_rows)
-    rd.write_csv(out / "results.csv", results)
+    write_csv(out / "curves.csv", curve_rows)
+    write_csv(out / "results.csv", results)
     wall = time.perf_counter() - t0
     summary = {
         "task": cfg.task, "methods": methods, "seeds": n_seeds, "seed_list": cfg.seed_list(),
@@ -364,15 +370,15 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         "reached_threshold": reached,
         "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),
         "run_wall_s_sum": float(np.nansum([r["train_wall_s"] for r in results])),
-        "workers": rd.worker_count(cfg.workers, len(cfgs)),
+        "workers": worker_count(cfg.workers, len(cfgs)),
         "backend": cfg.backend, "address": cfg.address,
-        "ran_on": rd.backend_description(cfg.backend, cfg.address, cfg.workers, len(cfgs)),
+        "ran_on": backend_description(cfg.backend, cfg.address, cfg.workers, len(cfgs)),
         "wall_time_s": {"runs": t_runs, "total": wall},
         "files": {"figures": [str(p) for p in figs], "rollouts": [str(p) for p in rrd]},
     }
-    rd.write_json(out / "summary.json", jsonable(summary))
+    write_json(out / "summary.json", jsonable(summary))
     report = out / rd.REPORT
-    rd.atomic_write_text(report, _report(cfg, summary, table, results, figs))
+    atomic_write_text(report, _report(cfg, summary, table, results, figs))
     return report
 
 

@@ -13,7 +13,10 @@ from typing import Any
 
 from agents import make_baseline
 from experiments import evaluate as ev
-from experiments import runs as rd
+from experiments import rundirs as rd
+from experiments.checkpoints import latest_checkpoint, load_latest_checkpoint
+from experiments.checks import check_out_folder, check_whole
+from experiments.files import write_csv, write_json
 from experiments.protocols.train import TrainConfig, agent_specs, make_training_env
 
 
@@ -23,7 +26,7 @@ def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=
     runs, episode None)."""
     if cfg.method not in ev.LEARNED_METHODS:
         return make_baseline(cfg.method), None
-    latest = rd.load_latest_checkpoint(run)
+    latest = load_latest_checkpoint(run)
     if latest is None:
         raise rd.RunDirError(f"run {run} has no checkpoint in {run / rd.CHECKPOINTS}")
     ckpt = latest[2]
@@ -92,15 +95,15 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     if not rd.is_finished(run):
         raise rd.RunDirError(f"{run} has not finished training (no {rd.SUMMARY}); finish it "
                              f"first with `dacph train --resume {run}`")
-    rd.check_out_folder(out)
+    check_out_folder(out)
     overrides = dict(env_overrides or {})
     check_eval_overrides(overrides)
     if "gains" in overrides:
         overrides["gains"] = tuple(overrides["gains"])
     env_kwargs = {**cfg.env_kwargs(), **overrides}
     n = cfg.eval_episodes if episodes is None else episodes
-    rd.check_whole("--episodes", n, 1)
-    latest = rd.latest_checkpoint(run)
+    check_whole("--episodes", n, 1)
+    latest = latest_checkpoint(run)
     policy, policy_episode = load_policy(run, cfg)
     ckpt_episode = latest[0] if latest is not None else None
     rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy, episodes=n,
@@ -109,7 +112,7 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     if episodes is not None:
         tag_items.append(f"episodes={n}")
     folder = Path(out) if out is not None else run / "evals" / ("__".join(tag_items) or "default")
-    rd.write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
+    write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
     summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed,
                "episodes": ckpt_episode, "checkpoint_episode": ckpt_episode,
                "policy_episode": policy_episode if policy_episode is not None else ckpt_episode,
@@ -121,7 +124,7 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
         summary["rollouts"] = [str(Path(p).relative_to(folder)) for p in written]
         if why:
             summary["rollouts_note"] = why
-    rd.write_json(folder / rd.SUMMARY, summary)
+    write_json(folder / rd.SUMMARY, summary)
     return summary, folder
 
 

@@ -51,11 +51,18 @@ import numpy as np
 from envs.registry import merge_overrides
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
+from experiments.checkpoints import latest_checkpoint
+from experiments.checks import check_fields
+from experiments.files import atomic_write_text, write_csv, write_json
+from experiments.planning import plan_line
+from experiments.pool import process_pool, run_all
 from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
+from experiments.provenance import finished_runs, run_state
 from experiments.report import jsonable, md_row
+from experiments.workers import init_worker, worker_count
 
 #: the randomized policy's ranges, drawn per training episode: the grid's Coulomb and gear span
 RANDOMIZE = {"coulomb": (0.0, 0.3), "gear_error": (-0.2, 0.2)}
@@ -180,7 +187,7 @@ class GeneralizeConfig:
             raise FileNotFoundError(f"--runs {self.runs}: no such folder")
         if not (math.isfinite(self.threshold) and self.threshold > 0):
             raise ValueError(f"--threshold must be a number > 0, got {self.threshold!r}")
-        rd.check_fields(self, {"workers": 1, "bootstrap_reps": 20, "episodes": 1})
+        check_fields(self, {"workers": 1, "bootstrap_reps": 20, "episodes": 1})
         if self.task is not None:
             ev.check_task(self.task)
 
@@ -191,7 +198,7 @@ def find_runs(folder: Path, task: str | None = None, only: tuple[str, ...] = ()
     ``TASK/runs/``), as (config, run directory), sorted by task, method and seed; with
     ``only``, those whose folder name matches one of its shell patterns."""
     found = []
-    for run in rd.finished_runs(folder):
+    for run in finished_runs(folder):
         if only and not any(fnmatch.fnmatchcase(run.name, p) for p in only):
             continue
         cfg = TrainConfig.from_dict(rd.read_config(run))
@@ -211,7 +218,7 @@ def oracle_job(job: dict[str, Any]) -> list[ev.Rollout]:
     batch where the condition has a vector form)."""
     from agents import make_baseline  # noqa: PLC0415
 
-    rd.init_worker()
+    init_worker()
     env = ev.make_env(job["task"], "oracle", job["env_kwargs"])
     return ev.evaluate(env, make_baseline("oracle"), ev.eval_seeds(job["episodes"]))
 
@@ -245,7 +252,7 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
     cached = _cached_rows(job)
     if cached is not None:
         return cached
-    rd.init_worker()
+    init_worker()
     if "baseline" in job:
         label, seed, method, batched = job["baseline"], -1, "oracle", False
         policy = make_baseline(label)
@@ -257,7 +264,7 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
         env = ev.make_env(job["task"], method, _merged(job["env_kwargs"], cond.kwargs))
         rolls = ev.evaluate(env, policy, seeds, batched=batched)
         rows.append(_row(label, seed, cond, rolls, job["oracle"][cond.name], job["threshold"]))
-    rd.write_json(Path(job["cache"]), {"key": _cache_key(job), "rows": rows})
+    write_json(Path(job["cache"]), {"key": _cache_key(job), "rows": rows})
     return rows
 
 
@@ -308,7 +315,7 @@ def _randomized_configs(found: list[tuple[TrainConfig, Path]], out: Path, *,
 def run_generalize(cfg: GeneralizeConfig) -> Path:
     """Evaluate the runs over the grid and write the report; returns the path of report.md."""
     cfg.validate()
-    rd.init_worker()
+    init_worker()
     t0 = time.perf_counter()
     out = Path(cfg.out)
     source = Path(cfg.runs) if cfg.runs is not None else out / "compare"
@@ -340,12 +347,12 @@ def _train_and_evaluate(cfg: GeneralizeConfig, found: list[tuple[TrainConfig, Pa
         states = []
         for c in rcfgs:
             c.validate()
-            states.append(rd.run_state(c))
+            states.append(run_state(c))
         if cfg.progress:
-            print(rd.plan_line(states, "randomized dac runs", cfgs=rcfgs,
-                               workers=rd.worker_count(cfg.workers, len(rcfgs))), flush=True)
-        done = rd.run_all(rcfgs, train_job, workers=cfg.workers, progress=cfg.progress,
-                          desc="randomized dac")
+            print(plan_line(states, "randomized dac runs", cfgs=rcfgs,
+                            workers=worker_count(cfg.workers, len(rcfgs))), flush=True)
+        done = run_all(rcfgs, train_job, workers=cfg.workers, progress=cfg.progress,
+                       desc="randomized dac")
         found += [(c, Path(d["run"])) for c, d in zip(rcfgs, done)]
     t_train = time.perf_counter() - t0
     sections = {}
@@ -395,7 +402,7 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
     n = cfg.episodes or runs[0][0].eval_episodes
     jobs = []
     for c, run in runs:
-        latest = rd.latest_checkpoint(run)
+        latest = latest_checkpoint(run)
         jobs.append({"run": str(run), "checkpoint": latest[0] if latest else None, "episodes": n,
                      "threshold": cfg.threshold,
                      "task": task, "method": c.method, "label": _label(c), "seed": c.seed,
@@ -430,7 +437,7 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, 
         return [r for rows in cached for r in rows], 0
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="grid", desc="generalize",
                disable=not cfg.progress, dynamic_ncols=True)
-    pool = rd.process_pool(rd.worker_count(cfg.workers, max(len(todo), len(grid))))
+    pool = process_pool(worker_count(cfg.workers, max(len(todo), len(grid))))
     try:
         refs = [pool.submit(oracle_job, {"task": task, "episodes": n,
                                          "env_kwargs": _merged(base_kw, c.kwargs)}) for c in grid]
@@ -552,14 +559,14 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
         across[task] = {"robustness": robust, "nominal": ratio["nominal"]}
     if len(sections) > 1:
         L[2:2] = _across_markdown(cfg, across)
-    rd.write_csv(out / "results.csv", all_rows)
+    write_csv(out / "results.csv", all_rows)
     grids = sum(sec["grids"] for sec in sections.values())
     grids_new = sum(sec["evaluated"] for sec in sections.values())
     wall = time.perf_counter() - t0
     summary["wall_time_s"] = {"training": t_train, "total": wall}
     summary["grids"] = {"total": grids, "evaluated": grids_new}
     summary["figures"] = [str(p) for p in figs]
-    rd.write_json(out / rd.SUMMARY, jsonable(summary))
+    write_json(out / rd.SUMMARY, jsonable(summary))
     L += ["## Files", ""] + [f"- `{Path(p).relative_to(out)}`" for p in figs] + [
         "- `results.csv`: one row per run (or baseline) and condition; `summary.json`; "
         "`evals/`: each run's grid (reused when generalize runs again)", "",
@@ -567,7 +574,7 @@ def _write(cfg: GeneralizeConfig, sections: dict[str, dict[str, Any]], out: Path
         f"and the randomized policy where they ran; {grids_new} of {grids} grids evaluated, the "
         "others read from `evals/`).", ""]
     report = out / rd.REPORT
-    rd.atomic_write_text(report, "\n".join(L))
+    atomic_write_text(report, "\n".join(L))
     return report
 
 

@@ -63,11 +63,17 @@ from agents import SACConfig
 from dacph import PAPER_GAINS, PAPER_GAINS_FAST
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
+from experiments.checks import check_fields
+from experiments.files import atomic_write_text, write_csv, write_json
+from experiments.planning import plan_line
+from experiments.pool import run_all
 from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, train_job
+from experiments.provenance import run_state, same_runs
 from experiments.report import every, jsonable, md_row
+from experiments.workers import init_worker, worker_count
 
 EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive",
                "schedule", "shield")
@@ -275,30 +281,30 @@ class HypothesesConfig:
 
 # ---------------------------------------------------------------------------- the command
 def run_hypotheses(cfg: HypothesesConfig) -> Path:
-    rd.init_worker()
+    init_worker()
     t0 = time.perf_counter()
-    rd.check_fields(cfg, {"workers": 1, "bootstrap_reps": 20, "seeds": 1, "first_seed": 0,
-                          "episodes": 1})
+    check_fields(cfg, {"workers": 1, "bootstrap_reps": 20, "seeds": 1, "first_seed": 0,
+                       "episodes": 1})
     designs, cfgs, names = cfg.plan()
     for folder in cfg.runs_from:
         if not Path(folder).is_dir():
             raise FileNotFoundError(f"--runs-from {folder}: no such folder")
-    found = rd.same_runs(cfgs, cfg.runs_from)
+    found = same_runs(cfgs, cfg.runs_from)
     # a run found elsewhere is read (and its provenance checked) where it is
     actual = [replace(c, out=found[c.name].parent, name=found[c.name].name)
               if c.name in found else c for c in cfgs]
-    states = [rd.run_state(c) for c in actual]
+    states = [run_state(c) for c in actual]
     with rd.folder_lock(cfg.out, "hypotheses"):  # one protocol a folder (rd.folder_lock)
         if cfg.progress:
-            print(rd.plan_line(states, cfgs=actual,
-                               workers=rd.worker_count(cfg.workers, len(actual))), flush=True)
+            print(plan_line(states, cfgs=actual,
+                            workers=worker_count(cfg.workers, len(actual))), flush=True)
         return _run_and_report(cfg, designs, cfgs, names, found, actual, t0)
 
 
 def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, t0: float
                     ) -> Path:
-    done = rd.run_all(actual, train_job, workers=cfg.workers, progress=cfg.progress,
-                      desc="hypotheses")
+    done = run_all(actual, train_job, workers=cfg.workers, progress=cfg.progress,
+                   desc="hypotheses")
     t_runs = time.perf_counter() - t0
     by_name = {c.name: cmp.run_result(d["run"], a) for c, a, d in zip(cfgs, actual, done)}
     out = Path(cfg.out)
@@ -349,7 +355,7 @@ def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, 
     fig = plots.hypotheses_figure(panels, out / rd.FIGURES / "hypotheses.png",
                                   title=f"dacph hypotheses: IQM and 95 % CI over {len(seeds)} "
                                         f"seeds ({seeds[0]}..{seeds[-1]})")
-    rd.write_csv(out / "results.csv", rows)
+    write_csv(out / "results.csv", rows)
     wall = time.perf_counter() - t0
     summary = {"seeds": seeds, "quick": cfg.quick, "sac": (cmp.quick_sac(cfg.sac) if cfg.quick
                                                            else cfg.sac).to_dict(),
@@ -363,9 +369,9 @@ def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, 
                "experiments": {e: {k: v for k, v in s.items() if k != "_iqm"}
                                for e, s in sections.items()},
                "wall_time_s": {"runs": t_runs, "total": wall}, "figure": str(fig)}
-    rd.write_json(out / rd.SUMMARY, jsonable(summary))
+    write_json(out / rd.SUMMARY, jsonable(summary))
     report = out / rd.REPORT
-    rd.atomic_write_text(report, _markdown(cfg, designs, sections, summary, fig))
+    atomic_write_text(report, _markdown(cfg, designs, sections, summary, fig))
     return report
 
 

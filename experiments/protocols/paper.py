@@ -30,8 +30,10 @@ from agents import SACConfig, make_baseline
 from dacph import PAPER_GAINS, PAPER_GAINS_FAST
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
+from experiments.checks import check_fields
+from experiments.files import atomic_write_text, read_csv, write_csv, write_json
 from experiments.protocols.compare import DEFAULT_SAC, QUICK_TRAIN, SAC_REASONS, quick_sac
 from experiments.protocols.evaluate import load_run_policy
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_or_reuse
@@ -95,8 +97,8 @@ class PaperConfig:
 
     def validate(self) -> None:
         """Every argument checked before anything is written."""
-        rd.check_fields(self, {"episodes": 1, "seed": 0, "rollouts": 1, "record": 0,
-                               "window": 1, "integrator_rollout": 0})
+        check_fields(self, {"episodes": 1, "seed": 0, "rollouts": 1, "record": 0,
+                            "window": 1, "integrator_rollout": 0})
         if self.integrator_rollout >= self.rollouts:
             raise ValueError(f"--integrator-rollout must be below --rollouts ({self.rollouts}), "
                              f"got {self.integrator_rollout}")
@@ -252,7 +254,7 @@ def _run_paper(cfg: PaperConfig, t_start: float) -> Path:
         run = train_or_reuse(tcfg)
     t_train = time.perf_counter() - t_start
     policy, ckpt_episode = load_run_policy(run)
-    metrics_rows = rd.read_csv(run / rd.METRICS)
+    metrics_rows = read_csv(run / rd.METRICS)
 
     # --- (a), (b), (c): the same policy, the same initial states
     seeds = ev.eval_seeds(cfg.rollouts)
@@ -304,10 +306,10 @@ def _run_paper(cfg: PaperConfig, t_start: float) -> Path:
                "experiments": summ, "integrator": integrator, "training": training,
                "wall_time_s": {"train": t_train, "total": time.perf_counter() - t_start},
                "files": {"figures": [str(p) for p in figs], "rollouts": [str(p) for p in rrd]}}
-    rd.write_json(out / "summary.json", jsonable(summary))
-    rd.write_csv(out / "rollouts.csv", [r for s in sc.values() for r in s["rows"]])
+    write_json(out / "summary.json", jsonable(summary))
+    write_csv(out / "rollouts.csv", [r for s in sc.values() for r in s["rows"]])
     report = out / rd.REPORT
-    rd.atomic_write_text(report, _report(cfg, tcfg, summary, figs))
+    atomic_write_text(report, _report(cfg, tcfg, summary, figs))
     return report
 
 

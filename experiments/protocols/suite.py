@@ -30,11 +30,17 @@ import numpy as np
 from agents import SACConfig
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
+from experiments.checks import check_fields
+from experiments.files import atomic_write_text, csv_float, read_csv, write_csv, write_json
+from experiments.planning import plan_line
+from experiments.pool import backend_description, check_backend, plan_workers, run_all
 from experiments.protocols import compare as cmp
 from experiments.protocols.train import train_job
+from experiments.provenance import run_state
 from experiments.report import jsonable, md_row
+from experiments.workers import init_worker
 
 #: --quick: per-task budget capped at this many episodes (the quick SAC of compare --quick)
 QUICK_EPISODES = 20
@@ -127,11 +133,11 @@ class SuiteConfig:
 
 def run_suite(cfg: SuiteConfig) -> Path:
     """Run or reuse every task's compare, then write the leaderboard; returns leaderboard.md."""
-    rd.init_worker()
+    init_worker()
     t0 = time.perf_counter()
-    rd.check_backend(cfg.backend, cfg.address)
-    rd.check_fields(cfg, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
-                          "first_seed": 0, "episodes": 1})
+    check_backend(cfg.backend, cfg.address)
+    check_fields(cfg, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
+                       "first_seed": 0, "episodes": 1})
     tasks = cfg.resolved_tasks()
     for m in cfg.methods:
         ev.check_method(m)
@@ -140,7 +146,7 @@ def run_suite(cfg: SuiteConfig) -> Path:
     compares = {t: cfg.compare_config(t) for t in tasks}
     plan = {t: c.train_configs() for t, c in compares.items()}  # validates before anything runs
     flat = [c for t in tasks for c in plan[t]]
-    states = [rd.run_state(c) for c in flat]
+    states = [run_state(c) for c in flat]
     # each task's place in ``flat``
     span = {t: range(sum(len(plan[u]) for u in tasks[:j]), sum(len(plan[u]) for u in tasks[:j + 1]))
             for j, t in enumerate(tasks)}
@@ -172,12 +178,12 @@ def run_suite(cfg: SuiteConfig) -> Path:
 
     with rd.folder_lock(cfg.out, "suite"):  # one suite a folder: a second is refused here
         if cfg.progress:
-            print(rd.plan_line(states, f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}",
-                               cfgs=flat, workers=rd.plan_workers(cfg.backend, cfg.address,
-                                                                  cfg.workers, len(flat))),
+            print(plan_line(states, f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}",
+                            cfgs=flat, workers=plan_workers(cfg.backend, cfg.address,
+                                                            cfg.workers, len(flat))),
                   flush=True)
-        rd.run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
-                   backend=cfg.backend, address=cfg.address, on_done=on_done)
+        run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
+                backend=cfg.backend, address=cfg.address, on_done=on_done)
         t_runs = time.perf_counter() - t0
         for t in tasks:
             if t not in reports:
@@ -190,17 +196,17 @@ def _scores(tasks, compares) -> tuple[list[dict[str, Any]], list[str]]:
     """One row per (task, method, seed) from each task's results.csv, with its score."""
     rows = []
     for t in tasks:
-        for r in rd.read_csv(Path(compares[t].out) / "results.csv"):
-            cost, oracle = rd.csv_float(r["eval_cost"]), rd.csv_float(r["oracle_cost"])
+        for r in read_csv(Path(compares[t].out) / "results.csv"):
+            cost, oracle = csv_float(r["eval_cost"]), csv_float(r["oracle_cost"])
             rows.append({"task": t, "method": r["method"], "seed": int(r["seed"]),
                          "eval_cost": cost, "oracle_cost": oracle,
-                         "cost_ratio": rd.csv_float(r["cost_ratio"]),
+                         "cost_ratio": csv_float(r["cost_ratio"]),
                          "score": oracle / cost if cost > 0 else math.nan,
-                         "rms_u_minus_oracle": rd.csv_float(r["rms_u_minus_oracle"]),
+                         "rms_u_minus_oracle": csv_float(r["rms_u_minus_oracle"]),
                          "falls": int(r["falls"]),
                          "episodes_to_threshold": r["episodes_to_threshold"] or None,
                          "selected_episode": r.get("selected_episode") or None,
-                         "last_cost_ratio": rd.csv_float(r.get("last_cost_ratio") or "nan")})
+                         "last_cost_ratio": csv_float(r.get("last_cost_ratio") or "nan")})
     methods = list(dict.fromkeys(r["method"] for r in rows))
     return rows, methods
 
@@ -241,7 +247,7 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     # the same count for the last policy of each run (nan: the last policy is the reported one)
     within_last = _within(rows, tasks, methods, lambda r: (
         r["last_cost_ratio"] if math.isfinite(r["last_cost_ratio"]) else r["cost_ratio"]))
-    rd.write_csv(out / "scores.csv", rows)
+    write_csv(out / "scores.csv", rows)
     task_summary = {t: rd.read_json(Path(compares[t].out) / "summary.json") for t in tasks}
     summary = {
         "tasks": list(tasks), "pending_tasks": list(pending),
@@ -264,17 +270,17 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
         **{k: sum(task_summary[t][k] for t in tasks) for k in ("run_wall_s_sum", "runs_reused",
                                                               "runs")},
         "backend": cfg.backend, "address": cfg.address,
-        "ran_on": rd.backend_description(cfg.backend, cfg.address, cfg.workers,
-                                         sum(len(compares[t].train_configs()) for t in tasks)),
+        "ran_on": backend_description(cfg.backend, cfg.address, cfg.workers,
+                                      sum(len(compares[t].train_configs()) for t in tasks)),
         "reports": {t: str(p) for t, p in reports.items()},
         "figures": [str(fig), str(bars)],
     }
-    rd.write_json(out / "summary.json", jsonable(summary))
+    write_json(out / "summary.json", jsonable(summary))
     path = out / "leaderboard.md"
     falls = {(t, m): sum(r["falls"] for r in rows if r["task"] == t and r["method"] == m)
              for t in tasks for m in methods}
-    rd.atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
-                                         within, falls, compares, [fig, bars], within_last))
+    atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
+                                      within, falls, compares, [fig, bars], within_last))
     return path
 
 

@@ -23,7 +23,7 @@ evaluation's recorded episodes step the single env (experiments/evaluate.py).
 
 For the protocols that reuse runs (compare, paper, suite): ``train_or_reuse`` trains, resumes or
 reuses the run at its place in ``out``, and ``train_job`` is that as the job they hand the worker
-pool (``experiments.runs.run_all``).
+pool (``experiments.pool.run_all``).
 """
 from __future__ import annotations
 
@@ -46,7 +46,12 @@ import tyro
 from agents import SACConfig, make_baseline
 from experiments import evaluate as ev
 from experiments import plots
-from experiments import runs as rd
+from experiments import rundirs as rd
+from experiments.checkpoints import (atomic_torch_save, checkpoint_path, latest_checkpoint,
+                                     load_latest_checkpoint, prune_checkpoints)
+from experiments.checks import check_fields
+from experiments.files import write_csv, write_json
+from experiments.provenance import code_provenance, result_config, run_state
 from experiments.report import write_run_report
 
 if TYPE_CHECKING:
@@ -146,9 +151,9 @@ class TrainConfig:
     def validate(self) -> None:
         ev.check_task(self.task)
         ev.check_method(self.method)
-        rd.check_fields(self, {"seed": 0, "episodes": 1, "eval_every": 0, "checkpoint_every": 0,
-                               "record_episodes": 0, "eval_episodes": 1,
-                               "curve_eval_episodes": 1, "keep_checkpoints": 1})
+        check_fields(self, {"seed": 0, "episodes": 1, "eval_every": 0, "checkpoint_every": 0,
+                            "record_episodes": 0, "eval_episodes": 1,
+                            "curve_eval_episodes": 1, "keep_checkpoints": 1})
         if self.select not in ("best", "last"):
             raise ValueError(f"--select must be 'best' or 'last', got {self.select!r}")
         if self.select == "best" and not self.eval_every:
@@ -284,17 +289,17 @@ def train(cfg: TrainConfig, *, stop_after: int | None = None) -> Path:
     name = cfg.name or rd.run_name(cfg.task, cfg.method, cfg.seed)
     with rd.run_lock(Path(cfg.out) / name):
         run = rd.new_run_dir(cfg.out, name)
-        rd.write_json(run / rd.CONFIG, cfg.to_dict())
-        rd.write_json(run / rd.PROVENANCE, provenance(cfg))
+        write_json(run / rd.CONFIG, cfg.to_dict())
+        write_json(run / rd.PROVENANCE, provenance(cfg))
         return _run(run, cfg, checkpoint=None, stop_after=stop_after)
 
 
 def provenance(cfg: TrainConfig) -> dict[str, Any]:
     """What config.json does not pin: the environment keywords the run's evaluation and
     training episodes resolve to (the task's design included), the package version and the
-    source hash. A run is reused only when this matches (``experiments.runs.run_state``)."""
+    source hash. A run is reused only when this matches (``experiments.provenance.run_state``)."""
     kw = cfg.env_kwargs()
-    return {**rd.code_provenance(),
+    return {**code_provenance(),
             "evaluation_env": ev.resolved_env_kwargs(cfg.task, cfg.method, kw),
             "training_env": ev.resolved_env_kwargs(cfg.task, cfg.method, kw, training=True)}
 
@@ -312,10 +317,10 @@ def _resume(run: Path, *, stop_after: int | None) -> Path:
                              f"resume. Evaluate it with `dacph eval {run}` or train a new run.")
     cfg = TrainConfig.from_dict(rd.read_config(run))
     cfg.validate()
-    latest = rd.load_latest_checkpoint(run)
+    latest = load_latest_checkpoint(run)
     ckpt = latest[2] if latest else None
     if ckpt is not None:
-        diff = rd.config_diff(rd.result_config(ckpt["config"]), rd.result_config(cfg.to_dict()))
+        diff = rd.config_diff(result_config(ckpt["config"]), result_config(cfg.to_dict()))
         if diff:
             raise rd.RunDirError(f"checkpoint {latest[1]} does not match {run / rd.CONFIG}: "
                                  + "; ".join(diff))
@@ -324,13 +329,13 @@ def _resume(run: Path, *, stop_after: int | None) -> Path:
 
 def train_or_reuse(cfg: TrainConfig) -> Path:
     """The finished run ``cfg.out / cfg.name``: reused when finished, resumed when interrupted,
-    trained otherwise (see :func:`experiments.runs.run_state`)."""
+    trained otherwise (see :func:`experiments.provenance.run_state`)."""
     run = Path(cfg.out) / cfg.name
     if rd.is_finished(run):  # final (summary.json is written last): read without the lock,
-        rd.run_state(cfg, provenance(cfg))  # which a read-only folder could not hold
+        run_state(cfg, provenance(cfg))  # which a read-only folder could not hold
         return run
     with rd.run_lock(run):  # decided and done by one process (rd.run_lock)
-        state = rd.run_state(cfg, provenance(cfg))
+        state = run_state(cfg, provenance(cfg))
         if state == "finished":
             return run
         if state == "interrupted":
@@ -341,7 +346,7 @@ def train_or_reuse(cfg: TrainConfig) -> Path:
 
 
 def train_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
-    """The worker pool's job (``experiments.runs.run_all``): (run directory, reused?, wall
+    """The worker pool's job (``experiments.pool.run_all``): (run directory, reused?, wall
     seconds) of one TrainConfig, given as its dict."""
     cfg = TrainConfig.from_dict(cfg_dict)
     t0 = time.perf_counter()
@@ -354,16 +359,16 @@ def train_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
 def _run(run: Path, cfg: TrainConfig, *, checkpoint: dict | None, stop_after: int | None) -> Path:
     """The training session, with a failure marked in the run directory (``FAILED``, the
     error and the last checkpoint's episode): a corrected rerun into the same place then
-    replaces the run instead of being refused (``experiments.runs.run_state``). An
+    replaces the run instead of being refused (``experiments.provenance.run_state``). An
     interruption (Ctrl-C, a kill) is not a failure: the run resumes."""
     (run / rd.FAILED).unlink(missing_ok=True)
     try:
         return _session(run, cfg, checkpoint=checkpoint, stop_after=stop_after)
     except Exception as e:
-        latest = rd.latest_checkpoint(run)
-        rd.write_json(run / rd.FAILED, {"error": f"{type(e).__name__}: {e}",
-                                        "last_checkpoint_episode": latest[0] if latest else None,
-                                        "config": cfg.to_dict()})
+        latest = latest_checkpoint(run)
+        write_json(run / rd.FAILED, {"error": f"{type(e).__name__}: {e}",
+                                     "last_checkpoint_episode": latest[0] if latest else None,
+                                     "config": cfg.to_dict()})
         raise
 
 
@@ -393,7 +398,7 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                 raise rd.RunDirError(f"checkpoint of {run} does not fit the run's config: {e}")
         prog = _Progress(**checkpoint["progress"])
         # rows a killed session wrote after this checkpoint are dropped here and recomputed
-        rd.write_csv(run / rd.METRICS, prog.rows)
+        write_csv(run / rd.METRICS, prog.rows)
     if checkpoint is not None:
         env.restore(checkpoint["reset_stream"])
         _set_rng_state(checkpoint["rng"])
@@ -469,7 +474,7 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                         best = agent.policy_snapshot()
                 row["wall_time_s"] = prog.train_time_s + prog.eval_time_s
                 prog.rows.append(row)
-                rd.write_csv(run / rd.METRICS, prog.rows)
+                write_csv(run / rd.METRICS, prog.rows)
                 done = prog.episode >= cfg.episodes
                 if done or (cfg.checkpoint_every and prog.episode % cfg.checkpoint_every == 0):
                     _save_checkpoint(run, cfg, prog, agent, env, best)
@@ -488,7 +493,7 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
         env.close()
     if prog.episode < cfg.episodes:
         return run  # interrupted on purpose (stop_after); `resume` continues
-    if rd.latest_checkpoint(run) is None or rd.latest_checkpoint(run)[0] < prog.episode:
+    if latest_checkpoint(run) is None or latest_checkpoint(run)[0] < prog.episode:
         _save_checkpoint(run, cfg, prog, agent, env, best)
     _finish(run, cfg, policy, prog, best)
     return run
@@ -515,7 +520,7 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
                      "last_policy": {k: last_summary[k] for k in LAST_POLICY_KEYS}}
     elif cfg.method in ev.LEARNED_METHODS:
         selection = {"select": "last", "selected_episode": prog.episode}
-    rd.write_csv(run / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
+    write_csv(run / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
     curve = [(r["episode"], r["eval_cost_ratio"]) for r in prog.rows
              if r.get("eval_cost_ratio") is not None]
     summary: dict[str, Any] = {
@@ -541,7 +546,7 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     if why:
         summary["rollouts_note"] = why
     write_run_report(run, summary)  # it names a recording failure
-    rd.write_json(run / rd.SUMMARY, summary)
+    write_json(run / rd.SUMMARY, summary)
     return summary
 
 
@@ -557,8 +562,8 @@ def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAge
         "reset_stream": seeded.state(),
         "progress": dataclasses.asdict(prog),
     }
-    rd.atomic_torch_save(rd.checkpoint_path(run, prog.episode), ckpt)
-    rd.prune_checkpoints(run, cfg.keep_checkpoints)
+    atomic_torch_save(checkpoint_path(run, prog.episode), ckpt)
+    prune_checkpoints(run, cfg.keep_checkpoints)
     if os.environ.get(KILL_AFTER_CHECKPOINT) == str(prog.episode):
         os.kill(os.getpid(), signal.SIGKILL)  # fault injection: a crash at a known point
 

@@ -15,7 +15,7 @@ import pytest
 
 import envs
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments.cli import main
 from experiments.protocols.train import TrainConfig
 

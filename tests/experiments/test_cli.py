@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments.cli import VERBS, main, merge_repeated, parse_seeds
 
 TINY = ["--episodes", "2", "--curve-eval-episodes", "1", "--eval-episodes", "1",
@@ -54,7 +54,7 @@ def test_parsing_listing_and_refusing_load_no_torch_matplotlib_or_rliable(tmp_pa
     functions, so a missing import on first use fails there."""
     code = (
         "import sys\n"
-        "from experiments import runs as rd\n"
+        "from experiments import rundirs as rd\n"
         "from experiments.cli import main\n"
         "out = sys.argv[1]\n"
         "codes = [main(['list']), main(['train', '--task', 'nope', '--out', out])]\n"

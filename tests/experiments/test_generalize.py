@@ -9,11 +9,13 @@ from pathlib import Path
 import pytest
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments.cli import main as cli_main
+from experiments.files import csv_float, read_csv, write_json
 from experiments.protocols.compare import CompareConfig, run_compare
 from experiments.protocols.generalize import (RANDOMIZED, GeneralizeConfig, conditions,
                                               run_generalize)
+from experiments.provenance import finished_runs
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)
@@ -33,7 +35,7 @@ def gen(tmp_path_factory) -> tuple[Path, Path]:
 
 
 def _rows(root: Path) -> list[dict[str, str]]:
-    return rd.read_csv(root / "gen" / "results.csv")
+    return read_csv(root / "gen" / "results.csv")
 
 
 def test_every_run_and_baseline_is_scored_at_every_condition(gen):
@@ -65,9 +67,9 @@ def test_the_oracles_fidelity_is_zero_and_lhs_follows_the_design_closely(gen):
     # reference every run is scored on (one batch where the condition allows): they must agree
     oracle = [r for r in rows if r["method"] == "oracle"]
     for r in oracle:
-        assert abs(rd.csv_float(r["fidelity"])) < 1e-9
-        assert rd.csv_float(r["cost_ratio"]) == pytest.approx(1.0)
-    lhs = {r["condition"]: rd.csv_float(r["fidelity"]) for r in rows if r["method"] == "lhs"}
+        assert abs(csv_float(r["fidelity"])) < 1e-9
+        assert csv_float(r["cost_ratio"]) == pytest.approx(1.0)
+    lhs = {r["condition"]: csv_float(r["fidelity"]) for r in rows if r["method"] == "lhs"}
     assert 0 < lhs["nominal"] < 0.05 and 0 < lhs["gains_fast"] < 0.05
     # Coulomb friction the LHS does not know pulls lhs away from the oracle's loop
     assert lhs["coulomb_0.3"] > 3 * lhs["nominal"]
@@ -82,7 +84,7 @@ def test_the_report_gives_rms_u_minus_u_star_at_every_condition(gen):
     s = json.loads((root / "gen" / rd.SUMMARY).read_text())["tasks"]["pendulum"]
     umiss = s["rms_u_minus_oracle"]
     assert set(umiss) == {"nominal", *PICK}
-    lhs_rows = {r["condition"]: rd.csv_float(r["rms_u_minus_oracle"])
+    lhs_rows = {r["condition"]: csv_float(r["rms_u_minus_oracle"])
                 for r in _rows(root) if r["method"] == "lhs"}
     for c in umiss:
         if c != "delay_1":
@@ -112,7 +114,7 @@ def test_each_claim_gets_a_verdict_from_its_own_rows(gen):
     assert {(v["better"], v["condition"]) for v in fid} == {
         (m, c) for m in ("dac", "e2e", RANDOMIZED) for c in ("nominal", "gains_fast",
                                                                 "integrator_on")}
-    val = lambda m, c, k: [rd.csv_float(r[k]) for r in rows  # noqa: E731
+    val = lambda m, c, k: [csv_float(r[k]) for r in rows  # noqa: E731
                            if r["method"] == m and r["condition"] == c]
     for v in fid:
         mine, lhs = val(v["better"], v["condition"], "fidelity"), val("lhs", v["condition"], "fidelity")
@@ -124,7 +126,7 @@ def test_each_claim_gets_a_verdict_from_its_own_rows(gen):
                                 else "inconclusive")
 
     def pass_rates(m):
-        return [sum(rd.csv_float(r["pass_rate"]) for r in rows if r["method"] == m
+        return [sum(csv_float(r["pass_rate"]) for r in rows if r["method"] == m
                     and r["seed"] == s and r["condition"] != "nominal") / len(PICK)
                 for s in sorted({r["seed"] for r in rows if r["method"] == m})]
 
@@ -142,7 +144,7 @@ def test_each_claim_gets_a_verdict_from_its_own_rows(gen):
 
 def test_conditions_reach_the_plant(gen):
     rows = _rows(gen[0])
-    oracle = {r["condition"]: rd.csv_float(r["oracle_cost"]) for r in rows if r["method"] == "oracle"}
+    oracle = {r["condition"]: csv_float(r["oracle_cost"]) for r in rows if r["method"] == "oracle"}
     for c in PICK:  # the oracle's own cost moves with each condition
         assert not math.isclose(oracle[c], oracle["nominal"], rel_tol=1e-6), c
 
@@ -243,7 +245,7 @@ def test_only_evaluates_the_runs_its_patterns_name(gen, tmp_path):
                               episodes=1, sac=TINY_SAC, env=("episode_seconds=1", "reward=port"),
                               eval_episodes=2, record=0, workers=1, progress=False,
                               bootstrap_reps=50))
-    (port_run,) = rd.finished_runs(tmp_path / "port")
+    (port_run,) = finished_runs(tmp_path / "port")
     shutil.copytree(port_run, mixed / "runs" / "pendulum__dac__reward-port__0")
     with pytest.raises(ValueError, match="must share their environment keywords.*--only PATTERN"):
         run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g0", randomized=False,
@@ -252,7 +254,7 @@ def test_only_evaluates_the_runs_its_patterns_name(gen, tmp_path):
     run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g", randomized=False,
                                     only=("*reward-port*",), conditions=("delay_1",),
                                     workers=1, progress=False, bootstrap_reps=50))
-    rows = rd.read_csv(tmp_path / "g" / "results.csv")
+    rows = read_csv(tmp_path / "g" / "results.csv")
     assert {(r["method"], r["seed"]) for r in rows} == {("dac", "0"), ("lhs", "-1"),
                                                         ("oracle", "-1")}
     assert sorted(p.name for p in (tmp_path / "g" / "evals").iterdir()) == [
@@ -262,7 +264,7 @@ def test_only_evaluates_the_runs_its_patterns_name(gen, tmp_path):
     shutil.copytree(mixed / "runs" / "pendulum__dac__0", twin)
     cfg = rd.read_config(twin)
     cfg["sac"]["gamma"] = 0.9
-    rd.write_json(twin / rd.CONFIG, cfg)
+    write_json(twin / rd.CONFIG, cfg)
     with pytest.raises(ValueError, match="two pendulum runs of dac seed 0: pendulum__dac__0 "
                                          "and pendulum__dac__gamma"):
         run_generalize(GeneralizeConfig(runs=mixed, out=tmp_path / "g2", randomized=False,

@@ -10,10 +10,12 @@ import numpy as np
 import pytest
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
 from experiments.cli import main as cli_main
+from experiments.files import read_csv
 from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses
+from experiments.provenance import same_runs
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)
@@ -53,7 +55,7 @@ def test_runs_are_shared_between_experiments(hyp):
     assert "pendulum__dac__default" in settings and "pendulum__dac__gamma-0.99" not in settings
     # dac, e2e, port/both, integrator on, gammas, the two adaptive settings
     assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 2
-    rows = rd.read_csv(hyp / "results.csv")
+    rows = read_csv(hyp / "results.csv")
     same = {r["run"] for r in rows if r["arm"] in ("dac@pendulum", "reward=state",
                                                    "gamma=0.99, paper gains")}
     assert len(same) == 2  # one run per seed
@@ -119,8 +121,8 @@ def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
     assert s["runs_from"] == {str(cmp_out): 2}
     assert sorted(p.name for p in (out / "runs").iterdir() if p.name != rd.LOCKS) == [
         "pendulum__dac__default__12", "pendulum__e2e__default__12"]
-    theirs = {(r["method"], r["seed"]): r for r in rd.read_csv(cmp_out / "results.csv")}
-    for r in rd.read_csv(out / "results.csv"):
+    theirs = {(r["method"], r["seed"]): r for r in read_csv(cmp_out / "results.csv")}
+    for r in read_csv(out / "results.csv"):
         if r["seed"] == "11":
             assert Path(r["run"]).parent == cmp_out / "runs"
             mine = theirs[(r["method"], "11")]
@@ -129,9 +131,9 @@ def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
     (c,) = [c for c in HypothesesConfig(experiments=("h1",), tasks=("pendulum",), first_seed=11,
                                         seeds=2, episodes=1, sac=TINY_SAC, quick=True).plan()[1]
             if c.method == "dac" and c.seed == 11]
-    assert rd.same_runs([c], [cmp_out]) == {c.name: cmp_out / "runs" / "pendulum__dac__11"}
-    assert rd.same_runs([replace(c, env=("episode_seconds=1",))], [cmp_out]) == {}
-    assert rd.same_runs([replace(c, episodes=2)], [cmp_out]) == {}
+    assert same_runs([c], [cmp_out]) == {c.name: cmp_out / "runs" / "pendulum__dac__11"}
+    assert same_runs([replace(c, env=("episode_seconds=1",))], [cmp_out]) == {}
+    assert same_runs([replace(c, episodes=2)], [cmp_out]) == {}
     with pytest.raises(FileNotFoundError, match="--runs-from .*nowhere: no such folder"):
         run_hypotheses(HypothesesConfig(out=tmp_path / "x", experiments=("h1",), quick=True,
                                         tasks=("pendulum",), runs_from=(tmp_path / "nowhere",)))
@@ -142,10 +144,10 @@ def test_h1_also_compares_whole_learning_curves(hyp):
     """Episodes to 1.1x is censored where neither method gets there; H1's second measure, the
     geometric mean of a run's validation cost / oracle over its curve, is read from each run's
     metrics.csv, and has its verdicts per task and across tasks."""
-    rows = [r for r in rd.read_csv(hyp / "results.csv") if r["experiment"] == "h1"]
+    rows = [r for r in read_csv(hyp / "results.csv") if r["experiment"] == "h1"]
     assert len(rows) == 4  # dac and e2e, 2 seeds
     for r in rows:
-        curve = [float(m["eval_cost_ratio"]) for m in rd.read_csv(Path(r["run"]) / rd.METRICS)
+        curve = [float(m["eval_cost_ratio"]) for m in read_csv(Path(r["run"]) / rd.METRICS)
                  if m["eval_cost_ratio"]]
         assert curve and float(r["curve_geomean_ratio"]) == pytest.approx(
             math.prod(curve) ** (1 / len(curve)), rel=1e-9)

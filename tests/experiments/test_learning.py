@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
+from experiments.files import read_csv
 from experiments.protocols.train import TrainConfig, train
 
 #: the quick SAC of compare --quick; 12 episodes of the paper's pendulum take about 20 s here
@@ -17,7 +18,7 @@ def test_dac_learns_the_pendulum_within_twelve_episodes(tmp_path: Path):
     run = train(TrainConfig(task="pendulum", method="dac", seed=0, episodes=12, out=tmp_path,
                             name="learn", sac=QUICK, curve_eval_episodes=2, eval_episodes=2,
                             record_episodes=0, progress=False))
-    rows = rd.read_csv(run / rd.METRICS)
+    rows = read_csv(run / rd.METRICS)
     ratios = [float(r["eval_cost_ratio"]) for r in rows]
     lengths = [int(r["length"]) for r in rows]
     # the early policies let the pendulum fall: short episodes, and on the two validation

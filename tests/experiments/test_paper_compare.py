@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments import stats
+from experiments.files import read_csv
 from experiments.protocols.compare import CompareConfig, run_compare
 from experiments.protocols.paper import PaperConfig, run_paper, settling_time
-from experiments.recording import read_recording
 from experiments.protocols.train import train
+from experiments.recording import read_recording
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=1.0,
                      min_updates_per_episode=50)
@@ -71,7 +72,7 @@ def test_paper_writes_every_promised_file(paper_out: Path):
     assert {"a_no_integrator_00", "b_integrator_00", "c_gains_alt_00"} <= names
     _assert_recordings([p for p in rrds if "training_curve" not in p.name])
     assert "training/return" in read_recording(paper_out / "rollouts" / "training_curve.rrd")
-    rows = rd.read_csv(paper_out / "rollouts.csv")
+    rows = read_csv(paper_out / "rollouts.csv")
     assert {r["experiment"] for r in rows} == {"a_no_integrator", "b_integrator", "c_gains_alt"}
     assert len(rows) == 3 * 2
     # the training run is a finished run directory
@@ -148,7 +149,7 @@ def test_compare_writes_every_promised_file(compare_out: Path, compare_cfg: Comp
     counts = read_recording(side[0])
     assert all(any(k.startswith(f"world/{m}/") for k in counts) for m in compare_cfg.methods)
     _assert_recordings(rrds)
-    results = rd.read_csv(compare_out / "results.csv")
+    results = read_csv(compare_out / "results.csv")
     assert sorted(r["method"] for r in results) == sorted(compare_cfg.methods)
     for c in compare_cfg.train_configs():
         assert rd.is_finished(Path(c.out) / c.name)
@@ -156,7 +157,7 @@ def test_compare_writes_every_promised_file(compare_out: Path, compare_cfg: Comp
     first = compare_cfg.train_configs()[0]
     row = next(r for r in results if r["method"] == first.method)
     assert row["reused"] == "False"
-    assert rd.read_csv(compare_out / "curves.csv")
+    assert read_csv(compare_out / "curves.csv")
 
 
 def test_compare_report_has_the_iqm_table(compare_out: Path, compare_cfg: CompareConfig):
@@ -251,7 +252,7 @@ def test_a_terminated_compare_takes_its_workers_with_it(tmp_path):
     while time.monotonic() < deadline and len(list(runs.glob("*/metrics.csv"))) < 2:
         assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
         time.sleep(0.5)
-    # the pool's workers are forked by the compare's forkserver (experiments.runs.worker_context)
+    # the pool's workers are forked by the compare's forkserver (experiments.pool.worker_context)
     children = parent.children(recursive=True)
     server = [c for c in children if c.ppid() == proc.pid and "forkserver" in " ".join(c.cmdline())]
     workers = [c for c in children if c.ppid() in {s.pid for s in server}]

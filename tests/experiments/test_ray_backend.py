@@ -18,8 +18,11 @@ import pytest
 import ray
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
+from experiments.checkpoints import checkpoint_path
 from experiments.cli import main as cli_main
+from experiments.files import read_csv
+from experiments.pool import run_all
 from experiments.protocols.compare import CompareConfig, run_compare
 from experiments.protocols.train import TrainConfig, train_job
 
@@ -79,8 +82,8 @@ def test_with_an_address_it_joins_a_running_cluster_and_leaves_it_running(tmp_pa
         cfg = TrainConfig(task="pendulum", method="lhs", episodes=1, out=tmp_path, name="lhs",
                           env=("episode_seconds=0.5",), curve_eval_episodes=1, eval_episodes=1,
                           record_episodes=0, progress=False)
-        done = rd.run_all([cfg], train_job, workers=None, progress=False, backend="ray",
-                          address=f"127.0.0.1:{port}")
+        done = run_all([cfg], train_job, workers=None, progress=False, backend="ray",
+                       address=f"127.0.0.1:{port}")
         assert done[0]["run"] == tmp_path / "lhs" and rd.is_finished(tmp_path / "lhs")
         assert not ray.is_initialized()  # disconnected
         assert head.poll() is None  # the cluster still runs
@@ -103,7 +106,7 @@ def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path):
     assert len(a) > 50 and "/iqm/cost_ratio/dac/point" in a
     assert a == b  # bit for bit: every IQM, CI bound, count and protocol field
     rows = {k: [{c: v for c, v in r.items() if c not in WALL_CLOCK}
-                for r in rd.read_csv(tmp_path / k / "results.csv")] for k in by}
+                for r in read_csv(tmp_path / k / "results.csv")] for k in by}
     assert rows["process"] == rows["ray"] and len(rows["ray"]) == 4
 
 
@@ -141,7 +144,7 @@ def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "notes.txt").write_text("not a run")
     run = tmp_path / "victim"
-    first = rd.checkpoint_path(run, 1)
+    first = checkpoint_path(run, 1)
     seen: dict = {}
 
     def kill_after_first_checkpoint():
@@ -150,14 +153,14 @@ def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the
             time.sleep(0.005)
         pids = _ray_task_pids("victim")
         seen.update(pids=pids, ckpt=first.stat(), finished=rd.is_finished(run),
-                    rows=len(rd.read_csv(run / rd.METRICS)))
+                    rows=len(read_csv(run / rd.METRICS)))
         for pid in pids:
             os.kill(pid, signal.SIGKILL)
 
     killer = threading.Thread(target=kill_after_first_checkpoint, daemon=True)
     killer.start()
     with pytest.raises(RuntimeError) as failed:
-        rd.run_all([victim, twin, broken], train_job, workers=2, progress=False, backend="ray")
+        run_all([victim, twin, broken], train_job, workers=2, progress=False, backend="ray")
     killer.join(timeout=5)
     msg = str(failed.value)
     assert msg.startswith("1 of 3 runs failed") and "broken: RunDirError" in msg
@@ -172,7 +175,7 @@ def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the
     assert (after.st_ino, after.st_mtime_ns) == (seen["ckpt"].st_ino, seen["ckpt"].st_mtime_ns)
     # and the resumed run equals its uninterrupted twin (wall-clock columns aside)
     rows = {n: [{k: v for k, v in r.items() if k not in WALL_CLOCK}
-                for r in rd.read_csv(tmp_path / n / rd.METRICS)] for n in ("victim", "twin")}
+                for r in read_csv(tmp_path / n / rd.METRICS)] for n in ("victim", "twin")}
     assert rows["victim"] == rows["twin"] and len(rows["victim"]) == 3
     summary = {n: _results(rd.read_json(tmp_path / n / rd.SUMMARY)) for n in ("victim", "twin")}
     assert summary["victim"] == summary["twin"]

@@ -11,10 +11,13 @@ from pathlib import Path
 import pytest
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
 from experiments.cli import main as cli_main
-from experiments.recording import read_recording
+from experiments.files import read_csv
+from experiments.planning import plan_line
 from experiments.protocols.suite import SuiteConfig, run_suite
+from experiments.provenance import run_state
+from experiments.recording import read_recording
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)
@@ -37,7 +40,7 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     s = json.loads((suite_out / "summary.json").read_text())
     assert s["tasks"] == list(TASKS)
     assert set(s["methods"]) == {"dac", "e2e", "residual", "lhs", "oracle"}
-    rows = rd.read_csv(suite_out / "scores.csv")
+    rows = read_csv(suite_out / "scores.csv")
     assert len(rows) == len(TASKS) * 5
     assert {int(r["seed"]) for r in rows} == {10}  # reported on a fresh seed by default
     for r in rows:
@@ -173,7 +176,7 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
     board = (out / "leaderboard.md").read_text()
     assert board.startswith("# dacph suite: leaderboard (partial)")
     assert "1 of 2 tasks reported; not in it: cartpole, whose runs had not all ended" in board
-    assert [r["task"] for r in rd.read_csv(out / "scores.csv")] == ["pendulum", "pendulum"]
+    assert [r["task"] for r in read_csv(out / "scores.csv")] == ["pendulum", "pendulum"]
     # cartpole's lhs run ended well and is kept for the next suite, which says so at its start
     assert rd.is_finished(out / "cartpole" / "runs" / "cartpole__lhs__10")
     stray.unlink()
@@ -204,7 +207,7 @@ def test_a_second_protocol_on_a_folder_in_use_is_refused_before_it_trains(verb, 
 
     out = tmp_path / "out"
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import time; from experiments import runs as rd\n"
+        [sys.executable, "-c", "import time; from experiments import rundirs as rd\n"
          f"with rd.folder_lock(rd.Path({str(out)!r}), 'suite'):\n"
          " print('held', flush=True); time.sleep(600)"],
         cwd=Path(__file__).resolve().parents[2], stdout=subprocess.PIPE, text=True)
@@ -228,15 +231,15 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     cfg = SuiteConfig(tasks=TASKS, out=suite_out, seeds=2, episodes=2, sac=TINY_SAC,
                       env=("episode_seconds=0.3",), eval_episodes=EVAL)
     flat = [c for t in TASKS for c in cfg.compare_config(t).train_configs()]
-    states = [rd.run_state(c) for c in flat]
+    states = [run_state(c) for c in flat]
     assert sorted({(c.seed, s) for c, s in zip(flat, states)}) == [(10, "finished"), (11, "new")]
     seconds = 0.0
     for c in flat:
         if c.seed == 10:
             run = suite_out / c.task / "runs" / c.name
-            seconds += float(rd.read_csv(run / rd.METRICS)[-1]["wall_time_s"])
+            seconds += float(read_csv(run / rd.METRICS)[-1]["wall_time_s"])
             seconds += json.loads((run / rd.SUMMARY).read_text())["eval_time_s"]
-    line = rd.plan_line(states, "runs", cfgs=flat, workers=2)
+    line = plan_line(states, "runs", cfgs=flat, workers=2)
     m = re.fullmatch(r"40 runs: 20 finished \(read, not trained again\), 20 to train; about "
                      r"([\d.]+) (s|min) of worker time for 20 of them at the pace of the finished "
                      r"runs of their task and method \(about ([\d.]+) (s|min) on 2 workers\)", line)
@@ -250,10 +253,10 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     pend = [c for c in flat if c.task == TASKS[0] and c.seed == 10]
     other = [replace(c, seed=12, name=c.name.replace("__10", "__12"))
              for c in flat if c.task != TASKS[0] and c.seed == 10]
-    line = rd.plan_line(["finished"] * 5 + ["new"] * 15, cfgs=pend + other, workers=None)
+    line = plan_line(["finished"] * 5 + ["new"] * 15, cfgs=pend + other, workers=None)
     assert line == ("20 runs: 5 finished (read, not trained again), 15 to train; 15 not timed "
                     "(no finished run of their task and method yet)")
-    assert rd.plan_line(["new"] * 15, cfgs=other, workers=2) == "15 runs: 15 to train"
+    assert plan_line(["new"] * 15, cfgs=other, workers=2) == "15 runs: 15 to train"
 
 
 def test_a_folder_made_for_a_failed_protocol_is_removed_while_still_locked(tmp_path,

@@ -15,9 +15,13 @@ import numpy as np
 import pytest
 
 from agents import SACConfig
-from experiments import runs as rd
+from experiments import rundirs as rd
+from experiments.checkpoints import atomic_torch_save, list_checkpoints
+from experiments.files import read_csv, write_csv, write_json
 from experiments.protocols.evaluate import evaluate_run
 from experiments.protocols.train import KILL_AFTER_CHECKPOINT, TrainConfig, resume, train
+from experiments.provenance import _SOURCE_DIRS, run_state, source_hash
+from experiments.workers import RunTally
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=0.5,
                      min_updates_per_episode=5)
@@ -50,16 +54,16 @@ def test_every_method_writes_a_valid_run_directory(tmp_path, method, reference):
     for name in (rd.CONFIG, rd.METRICS, rd.EVAL, rd.SUMMARY, rd.REPORT):
         assert (run / name).is_file(), name
     assert (run / rd.FIGURES / "learning_curve.png").stat().st_size > 1000
-    assert rd.list_checkpoints(run)
+    assert list_checkpoints(run)
     cfg = TrainConfig.from_dict(rd.read_config(run))
-    rows = rd.read_csv(run / rd.METRICS)
+    rows = read_csv(run / rd.METRICS)
     assert [int(r["episode"]) for r in rows] == list(range(1, cfg.episodes + 1))
     s = json.loads((run / rd.SUMMARY).read_text())
     for key in ("task", "method", "seed", "episodes", "eval_cost_mean", "oracle_cost_mean",
                 "cost_ratio"):
         assert key in s, key
     assert (s["task"], s["method"], s["episodes"]) == ("pendulum", method, cfg.episodes)
-    evals = rd.read_csv(run / rd.EVAL)
+    evals = read_csv(run / rd.EVAL)
     assert len(evals) == 2 * cfg.eval_episodes  # the policy's episodes and the oracle's
     # the summary's means are those of eval.csv's rows (written per episode, before the summary)
     n = cfg.eval_episodes  # the policy's rows first, then the oracle reference's
@@ -77,10 +81,10 @@ def test_every_method_writes_a_valid_run_directory(tmp_path, method, reference):
 def test_resume_after_a_stop_reproduces_the_uninterrupted_rows_bitwise(tmp_path, reference):
     run = train(tiny(tmp_path), stop_after=2)
     assert not rd.is_finished(run)
-    assert len(rd.read_csv(run / rd.METRICS)) == 2
+    assert len(read_csv(run / rd.METRICS)) == 2
     resume(run)
-    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
-    assert rd.read_csv(run / rd.EVAL) == rd.read_csv(reference / rd.EVAL)
+    assert results(read_csv(run / rd.METRICS)) == results(read_csv(reference / rd.METRICS))
+    assert read_csv(run / rd.EVAL) == read_csv(reference / rd.EVAL)
 
 
 def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
@@ -98,11 +102,11 @@ def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
                           timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
     run = tmp_path / "dac"
-    assert [e for e, _ in rd.list_checkpoints(run)] == [2], "killed right after checkpoint 2"
+    assert [e for e, _ in list_checkpoints(run)] == [2], "killed right after checkpoint 2"
     assert TrainConfig.from_dict(rd.read_config(run)) == cfg
     assert not rd.is_finished(run)
     resume(run)
-    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+    assert results(read_csv(run / rd.METRICS)) == results(read_csv(reference / rd.METRICS))
 
 
 def test_a_run_another_process_holds_is_refused_until_that_process_ends(tmp_path):
@@ -116,7 +120,7 @@ def test_a_run_another_process_holds_is_refused_until_that_process_ends(tmp_path
     run = train(cfg, stop_after=2)
     assert not rd.is_finished(run)
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from experiments import runs as rd\n"
+        [sys.executable, "-c", "import sys, time; from experiments import rundirs as rd\n"
          f"with rd.run_lock(rd.Path({str(run)!r})):\n print('held', flush=True); time.sleep(600)"],
         cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
@@ -125,7 +129,7 @@ def test_a_run_another_process_holds_is_refused_until_that_process_ends(tmp_path
             with pytest.raises(rd.RunDirError, match=rf"{re.escape(str(run))} is being trained by "
                                                      rf"another process \(pid {holder.pid} on "):
                 attempt()
-        assert not rd.is_finished(run) and [e for e, _ in rd.list_checkpoints(run)] == [2]
+        assert not rd.is_finished(run) and [e for e, _ in list_checkpoints(run)] == [2]
     finally:
         holder.kill()
         holder.wait(timeout=30)
@@ -154,13 +158,13 @@ def test_a_filesystem_without_locks_trains_unguarded_and_says_so(tmp_path, monke
     monkeypatch.setattr(rd.fcntl, "flock", real)
     assert rd.is_finished(run)
     locked = train(replace(cfg, out=tmp_path / "locked"))
-    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(locked / rd.METRICS))
+    assert results(read_csv(run / rd.METRICS)) == results(read_csv(locked / rd.METRICS))
 
 
 def test_evaluation_is_deterministic_and_overrides_go_to_their_own_folder(tmp_path, reference):
     s1, f1 = evaluate_run(reference, out=tmp_path / "a")
     s2, f2 = evaluate_run(reference, out=tmp_path / "b")
-    assert rd.read_csv(f1 / rd.EVAL) == rd.read_csv(f2 / rd.EVAL)
+    assert read_csv(f1 / rd.EVAL) == read_csv(f2 / rd.EVAL)
     assert s1["eval_cost_mean"] == s2["eval_cost_mean"]
     # the final evaluation of training is the same computation
     assert s1["eval_cost_mean"] == json.loads((reference / rd.SUMMARY).read_text())["eval_cost_mean"]
@@ -193,7 +197,7 @@ def test_resume_of_a_finished_run_is_refused(reference):
 
 def test_corrupt_checkpoint_is_named(tmp_path):
     run = train(tiny(tmp_path, episodes=2, checkpoint_every=1), stop_after=1)
-    (_, ckpt), = rd.list_checkpoints(run)
+    (_, ckpt), = list_checkpoints(run)
     ckpt.write_bytes(b"not a checkpoint")
     with pytest.raises(rd.RunDirError, match=f"{ckpt.name} is corrupt"):
         resume(run)
@@ -201,13 +205,13 @@ def test_corrupt_checkpoint_is_named(tmp_path):
 
 def test_a_truncated_newest_checkpoint_falls_back_to_the_previous_good_one(tmp_path, reference):
     run = train(tiny(tmp_path, checkpoint_every=1, keep_checkpoints=3), stop_after=3)
-    (_, c1), (_, c2), (_, c3) = rd.list_checkpoints(run)
+    (_, c1), (_, c2), (_, c3) = list_checkpoints(run)
     c3.write_bytes(c3.read_bytes()[:1000])  # a session killed mid-write without the rename
     with pytest.warns(RuntimeWarning, match=f"{c3.name} is corrupt.*previous good checkpoint "
                                             f"{c2.name} \\(episode 2\\)"):
         resume(run)
     # episode 3 was trained again from episode 2's state: the run equals the uninterrupted one
-    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+    assert results(read_csv(run / rd.METRICS)) == results(read_csv(reference / rd.METRICS))
 
 
 def test_a_run_written_before_tasks_had_sac_settings_still_resumes(tmp_path, reference):
@@ -222,9 +226,9 @@ def test_a_run_written_before_tasks_had_sac_settings_still_resumes(tmp_path, ref
     for path in (run / rd.CHECKPOINTS).glob("*.pt"):
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
         del ckpt["config"]["task_sac"]
-        rd.atomic_torch_save(path, ckpt)
+        atomic_torch_save(path, ckpt)
     resume(run)
-    assert results(rd.read_csv(run / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+    assert results(read_csv(run / rd.METRICS)) == results(read_csv(reference / rd.METRICS))
 
 
 def test_mismatched_checkpoint_says_what_differs(tmp_path):
@@ -244,18 +248,18 @@ def test_a_new_run_never_reuses_a_non_empty_directory(tmp_path):
 
 
 def test_atomic_write_leaves_no_temporary_files(tmp_path):
-    rd.write_json(tmp_path / "a.json", {"x": 1})
-    rd.write_csv(tmp_path / "a.csv", [{"episode": 1, "v": 0.1}])
+    write_json(tmp_path / "a.json", {"x": 1})
+    write_csv(tmp_path / "a.csv", [{"episode": 1, "v": 0.1}])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.json"]
-    assert rd.read_csv(tmp_path / "a.csv") == [{"episode": "1", "v": "0.1"}]
+    assert read_csv(tmp_path / "a.csv") == [{"episode": "1", "v": "0.1"}]
 
 
 def test_csv_floats_read_back_as_numbers_whatever_their_type(tmp_path):
     """numpy 2's repr of np.float64 is 'np.float64(x)': a compare's curves.csv held such
     strings, which no CSV reader takes as a number."""
     x = float(np.float64(2) / 3)
-    rd.write_csv(tmp_path / "c.csv", [{"a": np.float64(2) / 3, "b": np.float32(0.5), "c": x}])
-    (row,) = rd.read_csv(tmp_path / "c.csv")
+    write_csv(tmp_path / "c.csv", [{"a": np.float64(2) / 3, "b": np.float32(0.5), "c": x}])
+    (row,) = read_csv(tmp_path / "c.csv")
     assert float(row["a"]) == x and float(row["b"]) == 0.5 and float(row["c"]) == x
 
 
@@ -276,7 +280,7 @@ def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
     assert train_or_reuse(cfg) == run  # same provenance: reused as it is
     old = {**prov, "training_env": {**prov["training_env"], "fall": "terminate"},
            "source_hash": "0123456789abcdef"}
-    rd.write_json(run / rd.PROVENANCE, old)  # as the previous design and code wrote it
+    write_json(run / rd.PROVENANCE, old)  # as the previous design and code wrote it
     with pytest.raises(rd.RunDirError, match=r"another task design \(source_hash: run "
                        r"'0123456789abcdef' vs now '[0-9a-f]{16}'; training_env.fall: run "
                        r"'terminate' vs now 'none'\).*--reuse-stale"):
@@ -320,22 +324,22 @@ def test_bad_input_is_refused_before_anything_is_written(tmp_path, kw, match):
 
 def test_the_source_hash_follows_the_source(tmp_path):
     root = Path(rd.__file__).resolve().parents[1]
-    for d in rd._SOURCE_DIRS:
+    for d in _SOURCE_DIRS:
         shutil.copytree(root / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
-    assert rd.source_hash(tmp_path) == rd.source_hash()  # a copy hashes the same
+    assert source_hash(tmp_path) == source_hash()  # a copy hashes the same
     model = tmp_path / "dacph" / "model.py"
     model.write_text(model.read_text() + "\n# an edit\n")
-    assert rd.source_hash(tmp_path) != rd.source_hash()
+    assert source_hash(tmp_path) != source_hash()
     (tmp_path / "dacph" / "notes.txt").write_text("not source")
-    edited = rd.source_hash(tmp_path)
+    edited = source_hash(tmp_path)
     (tmp_path / "dacph" / "notes2.txt").write_text("not source either")
-    assert rd.source_hash(tmp_path) == edited  # only *.py and *.xml count
+    assert source_hash(tmp_path) == edited  # only *.py and *.xml count
 
 
 def test_run_files_follow_the_umask(tmp_path):
     old = os.umask(0o022)
     try:
-        rd.write_json(tmp_path / "a.json", {"x": 1})
+        write_json(tmp_path / "a.json", {"x": 1})
     finally:
         os.umask(old)
     assert (tmp_path / "a.json").stat().st_mode & 0o777 == 0o644
@@ -347,7 +351,7 @@ def test_fall_restart_fills_every_training_episode_with_its_full_length(tmp_path
     steps = 200  # the pendulum: 10 s at 0.05 s
     run = train(tiny(tmp_path, method="dac", episodes=2, env=("fall=restart", "fall_limit=0.3"),
                      sac=replace(TINY_SAC, init_random_frames=400)))  # random actions: falls
-    rows = rd.read_csv(run / rd.METRICS)
+    rows = read_csv(run / rd.METRICS)
     assert [int(r["length"]) for r in rows] == [steps, steps]
     assert [int(r["env_steps"]) for r in rows] == [steps, 2 * steps]
     assert all(int(r["falls"]) >= 2 for r in rows), [r["falls"] for r in rows]
@@ -355,7 +359,7 @@ def test_fall_restart_fills_every_training_episode_with_its_full_length(tmp_path
     short = train(tiny(tmp_path, method="dac", name="term", episodes=2,
                        env=("fall=terminate", "fall_limit=0.3"),
                        sac=replace(TINY_SAC, init_random_frames=400)))
-    short_rows = rd.read_csv(short / rd.METRICS)
+    short_rows = read_csv(short / rd.METRICS)
     assert all(int(r["length"]) < steps for r in short_rows)
     assert rd.training_falls(short_rows) == 2  # one fall ends each episode
 
@@ -371,7 +375,7 @@ def test_the_same_seed_gives_bitwise_equal_results_on_cpu(tmp_path, reference):
     metrics.csv and summary.json, wall-clock fields aside; another seed differs."""
     clock = {"train_time_s", "eval_time_s", "train_steps_per_s", "wall_time_s"}
     again = train(tiny(tmp_path))
-    assert results(rd.read_csv(again / rd.METRICS)) == results(rd.read_csv(reference / rd.METRICS))
+    assert results(read_csv(again / rd.METRICS)) == results(read_csv(reference / rd.METRICS))
 
     def summary(run):
         return {k: v for k, v in rd.read_json(run / rd.SUMMARY).items() if k not in clock}
@@ -416,7 +420,7 @@ def test_a_run_that_fails_later_is_marked_failed_and_never_blocks_a_corrected_re
     monkeypatch.setattr(ev, "evaluate", real)
     fixed = replace(other, episodes=2)
     with pytest.warns(RuntimeWarning, match="held a failed run"):
-        assert rd.run_state(fixed) == "new"
+        assert run_state(fixed) == "new"
     aside = [p for p in tmp_path.iterdir() if p.name.startswith("s.failed-")]
     assert len(aside) == 1 and (aside[0] / rd.FAILED).is_file()
     assert rd.is_finished(train_or_reuse(fixed))
@@ -435,7 +439,7 @@ def test_the_reported_policy_is_the_one_with_the_lowest_validation_cost(tmp_path
     from experiments import evaluate as ev
     from experiments.protocols.evaluate import load_run_policy
 
-    rows = rd.read_csv(reference / rd.METRICS)
+    rows = read_csv(reference / rd.METRICS)
     costs = [(float(r["eval_cost"]), int(r["episode"])) for r in rows]
     best_cost = min(c for c, _ in costs)
     expected = max(e for c, e in costs if c == best_cost)  # the latest of equal ones
@@ -456,8 +460,8 @@ def test_the_reported_policy_is_the_one_with_the_lowest_validation_cost(tmp_path
     assert last["select"] == "last" and last["selected_episode"] == cfg.episodes
     assert last["eval_cost_mean"] == pytest.approx(s["last_policy"]["eval_cost_mean"], rel=1e-6)
     assert last["cost_ratio"] == pytest.approx(s["last_policy"]["cost_ratio"], rel=1e-6)
-    assert (results(rd.read_csv(last_run / rd.METRICS))
-            == results(rd.read_csv(reference / rd.METRICS)))
+    assert (results(read_csv(last_run / rd.METRICS))
+            == results(read_csv(reference / rd.METRICS)))
 
 
 def test_selecting_without_a_learning_curve_is_refused(tmp_path):
@@ -481,7 +485,7 @@ def test_a_tasks_own_sac_settings_reach_its_runs_and_an_explicit_setting_wins(tm
         run = train(tiny(tmp_path, name=label.replace("'", ""), sac=sac, **short))
         cfg = json.loads((run / "config.json").read_text())
         assert cfg["sac"]["actor_warmup"] == (warmup if label == "task's" else 1)
-        alphas[label] = [float(r["alpha"]) for r in rd.read_csv(run / "metrics.csv")]
+        alphas[label] = [float(r["alpha"]) for r in read_csv(run / "metrics.csv")]
     assert alphas["task's"] == pytest.approx([TINY_SAC.alpha_init] * 2, rel=1e-6)  # they waited
     assert all(abs(a - TINY_SAC.alpha_init) > 1e-4 for a in alphas["explicit"])
     assert tiny(tmp_path).sac == TINY_SAC  # the pendulum has no settings of its own
@@ -501,7 +505,7 @@ def test_the_progress_bar_counts_only_the_runs_it_trains(capsys):
     from types import SimpleNamespace
 
     cfgs = [SimpleNamespace(task="pendulum", method="dac", seed=s, name=f"s{s}") for s in range(4)]
-    tally = rd.RunTally(cfgs, progress=True, desc="suite")
+    tally = RunTally(cfgs, progress=True, desc="suite")
     for i in (0, 2, 3):
         tally.done(i, f"r{i}", reused=True, wall=0.0)
     tally.done(1, "r1", reused=False, wall=60.0)
@@ -518,7 +522,7 @@ def test_a_call_that_reuses_every_run_ends_on_a_full_bar(capsys):
     from types import SimpleNamespace
 
     cfgs = [SimpleNamespace(task="pendulum", method="dac", seed=s, name=f"s{s}") for s in range(3)]
-    tally = rd.RunTally(cfgs, progress=True, desc="suite")
+    tally = RunTally(cfgs, progress=True, desc="suite")
     for i in range(3):
         tally.done(i, f"r{i}", reused=True, wall=0.0)
     tally.close()
