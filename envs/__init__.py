@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .env import DACEnv, LHS_LAWS, METHODS, RANDOMIZABLE, SYSTEMS
+from .components import RANDOMIZABLE
+from .config import LHS_LAWS, METHODS, SYSTEMS
+from .env import DACEnv
 from .registry import TASKS, TaskSpec
 from .registry import get as get_task
 from .vector import DACVectorEnv

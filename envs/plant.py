@@ -217,6 +217,7 @@ class PlantBatch:
     def sync_row(self, i: int) -> None:
         """Read plant i's state, input range and lag (after its reset or set_friction)."""
         p = self.plants[i]
+        self.U = self.U.copy()  # the last step's applied inputs may be held by its info
         self.U[i] = p._u if hasattr(p, "_u") else 0.0
         self.u_low[i], self.u_high[i] = p.u_low, p.u_high
         self.lag[i] = p._lag_alpha

@@ -26,7 +26,7 @@ _BOUNDED = {"reward": "tolerance"}
 #: the cart-pole's: the state part bounded, effort charged in full (see the cartpole's reason)
 _BOUNDED_STATE = {"reward": "tolerance_effort"}
 #: the cart-pole's LHS: its LQR augmented with the integral of the cart's position error (weight
-#: 10, envs.env.CARTPOLE_INTEGRAL_WEIGHT). Cost of the oracle plus a constant input error of
+#: 10, envs.config.CARTPOLE_INTEGRAL_WEIGHT). Cost of the oracle plus a constant input error of
 #: 0.3 / 1 / 2 N over its own: 1.01 / 1.16 / 1.61x (without the integral 1.30 / 4.36 / 14.4x: a
 #: bias leaves a steady cart offset); the oracle's own cost rises from 1.32 to 1.67 (integral
 #: weight 1: 1.05 / 1.55 / 3.2x, oracle 1.43; 100: 1.005 / 1.04 / 1.17x, oracle 2.51). White
