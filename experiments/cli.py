@@ -12,6 +12,13 @@
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/rundirs.py for their layout. The verbs' code: experiments/protocols/.
+
+Exit status: 0 when the command did what it was asked; 2 when its input was refused, before
+anything ran or was written (a bad flag or value, a run directory in its place that holds
+something else, another configuration's run, or a run made by other code or under another task
+design without --reuse-stale, an output folder another process writes, an unreachable Ray
+cluster); 1 when runs failed while running (each named with its error; the runs that ended well
+are kept and the same command reuses them). Either error is one line on stderr.
 """
 from __future__ import annotations
 
@@ -27,6 +34,7 @@ from experiments import evaluate as ev
 from experiments import rundirs as rd
 from experiments.protocols.evaluate import EVAL_FIXED, evaluate_run
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, resume as resume_run, train
+from experiments.workers import RunsFailed
 
 __all__ = ["main", "VERBS"]
 
@@ -319,9 +327,17 @@ def main(argv: list[str] | None = None) -> int:
         if runner is not None:
             print(f"report: {runner(parsed)}")
     except (ValueError, FileNotFoundError, rd.RunDirError) as e:
-        print(f"dacph: error: {e}", file=sys.stderr)
+        print(f"dacph: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except RunsFailed as e:
+        print(f"dacph: error: {_one_line(e)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _one_line(e: BaseException) -> str:
+    """The error's message on one line (a message's own line breaks become spaces)."""
+    return " ".join(line.strip() for line in str(e).splitlines())
 
 
 def _changed(a, b) -> list[str]:

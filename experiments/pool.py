@@ -64,6 +64,25 @@ def running(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
     pool.shutdown(wait=True)
 
 
+@contextlib.contextmanager
+def executor(backend: str, address: str | None, workers: int
+             ) -> Iterator[Callable[..., cf.Future]]:
+    """``submit(fn, *args)``, a Future of ``fn(*args)`` on a worker of ``backend`` (``fn``: a
+    module-level function; the worker set up by ``init_worker``): a ``running`` process pool
+    of ``workers`` processes, or one Ray task per call (one CPU each; a local Ray of
+    ``workers`` CPUs or the cluster at ``address``, :func:`experiments.ray_backend.executor`).
+    Either way the workers end with the block when it is interrupted or fails."""
+    check_backend(backend, address)
+    if backend == "ray":
+        from experiments import ray_backend  # noqa: PLC0415
+
+        with ray_backend.executor(address, workers) as submit:
+            yield submit
+        return
+    with running(workers) as pool:
+        yield pool.submit
+
+
 #: the worker backends of :func:`run_all` (``--backend``)
 BACKENDS = ("process", "ray")
 

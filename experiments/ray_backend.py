@@ -1,4 +1,5 @@
-"""The Ray backend of the worker pool (``dacph compare|suite --backend ray [--address ADDR]``).
+"""The Ray backend of the worker pool (``dacph compare|suite|hypotheses|generalize --backend ray
+[--address ADDR]``).
 
 Each run is one Ray task that needs one CPU (``num_cpus=1``) and calls the same module-level job
 as the process pool (``protocols.train.train_job``) after the same worker setup
@@ -159,6 +160,39 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
         finally:
             tally.close()
     return tally.outcome()
+
+
+def _call(fn: Callable[..., Any], *args: Any) -> Any:
+    """One call in a Ray worker: the process pool's worker setup, then ``fn(*args)``."""
+    init_worker()
+    return fn(*args)
+
+
+@contextmanager
+def executor(address: str | None, workers: int | None) -> Iterator[Callable[..., Any]]:
+    """:func:`experiments.pool.executor` on Ray: ``submit(fn, *args)`` runs ``fn(*args)`` as
+    one Ray task of one CPU (run again, up to MAX_RETRIES times, when its worker dies) and
+    returns its ``concurrent.futures.Future``. Paths in ``args`` are read on the node that runs
+    the task: give them absolute. Every task not ended when the block is interrupted or fails
+    is cancelled (its worker killed)."""
+    with connected(address, workers) as ray:
+        task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(_call)
+        refs: list[Any] = []
+
+        def submit(fn: Callable[..., Any], *args: Any):
+            ref = task.remote(fn, *args)
+            refs.append(ref)
+            return ref.future()
+
+        try:
+            yield submit
+        except BaseException:
+            for ref in refs:
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:  # noqa: BLE001 - it ended meanwhile; keep the interruption
+                    pass
+            raise
 
 
 def _driver_path(run: str, out: Path) -> Path:

@@ -3,7 +3,8 @@
 Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
 ``oracle`` (no learning, run through the same training loop so their rows come from the same
 training initial states). Each (method, seed) is one training run in its own run directory
-``out/runs/{task}__{method}__{seed}``; the runs go to the worker pool of
+``out/runs/{task}__{method}__{seed}``; they start as every protocol's do
+(:func:`experiments.launch.launch`: plan, lock, plan line, run) on the worker pool of
 :func:`experiments.pool.run_all` (forkserver context, ``max_workers = os.cpu_count()``, one torch
 thread per worker; or one Ray task per run with ``--backend ray``, locally or on the cluster at
 ``--address``) with the train protocol's job. A finished run already in ``out/runs`` is
@@ -37,11 +38,10 @@ from experiments import rundirs as rd
 from experiments import stats
 from experiments.checks import check_fields
 from experiments.files import atomic_write_text, csv_float, read_csv, write_csv, write_json
-from experiments.planning import plan_line
-from experiments.pool import backend_description, check_backend, plan_workers, run_all
+from experiments.launch import launch
+from experiments.pool import backend_description
 from experiments.protocols.evaluate import load_run_policy
-from experiments.protocols.train import TrainConfig, parse_env_kwargs, train_job
-from experiments.provenance import run_state
+from experiments.protocols.train import TrainConfig, parse_env_kwargs, provenance, train_job
 from experiments.report import (env_description, every, fall_text, fmt_range, jsonable, md_row,
                                 sac_changes)
 from experiments.workers import init_worker, worker_count
@@ -261,16 +261,11 @@ def run_compare(cfg: CompareConfig) -> Path:
     """Train/evaluate every (method, seed) into ``cfg.out``; returns the path of ``report.md``."""
     init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
-    check_backend(cfg.backend, cfg.address)
     cfgs = cfg.train_configs()
-    states = [run_state(c) for c in cfgs]  # fails before anything starts if out/runs
-    with rd.folder_lock(cfg.out, "compare"):     # holds other runs
-        if cfg.progress:
-            print(plan_line(states, cfgs=cfgs, workers=plan_workers(
-                cfg.backend, cfg.address, cfg.workers, len(cfgs))), flush=True)
-        done = run_all(cfgs, train_job, workers=cfg.workers, progress=cfg.progress,
-                       backend=cfg.backend, address=cfg.address)
-        return report_compare(cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0)
+    return launch("compare", cfg.out, cfgs, train_job, provenance=provenance,
+                  backend=cfg.backend, address=cfg.address, workers=cfg.workers,
+                  progress=cfg.progress, report=lambda done: report_compare(
+                      cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0))
 
 
 def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[str, Any]], *,

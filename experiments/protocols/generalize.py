@@ -33,6 +33,10 @@ Across seeds: IQM with 95 % stratified-bootstrap CIs (``experiments.stats``). Wr
 ``figures/degradation.png``, ``figures/fidelity.png`` and ``figures/robustness.png`` into
 ``--out``; each run's grid is kept in ``evals/`` as it finishes, so an interrupted generalize
 continues where it stopped.
+
+The randomized runs start as every protocol's do (:func:`experiments.launch.launch`); they and
+the grids go to ``--backend``: this machine's processes, or one Ray task per run and per grid
+(``--backend ray [--address HOST:PORT]``). Either way Ctrl-C ends the workers.
 """
 from __future__ import annotations
 
@@ -44,7 +48,7 @@ import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -56,11 +60,11 @@ from experiments import stats
 from experiments.checkpoints import latest_checkpoint
 from experiments.checks import check_fields
 from experiments.files import atomic_write_text, write_csv, write_json
-from experiments.planning import plan_line
-from experiments.pool import process_pool, run_all
+from experiments.launch import launch
+from experiments.pool import check_backend, executor
 from experiments.protocols import compare as cmp
-from experiments.protocols.train import TrainConfig, train_job
-from experiments.provenance import finished_runs, run_state
+from experiments.protocols.train import TrainConfig, provenance, train_job
+from experiments.provenance import finished_runs
 from experiments.report import jsonable, md_row
 from experiments.workers import init_worker, worker_count
 
@@ -102,7 +106,7 @@ def conditions(task: str, env_kwargs: dict[str, Any] | None = None) -> list[Cond
     for name, label, f in (("gains_fast", "2x faster", 2.0), ("gains_slow", "2x slower", 0.5)):
         c.append(Condition(name, "retuned LHS", label, {"gains": retuned_gains(env, f)}))
     if env.lhs_law in ("momentum", "lqr"):  # the laws with an integrator (the cart-pole's LQR
-        on = env._integrating                # integrates the cart's position error)
+        on = env.integrating                 # integrates the cart's position error)
         c.append(Condition("integrator_off" if on else "integrator_on", "retuned LHS",
                            "integrator off" if on else "integrator on", {"integrator": not on}))
     if env.task.TARGET_VARIES and env.system in ("arm2", "chain") and not env.task.tracking:
@@ -164,7 +168,15 @@ class GeneralizeConfig:
     """Also train a dac policy with randomized Coulomb friction and gear error (the compare's
     seeds, budget and SAC) and evaluate it on the grid."""
     workers: int | None = None
-    """Parallel evaluation (and training) processes (None: os.cpu_count())."""
+    """Parallel evaluation (and training) processes on this machine, or the CPUs of a local
+    Ray (None: os.cpu_count())."""
+    backend: Literal["process", "ray"] = "process"
+    """Where the randomized runs (and, with --quick, the compare's) train and the grids are
+    evaluated: ``process``, a process pool on this machine; ``ray``, one Ray task per run or
+    grid (a local Ray, or the cluster at --address; the ray extra)."""
+    address: str | None = None
+    """With --backend ray: HOST:PORT of a running Ray cluster's head (``ray start --head``)
+    to run on; --runs and --out must be on a filesystem every node sees (README)."""
     bootstrap_reps: int = 1000
     """Bootstrap replications of the confidence intervals (1000, not compare's 2000: the grid
     has about 100 of them, and rliable's IQM bootstrap takes 0.5 s each at 2000)."""
@@ -190,6 +202,11 @@ class GeneralizeConfig:
         check_fields(self, {"workers": 1, "bootstrap_reps": 20, "episodes": 1})
         if self.task is not None:
             ev.check_task(self.task)
+        check_backend(self.backend, self.address)
+        if self.address is not None:  # refused now, not after --quick's compare has trained
+            from experiments.ray_backend import check_reachable  # noqa: PLC0415
+
+            check_reachable(self.address)
 
 
 def find_runs(folder: Path, task: str | None = None, only: tuple[str, ...] = ()
@@ -323,7 +340,8 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
     if cfg.quick:
         _pick(conditions(task), cfg.conditions, task)  # before training: a bad name fails now
         cmp.run_compare(cmp.CompareConfig(task=task, out=source, quick=True,
-                                          workers=cfg.workers, record=1,
+                                          workers=cfg.workers, backend=cfg.backend,
+                                          address=cfg.address, record=1,
                                           reuse_stale=cfg.reuse_stale, progress=cfg.progress))
     found = find_runs(source, task, cfg.only)
     if not found:
@@ -335,31 +353,24 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
                          f"{hint}")
     grids = {t: _grid(cfg, t, [(c, r) for c, r in found if c.task == t])
              for t in dict.fromkeys(c.task for c, _ in found)}  # bad conditions fail here
-    with rd.folder_lock(out, "generalize"):  # one protocol a folder (rd.folder_lock)
-        return _train_and_evaluate(cfg, found, grids, out, t0)
+    rcfgs = _randomized_configs(found, out, reuse_stale=cfg.reuse_stale) if cfg.randomized else []
+    for c in rcfgs:
+        c.validate()
 
+    def evaluate(done: list[dict[str, Any]]) -> Path:
+        """Every run's grid (the randomized runs' too), then the report."""
+        runs = found + [(c, Path(d["run"])) for c, d in zip(rcfgs, done)]
+        t_train = time.perf_counter() - t0
+        sections = {}
+        for task, (grid, base_kw) in grids.items():
+            sections[task] = _task_grid(cfg, task, [(c, r) for c, r in runs if c.task == task],
+                                        grid, base_kw, out)
+        return _write(cfg, sections, out, t_train=t_train, t0=t0)
 
-def _train_and_evaluate(cfg: GeneralizeConfig, found: list[tuple[TrainConfig, Path]],
-                        grids: dict[str, tuple[list[Condition], dict[str, Any]]], out: Path,
-                        t0: float) -> Path:
-    if cfg.randomized:
-        rcfgs = _randomized_configs(found, out, reuse_stale=cfg.reuse_stale)
-        states = []
-        for c in rcfgs:
-            c.validate()
-            states.append(run_state(c))
-        if cfg.progress:
-            print(plan_line(states, "randomized dac runs", cfgs=rcfgs,
-                            workers=worker_count(cfg.workers, len(rcfgs))), flush=True)
-        done = run_all(rcfgs, train_job, workers=cfg.workers, progress=cfg.progress,
-                       desc="randomized dac")
-        found += [(c, Path(d["run"])) for c, d in zip(rcfgs, done)]
-    t_train = time.perf_counter() - t0
-    sections = {}
-    for task, (grid, base_kw) in grids.items():
-        runs = [(c, r) for c, r in found if c.task == task]
-        sections[task] = _task_grid(cfg, task, runs, grid, base_kw, out)
-    return _write(cfg, sections, out, t_train=t_train, t0=t0)
+    return launch("generalize", out, rcfgs, train_job, provenance=provenance,
+                  backend=cfg.backend, address=cfg.address, workers=cfg.workers,
+                  progress=cfg.progress, desc="randomized dac", what="randomized dac runs",
+                  report=evaluate)
 
 
 def _grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]]
@@ -420,9 +431,10 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
 def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, Any]
           ) -> tuple[list[dict[str, Any]], int]:
     """The jobs' rows, in job order, and how many grids were evaluated (not read): the cached
-    ones read, the others evaluated on a worker
-    pool, after the oracle's reference rollouts at each condition under the runs' keywords
-    ``base_kw`` (computed there too, and only when some job needs them)."""
+    ones read, the others evaluated on the workers of ``--backend`` (:func:`experiments.pool.
+    executor`: they end on Ctrl-C), after the oracle's reference rollouts at each condition
+    under the runs' keywords ``base_kw`` (computed there too, and only when some job needs
+    them)."""
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     cached = [_cached_rows(j) for j in jobs]  # read once, here: cached grids go to no worker
@@ -437,23 +449,27 @@ def _pool(jobs: list[dict[str, Any]], cfg: GeneralizeConfig, base_kw: dict[str, 
         return [r for rows in cached for r in rows], 0
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="grid", desc="generalize",
                disable=not cfg.progress, dynamic_ncols=True)
-    pool = process_pool(worker_count(cfg.workers, max(len(todo), len(grid))))
     try:
-        refs = [pool.submit(oracle_job, {"task": task, "episodes": n,
-                                         "env_kwargs": _merged(base_kw, c.kwargs)}) for c in grid]
-        oracle = {c.name: f.result() for c, f in zip(grid, refs)}
-        futures = {i: pool.submit(eval_job, {**jobs[i], "oracle": oracle}) for i in todo}
-        for _ in cf.as_completed(futures.values()):
-            bar.update(1)
-        for i in todo:  # a failed job raises here, its finished peers cached
-            cached[i] = futures[i].result()
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
+        with executor(cfg.backend, cfg.address,
+                      worker_count(cfg.workers, max(len(todo), len(grid)))) as submit:
+            refs = [submit(oracle_job, {"task": task, "episodes": n,
+                                        "env_kwargs": _merged(base_kw, c.kwargs)}) for c in grid]
+            oracle = {c.name: f.result() for c, f in zip(grid, refs)}
+            futures = {i: submit(eval_job, {**_absolute(jobs[i]), "oracle": oracle})
+                       for i in todo}
+            for _ in cf.as_completed(futures.values()):
+                bar.update(1)
+            for i in todo:  # a failed job raises here, its finished peers cached
+                cached[i] = futures[i].result()
     finally:
         bar.close()
-    pool.shutdown(wait=True)
     return [r for rows in cached for r in rows], len(todo)
+
+
+def _absolute(job: dict[str, Any]) -> dict[str, Any]:
+    """``job`` with its files at absolute paths, which a worker whose working directory differs
+    (a Ray node's) reads and writes as well (the cache key resolves the run's path anyway)."""
+    return {**job, **{k: os.path.abspath(job[k]) for k in ("run", "cache") if k in job}}
 
 
 # ---------------------------------------------------------------------------- report

@@ -45,8 +45,9 @@ Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to 
 (one run directory per distinct setting and seed, shared between experiments and reused when
 the command runs again); ``--runs-from DIR`` uses, instead, the finished runs of a suite or
 compare folder that have exactly a planned run's configuration (a suite on the same seeds
-holds every H1 run). Writes ``report.md``, ``summary.json``, ``results.csv`` and
-``figures/hypotheses.png``.
+holds every H1 run). The runs start as every protocol's do (:func:`experiments.launch.launch`),
+on this machine's processes or, with ``--backend ray [--address HOST:PORT]``, on Ray. Writes
+``report.md``, ``summary.json``, ``results.csv`` and ``figures/hypotheses.png``.
 """
 from __future__ import annotations
 
@@ -55,7 +56,7 @@ import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -67,13 +68,12 @@ from experiments import rundirs as rd
 from experiments import stats
 from experiments.checks import check_fields
 from experiments.files import atomic_write_text, write_csv, write_json
-from experiments.planning import plan_line
-from experiments.pool import run_all
+from experiments.launch import launch
 from experiments.protocols import compare as cmp
-from experiments.protocols.train import TrainConfig, train_job
-from experiments.provenance import run_state, same_runs
+from experiments.protocols.train import TrainConfig, provenance, train_job
+from experiments.provenance import same_runs
 from experiments.report import every, jsonable, md_row
-from experiments.workers import init_worker, worker_count
+from experiments.workers import init_worker
 
 EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive",
                "schedule", "shield")
@@ -213,7 +213,14 @@ class HypothesesConfig:
     sac: SACConfig = field(default_factory=lambda: cmp.DEFAULT_SAC)
     """SAC of every run (--quick makes it compare --quick's); gamma's experiment varies gamma."""
     workers: int | None = None
-    """Parallel runs (None: os.cpu_count())."""
+    """Parallel runs on this machine: worker processes, or the CPUs of a local Ray (None:
+    os.cpu_count())."""
+    backend: Literal["process", "ray"] = "process"
+    """Where the runs go: ``process``, a process pool on this machine; ``ray``, one Ray task
+    per run (a local Ray, or the cluster at --address; the ray extra)."""
+    address: str | None = None
+    """With --backend ray: HOST:PORT of a running Ray cluster's head (``ray start --head``)
+    to run on; --out (and --runs-from) must be on a filesystem every node sees (README)."""
     bootstrap_reps: int = 2000
     """Bootstrap replications of the confidence intervals."""
     progress: bool = True
@@ -293,20 +300,18 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     # a run found elsewhere is read (and its provenance checked) where it is
     actual = [replace(c, out=found[c.name].parent, name=found[c.name].name)
               if c.name in found else c for c in cfgs]
-    states = [run_state(c) for c in actual]
-    with rd.folder_lock(cfg.out, "hypotheses"):  # one protocol a folder (rd.folder_lock)
-        if cfg.progress:
-            print(plan_line(states, cfgs=actual,
-                            workers=worker_count(cfg.workers, len(actual))), flush=True)
-        return _run_and_report(cfg, designs, cfgs, names, found, actual, t0)
+    return launch("hypotheses", cfg.out, actual, train_job, provenance=provenance,
+                  backend=cfg.backend, address=cfg.address, workers=cfg.workers,
+                  progress=cfg.progress, report=lambda done: _report(
+                      cfg, designs, cfgs, names, found, done, t0))
 
 
-def _run_and_report(cfg: HypothesesConfig, designs, cfgs, names, found, actual, t0: float
-                    ) -> Path:
-    done = run_all(actual, train_job, workers=cfg.workers, progress=cfg.progress,
-                   desc="hypotheses")
+def _report(cfg: HypothesesConfig, designs, cfgs, names, found, done, t0: float) -> Path:
+    """The verdicts, figure, results and report of the runs ``done`` (the pool's results, in
+    the order of ``cfgs``; a run found elsewhere read where it is) into ``cfg.out``."""
     t_runs = time.perf_counter() - t0
-    by_name = {c.name: cmp.run_result(d["run"], a) for c, a, d in zip(cfgs, actual, done)}
+    # the run's own folder and name aside, a run found elsewhere has its planned config
+    by_name = {c.name: cmp.run_result(d["run"], c) for c, d in zip(cfgs, done)}
     out = Path(cfg.out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     seeds = cfg.seed_list()

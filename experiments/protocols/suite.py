@@ -34,11 +34,10 @@ from experiments import rundirs as rd
 from experiments import stats
 from experiments.checks import check_fields
 from experiments.files import atomic_write_text, csv_float, read_csv, write_csv, write_json
-from experiments.planning import plan_line
-from experiments.pool import backend_description, check_backend, plan_workers, run_all
+from experiments.launch import launch
+from experiments.pool import backend_description
 from experiments.protocols import compare as cmp
-from experiments.protocols.train import train_job
-from experiments.provenance import run_state
+from experiments.protocols.train import provenance, train_job
 from experiments.report import jsonable, md_row
 from experiments.workers import init_worker
 
@@ -135,7 +134,6 @@ def run_suite(cfg: SuiteConfig) -> Path:
     """Run or reuse every task's compare, then write the leaderboard; returns leaderboard.md."""
     init_worker()
     t0 = time.perf_counter()
-    check_backend(cfg.backend, cfg.address)
     check_fields(cfg, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
                        "first_seed": 0, "episodes": 1})
     tasks = cfg.resolved_tasks()
@@ -146,7 +144,6 @@ def run_suite(cfg: SuiteConfig) -> Path:
     compares = {t: cfg.compare_config(t) for t in tasks}
     plan = {t: c.train_configs() for t, c in compares.items()}  # validates before anything runs
     flat = [c for t in tasks for c in plan[t]]
-    states = [run_state(c) for c in flat]
     # each task's place in ``flat``
     span = {t: range(sum(len(plan[u]) for u in tasks[:j]), sum(len(plan[u]) for u in tasks[:j + 1]))
             for j, t in enumerate(tasks)}
@@ -176,19 +173,19 @@ def run_suite(cfg: SuiteConfig) -> Path:
             warnings.warn(f"the report of {t} failed while other runs go on ({type(e).__name__}: "
                           f"{e}); it is written again when every run has ended", stacklevel=1)
 
-    with rd.folder_lock(cfg.out, "suite"):  # one suite a folder: a second is refused here
-        if cfg.progress:
-            print(plan_line(states, f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}",
-                            cfgs=flat, workers=plan_workers(cfg.backend, cfg.address,
-                                                            cfg.workers, len(flat))),
-                  flush=True)
-        run_all(flat, train_job, workers=cfg.workers, progress=cfg.progress, desc="suite",
-                backend=cfg.backend, address=cfg.address, on_done=on_done)
+    def leaderboard(_done: list[dict[str, Any]]) -> Path:
+        """The reports of the tasks not reported yet, then the whole leaderboard."""
         t_runs = time.perf_counter() - t0
         for t in tasks:
             if t not in reports:
                 report(t)
         return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
+
+    # one suite a folder: a second is refused at its start
+    return launch("suite", cfg.out, flat, train_job, provenance=provenance, backend=cfg.backend,
+                  address=cfg.address, workers=cfg.workers, progress=cfg.progress,
+                  what=f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}", on_done=on_done,
+                  report=leaderboard)
 
 
 # ---------------------------------------------------------------------------- leaderboard

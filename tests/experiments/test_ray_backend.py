@@ -1,6 +1,7 @@
-"""``--backend ray`` of compare and suite, on a real local Ray (2 CPUs): the same results as the
-process pool, a killed worker's run retried and resumed from its checkpoint, and the bad-input
-errors (before any run starts or any file is written). Only the budgets are tiny."""
+"""``--backend ray`` of compare, suite, hypotheses and generalize, on a real local Ray (2 CPUs):
+the same results as the process pool, a killed worker's run retried and resumed from its
+checkpoint, and the bad-input errors (before any run starts or any file is written). Only the
+budgets are tiny."""
 from __future__ import annotations
 
 import json
@@ -24,6 +25,7 @@ from experiments.cli import main as cli_main
 from experiments.files import read_csv
 from experiments.pool import run_all
 from experiments.protocols.compare import CompareConfig, run_compare
+from experiments.protocols.generalize import RANDOMIZED, GeneralizeConfig, run_generalize
 from experiments.protocols.train import TrainConfig, train_job
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
@@ -110,6 +112,22 @@ def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path):
     assert rows["process"] == rows["ray"] and len(rows["ray"]) == 4
 
 
+def test_generalize_on_ray_gives_the_process_pools_grids(tmp_path):
+    """generalize trains its randomized runs and evaluates its grids on Ray with --backend ray
+    (one task per grid): the same rows as on the process pool, from the same runs."""
+    run_compare(_compare(tmp_path / "cmp", "process"))
+    rows = {}
+    for backend in ("process", "ray"):
+        run_generalize(GeneralizeConfig(runs=tmp_path / "cmp", out=tmp_path / f"gen-{backend}",
+                                        conditions=("gains_fast", "delay_1"), workers=2,
+                                        backend=backend, progress=False, bootstrap_reps=50))
+        rows[backend] = read_csv(tmp_path / f"gen-{backend}" / "results.csv")
+        assert len(list((tmp_path / f"gen-{backend}" / "evals").glob("*.json"))) == 6
+    assert not ray.is_initialized()
+    assert rows["process"] == rows["ray"] and {r["method"] for r in rows["ray"]} == {
+        "dac", RANDOMIZED, "lhs", "oracle"}
+
+
 # ---------------------------------------------------------------------------- kill and retry
 def _ray_task_pids(name: str) -> list[int]:
     """Pids of the Ray workers running the task named ``name`` (title ``ray::NAME``)."""
@@ -182,7 +200,7 @@ def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the
 
 
 # ---------------------------------------------------------------------------- bad input
-@pytest.mark.parametrize("verb", ["compare", "suite"])
+@pytest.mark.parametrize("verb", ["compare", "suite", "hypotheses", "generalize"])
 def test_an_unknown_backend_is_refused_by_the_command_line(verb, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         cli_main([verb, "--backend", "dask", "--out", str(tmp_path / "out")])
@@ -199,7 +217,7 @@ def test_an_unknown_backend_is_refused_by_the_command_line(verb, tmp_path, capsy
     (["--backend", "ray", "--address", "127.0.0.1:{port}"],
      r"cannot reach a Ray cluster at --address 127.0.0.1:\d+ .*`ray start --head`"),
 ])
-@pytest.mark.parametrize("verb", ["compare", "suite"])
+@pytest.mark.parametrize("verb", ["compare", "suite", "hypotheses", "generalize"])
 def test_bad_backend_input_is_refused_before_anything_is_written(verb, argv, match, tmp_path,
                                                                  capsys):
     out = tmp_path / "out"
