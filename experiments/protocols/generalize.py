@@ -32,7 +32,8 @@ Across seeds: IQM with 95 % stratified-bootstrap CIs (``experiments.stats``). Wr
 ``report.md``, ``summary.json``, ``results.csv`` (one row per run and condition),
 ``figures/degradation.png``, ``figures/fidelity.png`` and ``figures/robustness.png`` into
 ``--out``; each run's grid is kept in ``evals/`` as it finishes, so an interrupted generalize
-continues where it stopped.
+continues where it stopped (a grid is read again only for the same run, checkpoint, states,
+conditions and source hash: after a change to the code every grid is evaluated again).
 
 The randomized runs start as every protocol's do (:func:`experiments.launch.launch`); they and
 the grids go to ``--backend``: this machine's processes, or one Ray task per run and per grid
@@ -64,7 +65,7 @@ from experiments.launch import launch
 from experiments.pool import check_backend, executor
 from experiments.protocols import compare as cmp
 from experiments.protocols.train import TrainConfig, provenance, train_job
-from experiments.provenance import finished_runs
+from experiments.provenance import finished_runs, source_hash
 from experiments.report import jsonable, md_row
 from experiments.workers import init_worker, worker_count
 
@@ -288,10 +289,13 @@ def eval_job(job: dict[str, Any]) -> list[dict[str, Any]]:
 def _cache_key(job: dict[str, Any]) -> Any:
     """What a cached grid was evaluated for: the run (its folder, resolved: the same run given
     as a relative or an absolute path is one run) and its checkpoint (a baseline: its name,
-    the task and the runs' keywords), the states, the threshold and every condition (a changed
-    condition is evaluated again)."""
+    the task and the runs' keywords), the states, the threshold, every condition (a changed
+    condition is evaluated again) and the source hash of the code that evaluated it
+    (``provenance.source_hash``: after a change to the environments, the agents or this
+    protocol every grid is evaluated again, as runs are trained again)."""
     keys = ("baseline", "task", "env_kwargs") if "baseline" in job else ("run", "checkpoint")
-    return _resolved(jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold")},
+    return _resolved(jsonable({**{k: job[k] for k in (*keys, "episodes", "threshold",
+                                                      "source_hash")},
                                "conditions": [vars(c) for c in job["grid"]]}))
 
 
@@ -415,12 +419,12 @@ def _task_grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, P
     for c, run in runs:
         latest = latest_checkpoint(run)
         jobs.append({"run": str(run), "checkpoint": latest[0] if latest else None, "episodes": n,
-                     "threshold": cfg.threshold,
+                     "threshold": cfg.threshold, "source_hash": source_hash(),
                      "task": task, "method": c.method, "label": _label(c), "seed": c.seed,
                      "env_kwargs": c.env_kwargs(), "grid": grid,
                      "cache": str(out / "evals" / f"{run.name}.json")})
     jobs += [{"baseline": m, "task": task, "env_kwargs": base_kw, "episodes": n,
-              "threshold": cfg.threshold, "grid": grid,
+              "threshold": cfg.threshold, "source_hash": source_hash(), "grid": grid,
               "cache": str(out / "evals" / f"{task}__{m}.json")} for m in ev.BASELINE_METHODS]
     rows, evaluated = _pool(jobs, cfg, base_kw)
     return {"grid": grid, "rows": rows, "episodes": n, "seeds": sorted({c.seed for c, _ in runs}),

@@ -15,7 +15,7 @@ from experiments.files import csv_float, read_csv, write_json
 from experiments.protocols.compare import CompareConfig, run_compare
 from experiments.protocols.generalize import (RANDOMIZED, GeneralizeConfig, conditions,
                                               run_generalize)
-from experiments.provenance import finished_runs
+from experiments.provenance import finished_runs, source_hash
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)
@@ -177,6 +177,24 @@ def test_a_second_generalize_reuses_every_runs_grid(gen, capsys):
                        "0 to evaluate"]
     assert sorted(p.name for p in evals if "__dac__" not in p.name and "__e2e__" not in p.name
                   and RANDOMIZED not in p.name) == ["pendulum__lhs.json", "pendulum__oracle.json"]
+
+
+def test_a_grid_cached_by_other_code_is_evaluated_again(gen):
+    """A cached grid's key holds the source hash of the code that evaluated it: a grid cached by
+    other code (an earlier checkout, before a change to the environments) is evaluated again,
+    not read, and cached under this code's hash; the others are read."""
+    root, _ = gen
+    first = _rows(root)
+    cache = root / "gen" / "evals" / "pendulum__dac__0.json"
+    saved = json.loads(cache.read_text())
+    assert saved["key"]["source_hash"] == source_hash()
+    saved["key"]["source_hash"] = "0123456789abcdef"
+    write_json(cache, saved)
+    report = run_generalize(GeneralizeConfig(runs=root / "cmp", out=root / "gen", conditions=PICK,
+                                             workers=1, progress=False, bootstrap_reps=50))
+    assert "1 of 8 grids evaluated, the others read from `evals/`" in report.read_text()
+    assert json.loads(cache.read_text())["key"]["source_hash"] == source_hash()
+    assert _rows(root) == first  # the same code on the same states: the same rows
 
 
 def test_the_same_runs_given_by_a_relative_path_read_every_cached_grid(gen, monkeypatch):
