@@ -117,11 +117,10 @@ class EnvConfig:
                  friction_scale: float = 1.0, residual_scale=None, target_range=None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
-        bad = [k for k, v in dict(n_links=n_links, task=task, lhs=lhs,
-                                  target_range=target_range).items()
-               if v is not None and system not in _APPLIES[k][0]]
+        given = dict(n_links=n_links, task=task, lhs=lhs, target_range=target_range)
+        bad = [k for k, v in given.items() if v is not None and system not in _APPLIES[k][0]]
         if bad:
-            raise ValueError(f"{', '.join(f'{k}={locals()[k]!r}' for k in bad)} does not apply "
+            raise ValueError(f"{', '.join(f'{k}={given[k]!r}' for k in bad)} does not apply "
                              f"to the {system}: "
                              + "; ".join(f"{k} applies to {_APPLIES[k][1]}" for k in bad))
         if method not in METHODS:

@@ -71,8 +71,10 @@ class DACEnv(gym.Env):
             raise ValueError(f"action must be an array of numbers, got {action!r}") from None
         space = self.action_space
         if a.size != self._n_a:
-            raise ValueError(f"action must hold {self._n_a} number(s), got shape {a.shape}; "
-                             f"accepted: a float array in [{space.low}, {space.high}]")
+            parts = "".join(f", {c.action_doc}" for c in self.loop.components if c.action_dims)
+            raise ValueError(f"action must hold {self._n_a} number(s) (the input{parts}), got "
+                             f"shape {a.shape}; accepted: a float array in [{space.low}, "
+                             f"{space.high}]")
         if not math.isfinite(a @ a if a.ndim == 1 else a.sum()) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{space.low}, {space.high}]")

@@ -148,8 +148,8 @@ class ControlLoop:
         violation, _ = task.assess_batch(now.q)
         info = self._info(now, u=np.zeros(S.u_known.shape), pi=np.zeros((N, cfg.n)),
                           e_pi=np.zeros((N, cfg.n)), terms={}, violation=violation,
-                          cost=np.zeros(N), diverged=np.zeros(N, bool), pi_c=now.pi_c,
-                          u_star=now.u_star)
+                          cost=np.zeros(N), diverged=np.zeros(N, bool), pi_c=now.pi_c.copy(),
+                          u_star=now.u_star.copy())
         if not mask.all():
             for k, v in info.items():
                 if k != "reward_terms":

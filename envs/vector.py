@@ -66,6 +66,8 @@ class DACVectorEnv(VectorEnv):
         self._ended = np.zeros(N, bool)  # DISABLED mode: ended, not reset yet (left unstepped)
         self._started = False
 
+    steps = property(lambda self: self.loop.state.steps)  # each row's periods this episode
+
     def reset(self, *, seed=None, options: dict | None = None):
         """Reset every row, or only those in ``options["reset_mask"]`` (a bool array; the
         others keep their state and observation, and their info rows are zeros). Other options

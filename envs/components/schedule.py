@@ -13,6 +13,7 @@ from .base import Component
 class Schedule(Component):
     KEYWORDS = ("gain_schedule", "switch_penalty")
     obs_dims = action_dims = 1
+    action_doc = "then the gain schedule's pick in [-1, 1]"
     action_low, action_high = np.array([-1.0]), np.array([1.0])
 
     def __init__(self, designs: list, penalty: float):
@@ -63,10 +64,14 @@ class Schedule(Component):
         f["active"][i] = 0
         loop.state.laws[i] = f["laws"][i][0]
 
-    def action(self, loop, a):
+    def pick(self, a_k) -> np.ndarray:
+        """The designs that the schedule's action components ``a_k`` in [-1, 1] pick."""
         d = len(self.designs)
-        pick = np.floor((np.clip(a[:, -1], -1.0, 1.0) + 1.0) / 2.0 * d)
-        loop.state.features["schedule"]["pick"] = np.clip(pick, 0, d - 1).astype(np.int64)
+        pick = np.floor((np.clip(np.asarray(a_k, float), -1.0, 1.0) + 1.0) / 2.0 * d)
+        return np.clip(pick, 0, d - 1).astype(np.int64)
+
+    def action(self, loop, a):
+        loop.state.features["schedule"]["pick"] = self.pick(a[:, -1])
         return a[:, :-1]
 
     def design(self, loop, ok):

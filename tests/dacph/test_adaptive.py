@@ -93,7 +93,7 @@ def test_the_adaptive_lhs_finds_the_plants_mass_within_five_percent_in_ten_secon
     assert th[0, 0] == 1.0  # it starts from the nominal model
     # the LHS's own model follows the estimate; the env's (the cost's, the oracle's) does not
     q = np.array([0.4])
-    np.testing.assert_allclose(env._lhs_ph.gravity(q), th[-1, 0] * env.ph.gravity(q), rtol=1e-9)
+    np.testing.assert_allclose(env.loop.lhs_models[0].gravity(q), th[-1, 0] * env.ph.gravity(q), rtol=1e-9)
 
 
 def test_the_arms_bodies_are_found_too():

@@ -52,16 +52,17 @@ def test_the_disturbance_state_removes_the_bias_of_unknown_friction():
     _, info = env.reset(seed=1, options={"qpos": [0.3], "qvel": [2.0]})
     observers = {d: MomentumObserver(env.ph, env.control_period, disturbance=d) for d in (True, False)}
     for o in observers.values():
-        o.reset(env._q)
+        o.reset(env.plant.q)
     worst, ps = {True: 0.0, False: 0.0}, []
     for k in range(env.max_steps):
         u = np.clip(info["next_u_oracle"], env.plant.u_low, env.plant.u_high)
         _, _, term, trunc, info = env.step(u)
-        ps.append(env._p[0])
+        p_true = env.ph.momentum(env.plant.q, env.plant.qdot)
+        ps.append(p_true[0])
         for d, o in observers.items():
-            _, p_hat = o.update(env._q, u)
+            _, p_hat = o.update(env.plant.q, u)
             if (k + 1) * env.control_period >= 1.0:
-                worst[d] = max(worst[d], abs(p_hat[0] - env._p[0]))
+                worst[d] = max(worst[d], abs(p_hat[0] - p_true[0]))
         if term or trunc:
             break
     span = np.ptp(ps)  # measured: 1.0 % of the range with the disturbance state, 7.1 % without
@@ -87,8 +88,3 @@ def test_observe_q_hides_the_velocity_from_the_controller():
 def test_bad_observer_keywords_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
         gym.make("dacph/Pendulum-v0", **kw)
-
-
-def test_the_vector_env_refuses_the_observer():
-    with pytest.raises(ValueError, match="observe='q'"):
-        gym.make_vec("dacph/Pendulum-v0", num_envs=2, observe="q")

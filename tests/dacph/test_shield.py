@@ -79,5 +79,3 @@ def test_bad_shield_keywords_are_refused(kw, match):
         gym.make("dacph/Pendulum-v0", **kw)
     with pytest.raises(ValueError, match="fully actuated"):
         gym.make("dacph/CartPole-v0", shield="cbf")
-    with pytest.raises(ValueError, match="single env only"):
-        gym.make_vec("dacph/Pendulum-v0", num_envs=2, shield="cbf")

@@ -44,9 +44,8 @@ def test_friction_changes_the_trajectory_but_not_pi_c():
     _, _, _, _, ia = a.step(np.array([1.0], np.float32))
     _, _, _, _, ib = b.step(np.array([1.0], np.float32))
     assert not np.allclose(ia["x"], ib["x"])
-    b.plant.reset(a.plant.q, a.plant.qdot)
-    b._update_targets()  # put b in a's state: Pi_c must not depend on the friction
-    np.testing.assert_allclose(b._pi_c, a._pi_c, atol=1e-12)
+    _, ib = b.reset(options={"qpos": a.plant.q, "qvel": a.plant.qdot})  # b in a's state
+    np.testing.assert_allclose(ib["pi_c"], ia["next_pi_c"], atol=1e-12)  # Pi_c ignores friction
 
 
 def test_residual_action_adds_to_the_lhs_input():

@@ -61,16 +61,16 @@ def test_the_excitation_reaches_the_plant_as_part_of_the_input():
 def test_the_pe_reward_is_the_window_mean_of_the_regressors_energy():
     env = envs.make("pendulum", pe_weight=0.5, pe_window=0.25).unwrapped
     _, info = env.reset(seed=3)
-    model = mujoco.MjModel.from_xml_path(str(env._model_path))
+    model = mujoco.MjModel.from_xml_path(str(env.model_path))
     data = mujoco.MjData(model)
     model.dof_damping[:] = env.plant.model.dof_damping  # the plant's friction, the plant's model
     phi = ScaleEstimator(env.ph).regressor
     energies = []
     for k in range(12):
         u = np.clip(info["next_u_lhs"], env.plant.u_low, env.plant.u_high)
-        data.qpos[:], data.qvel[:], data.ctrl[:] = env._q, env._qdot, u
+        data.qpos[:], data.qvel[:], data.ctrl[:] = env.plant.q, env.plant.qdot, u
         mujoco.mj_forward(model, data)  # this period's acceleration, from a separate MjData
-        P = phi(env._q, env._qdot, data.qacc)
+        P = phi(env.plant.q, env.plant.qdot, data.qacc)
         energies.append(float(np.sum(P * P)))
         _, _, _, _, info = env.step(u)
         window = energies[-5:]  # 0.25 s of 0.05 s periods
@@ -101,8 +101,3 @@ def test_training_aids_are_training_only():
 def test_bad_excitation_keywords_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
         gym.make("dacph/Pendulum-v0", **kw)
-
-
-def test_the_vector_env_refuses_excitation():
-    with pytest.raises(ValueError, match="excitation"):
-        gym.make_vec("dacph/Pendulum-v0", num_envs=2, excitation=1.0)

@@ -13,9 +13,15 @@ def _env(**kw):
     return gym.make("dacph/Pendulum-v0", gain_schedule=DESIGNS, **kw).unwrapped
 
 
+def _pick(env, a_k: float) -> int:
+    """The design the schedule's action component a_k picks."""
+    schedule = next(c for c in env.loop.components if c.action_dims)
+    return int(schedule.pick([a_k])[0])
+
+
 def test_the_pick_cuts_minus_one_to_one_into_equal_bins():
     env = _env()
-    assert [env._pick(a) for a in (-1.0, -0.34, -0.33, 0.0, 0.33, 0.34, 1.0, 7.0)] == \
+    assert [_pick(env, a) for a in (-1.0, -0.34, -0.33, 0.0, 0.33, 0.34, 1.0, 7.0)] == \
         [0, 0, 1, 1, 1, 2, 2, 2]
     assert env.action_space.shape == (2,) and env.observation_space.shape == (4,)
 
@@ -41,7 +47,7 @@ def test_each_change_of_design_is_charged_the_switch_penalty():
     for a_k in picks:
         _, _, _, _, info = env.step(np.array([0.0, a_k], np.float32))
         charged.append(info["reward_terms"]["switch"])
-    designs = [env._pick(a) for a in picks]
+    designs = [_pick(env, a) for a in picks]
     changes = [d != p for d, p in zip(designs, [0] + designs[:-1])]
     assert charged == [-0.25 * c for c in changes] and sum(changes) == 4
 

@@ -31,10 +31,29 @@ CONFIGS = [
                            delay=1, impulse=(2.0, 0.05), episode_seconds=0.3)),
     ("dacph/CartPole-v0", dict(method="residual", integrator=True, delay=1, obs_noise=0.005,
                                episode_seconds=0.4)),
+    # the controller-side features: per-row observers, excitation signals, R^PE windows, shield
+    # QPs, adaptive models and scheduled designs, each row on its own
+    ("dacph/Pendulum-v0", dict(observe="q", obs_noise=(0.01, 0.0), episode_seconds=0.6)),
+    ("dacph/Arm2-v0", dict(observe="q", observer_pole=0.3, episode_seconds=0.2)),
+    ("dacph/Pendulum-v0", dict(excitation={"amplitude": 1.5, "band": [0.1, 2.0]}, pe_weight=0.01,
+                               episode_seconds=0.6)),
+    ("dacph/Pendulum-v0", dict(excitation={"amplitude": 1.0, "kind": "prbs", "band": [0.2, 2.0]},
+                               episode_seconds=0.6)),
+    ("dacph/Pendulum-v0", dict(shield="cbf", episode_seconds=0.6)),
+    ("dacph/Arm2-v0", dict(shield="cbf", shield_limit=0.6, episode_seconds=0.2)),
+    ("dacph/Pendulum-v0", dict(mass_scale=1.5, adaptive=True, episode_seconds=0.6)),
+    ("dacph/Arm2-v0", dict(lhs="computed_torque", mass_scale=[1.3, 0.8], adaptive=True,
+                           episode_seconds=0.2)),
+    ("dacph/Pendulum-v0", dict(gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]], episode_seconds=0.6)),
+    ("dacph/Pendulum-v0", dict(method="residual", mass_scale=1.2, adaptive=True, shield="cbf",
+                               gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]], observe="q",
+                               excitation=1.0, pe_weight=0.01, delay=1, torque_noise=0.2,
+                               randomize={"coulomb": (0.0, 0.3)}, episode_seconds=0.5)),
 ]
 COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
             "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi",
-            "cost")
+            "cost", "p_error", "q_error", "theta_hat", "gain_design", "excitation",
+            "shield_intervened", "shield_infeasible", "shield_violation")
 
 
 def _close(a, b, what):
@@ -58,7 +77,10 @@ def _run_pair(env_id, kwargs, steps, seed=5, options=None, action_noise=1.0):
     ends = 0
     for t in range(steps):
         low, high = vec.single_action_space.low, vec.single_action_space.high
-        actions = np.clip(info_v["next_u_lhs"] + action_noise * rng.normal(size=vec.action_space.shape)
+        base = info_v["next_u_lhs"]
+        if base.shape != vec.action_space.shape:  # a gain schedule's pick: drawn by the noise
+            base = np.hstack([base, np.zeros((N, vec.action_space.shape[1] - base.shape[1]))])
+        actions = np.clip(base + action_noise * rng.normal(size=vec.action_space.shape)
                           * (high - low) / 4, low, high).astype(np.float32)
         obs_v, rew_v, term_v, trunc_v, info_v = vec.step(actions)
         for i, env in enumerate(singles):
@@ -99,7 +121,7 @@ def test_vector_diverged_row_ends_flagged_like_the_single_env():
     q_fall = np.where(task.q_d > 0, -1.0, 1.0) * task.fall_limit
     f = float(np.sum(np.maximum(np.abs(q_fall) - task.soft_limit, 0.0) ** 2))
     charge = task.w.q * float((q_fall - task.q_d) @ (q_fall - task.q_d)) + task.w.constraint * f
-    steps = vec.unwrapped.envs[0].max_steps  # the diverged step and every step after it
+    steps = vec.unwrapped.max_steps  # the diverged step and every step after it
     assert reward[1] == pytest.approx(-charge * steps, rel=1e-9) and charge > 0
     _run_pair("dacph/Pendulum-v0", {}, steps=3, seed=0, options=options)
     arm = {"qpos": np.zeros((N, 2)), "qvel": np.array([[0.0, 0.0], [0.0, 0.0], [4e3, 0.0]])}
