@@ -157,14 +157,21 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
         soft=np.array([bool(i["soft_violation"]) for i in infos]), terminated=terminated,
         diverged=bool(infos[-1].get("diverged", False)) if infos else False,
         control_period=control_period)
-    if infos and "shield_intervened" in infos[0]:  # shield='cbf' (the single env only)
-        out.update(shield_violation_steps=int(sum(i["shield_violation"] for i in infos)),
-                   shield_intervention_fraction=float(np.mean([i["shield_intervened"]
-                                                               for i in infos])),
-                   shield_infeasible_steps=int(sum(i["shield_infeasible"] for i in infos)),
-                   shield_median_solve_ms=float(1e3 * np.median([i["shield_solve_time_s"]
-                                                                 for i in infos])))
+    if infos and "shield_intervened" in infos[0]:  # shield='cbf'
+        out.update(shield_metrics(*(np.array([i[k] for i in infos]) for k in SHIELD_KEYS)))
     return out
+
+
+#: the shield's info entries, in the order shield_metrics takes them
+SHIELD_KEYS = ("shield_violation", "shield_intervened", "shield_infeasible", "shield_solve_time_s")
+
+
+def shield_metrics(violation, intervened, infeasible, solve_s) -> dict:
+    """An episode's shield metrics from its per-step info entries (``SHIELD_KEYS``)."""
+    return dict(shield_violation_steps=int(np.sum(violation)),
+                shield_intervention_fraction=float(np.mean(intervened)),
+                shield_infeasible_steps=int(np.sum(infeasible)),
+                shield_median_solve_ms=float(1e3 * np.median(solve_s)))
 
 
 def metrics_from_arrays(*, rewards: np.ndarray, costs: np.ndarray, e_q: np.ndarray,
@@ -244,7 +251,6 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
     k = min(max(int(keep_traces), 0), len(seeds))
     if batched and k < len(seeds) and vec is None:
         vec = vector_like(env, len(seeds) - k)
-        batched = vec is not None  # None: an env with no vector form (the CBF shield)
     out = []
     for i, s in enumerate(seeds[:k] if batched else seeds):
         out.append(run_episode(env, policy, seed=s, keep_trace=i < keep_traces))
@@ -260,13 +266,10 @@ def evaluate(env: gym.Env, policy: Policy, seeds: list[int], *, keep_traces: int
 
 
 # ---------------------------------------------------------------------------- batched evaluation
-def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv | None:
+def vector_like(env: gym.Env, num_envs: int) -> DACVectorEnv:
     """A vector env of ``num_envs`` rows with ``env``'s Gymnasium id and keywords (autoreset
-    disabled: a row whose episode ended is left unsimulated until reset); None for an env
-    with no vector form (``DACEnv.single_env_features``: the shield and #13's
-    controller-side features), which ``evaluate`` then runs one episode after another."""
-    if getattr(env.unwrapped, "single_env_features", ()):
-        return None
+    disabled: a row whose episode ended is left unsimulated until reset); every keyword has a
+    vector form."""
     spec = env.spec if env.spec is not None else env.unwrapped.spec
     if spec is None:
         raise ValueError("vector_like needs an env made by gymnasium.make (it reads env.spec)")
@@ -299,6 +302,8 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
     length = np.zeros(N, np.int64)
     terminated = np.zeros(N, bool)
     keys = ("cost", "e_q", "e_pi", "u", "u_oracle", "soft_violation", "diverged")
+    if vec.loop.step_info & set(SHIELD_KEYS):
+        keys += SHIELD_KEYS
     trace: dict[str, list[np.ndarray]] = {k: [] for k in ("reward", *keys)}
     while live.any():
         action = act_batch(policy, obs, info, rows=np.flatnonzero(live), fill=fill)
@@ -316,11 +321,14 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
         L = int(length[i])
         row = {k: np.ascontiguousarray(a[:L, i]) for k, a in arr.items()}
         flat = lambda a: a.reshape(L, -1).astype(float)  # noqa: E731
-        rolls.append(Rollout(int(seed), metrics_from_arrays(
+        metrics = metrics_from_arrays(
             rewards=row["reward"], costs=row["cost"].astype(float), e_q=flat(row["e_q"]),
             e_pi=flat(row["e_pi"]), u=flat(row["u"]), u_oracle=flat(row["u_oracle"]),
             soft=row["soft_violation"].astype(bool), terminated=bool(terminated[i]),
-            diverged=bool(row["diverged"][-1]), control_period=Ts), e_q=flat(row["e_q"])))
+            diverged=bool(row["diverged"][-1]), control_period=Ts)
+        if SHIELD_KEYS[0] in row:
+            metrics.update(shield_metrics(*(row[k] for k in SHIELD_KEYS)))
+        rolls.append(Rollout(int(seed), metrics, e_q=flat(row["e_q"])))
     return rolls
 
 

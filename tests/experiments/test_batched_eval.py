@@ -172,3 +172,17 @@ def test_act_batch_calls_a_batched_policy_once_and_others_per_row():
     r = row_info(info, 1)
     np.testing.assert_array_equal(r["next_u_oracle"], info["next_u_oracle"][1])
     assert r["reward_terms"] == {}
+
+
+@pytest.mark.parametrize("env_kwargs", [
+    {"shield": "cbf"}, {"observe": "q"}, {"mass_scale": 1.5, "adaptive": True},
+    {"obs_noise": (0.01, 0.1), "delay": 1, "impulse": (2.0, 1.0)}])
+def test_every_feature_evaluates_as_a_batch_with_the_sequential_numbers(env_kwargs):
+    env, policy = ev.make_env("pendulum", "oracle", env_kwargs), make_baseline("oracle")
+    seq = ev.evaluate(env, policy, SEEDS, batched=False)
+    bat = ev.evaluate(env, policy, SEEDS)
+    for r in seq + bat:  # a timing, not a result
+        r.metrics.pop("shield_median_solve_ms", None)
+    _compare(seq, bat, rtol=1e-9, cost_rtol=1e-9, what=f"pendulum/oracle {env_kwargs}")
+    if "shield" in env_kwargs:
+        assert "shield_intervention_fraction" in bat[0].metrics
