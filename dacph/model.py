@@ -82,6 +82,7 @@ class MechanicalPH:
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
         self._pool = None  # pinocchio.ModelPools of the batch methods, made on first use
         self._zero_rows: dict[int, np.ndarray] = {}
+        self._one_row: dict[int, tuple] = {}  # a pool's model and a data of its own, for N = 1
         self._weightless = self._weightless_data = None  # the model without gravity (momentum)
         self._nominal_inertias = None  # the loaded bodies' inertias, kept by set_body_scales
         self._zero = np.zeros(self.n)
@@ -223,6 +224,13 @@ class MechanicalPH:
 
     def _rnea_pool(self, pool, Q, V, A) -> np.ndarray:
         Q = np.asarray(Q, float)
+        if len(Q) == 1:  # one row: the pool's model by itself, bitwise the same and cheaper
+            one = self._one_row.get(id(pool))
+            if one is None or one[0] is not pool:
+                model = pool.getModel(0)
+                one = self._one_row[id(pool)] = (pool, model, model.createData())
+            return pin.rnea(one[1], one[2], Q[0], np.asarray(V[0], float),
+                            np.asarray(A[0], float))[None].copy()
         out = pin.rneaInParallel(1, pool, Q.T, np.asarray(V, float).T, np.asarray(A, float).T)
         return out.reshape(self.n, len(Q)).T
 

@@ -225,6 +225,19 @@ class PlantBatch:
         self._warnings0[i] = p._warning_count()
         self._gather()
 
+    def _step_one(self, u_cmd: np.ndarray):
+        """:meth:`step` of a batch of one: the plant's own apply and advance (the same MuJoCo
+        calls; a single env's step spends less Python this way)."""
+        p = self.plants[0]
+        p._warnings0 = int(self._warnings0[0])
+        u = p.apply(u_cmd[0])
+        self._A[0] = p.qacc_view
+        ok = p.advance()
+        self._warnings0[0] = p._warnings0
+        self.U = u[None]
+        self.Q, self.QD = p.qpos_view[None].copy(), p.qvel_view[None].copy()
+        return self.U, self._A, np.array([ok])
+
     def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of the given rows (all by default).
 
@@ -232,6 +245,8 @@ class PlantBatch:
         next call overwrites, zeros in rows not stepped), ok (N,) bool); rows not stepped keep
         their state and input and report ok. ``Q``, ``QD`` are then the new state.
         """
+        if rows is None and len(self.plants) == 1:
+            return self._step_one(u_cmd)
         u = np.minimum(np.maximum(u_cmd, self.u_low), self.u_high)
         if self._lagged:
             u = np.where(self.lag != 1.0, self.U + self.lag * (u - self.U), u)
