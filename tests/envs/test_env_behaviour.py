@@ -178,3 +178,9 @@ def test_the_oracle_input_respects_the_torque_limit_single_and_batched():
     vec = gym.make_vec("dacph/Arm2-v0", num_envs=2, **kw)
     _, vinfo = vec.reset(seed=0, options={"qpos": np.array([[1.5, -1.5], [1.5, -1.5]])})
     np.testing.assert_allclose(vinfo["u_oracle"][0], info["u_oracle"])
+
+
+def test_an_episode_shorter_than_one_control_period_is_refused():
+    with pytest.raises(ValueError, match=r"episode_seconds must be at least one control period \(0.05 s\)"):
+        gym.make("dacph/Pendulum-v0", episode_seconds=0.01)
+    assert gym.make("dacph/Pendulum-v0", episode_seconds=0.05).unwrapped.max_steps == 1
