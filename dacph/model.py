@@ -255,6 +255,8 @@ class MechanicalPH:
     def potential_batch(self, Q: np.ndarray) -> np.ndarray:
         """V(q) of every row (N,) in J."""
         Q = np.asarray(Q, float)
+        if len(Q) == 1:
+            return np.array([pin.computePotentialEnergy(self.model, self.data, Q[0])])
         return np.fromiter(map(partial(pin.computePotentialEnergy, self.model, self.data), Q),
                            float, count=len(Q))
 

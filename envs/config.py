@@ -203,7 +203,7 @@ class EnvConfig:
         if key not in _HOLDING_EFFORT:
             Q = task.box_states(np.random.default_rng(0))
             U = np.clip(self.ph.gravity_batch(Q) @ self.ph.actuation.B_pinv.T, p.u_low, p.u_high)
-            _HOLDING_EFFORT[key] = float(np.max(np.einsum("ij,ij->i", U, U)))
+            _HOLDING_EFFORT[key] = float(np.max(np.vecdot(U, U)))
         return _HOLDING_EFFORT[key]
 
     def make_plant(self) -> MujocoPlant:

@@ -25,6 +25,7 @@ from dacph import OracleBatch, Reference, lhs_input
 from .components import COMPONENTS, HOOKS
 from .config import EnvConfig
 from .plant import PlantBatch
+from .tasks import squares_batch
 
 #: the per-period quantities (rows of (N, ...) arrays), kept from the last finite state on a
 #: diverged row
@@ -217,25 +218,31 @@ class ControlLoop:
     def _outcome(self, prev: Period, now: Period, u, pi, e_pi, ok):
         """Reward, cost, ends, observation and info of a step (:meth:`step`)."""
         task, S, N = self.task, self.state, self.N
-        remaining = self.cfg.max_steps - S.steps
         violation, fallen = task.assess_batch(now.q)
         fallen &= ok
         diverged = ~ok
+        sq = squares_batch(now.e_q, now.e_p, u)
         terms = task.reward_terms_batch(e_q=now.e_q, e_p=now.e_p, u=u, e_pi=e_pi,
-                                        constraint=violation)
+                                        constraint=violation, squares=sq)
         for hook in self._hooks["reward"]:
             hook(self, terms)
-        cost = task.step_cost_batch(e_q=now.e_q, e_p=now.e_p, u=u, constraint=violation)
+        cost = task.step_cost_batch(e_q=now.e_q, e_p=now.e_p, u=u, constraint=violation, squares=sq)
         any_diverged = diverged.any()
         if any_diverged:  # a diverged row pays only its "diverged" term
             for term in terms.values():
                 term[diverged] = 0.0
-        terms["fall"] = np.where(fallen, -self.charge * remaining, 0.0)
+        if fallen.any() or any_diverged:
+            remaining = self.cfg.max_steps - S.steps
         if fallen.any():
+            terms["fall"] = np.where(fallen, -self.charge * remaining, 0.0)
             cost = np.where(fallen, cost + self.boundary * remaining, cost)
-        terms["diverged"] = np.where(diverged, -self.charge * (remaining + 1), 0.0)
+        else:
+            terms["fall"] = np.zeros(N)
         if any_diverged:
+            terms["diverged"] = np.where(diverged, -self.charge * (remaining + 1), 0.0)
             cost = np.where(diverged, self.boundary * (remaining + 1), cost)
+        else:
+            terms["diverged"] = np.zeros(N)
         reward = sum(terms.values())
         terminated = fallen | diverged
         truncated = (S.steps >= self.cfg.max_steps) & ~terminated
@@ -264,7 +271,8 @@ class ControlLoop:
             m.e_p, m.e_pm = P - m.p_d, m.pm - m.p_d
         else:  # set points: one Reference over q_target (its rows change at resets)
             m.ref, m.p_d, m.e_p, m.e_pm = self._hold, self._zeros, P, m.pm
-        m.e_q, m.e_qm = Q - m.ref.q, (Q - m.ref.q if m.qm is Q else m.qm - m.ref.q)
+        m.e_q = Q - m.ref.q
+        m.e_qm = m.e_q if m.qm is Q else m.qm - m.ref.q
         if design:
             for hook in self._hooks["design"]:
                 hook(self, fresh)
@@ -315,7 +323,7 @@ class ControlLoop:
         info = {
             "x": np.concatenate((m.q, m.p), axis=1), "x_d": np.concatenate((m.ref.q, m.p_d), axis=1),
             "e_q": m.e_q, "pi": pi, "u": u, "reward_terms": terms,
-            "H": 0.5 * np.einsum("ij,ij->i", m.qdot, m.p) + self.ph.potential_batch(m.q),
+            "H": 0.5 * np.vecdot(m.qdot, m.p) + self.ph.potential_batch(m.q),
             "constraint_violation": violation, "soft_violation": violation > 0,
             "diverged": diverged, "qpos": m.q, "qvel": m.qdot,
             "time": self.state.steps * self.Ts, "next_pi_c": m.pi_c.copy(),
@@ -350,9 +358,9 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
                 out[k] = {t: float(x[i]) for t, x in v.items()
                           if t not in ("fall", "diverged") or (t == "fall" and fell)}
         elif k == "cost":
-            out[k] = np.float64(v[i])
+            out[k] = v[i]
         elif v.ndim == 1:
-            out[k] = v[i].item()
+            out[k] = v.item(i)
         else:
             out[k] = v[i]
     if kind == "diverged":

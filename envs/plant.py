@@ -285,6 +285,6 @@ class PlantBatch:
         W = self._warning_counts()  # a bad state warns (and MuJoCo resets the data)
         ok, self._warnings0 = W == self._warnings0, W
         Q, QD = self.Q, self.QD
-        ok &= np.einsum("ij,ij->i", QD, QD) < MAX_SPEED ** 2  # NaN compares False, no warning
-        ok &= np.einsum("ij,ij->i", Q, Q) < MAX_QPOS ** 2
+        ok &= np.vecdot(QD, QD) < MAX_SPEED ** 2  # NaN compares False, no warning
+        ok &= np.vecdot(Q, Q) < MAX_QPOS ** 2
         return u, A, ok

@@ -172,7 +172,7 @@ class Task(ABC):
         excess = np.maximum(a - self.soft_limit, 0.0)
         fallen = ((a > self.fall_limit).any(axis=1) if self.fall in ENDS_AT_FALL
                   else np.zeros(len(Q), bool))
-        return np.einsum("ij,ij->i", excess, excess), fallen
+        return np.vecdot(excess, excess), fallen
 
     def set_holding_effort(self, u_sq: float) -> None:
         """The largest |u|^2 that holds the system at rest inside the hard limit (the
@@ -235,9 +235,10 @@ class Task(ABC):
         """The task's evaluation cost of one step (the W-weighted state cost)."""
         return _state_cost(self.W, e_q, e_p, u, constraint)
 
-    def step_cost_batch(self, *, e_q, e_p, u, constraint) -> np.ndarray:
-        """:meth:`step_cost` of every row: (N, ...) arrays in, (N,) out."""
-        return _state_cost_batch(self.W, e_q, e_p, u, constraint)
+    def step_cost_batch(self, *, e_q, e_p, u, constraint, squares=None) -> np.ndarray:
+        """:meth:`step_cost` of every row: (N, ...) arrays in, (N,) out; ``squares``: the
+        rows' (|e_q|^2, |e_p|^2, |u|^2) if known (:func:`squares_batch`)."""
+        return _state_cost_batch(self.W, e_q, e_p, u, constraint, squares)
 
     # --- reward ----------------------------------------------------------------------------
     def reward_terms(self, *, e_q, e_p, u, q, e_pi, constraint: float | None = None
@@ -261,22 +262,25 @@ class Task(ABC):
             terms["port"] = -w.port * float(e_pi @ e_pi)
         return terms
 
-    def reward_terms_batch(self, *, e_q, e_p, u, e_pi, constraint) -> dict[str, np.ndarray]:
+    def reward_terms_batch(self, *, e_q, e_p, u, e_pi, constraint, squares=None
+                           ) -> dict[str, np.ndarray]:
         """:meth:`reward_terms` of every row: (N, ...) arrays in, a dict of (N,) arrays out;
-        ``constraint`` is f(q) of every row."""
+        ``constraint`` is f(q) of every row, ``squares`` as in :meth:`step_cost_batch`."""
         w, terms, rowdot = self.w, {}, _rowdot
+        sq_q, sq_p, sq_u = squares_batch(e_q, e_p, u) if squares is None else squares
         if self.reward_mode == "tolerance":
-            return {"tolerance": self._tolerance(_state_cost_batch(w, e_q, e_p, u, constraint))}
+            return {"tolerance": self._tolerance(_state_cost_batch(w, e_q, e_p, u, constraint,
+                                                                   squares))}
         if self.reward_mode == "tolerance_effort":
             return {"tolerance": self._tolerance(_state_cost_batch(self._w_state, e_q, e_p, u,
-                                                                   constraint)),
-                    "effort": -w.u * rowdot(u)}
+                                                                   constraint, squares)),
+                    "effort": -w.u * sq_u}
         if self.reward_mode == "alive":
             terms["alive"] = np.ones(len(e_q))
         if self.reward_mode != "port":
-            terms["position"] = -w.q * rowdot(e_q)
-            terms["momentum"] = -w.p * rowdot(e_p)
-            terms["effort"] = -w.u * rowdot(u)
+            terms["position"] = -w.q * sq_q
+            terms["momentum"] = -w.p * sq_p
+            terms["effort"] = -w.u * sq_u
             terms["constraint"] = -w.constraint * constraint
         if self.reward_mode in ("port", "both"):
             terms["port"] = -w.port * rowdot(e_pi)
@@ -293,7 +297,7 @@ class Task(ABC):
 
 
 def _rowdot(x: np.ndarray) -> np.ndarray:
-    return np.einsum("ij,ij->i", x, x)
+    return np.vecdot(x, x)
 
 
 def _state_cost(w: RewardWeights, e_q, e_p, u, constraint: float) -> float:
@@ -303,10 +307,15 @@ def _state_cost(w: RewardWeights, e_q, e_p, u, constraint: float) -> float:
             + w.constraint * constraint)
 
 
-def _state_cost_batch(w: RewardWeights, e_q, e_p, u, constraint) -> np.ndarray:
+def squares_batch(e_q, e_p, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(|e_q|^2, |e_p|^2, |u|^2) of every row: the squares that the cost and the reward share."""
+    return _rowdot(e_q), _rowdot(e_p), _rowdot(u)
+
+
+def _state_cost_batch(w: RewardWeights, e_q, e_p, u, constraint, squares=None) -> np.ndarray:
     """:func:`_state_cost` of every row: (N, ...) arrays in, (N,) out."""
-    return (w.q * _rowdot(e_q) + w.p * _rowdot(e_p) + w.u * _rowdot(u)
-            + w.constraint * constraint)
+    sq_q, sq_p, sq_u = squares_batch(e_q, e_p, u) if squares is None else squares
+    return w.q * sq_q + w.p * sq_p + w.u * sq_u + w.constraint * constraint
 
 
 class PendulumTask(Task):
