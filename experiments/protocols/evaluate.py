@@ -103,6 +103,7 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     env_kwargs = {**cfg.env_kwargs(), **overrides}
     n = cfg.eval_episodes if episodes is None else episodes
     check_whole("--episodes", n, 1)
+    check_whole("--record", record, 0)  # as compare, suite and paper refuse it
     latest = latest_checkpoint(run)
     policy, policy_episode = load_policy(run, cfg)
     ckpt_episode = latest[0] if latest is not None else None

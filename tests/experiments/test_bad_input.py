@@ -110,6 +110,7 @@ CLI_CASES = [
     (["eval", "OUT"], "does not exist"),
     (["eval", "UNFINISHED"], "has not finished"),
     (["eval", "RUN", "--episodes", "0"], "episodes"),
+    (["eval", "RUN", "--record", "-3"], "--record must be a whole number >= 0"),
     (["eval", "RUN", "--friction-scale", "nan"], "friction_scale"),
     (["eval", "RUN", "--gains", "nan", "1"], "gains"),
     (["eval", "RUN", "--env", "n_links=3"], "n_links"),
