@@ -74,13 +74,14 @@ def test_train_then_eval_from_the_command_line(tmp_path, capsys):
     assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY]) == 0
     run = tmp_path / "r"
     assert rd.is_finished(run)
+    capsys.readouterr()  # train prints a cost ratio too: the line below must be eval's
     assert main(["eval", str(run), "--friction-scale", "2", "--gains", "-2", "-5",
                  "--integrator", "off", "--episodes", "1"]) == 0
     folder = run / "evals" / "friction_scale=2__gains=-2,-5__integrator=off__episodes=1"
     s = json.loads((folder / rd.SUMMARY).read_text())
     assert s["overrides"] == {"gains": [-2.0, -5.0], "integrator": False, "friction_scale": 2.0}
     assert (folder / rd.EVAL).is_file()
-    assert "cost ratio" in capsys.readouterr().out
+    assert f"cost ratio {s['cost_ratio']:.3f} -> {folder}" in capsys.readouterr().out
     # --env sets any other keyword at evaluation: Coulomb friction raises the lhs run's cost
     # and the oracle's at that condition (the oracle knows it), and it gets its own folder
     assert main(["eval", str(run), "--env", 'friction={"coulomb": 0.3}', "--episodes", "1"]) == 0
