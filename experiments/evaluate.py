@@ -433,6 +433,23 @@ def eval_rows(method: str, rolls: list[Rollout], oracle: list[Rollout]) -> list[
     return rows
 
 
+def split_eval_rows(method: str, rows: list[dict[str, Any]]
+                    ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """eval.csv's rows (``eval_rows``) as (the run's own episodes, the oracle reference's).
+
+    The split is by place, not by label: an oracle run labels both halves "oracle", so its own
+    episodes and its reference's are told apart only by their order. Raises ValueError when the
+    rows are not the two halves ``eval_rows`` writes (the same states, in the same order)."""
+    n = len(rows) // 2
+    mine, ref = rows[:n], rows[n:]
+    if (len(rows) != 2 * n or any(r["policy"] != method for r in mine)
+            or any(r["policy"] != "oracle" for r in ref)
+            or [r["seed"] for r in mine] != [r["seed"] for r in ref]):
+        raise ValueError(f"eval.csv is not {method}'s episodes followed by the oracle's on the "
+                         f"same states: {[(r['policy'], r['seed']) for r in rows]}")
+    return mine, ref
+
+
 def eval_summary(rolls: list[Rollout], oracle: list[Rollout]) -> dict[str, Any]:
     """The headline numbers: eval_cost_mean, oracle_cost_mean, cost_ratio, and metric means."""
     cost, oracle_cost = mean_cost(rolls), mean_cost(oracle)

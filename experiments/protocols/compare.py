@@ -178,9 +178,8 @@ class CompareConfig:
 # ---------------------------------------------------------------------------- reading runs
 def run_result(run: Path, cfg: TrainConfig) -> dict[str, Any]:
     """Final metrics (from eval.csv) and learning statistics (from metrics.csv) of one run."""
-    evals = read_csv(run / rd.EVAL)
-    mine = [r for r in evals if r["policy"] == cfg.method]
-    oracle = [r for r in evals if r["policy"] == "oracle"]
+    # the run's own rows and its oracle reference's (an oracle run's are both labelled "oracle")
+    mine, oracle = ev.split_eval_rows(cfg.method, read_csv(run / rd.EVAL))
     mean = lambda rows, k: float(np.mean([csv_float(r[k]) for r in rows]))  # noqa: E731
     cost, o_cost = mean(mine, "cost"), mean(oracle, "cost")
     rows = read_csv(run / rd.METRICS)

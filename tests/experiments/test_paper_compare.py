@@ -175,8 +175,62 @@ def test_compare_report_has_the_iqm_table(compare_out: Path, compare_cfg: Compar
         for m in compare_cfg.methods:
             est = s["iqm"][key][m]
             assert est["point"] is not None and math.isfinite(est["point"]), (key, m)
-    # the oracle rerun episode by episode against its batched reference: a ratio of 1
+    # the oracle run (batched) against its reference run episode by episode: a ratio of 1
     assert s["iqm"]["cost_ratio"]["oracle"]["point"] == pytest.approx(1.0)
+
+
+def test_each_results_row_comes_from_its_own_runs_rows(compare_out: Path,
+                                                       compare_cfg: CompareConfig):
+    """results.csv's costs are the means of the run's own eval.csv rows (the first half) and of
+    its oracle reference's (the second half): for the oracle run, whose halves are both
+    labelled "oracle", too, and for every other method the rows its label picks."""
+    for r in read_csv(compare_out / "results.csv"):
+        evals = read_csv(Path(r["run"]) / rd.EVAL)
+        n = len(evals) // 2
+        assert n == compare_cfg.eval_episodes
+        own = [float(e["cost"]) for e in evals[:n]]
+        ref = [float(e["cost"]) for e in evals[n:]]
+        if r["method"] != "oracle":  # by label: what the results of these methods always were
+            assert own == [float(e["cost"]) for e in evals if e["policy"] == r["method"]]
+            assert ref == [float(e["cost"]) for e in evals if e["policy"] == "oracle"]
+        assert float(r["eval_cost"]) == pytest.approx(np.mean(own), rel=1e-12)
+        assert float(r["oracle_cost"]) == pytest.approx(np.mean(ref), rel=1e-12)
+        assert float(r["cost_ratio"]) == pytest.approx(np.mean(own) / np.mean(ref), rel=1e-12)
+        # and the run's own summary, written by train from its rollouts, says the same
+        summ = json.loads((Path(r["run"]) / rd.SUMMARY).read_text())
+        assert float(r["cost_ratio"]) == pytest.approx(summ["cost_ratio"], rel=1e-12)
+
+
+def test_the_oracles_ratio_is_its_own_rows_against_its_reference(compare_out: Path,
+                                                                  tmp_path: Path):
+    """The oracle run's eval.csv with its own episodes' costs doubled (its reference rows as
+    they were): its cost ratio is 2, not the 1 that pooling the two "oracle" halves on both
+    sides of the ratio gives whatever the rows hold."""
+    import shutil  # noqa: PLC0415
+
+    from experiments.files import write_csv  # noqa: PLC0415
+    from experiments.protocols.compare import run_result  # noqa: PLC0415
+    from experiments.protocols.train import TrainConfig  # noqa: PLC0415
+
+    (src,) = [Path(r["run"]) for r in read_csv(compare_out / "results.csv")
+              if r["method"] == "oracle"]
+    run = tmp_path / src.name
+    shutil.copytree(src, run)
+    evals = read_csv(run / rd.EVAL)
+    n = len(evals) // 2
+    write_csv(run / rd.EVAL, [dict(e, cost=repr(2 * float(e["cost"]))) if i < n else e
+                              for i, e in enumerate(evals)])
+    cfg = TrainConfig.from_dict(rd.read_config(run))
+    got = run_result(run, cfg)
+    ref = np.mean([float(e["cost"]) for e in evals[n:]])
+    assert got["oracle_cost"] == pytest.approx(ref, rel=1e-12)
+    assert got["eval_cost"] == pytest.approx(2 * np.mean([float(e["cost"]) for e in evals[:n]]),
+                                             rel=1e-12)
+    assert got["cost_ratio"] == pytest.approx(2.0, rel=1e-9)
+    # rows that are not a run's episodes followed by the oracle's on the same states are refused
+    write_csv(run / rd.EVAL, evals[:n] + evals[n + 1:])
+    with pytest.raises(ValueError, match="not oracle's episodes followed by the oracle's"):
+        run_result(run, cfg)
 
 
 def test_compare_continues_from_finished_runs(compare_out: Path, compare_cfg: CompareConfig):
