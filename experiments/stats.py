@@ -132,7 +132,9 @@ def _numpy_bootstrap(s: np.ndarray, func: Callable[[np.ndarray], float], reps: i
 
 def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str = "iqm",
                        reps: int = REPS, ci: float = CI, seed: int = 0) -> dict[str, Estimate]:
-    """``{method: Estimate}`` of the IQM (or ``"mean"``, ``"median"``) over runs, 95 % CIs.
+    """``{method: Estimate}`` of the IQM over runs (or ``"mean"``; or ``"median"``, rliable's
+    median over tasks of each task's mean over runs: for one task the mean, not a median over
+    runs), 95 % CIs.
 
     Non-finite scores (e.g. a never-reached threshold stored as nan) are dropped per method; a
     method with no finite score gets a nan estimate. One run gives a zero-width interval.
