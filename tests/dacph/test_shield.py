@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -35,19 +36,48 @@ def test_random_inputs_break_the_limit_and_the_shield_keeps_it(env_id, limit):
     assert np.mean([i["shield_intervened"] for i in infos]) > 0.5  # random inputs: mostly unsafe
 
 
+def _mujoco_acceleration_map(mj_model, q, qdot) -> tuple[np.ndarray, np.ndarray]:
+    """(G, d) with qddot = G u - d, from MuJoCo rather than the shield's Pinocchio model: the
+    mass matrix M (``mj_fullM``), the bias forces (``qfrc_bias``: Coriolis, centrifugal and
+    gravity; no friction, which the shield does not know either) and each input's generalized
+    force (``qfrc_actuator`` at a unit control)."""
+    data = mujoco.MjData(mj_model)
+    data.qpos[:], data.qvel[:] = q, qdot
+    mujoco.mj_forward(mj_model, data)
+    M = np.zeros((mj_model.nv, mj_model.nv))
+    mujoco.mj_fullM(mj_model, data, M)
+    bias = data.qfrc_bias.copy()
+    B = np.zeros((mj_model.nv, mj_model.nu))
+    for j in range(mj_model.nu):
+        data.ctrl[:] = 0.0
+        data.ctrl[j] = 1.0
+        mujoco.mj_forward(mj_model, data)
+        B[:, j] = data.qfrc_actuator
+    Minv = np.linalg.inv(M)
+    return Minv @ B, Minv @ bias
+
+
 def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
-    """One input, so the safe set is an interval [lo, hi] of u that the barriers' rows give in
-    closed form; the QP's answer must be u_pol clipped to it (and to the input box)."""
+    """One input, so the safe set is an interval [lo, hi] of u: the high-order CBF's
+    acceleration bounds (the module docstring's, written out here with a1 = a2 = 2 and a margin
+    of 0.5 rad/s^2) through MuJoCo's own dynamics of the pendulum. The QP's answer must be
+    u_pol clipped to it (and to the input box)."""
     env = gym.make("dacph/Pendulum-v0").unwrapped
-    sh = CBFShield(env.ph, 0.8, u_low=env.plant.u_low, u_high=env.plant.u_high)
+    limit, a1, a2, margin = 0.8, 2.0, 2.0, 0.5
+    sh = CBFShield(env.ph, limit, a1=a1, a2=a2, margin=margin, u_low=env.plant.u_low,
+                   u_high=env.plant.u_high)
     rng = np.random.default_rng(3)
     feasible = changed = 0
     for _ in range(50):
         q, qdot = rng.uniform(-0.75, 0.75, 1), rng.uniform(-2, 2, 1)
         u_pol = rng.uniform(-15, 15, 1)
-        A, b = sh.constraints(q, qdot)
-        lo = max([bi / ai for ai, bi in zip(A[:, 0], b) if ai < 0] + [-15.0])
-        hi = min([bi / ai for ai, bi in zip(A[:, 0], b) if ai > 0] + [15.0])
+        G, d = _mujoco_acceleration_map(env.mj_model, q, qdot)
+        assert G[0, 0] > 0
+        # psi_1 = dh/dt + a1 h with h = limit -+ q; dpsi_1/dt + a2 psi_1 >= 0 (less the margin)
+        acc_hi = a1 * a2 * (limit - q[0]) - (a1 + a2) * qdot[0] - margin
+        acc_lo = -a1 * a2 * (limit + q[0]) - (a1 + a2) * qdot[0] + margin
+        lo = max((acc_lo + d[0]) / G[0, 0], -15.0)
+        hi = min((acc_hi + d[0]) / G[0, 0], 15.0)
         res = sh.filter(q, qdot, u_pol)
         if lo <= hi:  # feasible inside the box
             assert res.u[0] == pytest.approx(np.clip(u_pol[0], lo, hi), abs=1e-4)  # the slack's 1/rho
