@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import reference_stats as ref
 from agents import SACConfig
 from experiments import rundirs as rd
 from experiments import stats
 from experiments.cli import main as cli_main
-from experiments.files import read_csv
+from experiments.files import csv_float, read_csv
 from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses
 from experiments.provenance import same_runs
 
@@ -44,6 +45,90 @@ def test_every_claim_has_a_verdict_and_an_interval(hyp):
     text = (hyp / rd.REPORT).read_text()
     assert text.count("**supported**") + text.count("**rejected") + text.count("**inconclusive**") == len(claims)
     assert (hyp / "figures" / "hypotheses.png").stat().st_size > 10_000
+
+
+#: which way each verdict's metric is better, by what it measures (DESIGN and the hypotheses
+#: module's docstring): every one is a cost or a count of episodes, so lower is better
+LOWER_IS_BETTER = {
+    "eval_cost": "the task's evaluation cost",
+    "cost_ratio": "evaluation cost / the oracle's on the same states",
+    "episodes_to_threshold_censored": "training episodes needed to come within 1.1x the oracle",
+    "curve_geomean_ratio": "the learning curve's cost / oracle, geometric mean",
+    "rms_u_minus_oracle": "RMS distance of the input from the oracle's",
+    "steady_state_error": "the state error left at the end",
+}
+
+
+def _arm_values(rows, exp: str, arm: str, metric: str) -> list[float]:
+    """The metric of one arm's results.csv rows, seed by seed (non-finite ones dropped, as the
+    statistics drop them)."""
+    got = sorted((int(r["seed"]), csv_float(r[metric])) for r in rows
+                 if r["experiment"] == exp and r["arm"] == arm)
+    assert got, (exp, arm)
+    return [v for _, v in got if math.isfinite(v)]
+
+
+def test_every_verdict_follows_from_its_rows_in_results_csv(hyp):
+    """Each verdict recomputed from results.csv alone: P(A better than B) as the Mann-Whitney
+    count over the arms' runs with lower counting as better, its interval as a percentile
+    bootstrap over the same draws, the verdict from that interval, and each arm's IQM as the
+    mean of its middle half."""
+    rows = read_csv(hyp / "results.csv")
+    s = json.loads((hyp / rd.SUMMARY).read_text())
+    reps = 50  # the fixture's bootstrap_reps
+    checked = 0
+    for exp, sec in s["experiments"].items():
+        for v in sec["verdicts"]:
+            assert v["metric"] in LOWER_IS_BETTER, v["metric"]
+            better = _arm_values(rows, exp, v["better"], v["metric"])
+            worse = _arm_values(rows, exp, v["worse"], v["metric"])
+            for side, vals in (("better_iqm", better), ("worse_iqm", worse)):
+                if side in v:
+                    assert v[side]["point"] == pytest.approx(ref.trimmed_mean(vals), rel=1e-12)
+                    if len(vals) > 1:
+                        assert (v[side]["lo"], v[side]["hi"]) == pytest.approx(
+                            ref.bootstrap_interval(vals, reps=reps), rel=1e-12)
+            if v["p_improvement"] is None:  # gamma: the same gamma was best under both designs
+                assert exp == "gamma" and v["verdict"].startswith("rejected")
+                continue
+            score = lambda vals: [-x for x in vals]  # noqa: E731 - lower is better
+            p = v["p_improvement"]
+            assert p["point"] == pytest.approx(ref.p_better(score(better), score(worse)),
+                                               rel=1e-12), v["claim"]
+            lo, hi = ref.p_better_interval(score(better), score(worse), reps=reps)
+            assert (p["lo"], p["hi"]) == pytest.approx((lo, hi), rel=1e-12), v["claim"]
+            assert v["verdict"] == ref.verdict(lo, hi), v["claim"]
+            checked += 1
+    assert checked >= 5
+    # the arms a verdict names are the design's: A the arm the claim says is better
+    h1 = s["experiments"]["h1"]["verdicts"]
+    assert {(v["better"], v["worse"]) for v in h1} == {("dac@pendulum", "e2e@pendulum")}
+    reward = {v["better"] for v in s["experiments"]["reward"]["verdicts"]}
+    assert reward == {"reward=port", "reward=both"}
+    assert {v["worse"] for v in s["experiments"]["reward"]["verdicts"]} == {"reward=state"}
+    (adaptive,) = s["experiments"]["adaptive"]["verdicts"]
+    assert (adaptive["better"], adaptive["worse"]) == ("adaptive LHS, mass x1.5",
+                                                       "fixed LHS, mass x1.5")
+
+
+def test_the_best_gamma_is_the_lowest_iqm_cost_ratio_of_each_design(hyp):
+    """Finding 1's verdict: the best gamma of each design recomputed from results.csv (the
+    lowest IQM cost / oracle over seeds), and the pair the verdict compares: the fast design's
+    best against the paper design's best gamma, both under the fast gains."""
+    from experiments.protocols.hypotheses import GAMMAS  # noqa: PLC0415
+
+    rows = read_csv(hyp / "results.csv")
+    (v,) = json.loads((hyp / rd.SUMMARY).read_text())["experiments"]["gamma"]["verdicts"][-1:]
+    best = {}
+    for design in ("paper", "fast"):
+        iqm = {f"gamma={g:g}, {design} gains": ref.trimmed_mean(
+            _arm_values(rows, "gamma", f"gamma={g:g}, {design} gains", "cost_ratio"))
+            for g in GAMMAS}
+        best[design] = min(iqm, key=iqm.get)
+    assert v["best"] == best
+    assert v["better"] == best["fast"]
+    assert v["worse"] == best["paper"].replace("paper gains", "fast gains")
+    assert (v["p_improvement"] is None) == (v["better"] == v["worse"])
 
 
 def test_runs_are_shared_between_experiments(hyp):
