@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from scipy.stats import kurtosis
 from torchrl.data import Bounded, Unbounded
 
 from agents import BASELINES, CheckpointMismatch, SACAgent, SACConfig, make_baseline
@@ -258,8 +259,17 @@ def test_explore_is_uniform_first_then_samples_the_actor_within_bounds():
     sampled = agent.explore(obs)
     assert (np.abs(sampled) <= ACT_HIGH).all()
     mean = agent.act_online(obs[:1])[0, 0]
-    # the actor's initial scale is about 1 (pre-tanh), so samples spread around tanh(loc)
-    assert 0.5 < sampled.std() < 14 and abs(np.median(sampled) - mean) < 3
+    # the actor's squashed Gaussian: its median is the deterministic action, and the sample
+    # before the squashing, atanh(a / 15), is normal (excess kurtosis 0 +- 0.11 at 2000
+    # samples). A uniform fallback's would be logistic (atanh of U(-1, 1)): excess kurtosis 1.2
+    pre = np.arctanh(np.clip(sampled[:, 0].astype(float) / ACT_HIGH, -1 + 1e-7, 1 - 1e-7))
+    assert abs(kurtosis(pre)) < 0.5, kurtosis(pre)
+    assert abs(np.median(sampled) - mean) < 1.5
+    # and the samples follow the actor from one observation to the next (a uniform fallback's
+    # correlation with the deterministic action is 0 +- 0.02 here)
+    varied = (np.random.default_rng(0).normal(size=(2000, OBS_DIM)) * [3, 12, 48]).astype(np.float32)
+    follow = np.corrcoef(agent.explore(varied)[:, 0], agent.act_online(varied)[:, 0])[0, 1]
+    assert follow > 0.25, follow
 
 
 @pytest.mark.parametrize("units, same", [("normalized", True), ("physical", False)])
