@@ -1,4 +1,5 @@
 """Contract tests looped over every registered id (in the manner of dm_control's suite_test)."""
+import re
 import warnings
 
 import gymnasium as gym
@@ -12,12 +13,58 @@ IDS = sorted({spec.env_id for spec in envs.TASKS.values()})
 REQUIRED = {"x", "x_d", "pi_c", "pi", "u", "u_oracle", "reward_terms", "constraint_violation", "diverged"}
 
 
+#: the warnings of Gymnasium's check_env that these envs give by design (the start of each
+#: message, after gymnasium's colour code and "WARN: "), with the reason
+EXPECTED_CHECK_ENV_WARNINGS = {
+    # the action is the physical input (N.m, N) in the plant's own range, e.g. +-15 N.m: the
+    # agents scale it themselves, and the oracle, lhs and recordings read it in those units
+    "For Box action spaces, we recommend using a symmetric and normalized space":
+        "actions are in physical units",
+    # the observation holds errors and momenta, which have no finite bound before a fall
+    "A Box observation space minimum value is -infinity": "unbounded observation",
+    "A Box observation space maximum value is infinity": "unbounded observation",
+}
+
+
+def _raise_on_unexpected_warnings() -> None:
+    """Inside a catch_warnings block: every warning raises, but the expected ones."""
+    warnings.simplefilter("error")
+    for start in EXPECTED_CHECK_ENV_WARNINGS:  # gymnasium's logger colours its messages
+        warnings.filterwarnings("ignore", message=rf"(\x1b\[\d+m)?(WARN: )?{re.escape(start)}",
+                                category=UserWarning)
+
+
 @pytest.mark.parametrize("method", envs.METHODS)
 @pytest.mark.parametrize("env_id", IDS)
 def test_gymnasium_check_env(env_id, method):
+    """check_env raises on any warning but the expected ones: its findings on dtypes,
+    observations outside the space, determinism of reset and step come as warnings."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # unbounded obs / physical-unit actions
+        _raise_on_unexpected_warnings()
         check_env(gym.make(env_id, method=method).unwrapped, skip_render_check=True)
+
+
+def test_an_unexpected_check_env_warning_fails_the_check():
+    """The filter above lets only the expected warnings through: a terminated flag that is an
+    int, not a bool (a finding check_env only warns about), raises."""
+    class IntTerminated(gym.Env):  # not a wrapper: check_env warns about wrappers too
+        def __init__(self, env):
+            self.env = env
+            self.action_space, self.observation_space = env.action_space, env.observation_space
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self.env.reset(seed=seed, options=options)
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            return obs, reward, int(terminated), truncated, info
+
+    env = IntTerminated(gym.make(IDS[0]).unwrapped)
+    with warnings.catch_warnings():
+        _raise_on_unexpected_warnings()
+        with pytest.raises(UserWarning, match="terminated.*boolean"):
+            check_env(env, skip_render_check=True)
 
 
 def _cost_parts(w, info) -> tuple[float, float]:
