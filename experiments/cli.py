@@ -265,6 +265,22 @@ def cmd_bench_shield(episodes: int = 50) -> None:
     bench(episodes=episodes)
 
 
+def cmd_bench_profile(tasks: tuple[str, ...] = (), method: str = "dac", episodes: int = 8) -> None:
+    """Where a training run's time goes, by task (shortened runs of the full protocol's shape),
+    with the update-FLOP limit and the run's time over it, extrapolated to the task's budget.
+
+    Args:
+        tasks: the tasks to profile (default: every task).
+        method: the learned method to train (dac | e2e | residual).
+        episodes: training episodes per run (>= 1).
+    """
+    from experiments.bench_profile import main as bench  # noqa: PLC0415
+    from experiments.checks import check_whole  # noqa: PLC0415
+
+    check_whole("--episodes", episodes, 1)
+    bench(tasks=tasks, method=method, episodes=episodes)
+
+
 def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
                   compile: bool = False) -> None:
     """SAC env steps/s of this project (fast and TorchRL-loss updates) beside stable-baselines3's
@@ -293,7 +309,7 @@ VERBS: dict[str, Callable[..., object]] = {
     "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
     "hypotheses": HypothesesConfig,
     "view": cmd_view, "demo": cmd_demo,
-    "bench-core": cmd_bench_core, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
+    "bench-core": cmd_bench_core, "bench-profile": cmd_bench_profile, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,
             GeneralizeConfig: run_generalize, HypothesesConfig: run_hypotheses}

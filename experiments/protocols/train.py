@@ -276,6 +276,12 @@ class _Progress:
     rows: list[dict[str, Any]] = field(default_factory=list)
     best_episode: int | None = None       # the selected policy's learning-curve point
     best_eval_cost: float | None = None   # its cost on the validation states
+    #: wall time by phase (s): setup, action, env_step, update, validation, oracle_reference,
+    #: checkpoint, episode_end, final_evaluation, reports (summary.json's ``profile_s``)
+    profile: dict[str, float] = field(default_factory=dict)
+
+    def add(self, phase: str, seconds: float) -> None:
+        self.profile[phase] = self.profile.get(phase, 0.0) + seconds
 
 
 # ---------------------------------------------------------------------------- the loop
@@ -379,6 +385,7 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     from agents.sac import CheckpointMismatch, SACAgent  # noqa: PLC0415
 
     torch.set_num_threads(1)
+    t_setup, clock = time.perf_counter(), time.perf_counter
     if checkpoint is None:
         _seed_everything(cfg.seed)
         (run / rd.METRICS).unlink(missing_ok=True)  # rows of a session killed before checkpoint 1
@@ -408,7 +415,10 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     curve_seeds = ev.validation_seeds(cfg.curve_eval_episodes)
     # the curve's states as one batch, built once (none when the curve is off)
     eval_vec = ev.vector_like(eval_env, len(curve_seeds)) if cfg.eval_every else None
+    t_ref = clock()
     oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
+    prog.add("oracle_reference", clock() - t_ref)
+    prog.add("setup", t_ref - t_setup)
     policy = agent if learned else make_baseline(cfg.method)
     selecting = learned and cfg.select == "best"
     best = checkpoint.get("best_policy") if checkpoint is not None else None
@@ -422,9 +432,12 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     try:
         if prog.episode < cfg.episodes and (stop_after is None or prog.episode < stop_after):
             obs, info = env.reset()
+            t_act = clock()
             while True:
                 action = agent.explore(obs) if learned else policy.act(obs, info)
+                t_step = clock()
                 next_obs, reward, terminated, truncated, info = env.step(action)
+                t_stepped = clock()
                 ep_return += float(reward)
                 ep_cost += float(info["cost"])
                 ep_len += 1
@@ -440,6 +453,10 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                         for k, v in losses.items():
                             losses_sum[k] = losses_sum.get(k, 0.0) + v
                         n_loss += 1
+                prog.add("action", t_step - t_act)
+                prog.add("env_step", t_stepped - t_step)
+                t_act = clock()
+                prog.add("update", t_act - t_stepped)  # the replay buffer and the SAC updates
                 obs = next_obs
                 falls += int(terminated)
                 if restart and terminated and not truncated:
@@ -447,6 +464,7 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                     continue
                 if not (terminated or truncated):
                     continue
+                t_boundary, nested = clock(), 0.0  # validation and checkpoint apart
                 # ---- episode boundary (the next episode's reset seed is drawn before the
                 # checkpoint, so a resume replays it)
                 obs, info = env.reset()
@@ -466,27 +484,37 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                                        or prog.episode == cfg.episodes):
                     t_eval = time.perf_counter()
                     c = ev.mean_cost(ev.evaluate(eval_env, policy, curve_seeds, vec=eval_vec))
-                    prog.eval_time_s += time.perf_counter() - t_eval
+                    dt = time.perf_counter() - t_eval
+                    prog.eval_time_s += dt
+                    prog.add("validation", dt)
+                    nested += dt
                     row.update(eval_cost=c, oracle_cost=oracle_curve_cost,
                                eval_cost_ratio=ev.cost_ratio(c, oracle_curve_cost))
                     if selecting and (prog.best_eval_cost is None or c <= prog.best_eval_cost):
                         prog.best_episode, prog.best_eval_cost = prog.episode, c
                         best = agent.policy_snapshot()
                 row["wall_time_s"] = prog.train_time_s + prog.eval_time_s
+                row.update({f"time_{k}_s": prog.profile.get(k, 0.0)  # cumulative, by phase
+                            for k in ("action", "env_step", "update", "validation")})
                 prog.rows.append(row)
                 write_csv(run / rd.METRICS, prog.rows)
                 done = prog.episode >= cfg.episodes
                 if done or (cfg.checkpoint_every and prog.episode % cfg.checkpoint_every == 0):
+                    t_ckpt = clock()
                     _save_checkpoint(run, cfg, prog, agent, env, best)
+                    dt = clock() - t_ckpt
+                    prog.add("checkpoint", dt)
+                    nested += dt
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(ret=f"{ep_return:.1f}", eval=_fmt(row.get("eval_cost")),
                                     ratio=_fmt(row.get("eval_cost_ratio"), 2))
                 ep_return, ep_cost, ep_len, u_err2, losses_sum, n_loss = 0.0, 0.0, 0, 0.0, {}, 0
                 falls = 0
+                prog.add("episode_end", clock() - t_boundary - nested)  # reset, metrics, bar
                 if done or (stop_after is not None and prog.episode >= stop_after):
                     break
-                t0 = time.perf_counter()
+                t0 = t_act = time.perf_counter()
     finally:
         if bar is not None:
             bar.close()
@@ -504,7 +532,7 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last).
     With a selected policy (``best``) the last one is scored first, on the same states."""
     env_kwargs = cfg.env_kwargs()
-    last = None
+    last, t_final = None, time.perf_counter()
     if best is not None:  # the last policy on the evaluation states, then the selected one
         last = ev.evaluate(ev.make_env(cfg.task, cfg.method, env_kwargs), policy,
                            ev.eval_seeds(cfg.eval_episodes))
@@ -512,6 +540,8 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy,
                                             episodes=cfg.eval_episodes, env_kwargs=env_kwargs,
                                             keep_traces=cfg.record_episodes)
+    t_reports = time.perf_counter()
+    prog.add("final_evaluation", t_reports - t_final)
     selection: dict[str, Any] = {}
     if last is not None:  # scored against the same oracle rollouts as the selected policy
         last_summary = ev.eval_summary(last, oracle)
@@ -531,6 +561,7 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
         "validation_seeds": ev.validation_seeds(cfg.curve_eval_episodes) if cfg.eval_every else [],
         "env_kwargs": env_kwargs,
         "env_steps": prog.env_steps,
+        "updates": prog.rows[-1]["updates"] if prog.rows else 0,
         "train_time_s": prog.train_time_s,
         "eval_time_s": prog.eval_time_s,
         "train_steps_per_s": prog.env_steps / prog.train_time_s if prog.train_time_s else None,
@@ -546,6 +577,8 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     if why:
         summary["rollouts_note"] = why
     write_run_report(run, summary)  # it names a recording failure
+    prog.add("reports", time.perf_counter() - t_reports)
+    summary["profile_s"] = dict(prog.profile)
     write_json(run / rd.SUMMARY, summary)
     return summary
 

@@ -27,7 +27,8 @@ TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10
                      min_updates_per_episode=5)
 ROOT = Path(__file__).resolve().parents[2]
 #: metrics columns that are wall-clock measurements, not results
-CLOCK_COLUMNS = ("wall_time_s",)
+CLOCK_COLUMNS = ("wall_time_s", "time_action_s", "time_env_step_s", "time_update_s",
+                 "time_validation_s")
 
 
 def tiny(tmp: Path, method: str = "dac", **kw) -> TrainConfig:
@@ -373,7 +374,7 @@ def test_training_falls_reads_the_falls_column_else_terminated_episodes():
 def test_the_same_seed_gives_bitwise_equal_results_on_cpu(tmp_path, reference):
     """Two fresh runs of one config (the module's reference and a new one) write the same
     metrics.csv and summary.json, wall-clock fields aside; another seed differs."""
-    clock = {"train_time_s", "eval_time_s", "train_steps_per_s", "wall_time_s"}
+    clock = {"train_time_s", "eval_time_s", "train_steps_per_s", "wall_time_s", "profile_s"}
     again = train(tiny(tmp_path))
     assert results(read_csv(again / rd.METRICS)) == results(read_csv(reference / rd.METRICS))
 
@@ -528,3 +529,20 @@ def test_a_call_that_reuses_every_run_ends_on_a_full_bar(capsys):
     tally.close()
     last = capsys.readouterr().err.split("\r")[-1]
     assert "3/3" in last and "all reused" in last and "0run" not in last
+
+
+def test_the_profile_divides_the_run_time_by_phase(reference):
+    """summary.json's profile_s covers every phase; the steps' phases add up to the training
+    time the run reports (its clock stops at each episode's end), validation to the evaluation
+    time, and metrics.csv carries them per episode."""
+    s = rd.read_json(reference / rd.SUMMARY)
+    prof = s["profile_s"]
+    assert set(prof) == {"setup", "action", "env_step", "update", "validation", "checkpoint",
+                         "episode_end", "oracle_reference", "final_evaluation", "reports"}
+    assert all(v >= 0 for v in prof.values())
+    steps = sum(prof[k] for k in ("action", "env_step", "update"))
+    assert steps == pytest.approx(s["train_time_s"], rel=0.1, abs=0.02)
+    assert prof["validation"] == pytest.approx(s["eval_time_s"], rel=1e-9)
+    rows = read_csv(reference / rd.METRICS)
+    assert float(rows[-1]["time_update_s"]) == pytest.approx(prof["update"], rel=1e-9)
+    assert s["updates"] == int(rows[-1]["updates"]) > 0
