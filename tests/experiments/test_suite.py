@@ -60,6 +60,17 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
             fresh = ev.mean_cost(ev.evaluate(env, make_baseline(m), ev.eval_seeds(n), batched=False))
             (row,) = [r for r in rows if r["task"] == t and r["method"] == m]
             assert float(row["eval_cost"]) == pytest.approx(fresh, rel=1e-9), (t, m)
+    # every row's costs are its run's eval.csv halves: the run's own episodes, then its
+    # oracle reference's (an oracle run labels both "oracle"; its score is one over the other)
+    for r in rows:
+        evals = read_csv(suite_out / r["task"] / "runs" / f"{r['task']}__{r['method']}__10"
+                         / rd.EVAL)
+        own = [float(e["cost"]) for e in evals[:EVAL]]
+        ref = [float(e["cost"]) for e in evals[EVAL:]]
+        assert len(own) == len(ref) == EVAL and {e["policy"] for e in evals[:EVAL]} == {r["method"]}
+        assert float(r["eval_cost"]) == pytest.approx(sum(own) / EVAL, rel=1e-12)
+        assert float(r["oracle_cost"]) == pytest.approx(sum(ref) / EVAL, rel=1e-12)
+        assert float(r["cost_ratio"]) == pytest.approx(sum(own) / sum(ref), rel=1e-12)
     oracle = [float(r["score"]) for r in rows if r["method"] == "oracle"]
     assert oracle == pytest.approx([1.0] * len(TASKS), rel=1e-9)  # deterministic baselines
     board = (suite_out / "leaderboard.md").read_text()
@@ -68,6 +79,34 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
         assert f"| {t} | 2 |" in board
     for fig in s["figures"]:
         assert Path(fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_leaderboards_numbers_follow_from_the_scores_rows(suite_out):
+    """summary.json's normalized-score IQMs recomputed from scores.csv: per task the mean of
+    the middle half of its seeds' scores, over tasks that of every run's (4 tasks x 1 seed:
+    the lowest and highest are dropped), and the runs within 1.2x the oracle counted from the
+    rows' cost ratios."""
+    import reference_stats as ref  # noqa: PLC0415
+
+    rows = read_csv(suite_out / "scores.csv")
+    s = json.loads((suite_out / "summary.json").read_text())
+    for m in s["methods"]:
+        mine = [r for r in rows if r["method"] == m]
+        by_task = {t: [float(r["score"]) for r in mine if r["task"] == t] for t in TASKS}
+        for t, scores in by_task.items():
+            est = s["per_task_iqm"][t][m]
+            assert est["point"] == pytest.approx(ref.trimmed_mean(scores), rel=1e-12), (t, m)
+            assert est["lo"] == est["hi"] == est["point"]  # one seed: no spread to bootstrap
+            within = sum(float(r["cost_ratio"]) <= s["target_ratio"] for r in mine
+                         if r["task"] == t)
+            assert s["within_target"][f"{t}/{m}"] == within
+        every = [x for scores in by_task.values() for x in scores]
+        agg = s["aggregate_iqm"][m]
+        assert agg["point"] == pytest.approx(ref.trimmed_mean(every), rel=1e-12), m
+        assert agg["lo"] <= agg["point"] <= agg["hi"]
+    # the IQM of four scores is not their mean: what replacing it would change
+    dac = [float(r["score"]) for r in rows if r["method"] == "dac"]
+    assert ref.trimmed_mean(dac) != pytest.approx(sum(dac) / len(dac), rel=1e-6)
 
 
 def test_each_task_has_its_compare_report_and_a_side_by_side_recording(suite_out):
