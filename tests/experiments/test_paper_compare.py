@@ -199,6 +199,16 @@ def test_each_results_row_comes_from_its_own_runs_rows(compare_out: Path,
         # and the run's own summary, written by train from its rollouts, says the same
         summ = json.loads((Path(r["run"]) / rd.SUMMARY).read_text())
         assert float(r["cost_ratio"]) == pytest.approx(summ["cost_ratio"], rel=1e-12)
+    # summary.json's IQMs are those of the rows (the mean of the middle half of the seeds)
+    import reference_stats as ref  # noqa: PLC0415
+
+    rows = read_csv(compare_out / "results.csv")
+    iqm = json.loads((compare_out / "summary.json").read_text())["iqm"]
+    for key in ("eval_cost", "cost_ratio", "rms_u_minus_oracle", "steady_state_error",
+                "episodes_to_threshold_censored"):
+        for m in compare_cfg.methods:
+            vals = [float(r[key]) for r in rows if r["method"] == m]
+            assert iqm[key][m]["point"] == pytest.approx(ref.trimmed_mean(vals), rel=1e-12)
 
 
 def test_the_oracles_ratio_is_its_own_rows_against_its_reference(compare_out: Path,
