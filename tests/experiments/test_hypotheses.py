@@ -131,6 +131,35 @@ def test_the_best_gamma_is_the_lowest_iqm_cost_ratio_of_each_design(hyp):
     assert (v["p_improvement"] is None) == (v["better"] == v["worse"])
 
 
+def test_h1_across_tasks_is_p_averaged_over_the_tasks(hyp, tmp_path):
+    """With two H1 tasks, the across-tasks verdicts: P(DAC better than E2E) of each task's
+    runs, averaged over the tasks, recomputed from results.csv (lower is better), and its
+    interval a bootstrap of the runs within each task. The pendulum's runs are the fixture's
+    (--runs-from); pendulum-hard's train here."""
+    out = tmp_path / "h1"
+    tasks = ("pendulum", "pendulum-hard")
+    run_hypotheses(HypothesesConfig(out=out, experiments=("h1",), tasks=tasks, seeds=2,
+                                    episodes=1, sac=TINY_SAC, quick=True, workers=2,
+                                    progress=False, bootstrap_reps=50, runs_from=(hyp,)))
+    rows = read_csv(out / "results.csv")
+    s = json.loads((out / rd.SUMMARY).read_text())
+    assert s["runs_from"] == {str(hyp): 4}
+    across = [v for v in s["experiments"]["h1"]["verdicts"] if v["claim"].startswith("across")]
+    assert sorted(v["metric"] for v in across) == sorted(
+        ["episodes_to_threshold_censored", "curve_geomean_ratio"])
+    for v in across:
+        assert (v["better"], v["worse"]) == ("dac", "e2e")
+        mat = lambda m: np.array([_arm_values(rows, "h1", f"{m}@{t}", v["metric"])  # noqa: E731
+                                  for t in tasks]).T  # runs x tasks
+        dac, e2e = -mat("dac"), -mat("e2e")  # lower is better
+        assert dac.shape == e2e.shape == (2, 2)
+        p = v["p_improvement"]
+        assert p["point"] == pytest.approx(ref.p_better(dac, e2e), rel=1e-12)
+        lo, hi = ref.p_better_interval(dac, e2e, reps=50)
+        assert (p["lo"], p["hi"]) == pytest.approx((lo, hi), rel=1e-12)
+        assert v["verdict"] == ref.verdict(lo, hi)
+
+
 def test_runs_are_shared_between_experiments(hyp):
     # h1's dac@pendulum, reward=state and gamma=0.99 under the paper's gains are one setting;
     # so are reward=port and the integrator experiment's "off"
