@@ -89,6 +89,8 @@ def main(tasks: tuple[str, ...] = (), method: str = "dac", episodes: int = 8) ->
 
 
 def _print(rows, start: float, episodes: int, table) -> None:
+    from experiments.protocols.train import TIME_COLUMNS  # noqa: PLC0415
+
     t = Table(title=f"where a run's time goes ({episodes} episodes, full-protocol shape; process "
                     f"start {start:.1f} s)")
     cols = ("task", "wall s", *PER_EPISODE, *FIXED, "updates", "limit s", "run / limit",
@@ -103,7 +105,7 @@ def _print(rows, start: float, episodes: int, table) -> None:
         fixed = sum(prof.get(k, 0.0) for k in FIXED) + start
         last, prev = s["rows"][-1], (s["rows"][-2] if len(s["rows"]) > 1 else {})
         step = lambda k: float(last[k]) - float(prev.get(k, 0.0))  # noqa: E731  (the last episode)
-        per_ep = sum(step(f"time_{k}_s") for k in ("action", "env_step", "update", "validation"))
+        per_ep = sum(step(k) for k in TIME_COLUMNS)
         more = max(table[task].episodes - s["episodes"], 0)
         full_wall = wall + more * per_ep
         full_limit = (updates + more * step("updates")) * flop / (gflops * 1e9)

@@ -495,7 +495,7 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
                         best = agent.policy_snapshot()
                 row["wall_time_s"] = prog.train_time_s + prog.eval_time_s
                 row.update({f"time_{k}_s": prog.profile.get(k, 0.0)  # cumulative, by phase
-                            for k in ("action", "env_step", "update", "validation")})
+                            for k in LOOP_PHASES})
                 prog.rows.append(row)
                 write_csv(run / rd.METRICS, prog.rows)
                 done = prog.episode >= cfg.episodes
@@ -600,6 +600,11 @@ def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAge
     if os.environ.get(KILL_AFTER_CHECKPOINT) == str(prog.episode):
         os.kill(os.getpid(), signal.SIGKILL)  # fault injection: a crash at a known point
 
+
+#: the loop's phases that metrics.csv carries per episode, as cumulative seconds
+#: (``TIME_COLUMNS``: wall-clock columns, not results)
+LOOP_PHASES = ("action", "env_step", "update", "validation")
+TIME_COLUMNS = tuple(f"time_{k}_s" for k in LOOP_PHASES)
 
 #: what summary.json keeps of the last policy's evaluation when another one was selected
 LAST_POLICY_KEYS = ("eval_cost_mean", "cost_ratio", "eval_rms_u_minus_oracle_mean",

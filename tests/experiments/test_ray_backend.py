@@ -26,13 +26,14 @@ from experiments.files import read_csv
 from experiments.pool import run_all
 from experiments.protocols.compare import CompareConfig, run_compare
 from experiments.protocols.generalize import RANDOMIZED, GeneralizeConfig, run_generalize
-from experiments.protocols.train import TrainConfig, train_job
+from experiments.protocols.train import TIME_COLUMNS, TrainConfig, train_job
 
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5, utd_ratio=1.0,
                      min_updates_per_episode=20)
 #: fields that say where and how long, not what was computed
 WALL_CLOCK = {"wall_time_s", "run_wall_s_sum", "train_wall_s", "wall_s", "train_time_s",
-              "eval_time_s", "train_steps_per_s", "backend", "address", "ran_on", "files", "run"}
+              "eval_time_s", "train_steps_per_s", "backend", "address", "ran_on", "files", "run",
+              "profile_s", *TIME_COLUMNS}
 
 
 def _results(obj, path=""):

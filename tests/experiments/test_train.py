@@ -19,7 +19,8 @@ from experiments import rundirs as rd
 from experiments.checkpoints import atomic_torch_save, list_checkpoints
 from experiments.files import read_csv, write_csv, write_json
 from experiments.protocols.evaluate import evaluate_run
-from experiments.protocols.train import KILL_AFTER_CHECKPOINT, TrainConfig, resume, train
+from experiments.protocols.train import (KILL_AFTER_CHECKPOINT, TIME_COLUMNS, TrainConfig, resume,
+                                         train)
 from experiments.provenance import _SOURCE_DIRS, run_state, source_hash
 from experiments.workers import RunTally
 
@@ -27,8 +28,7 @@ TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10
                      min_updates_per_episode=5)
 ROOT = Path(__file__).resolve().parents[2]
 #: metrics columns that are wall-clock measurements, not results
-CLOCK_COLUMNS = ("wall_time_s", "time_action_s", "time_env_step_s", "time_update_s",
-                 "time_validation_s")
+CLOCK_COLUMNS = ("wall_time_s", *TIME_COLUMNS)
 
 
 def tiny(tmp: Path, method: str = "dac", **kw) -> TrainConfig:
