@@ -97,7 +97,6 @@ class ControlLoop:
         N, n, nu = num_rows, cfg.n, plants[0].nu
         self.oracle = OracleBatch(cfg.ph.actuation, [cfg.base_friction] * N)
         self.obs_dim = cfg.obs_dim + sum(c.obs_dims for c in self.components)
-        self.action_dim = len(cfg.a_low) + sum(c.action_dims for c in self.components)
         self.step_info = {k for c in self.components for k in c.STEP_INFO}
         self.state = State(None, np.zeros((N, 2 * n)), np.zeros(N, np.int64), [None] * N,
                            [cfg.base_friction] * N, [cfg.lhs] * N, np.zeros((N, nu)),
@@ -173,7 +172,7 @@ class ControlLoop:
 
     # --- one control period ------------------------------------------------------------------
     def step(self, a: np.ndarray, rows=None):
-        """One period of ``rows`` (all by default) under actions ``a`` (N, action_dim):
+        """One period of ``rows`` (all by default) under actions ``a`` (N, the action's size):
         (obs, reward, terminated, truncated, info) of every row. Rows left out keep their
         state; their outputs are not meaningful (the vector env overwrites them)."""
         S, cfg, hooks = self.state, self.cfg, self._hooks
@@ -227,13 +226,13 @@ class ControlLoop:
         for hook in self._hooks["reward"]:
             hook(self, terms)
         cost = task.step_cost_batch(e_q=now.e_q, e_p=now.e_p, u=u, constraint=violation, squares=sq)
-        any_diverged = diverged.any()
+        any_fallen, any_diverged = fallen.any(), diverged.any()
         if any_diverged:  # a diverged row pays only its "diverged" term
             for term in terms.values():
                 term[diverged] = 0.0
-        if fallen.any() or any_diverged:
+        if any_fallen or any_diverged:
             remaining = self.cfg.max_steps - S.steps
-        if fallen.any():
+        if any_fallen:
             terms["fall"] = np.where(fallen, -self.charge * remaining, 0.0)
             cost = np.where(fallen, cost + self.boundary * remaining, cost)
         else:

@@ -26,12 +26,14 @@ Per-row state lives in the component, in arrays or lists with one entry per row 
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 #: every hook a component may define (the loop collects those it does)
 HOOKS = ("plant", "episode", "reset", "action", "command", "filter", "disturb", "after_plant",
          "after_period", "measure", "design", "reward", "info", "obs")
 
 
-class Component:
+class Component(ABC):
     """Base of the environment's features (module docstring)."""
 
     KEYWORDS: tuple[str, ...] = ()
@@ -41,10 +43,10 @@ class Component:
     wants_u_known = False
 
     @classmethod
+    @abstractmethod
     def build(cls, cfg, **kw) -> "Component | None":
         """The component for keywords ``kw`` (each of ``KEYWORDS``, None when not given), or
         None when the feature is off; a ValueError naming the keyword for bad values."""
-        raise NotImplementedError
 
     def bind(self, loop) -> None:
         """Allocate the per-row state for ``loop.N`` rows (called once by the loop)."""
