@@ -151,11 +151,7 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
                         tally.done(i, _driver_path(run, cfgs[i].out), reused, wall)
         except BaseException:
             # Ctrl-C (or the driver failing): stop every task still queued or running
-            for ref in pending:
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:  # noqa: BLE001 - it ended meanwhile; keep the interruption
-                    pass
+            _cancel(ray, pending)
             raise
         finally:
             tally.close()
@@ -187,12 +183,18 @@ def executor(address: str | None, workers: int | None) -> Iterator[Callable[...,
         try:
             yield submit
         except BaseException:
-            for ref in refs:
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:  # noqa: BLE001 - it ended meanwhile; keep the interruption
-                    pass
+            _cancel(ray, refs)
             raise
+
+
+def _cancel(ray, refs) -> None:
+    """Cancel every task of ``refs`` (its worker killed); those that ended meanwhile are
+    skipped, so the interruption that called this is the one raised."""
+    for ref in refs:
+        try:
+            ray.cancel(ref, force=True)
+        except Exception:  # noqa: BLE001 - it ended meanwhile; keep the interruption
+            pass
 
 
 def _driver_path(run: str, out: Path) -> Path:
