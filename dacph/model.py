@@ -156,6 +156,7 @@ class MechanicalPH:
                                                  inertia.inertia * s)
         self._weightless = self._weightless_data = None  # rebuilt from the scaled model
         self._pool = None
+        self._one_row.clear()  # they hold the old pools
 
     def _weightless_model(self) -> pin.Model:
         """A copy of the model without gravity, made once: its RNEA at (q, 0, qdot) is M qdot."""
