@@ -1,21 +1,21 @@
 # Two entry points, both self-contained on a fresh clone (see README):
 #   make bench   install into .venv, then run the quick benchmark (the main job)
-#   make test    install into .venv, then run the test suite
-# and the long one behind the README's full tables:
+#   make test    install into .venv, then run the test suite and build the docs site (--strict)
+# and the long one behind the published tables (docs/results.md):
 #   make full    the full suite, hypotheses and generalization study (hours; resumable)
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= runs/quick
 
-.PHONY: install bench test full
+.PHONY: install bench test docs full
 install: $(VENV)/.installed
 
 # torch 2.13.0 first: it is a CPU build on this machine's disk; the pyproject range accepts it.
 $(VENV)/.installed: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[test,ray]"
+	$(BIN)/pip install -q -e ".[test,ray,docs]"
 	touch $@
 
 bench: install
@@ -24,9 +24,14 @@ bench: install
 # one pytest-xdist worker per core (at most 4), a test file to a worker (tests/conftest.py)
 test: install
 	$(BIN)/python -m pytest -n auto --maxprocesses 4 --dist loadfile
+	$(BIN)/mkdocs build --strict --quiet --site-dir site
 
-# The full protocols, in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
-# paper's claims of #12 (H1, reading the suite's identical runs, and findings 1, 2 and 6), then
+# the documentation site alone (docs/, mkdocs.yml) into site/; a broken link or a missing page fails
+docs: install
+	$(BIN)/mkdocs build --strict --site-dir site
+
+# The full protocols (docs/paper.md), in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
+# paper's claims (H1, reading the suite's identical runs, and findings 1, 2 and 6), then
 # every task's suite runs over the generalization grid, and the retuning claim under the port
 # reward (the hypotheses' port runs, and DAC on the port reward on pendulum-hard, over the same
 # grid; they need HYP's reward and integrator). About 23 h on 2 cores; each step reuses

@@ -5,8 +5,8 @@ Both read the action the environment computed for them at the state it just retu
 the agent layer needs no model. They are meant for the ``method="dac"`` environment, whose action
 is the physical input u.
 
-- ``lhs``:    u = B^+ Pi_c, the model-based law with friction ignored (DESIGN 3.5).
-- ``oracle``: u = u* = B^+ (Pi_c - tau_f), the law with the plant's true friction (DESIGN 3.4).
+- ``lhs``:    u = B^+ Pi_c, the model-based law with friction ignored (docs/design.md#methods).
+- ``oracle``: u = u* = B^+ (Pi_c - tau_f), the law with the plant's true friction (docs/design.md#rhs-oracle).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """LHS control laws: the port force Pi_c that drives the conservative dynamics to the target.
 
 Every law returns the p-row Pi_c,p (length nv); the q-row of Pi_c is always zero (paper:
-k1 = 0, k12 = 1/ml^2, the attainability condition). Laws (DESIGN 3.3):
+k1 = 0, k12 = 1/ml^2, the attainability condition). Laws (docs/design.md#lhs-laws):
 
 - :class:`MomentumLHS`: the paper's law  Pi_c,p = dH/dq + pdot_d + K21 e_q + K22 e_p + K_I,p z,
   zdot = (e_q, e_p).  Pendulum: Pi_c,2 = -mgl sin(x1) + k21 x1 + k2 x2.

@@ -1,6 +1,6 @@
 """Port-Hamiltonian model of a mechanical system, computed by Pinocchio from an MJCF file.
 
-Coordinates (DESIGN 3.1): q (rad or m), generalized velocity qdot, momentum p = M(q) qdot
+Coordinates (docs/design.md#coordinates): q (rad or m), generalized velocity qdot, momentum p = M(q) qdot
 (kg.m^2/s for hinges, kg.m/s for slides), state x = (q, p), Hamiltonian
 H(q, p) = 1/2 p^T M(q)^-1 p + V(q) in J. Only hinge and slide joints (nq == nv) are supported.
 
@@ -176,7 +176,7 @@ class MechanicalPH:
         return 0.5 * float(np.asarray(p) @ self.velocity(q, p)) + self.potential(q)
 
     def dH_dq(self, q: np.ndarray, p: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
-        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p (DESIGN 3.1).
+        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p (docs/design.md#coordinates).
 
         Pass ``qdot`` when it is already known (it must equal M^-1 p) to skip the solve.
         """
@@ -269,7 +269,7 @@ class MechanicalPH:
         return self.gravity_batch(Q) - CTv
 
     def measured_port(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:
-        """Pi_p = pdot + dH/dq = M qddot + C qdot + g, by RNEA (DESIGN 3.2).
+        """Pi_p = pdot + dH/dq = M qddot + C qdot + g, by RNEA (docs/design.md#port).
 
         With the true non-conservative forces this is B u + tau_f: what the RHS delivered.
         """

@@ -3,7 +3,7 @@
 
 A task sees only the state (q, qdot, p), the references and the inputs; it never touches MuJoCo
 or the controller. Every task has one **evaluation cost** per step, fixed by the task whatever
-reward a method trains on (DESIGN 8):
+reward a method trains on (docs/design.md#registry):
     c = W_q |e_q|^2 + W_p |e_p|^2 + W_u |u|^2 + W_c f(q)
 with f the soft-constraint penalty (|q| - limit)^2 outside the soft zone and W the task's cost
 weights (the pendulum: the paper's). A fall past the hard limit ends the episode and charges the

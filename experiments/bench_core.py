@@ -230,7 +230,7 @@ def minimal_step_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 20
                               block_steps=block_steps, per=1)
 
 
-STEP_TARGET = 1.10  # issue #3: env.step within 10 % of raw mj_step with the same substeps
+STEP_TARGET = 1.10  # the target: env.step within 10 % of raw mj_step with the same substeps
 
 
 def step_time_table() -> Table:

@@ -227,7 +227,7 @@ def cmd_view(path: tyro.conf.Positional[Path], web: bool = False, port: int = 90
     if not web and port != 9090:
         raise ValueError("--port applies to the web viewer only; add --web")
     status = view(path, web=web, port=port)
-    if status != 0:  # the viewer failed: say so and exit non-zero (it used to exit 0)
+    if status != 0:  # the viewer failed: say so and exit non-zero
         raise ValueError(f"the Rerun viewer exited with status {status} (opening {path})")
 
 

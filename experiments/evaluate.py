@@ -1,4 +1,4 @@
-"""Deterministic evaluation on fixed initial states, and the DESIGN 7 metrics per episode.
+"""Deterministic evaluation on fixed initial states, and the metrics (docs/design.md#metrics) per episode.
 
 Evaluation steps the raw Gymnasium environment (so every ``info`` key is at hand) with a policy
 ``act(obs, info) -> action``. The evaluation states are ``reset(seed=EVAL_SEED_BASE + i)``,
@@ -73,7 +73,7 @@ def task_table() -> dict[str, Any]:
 def task_sac(task: str, sac: "SACConfig") -> "SACConfig":
     """``sac`` with the task's own SAC settings (``TaskSpec.sac``, ``dacph list``) on the fields
     it leaves at ``SACConfig()``'s defaults, so a setting a user gives explicitly wins. One
-    SACConfig per task, the same for every learned method (DESIGN 3.5)."""
+    SACConfig per task, the same for every learned method (docs/design.md#methods)."""
     from agents.sac import SACConfig  # noqa: PLC0415
 
     check_task(task)
@@ -138,7 +138,7 @@ def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | Non
 # ---------------------------------------------------------------------------- metrics
 def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, terminated: bool,
                     control_period: float) -> dict[str, Any]:
-    """DESIGN 7 metrics of one episode from its per-step rewards and post-step infos.
+    """The metrics (docs/design.md#metrics) of one episode from its per-step rewards and post-step infos.
 
     cost: the task's evaluation cost (the sum of ``info["cost"]``: the task's own state cost and
     boundary charges, whatever reward the policy was trained on); return: the training reward's.

@@ -1,6 +1,6 @@
 """Rerun recordings of rollouts and training curves (`.rrd` files), and reading them back.
 
-Conventions (DESIGN.md section 6):
+Conventions (docs/design.md#rerun):
 
 Timelines
     ``sim_time`` (duration, s), ``step`` (sequence, env steps), ``episode`` (sequence).

@@ -1,4 +1,4 @@
-"""Run directories (DESIGN 5): their layout, names, locks and reading.
+"""Run directories (docs/design.md#interfaces): their layout, names, locks and reading.
 
     RUN/
       config.json        TrainConfig (everything needed to rerun or resume)

@@ -12,11 +12,11 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 
 
-#: the longest test files, longest first (summed test time alone on 2 workers, session 19:
+#: the longest test files, longest first (summed test time alone on 2 workers:
 #: registry 138 s, Ray backend 99 s, suite 59 s, hypotheses 48 s, train 46 s, paper and compare
 #: 32 s, batched eval 29 s, generalize 26 s, of 541 s). ``--dist loadfile`` hands files to the
 #: workers in collection order, and with these last in the alphabet one worker ran on alone at
-#: the end (make test 5 min 11 s; 4 min 56 s in this order): given first, the short files fill
+#: the end: given first, the short files fill
 #: the gaps (longest first scheduling).
 LONGEST_FIRST = ("envs/test_registry.py", "experiments/test_ray_backend.py",
                  "experiments/test_suite.py", "experiments/test_hypotheses.py",

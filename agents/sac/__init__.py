@@ -1,5 +1,5 @@
 """Soft Actor-Critic on TorchRL parts: the RHS learner of DAC and the agent of the E2E and
-residual baselines (DESIGN 3.4, 3.5).
+residual baselines (docs/design.md#rhs-oracle, docs/design.md#methods).
 
 ``SACConfig`` is plain Python; the agent (torch, TorchRL) is imported on first use, so that
 reading a configuration (the CLI's parsing, ``dacph list``) does not load torch.

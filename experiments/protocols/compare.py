@@ -1,6 +1,6 @@
 """``dacph compare``: every method on one task, equal budgets and seeds, IQM with 95 % CIs.
 
-Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
+Methods (docs/design.md#methods): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
 ``oracle`` (no learning, run through the same training loop so their rows come from the same
 training initial states). Each (method, seed) is one training run in its own run directory
 ``out/runs/{task}__{method}__{seed}``; they start as every protocol's do
@@ -47,7 +47,7 @@ from experiments.report import (env_description, every, fall_text, fmt_range, js
 from experiments.workers import init_worker, worker_count
 
 #: The SAC of compare and paper: ``SACConfig()``, the agent layer's defaults (tuned once for every
-#: learned method, DESIGN 3.5).
+#: learned method, docs/design.md#methods).
 DEFAULT_SAC = SACConfig()
 #: --quick: 64x64 networks, batch 64 and half the updates (UTD 1, 200 per episode at least)
 #: instead of the defaults, for wall time only (a 64x64 update takes 5.7 ms against 13.9 ms at

@@ -33,7 +33,7 @@ The experiments (``--experiments``):
   against DAC on the adaptive LHS (``adaptive=true``: the model's body scale follows the
   Lyapunov estimate), scored on the task's evaluation cost (the oracle keeps the nominal
   model, so the ratio is not a measure here).
-- ``schedule`` (the paper's time-varying K_k, #13's pi_K): DAC picking, every period, the
+- ``schedule`` (the paper's time-varying K_k, the paper's pi_K): DAC picking, every period, the
   paper's design (-0.5, -1.5) or its fast one (-2, -5) (``gain_schedule``, a 0.1 charge per
   switch) against DAC on the paper's design fixed, on the pendulum (evaluation cost).
 - ``shield`` (H3): DAC trained and evaluated with the CBF shield (``shield=cbf`` at the

@@ -1,4 +1,4 @@
-"""Energy conservation along MuJoCo's trajectory, and the measured port (DESIGN 3.2)."""
+"""Energy conservation along MuJoCo's trajectory, and the measured port (docs/design.md#port)."""
 import mujoco
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Gain scheduling pi_K (#13): the agent's extra action picks the LHS design of the next period."""
+"""Gain scheduling pi_K: the agent's extra action picks the LHS design of the next period."""
 import gymnasium as gym
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Bad input of many kinds, through every CLI verb and the API (issue #14's tally).
+"""Bad input of many kinds, through every CLI verb and the API: the tally of refusals.
 
 Each CLI case must end with exit status 2 and a message on stderr that names the offending
 flag, key or value; no traceback; and nothing written under the case's ``--out``. The cases

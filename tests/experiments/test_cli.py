@@ -132,8 +132,8 @@ def test_repeated_env_flags_accumulate(tmp_path):
 
 
 def test_view_exits_non_zero_when_the_viewer_fails(tmp_path, monkeypatch, capsys):
-    """Without a display the native Rerun viewer cannot start; dacph view says so and exits 2
-    (it used to exit 0)."""
+    """Without a display the native Rerun viewer cannot start; dacph view says so and exits 2,
+    not 0."""
     assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY,
                  "--record-episodes", "1"]) == 0
     rrd = sorted((tmp_path / "r" / rd.ROLLOUTS).glob("*.rrd"))[0]

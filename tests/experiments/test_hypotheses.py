@@ -47,8 +47,8 @@ def test_every_claim_has_a_verdict_and_an_interval(hyp):
     assert (hyp / "figures" / "hypotheses.png").stat().st_size > 10_000
 
 
-#: which way each verdict's metric is better, by what it measures (DESIGN and the hypotheses
-#: module's docstring): every one is a cost or a count of episodes, so lower is better
+#: which way each verdict's metric is better, by what it measures (docs/design.md#metrics and
+#: the hypotheses module's docstring): every one is a cost or a count of episodes, so lower is better
 LOWER_IS_BETTER = {
     "eval_cost": "the task's evaluation cost",
     "cost_ratio": "evaluation cost / the oracle's on the same states",

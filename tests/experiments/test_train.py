@@ -298,8 +298,8 @@ def test_a_run_made_under_another_task_design_or_code_is_not_reused(tmp_path):
     ("chain3-reach", "tolerance_effort", ", training episodes `fall=none`", "N.m"),
     ("cartpole", "tolerance_effort", "", "N")])
 def test_a_runs_report_states_its_tasks_design_and_units(tmp_path, task, reward, training, unit):
-    """The report reads the resolved design, not only the user's keywords (it used to print
-    'reward: env default (state)' for every registered task)."""
+    """The report reads the resolved design, not only the user's keywords (never
+    'reward: env default (state)' for a registered task whose design sets the reward)."""
     run = train(tiny(tmp_path, method="oracle", task=task, episodes=1))
     text = (run / rd.REPORT).read_text()
     assert (f"training reward `{reward}`, evaluation fall handling `terminate`{training}; "
