@@ -24,11 +24,11 @@ bench: install
 # one pytest-xdist worker per core (at most 4), a test file to a worker (tests/conftest.py)
 test: install
 	$(BIN)/python -m pytest -n auto --maxprocesses 4 --dist loadfile
-	$(BIN)/mkdocs build --strict --quiet --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
 # the documentation site alone (docs/, mkdocs.yml) into site/; a broken link or a missing page fails
 docs: install
-	$(BIN)/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 # The full protocols (docs/paper.md), in order: the leaderboard on fresh seeds 15-19 at every task's budget, the
 # paper's claims (H1, reading the suite's identical runs, and findings 1, 2 and 6), then
