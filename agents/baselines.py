@@ -6,7 +6,8 @@ the agent layer needs no model. They are meant for the ``method="dac"`` environm
 is the physical input u.
 
 - ``lhs``:    u = B^+ Pi_c, the model-based law with friction ignored (docs/design.md#methods).
-- ``oracle``: u = u* = B^+ (Pi_c - tau_f), the law with the plant's true friction (docs/design.md#rhs-oracle).
+- ``oracle``: u = u* = B^+ (Pi_c - tau_f), the law with the plant's true friction
+  (docs/design.md#rhs-oracle).
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Port-Hamiltonian model of a mechanical system, computed by Pinocchio from an MJCF file.
 
-Coordinates (docs/design.md#coordinates): q (rad or m), generalized velocity qdot, momentum p = M(q) qdot
-(kg.m^2/s for hinges, kg.m/s for slides), state x = (q, p), Hamiltonian
+Coordinates (docs/design.md#coordinates): q (rad or m), generalized velocity qdot, momentum
+p = M(q) qdot (kg.m^2/s for hinges, kg.m/s for slides), state x = (q, p), Hamiltonian
 H(q, p) = 1/2 p^T M(q)^-1 p + V(q) in J. Only hinge and slide joints (nq == nv) are supported.
 
 This module never imports MuJoCo: the MJCF's <actuator> block is read with the standard XML
@@ -176,7 +176,8 @@ class MechanicalPH:
         return 0.5 * float(np.asarray(p) @ self.velocity(q, p)) + self.potential(q)
 
     def dH_dq(self, q: np.ndarray, p: np.ndarray, qdot: np.ndarray | None = None) -> np.ndarray:
-        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p (docs/design.md#coordinates).
+        """dH/dq at fixed p: g(q) - C(q, qdot)^T qdot with qdot = M^-1 p
+        (docs/design.md#coordinates).
 
         Pass ``qdot`` when it is already known (it must equal M^-1 p) to skip the solve.
         """

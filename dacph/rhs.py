@@ -1,4 +1,5 @@
-"""The right-hand side: friction/actuation descriptions and the oracle RHS map (docs/design.md#rhs-oracle).
+"""The right-hand side: friction/actuation descriptions and the oracle RHS map
+(docs/design.md#rhs-oracle).
 
 The LHS never reads a :class:`Friction`: it describes the plant the controller does not know.
 Only the oracle (the known-friction reference) and the simulator use it.

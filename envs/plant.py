@@ -31,7 +31,8 @@ class MujocoPlant:
     """A MuJoCo model stepped at a control period with zero-order-hold inputs.
 
     control_period: Ts in s; must be a multiple of the MJCF timestep (substeps = Ts / dt).
-    friction: the plant's friction and actuator effects (docs/design.md#systems); applied to the model here.
+    friction: the plant's friction and actuator effects (docs/design.md#systems); applied to
+        the model here.
     """
 
     def __init__(self, xml_path: str | Path, *, control_period: float, friction: Friction):

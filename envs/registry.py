@@ -63,7 +63,8 @@ _ARM2_HARD_METHODS = {"residual": {"residual_scale": 0.6}}
 #: starts at the LHS law (1.80x the oracle on the validation states), went to 4-7x after its
 #: first episode of updates and stayed above 2x on tuning seeds 13 and 14 (2.24x and 1.79x on
 #: the 50 evaluation states); with it 0.86x and 1.01x. Tuned on those two seeds alone; the
-#: published results (docs/results.md) are on fresh seeds 15-19 and DAC and E2E under the same setting
+#: published results (docs/results.md) are on fresh seeds 15-19, and DAC and E2E under the
+#: same setting
 _ARM2_HARD_SAC = {"actor_warmup": 10_000}
 #: the 2-link arm's motors (N.m): the oracle needs at most 8.5 N.m on the first 10 evaluation
 #: states; on the 50 it reaches the limit on arm2-reach and arm2-track (and falls from state

@@ -1,4 +1,5 @@
-"""Deterministic evaluation on fixed initial states, and the metrics (docs/design.md#metrics) per episode.
+"""Deterministic evaluation on fixed initial states, and the metrics per episode
+(docs/design.md#metrics).
 
 Evaluation steps the raw Gymnasium environment (so every ``info`` key is at hand) with a policy
 ``act(obs, info) -> action``. The evaluation states are ``reset(seed=EVAL_SEED_BASE + i)``,
@@ -138,7 +139,8 @@ def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | Non
 # ---------------------------------------------------------------------------- metrics
 def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, terminated: bool,
                     control_period: float) -> dict[str, Any]:
-    """The metrics (docs/design.md#metrics) of one episode from its per-step rewards and post-step infos.
+    """The metrics of one episode (docs/design.md#metrics) from its per-step rewards and
+    post-step infos.
 
     cost: the task's evaluation cost (the sum of ``info["cost"]``: the task's own state cost and
     boundary charges, whatever reward the policy was trained on); return: the training reward's.

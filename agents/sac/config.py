@@ -1,8 +1,8 @@
 """SAC hyperparameters: one typed dataclass, shared by every learned method (dac, e2e, residual).
 
-Fairness (docs/design.md#methods): the defaults are chosen once for all methods; nothing here knows which
-method it trains. The paper's network is 256x256 (``hidden_sizes=(256, 256)``); a smaller one is
-``--sac.hidden-sizes 64 64`` on the command line.
+Fairness (docs/design.md#methods): the defaults are chosen once for all methods; nothing here
+knows which method it trains. The paper's network is 256x256 (``hidden_sizes=(256, 256)``); a
+smaller one is ``--sac.hidden-sizes 64 64`` on the command line.
 """
 from __future__ import annotations
 

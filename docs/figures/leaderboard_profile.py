@@ -3,7 +3,8 @@
 It reads the per-seed table of docs/results.md (cost / oracle of seeds 15-19 per task and
 method; lhs is deterministic, one value for every seed, and where the table leaves its row
 out it is the registry's reference lhs / oracle) and draws it with the suite's own
-functions (``experiments.stats.performance_profile``, ``experiments.plots.performance_profile_figure``),
+functions (``experiments.stats.performance_profile``,
+``experiments.plots.performance_profile_figure``),
 so the figure is the one ``dacph suite`` writes to ``figures/performance_profile.png``.
 
     python docs/figures/leaderboard_profile.py

@@ -1,6 +1,7 @@
 """``dacph compare``: every method on one task, equal budgets and seeds, IQM with 95 % CIs.
 
-Methods (docs/design.md#methods): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
+Methods (docs/design.md#methods): ``dac``, ``e2e``, ``residual`` (SAC, one shared
+``SACConfig``) and ``lhs``,
 ``oracle`` (no learning, run through the same training loop so their rows come from the same
 training initial states). Each (method, seed) is one training run in its own run directory
 ``out/runs/{task}__{method}__{seed}``; they start as every protocol's do

@@ -41,7 +41,8 @@ def _fenced_lines(text: str) -> list[str]:
 
 
 _INLINE = re.compile(r"`((?:\.venv/bin/)?dacph [^`]+)`")
-_FENCED = re.compile(r"(?:^\s*(?:\$\s+)?|&&\s*|;\s*)((?:\.venv/bin/)?dacph\s+[a-z][\w-]*(?:\s.*)?)$")
+_FENCED = re.compile(r"(?:^\s*(?:\$\s+)?|&&\s*|;\s*)"
+                     r"((?:\.venv/bin/)?dacph\s+[a-z][\w-]*(?:\s.*)?)$")
 
 
 def commands(text: str) -> list[str]:

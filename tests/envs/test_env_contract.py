@@ -82,7 +82,8 @@ def expected_cost(task, info) -> float:
 
 def expected_reward(task, info, terminated: bool) -> float | None:
     """The step's reward recomputed from the true state and input in info, by the formulas of
-    docs/environments.md#rewards written out here (the env sums its own reward_terms); None at a fall, whose charge
+    docs/environments.md#rewards written out here (the env sums its own reward_terms); None at
+    a fall, whose charge
     depends on the remaining steps."""
     if terminated or info["diverged"]:
         return None

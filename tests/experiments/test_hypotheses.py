@@ -48,7 +48,8 @@ def test_every_claim_has_a_verdict_and_an_interval(hyp):
 
 
 #: which way each verdict's metric is better, by what it measures (docs/design.md#metrics and
-#: the hypotheses module's docstring): every one is a cost or a count of episodes, so lower is better
+#: the hypotheses module's docstring): every one is a cost or a count of episodes, so lower is
+#: better
 LOWER_IS_BETTER = {
     "eval_cost": "the task's evaluation cost",
     "cost_ratio": "evaluation cost / the oracle's on the same states",
