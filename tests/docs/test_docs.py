@@ -147,3 +147,26 @@ def test_a_history_phrase_is_found(line):
     "seeds 15-19", "HEAD:6379", "a test checks it"])
 def test_a_present_tense_line_is_not_flagged(line):
     assert not history_phrases(line)
+
+
+# --------------------------------------------------------------------------- code -> docs
+_DOC_REF = re.compile(r"\bdocs/([\w/-]+\.md)#([\w-]+)")
+
+
+def _anchors(page: Path) -> set[str]:
+    """A page's explicit ``{#id}`` anchors and the slugs of its headings (mkdocs' toc)."""
+    text = page.read_text()
+    ids = set(re.findall(r"\{#([\w-]+)\}", text))
+    for title in re.findall(r"^#+ (.+?)\s*(?:\{#[\w-]+\})?$", text, flags=re.M):
+        ids.add(re.sub(r"[\s]+", "-", re.sub(r"[^\w\s-]", "", title).strip().lower()))
+    return ids
+
+
+def test_every_reference_from_the_code_to_the_docs_points_to_a_section():
+    refs = [(p.relative_to(ROOT), page, anchor) for p in _product_files() if p.suffix == ".py"
+            for page, anchor in _DOC_REF.findall(p.read_text())]
+    assert refs, "the code cites docs/design.md"
+    missing = [f"{p}: docs/{page}#{anchor}" for p, page, anchor in refs
+               if not (ROOT / "docs" / page).exists()
+               or anchor not in _anchors(ROOT / "docs" / page)]
+    assert not missing, "references to missing docs sections:\n" + "\n".join(missing)
