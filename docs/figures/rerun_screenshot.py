@@ -1,10 +1,11 @@
-"""Draw docs/figures/rerun_arm2_reach.png: the Rerun web viewer on an arm2-reach rollout.
+r"""Draw docs/figures/rerun_arm2_reach.png: the Rerun web viewer on an arm2-reach rollout.
 
 Needs Chromium and playwright outside the project's environment (neither is a dependency):
 
     apt-get install -y chromium
     python3 -m venv /tmp/pw && /tmp/pw/bin/pip install 'playwright==1.65.*'
-    .venv/bin/dacph train --task arm2-reach --method oracle --episodes 1 --out /tmp/rrd --name oracle
+    .venv/bin/dacph train --task arm2-reach --method oracle --episodes 1 --out /tmp/rrd \
+        --name oracle
     .venv/bin/dacph view /tmp/rrd/oracle/rollouts/oracle_eval00_seed10000.rrd --web &
     /tmp/pw/bin/python docs/figures/rerun_screenshot.py
 
