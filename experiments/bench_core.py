@@ -185,7 +185,7 @@ def minimal_step_vs_raw(env_id: str, *, blocks: int = 100, block_steps: int = 20
     mj_checkAcc, the integrator, mj_step for the other substeps) to read qacc for the port,
     three RNEA passes (port, momentum, a computed-torque Pi_c), B^+ Pi_c clipped, the float32
     observation and a three-term reward. No info, no oracle, no checks: a lower bound on what
-    any single-env implementation of the issue's step costs."""
+    any single-env implementation of the env's step costs."""
     import pinocchio as pin
 
     env = gym.make(env_id).unwrapped

@@ -22,8 +22,8 @@ def _corner_states(task, rng, k=200):
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_no_way_of_failing_is_cheaper_than_staying(name):
     """Holding still anywhere inside the hard limit (u = B^+ g(q), the torque that holds the
-    state) costs at most the boundary cost a fall is charged per remaining step (the issue:
-    falls were cheaper). Checked on random rest states, independent of the task's own grid."""
+    state) costs at most the boundary cost a fall is charged per remaining step, so that no fall is
+    cheaper than holding still. Checked on random rest states, independent of the task's own grid."""
     env = envs.make(name).unwrapped
     env.reset(seed=3)
     task, rng = env.task, np.random.default_rng(12345)
