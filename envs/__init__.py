@@ -73,10 +73,10 @@ KEYWORDS = {
 
 def _register() -> None:
     specs = {
-        "dacph/Pendulum-v0": {"system": "pendulum"},
-        "dacph/CartPole-v0": {"system": "cartpole"},
-        "dacph/Arm2-v0": {"system": "arm2"},
-        "dacph/ArmN-v0": {"system": "chain", "n_links": 3},
+        "dacph/Pendulum-v1": {"system": "pendulum"},
+        "dacph/CartPole-v1": {"system": "cartpole"},
+        "dacph/Arm2-v1": {"system": "arm2"},
+        "dacph/ArmN-v1": {"system": "chain", "n_links": 3},
     }
     for env_id, kwargs in specs.items():
         if env_id not in gym.registry:

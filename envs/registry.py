@@ -85,7 +85,10 @@ class TaskSpec:
     methods: a method's own keywords, by method name;
     sac: the task's own SAC settings (``agents.SACConfig`` field -> value), the same for every
     learned method: ``experiments.evaluate.task_sac`` puts them on the fields a run leaves at
-    ``SACConfig()``'s defaults.
+    ``SACConfig()``'s defaults;
+    version: the task's version (``id`` is ``name-vN``): a change of its dynamics, cost,
+    evaluation states, budget or SAC settings makes a new one (docs/versions.md; a test
+    compares each task's fingerprint with ``envs/task_versions.json``).
     """
 
     name: str
@@ -99,6 +102,12 @@ class TaskSpec:
     training: dict[str, Any] = field(default_factory=dict)
     methods: dict[str, dict[str, Any]] = field(default_factory=dict)
     sac: dict[str, Any] = field(default_factory=dict)
+    version: int = 1
+
+    @property
+    def id(self) -> str:
+        """The versioned task id, ``name-vN`` (docs/versions.md: what makes a new version)."""
+        return f"{self.name}-v{self.version}"
 
     def env_kwargs(self, overrides: dict[str, Any] | None = None, *,
                    training: bool = False) -> dict[str, Any]:
@@ -136,19 +145,19 @@ _ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 1.0, "gear_error": -0.5,
 _ARM2_SIZED = {"friction": {"torque_limit": _ARM2_LIMIT}}
 
 _SPECS = [
-    TaskSpec("pendulum", "dacph/Pendulum-v0", {}, 45,
+    TaskSpec("pendulum", "dacph/Pendulum-v1", {}, 45,
              "the paper's inverted pendulum (Sec. 4): regulate to upright",
              "the paper's parameters, reward, Ts 0.05 s and 45 episodes; a fall past pi/2 ends "
              "the episode and is charged the boundary cost",
              tags=("paper", "pendulum")),
-    TaskSpec("pendulum-hard", "dacph/Pendulum-v0", {**_BOUNDED, **_PENDULUM_HARD}, 45,
+    TaskSpec("pendulum-hard", "dacph/Pendulum-v1", {**_BOUNDED, **_PENDULUM_HARD}, 45,
              "the paper's pendulum with Coulomb friction 0.5 N.m and a -20 % gear error",
              "an RHS the LHS does not know that makes lhs fall (10x the oracle); bounded "
              "tolerance reward, 0.1 at the cost of the largest initial error (with the paper's "
              "state reward DAC stayed at 5-11x the oracle over 45 episodes, with this one "
              "0.5-1.6x from episode 30, seed 0)",
              tags=("hard", "pendulum")),
-    TaskSpec("cartpole", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CART_LHS}, 45,
+    TaskSpec("cartpole", "dacph/CartPole-v1", {**_BOUNDED_STATE, **_CART_LHS}, 45,
              "underactuated cart-pole: balance upright, cart near 0 (LQR LHS with the integral "
              "of the cart's position error)",
              "the LQR with an integral of the cart's position: the oracle plus a constant 1 N "
@@ -160,13 +169,13 @@ _SPECS = [
              "balanced in 40 episodes; the cart leaving |x| > 2.4 m or the pole past 0.8 rad "
              "ends the episode",
              tags=("cartpole", "underactuated")),
-    TaskSpec("cartpole-hard", "dacph/CartPole-v0", {**_BOUNDED_STATE, **_CARTPOLE_HARD}, 45,
+    TaskSpec("cartpole-hard", "dacph/CartPole-v1", {**_BOUNDED_STATE, **_CARTPOLE_HARD}, 45,
              "the cart-pole with 1 N Coulomb friction on the cart and a -30 % gear error",
              "as cartpole, with an RHS that makes lhs cost at least 1.5x the oracle, and the "
              "plain LQR: the cart's integral would reject the RHS's constant part, which this "
              "variant leaves to learning (with it lhs is 1.67x, without 1.81x)",
              tags=("cartpole", "underactuated", "hard")),
-    TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARMS, **_ARM2_SIZED}, 45,
+    TaskSpec("arm2-reach", "dacph/Arm2-v1", {**_ARMS, **_ARM2_SIZED}, 45,
              "planar 2-link arm: reach and hold random joint targets (momentum LHS with LQR gains "
              "and an integrator, 10 N.m motors)",
              "the momentum law with full-matrix gains from the LQR of its linearized loop under "
@@ -179,12 +188,12 @@ _SPECS = [
              "the residual drifted to 2-3x the oracle, at the cost's weight it never held); a "
              "joint past 3 pi / 4 ends an evaluation episode",
              tags=("arm",), training=_ARM_TRAINING, methods=_ARM_METHODS),
-    TaskSpec("arm2-track", "dacph/Arm2-v0",
+    TaskSpec("arm2-track", "dacph/Arm2-v1",
              {**_ARMS, **_ARM2_SIZED, "task": "track"}, 45,
              "planar 2-link arm: track smooth sinusoidal joint references",
              "as arm2-reach, with a moving reference", tags=("arm", "tracking"),
              training=_ARM_TRAINING, methods=_ARM_METHODS),
-    TaskSpec("arm2-hard", "dacph/Arm2-v0", {**_ARMS, **_ARM2_HARD}, 45,
+    TaskSpec("arm2-hard", "dacph/Arm2-v1", {**_ARMS, **_ARM2_HARD}, 45,
              "arm2-reach with Coulomb friction 1 N.m per joint and a -50 % gear error (20 N.m "
              "motors that deliver 10 N.m)",
              "as arm2-reach, with an RHS that makes lhs cost at least 1.5x the oracle (1.87x): "
@@ -194,7 +203,7 @@ _SPECS = [
              "(without it the residual policy left the LHS law for 4-7x the oracle)",
              tags=("arm", "hard"), training=_ARM_TRAINING, methods=_ARM2_HARD_METHODS,
              sac=_ARM2_HARD_SAC),
-    TaskSpec("chain3-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 3}, 45,
+    TaskSpec("chain3-reach", "dacph/ArmN-v1", {**_ARMS, "n_links": 3}, 45,
              "generated planar 3-link chain: reach and hold random joint targets (momentum LHS "
              "with LQR gains and an integrator)",
              "arm2-reach's design: with the oracle plus 0.5 N.m on the base / the tip joint / "
@@ -202,7 +211,7 @@ _SPECS = [
              "263 / 263x, falls); the scalar momentum gains made chain5's oracle fall; every "
              "motor at least 3 N.m (the tip's was 0.88)", tags=("arm", "chain"),
              training=_ARM_TRAINING, methods=_ARM_METHODS),
-    TaskSpec("chain5-reach", "dacph/ArmN-v0", {**_ARMS, "n_links": 5}, 45,
+    TaskSpec("chain5-reach", "dacph/ArmN-v1", {**_ARMS, "n_links": 5}, 45,
              "generated planar 5-link chain: reach and hold random joint targets",
              "as chain3-reach (the oracle plus 0.5 N.m on the base / the tip: 1.01 / 1.02x; 1 N.m "
              "on all: 9.3x, one fall of ten; computed torque: 3.5 / 94 / 93x)",
@@ -228,8 +237,9 @@ TASKS: dict[str, TaskSpec] = {s.name: replace(s, reference=_REFERENCE[s.name]) f
 
 
 def get(name: str) -> TaskSpec:
-    """The task ``name``; a ValueError listing the known tasks otherwise."""
-    try:
-        return TASKS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}") from None
+    """The task ``name``: a bare name (``pendulum``: its latest version) or a versioned id
+    (``pendulum-v1``); a ValueError listing the known tasks otherwise, or naming the commit
+    that last produced a retired version's results (``envs.versions.RETIRED``)."""
+    from envs.versions import resolve  # noqa: PLC0415
+
+    return TASKS[resolve(name, TASKS)]

@@ -1,4 +1,4 @@
-"""N benchmark environments stepped as one batch: ``gymnasium.make_vec("dacph/Arm2-v0", 64)``.
+"""N benchmark environments stepped as one batch: ``gymnasium.make_vec("dacph/Arm2-v1", 64)``.
 
 The control loop of envs/loop.py with N rows, behind Gymnasium's VectorEnv API. Row i's episodes
 are the single env's (:class:`~envs.env.DACEnv`, the same loop with one row) step for step, under

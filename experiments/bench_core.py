@@ -244,7 +244,7 @@ def step_time_table() -> Table:
     for col in ("env", "form", "substeps", "step (us)", "raw mj_step (us)", "p10 ratio",
                 "paired median ratio", "target"):
         t.add_column(col, justify="left" if col in ("env", "form") else "right")
-    ids = ("dacph/Pendulum-v0", "dacph/Arm2-v0")
+    ids = ("dacph/Pendulum-v1", "dacph/Arm2-v1")
     rows = [("single", env_vs_raw(i)) for i in ids]
     rows += [("floor", minimal_step_vs_raw(i)) for i in ids]
     rows += [(f"vector x{n}", vector_vs_raw(i, n)) for i, n in

@@ -3,7 +3,7 @@
     dacph bench-sac [--steps 2000] [--sizes 64 256] [--compile]
 
 For each network width h (batch size = h, as in the comparison people quote: 64x64 / batch 64
-and 256x256 / batch 256), on one torch thread, UTD 1, no LayerNorm, on ``dacph/Pendulum-v0``
+and 256x256 / batch 256), on one torch thread, UTD 1, no LayerNorm, on ``dacph/Pendulum-v1``
 with the ``dac`` semantics, it trains for ``--steps`` environment steps (the first 100 with random
 actions and no updates, for every library) and prints env steps/s of (``fall=none``, so that every episode runs its full length and
 the step count is exact):

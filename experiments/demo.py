@@ -18,13 +18,13 @@ import envs  # noqa: F401 - registers the ids
 #: (label, Gymnasium id, keywords) of the demo systems: the plain ids with their state reward
 #: (the registered tasks add designs for learning); Coulomb friction makes (b) visibly stall.
 DEMO_SYSTEMS = (
-    ("pendulum (paper)", "dacph/Pendulum-v0", {}),
-    ("pendulum + Coulomb 0.5", "dacph/Pendulum-v0", {"friction": {"coulomb": 0.5}}),
-    ("cart-pole (LQR)", "dacph/CartPole-v0", {}),
-    ("arm2 reach", "dacph/Arm2-v0", {}),
-    ("arm2 track", "dacph/Arm2-v0", {"task": "track"}),
-    ("chain n=5", "dacph/ArmN-v0", {"n_links": 5}),
-    ("chain n=10", "dacph/ArmN-v0", {"n_links": 10}),
+    ("pendulum (paper)", "dacph/Pendulum-v1", {}),
+    ("pendulum + Coulomb 0.5", "dacph/Pendulum-v1", {"friction": {"coulomb": 0.5}}),
+    ("cart-pole (LQR)", "dacph/CartPole-v1", {}),
+    ("arm2 reach", "dacph/Arm2-v1", {}),
+    ("arm2 track", "dacph/Arm2-v1", {"task": "track"}),
+    ("chain n=5", "dacph/ArmN-v1", {"n_links": 5}),
+    ("chain n=10", "dacph/ArmN-v1", {"n_links": 10}),
 )
 BASELINES = {"oracle": "next_u_oracle", "lhs": "next_u_lhs"}
 

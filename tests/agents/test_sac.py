@@ -152,7 +152,7 @@ def test_zero_initial_action_starts_the_residual_at_the_lhs_law():
 
     import envs  # noqa: F401, PLC0415
 
-    env = GymWrapper(gym.make("dacph/CartPole-v0", method="residual"))
+    env = GymWrapper(gym.make("dacph/CartPole-v1", method="residual"))
     spec_o, spec_a = env.observation_spec["observation"], env.action_spec
     cfg = SACConfig(hidden_sizes=(16, 16), batch_size=16)
     obs = np.random.default_rng(0).normal(size=(32, spec_o.shape[-1])) * 5

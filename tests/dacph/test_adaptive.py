@@ -129,6 +129,6 @@ def test_bad_mismatch_keywords_are_refused(kw, match):
     import envs  # noqa: F401, PLC0415
 
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **kw)
+        gym.make("dacph/Pendulum-v1", **kw)
     with pytest.raises(ValueError, match="adaptive applies"):
-        gym.make("dacph/CartPole-v0", adaptive=True)
+        gym.make("dacph/CartPole-v1", adaptive=True)

@@ -87,4 +87,4 @@ def test_observe_q_hides_the_velocity_from_the_controller():
 ])
 def test_bad_observer_keywords_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **kw)
+        gym.make("dacph/Pendulum-v1", **kw)

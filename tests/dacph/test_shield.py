@@ -26,7 +26,7 @@ def _random_episodes(env_id, episodes, *, seed=0, **kw):
     return over, infos
 
 
-@pytest.mark.parametrize("env_id, limit", [("dacph/Pendulum-v0", 1.0), ("dacph/Arm2-v0", 1.8)])
+@pytest.mark.parametrize("env_id, limit", [("dacph/Pendulum-v1", 1.0), ("dacph/Arm2-v1", 1.8)])
 def test_random_inputs_break_the_limit_and_the_shield_keeps_it(env_id, limit):
     free, _ = _random_episodes(env_id, 5)
     assert free > 0, "random inputs never reached the limit: the test would prove nothing"
@@ -62,7 +62,7 @@ def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
     acceleration bounds (the module docstring's, written out here with a1 = a2 = 2 and a margin
     of 0.5 rad/s^2) through MuJoCo's own dynamics of the pendulum. The QP's answer must be
     u_pol clipped to it (and to the input box)."""
-    env = gym.make("dacph/Pendulum-v0").unwrapped
+    env = gym.make("dacph/Pendulum-v1").unwrapped
     limit, a1, a2, margin = 0.8, 2.0, 2.0, 0.5
     sh = CBFShield(env.ph, limit, a1=a1, a2=a2, margin=margin, u_low=env.plant.u_low,
                    u_high=env.plant.u_high)
@@ -89,7 +89,7 @@ def test_the_filtered_input_is_the_closest_safe_one_on_the_pendulum():
 
 
 def test_an_input_already_safe_passes_unchanged():
-    env = gym.make("dacph/Arm2-v0").unwrapped
+    env = gym.make("dacph/Arm2-v1").unwrapped
     sh = CBFShield(env.ph, 1.8, u_low=env.plant.u_low, u_high=env.plant.u_high)
     g = env.ph.gravity(np.zeros(2))  # holding still at the upright: far inside the limits
     res = sh.filter(np.zeros(2), np.zeros(2), g)
@@ -106,6 +106,6 @@ def test_an_input_already_safe_passes_unchanged():
 ])
 def test_bad_shield_keywords_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **kw)
+        gym.make("dacph/Pendulum-v1", **kw)
     with pytest.raises(ValueError, match="fully actuated"):
-        gym.make("dacph/CartPole-v0", shield="cbf")
+        gym.make("dacph/CartPole-v1", shield="cbf")

@@ -8,7 +8,7 @@ import envs
 
 
 def _rollout(steps=20, seed=3, action=None, **kw):
-    env = gym.make("dacph/Pendulum-v0", **kw)
+    env = gym.make("dacph/Pendulum-v1", **kw)
     obs, info = env.reset(seed=seed)
     out = [(obs, info)]
     for k in range(steps):
@@ -30,7 +30,7 @@ def test_measurement_noise_reaches_the_observation_and_pi_c_but_not_the_true_sta
     # on the arm (M depends on q) the observed q and p both differ from the true state's, by
     # about the stated spread over many resets, while the true state is the noise-free one
     kw = dict(obs_noise=(0.05, 0.0))
-    noisy, clean = gym.make("dacph/Arm2-v0", **kw), gym.make("dacph/Arm2-v0")
+    noisy, clean = gym.make("dacph/Arm2-v1", **kw), gym.make("dacph/Arm2-v1")
     dq, dp = [], []
     moving = {"qvel": [1.0, -0.5]}  # p = M(q) qdot: at rest it is 0 whatever q is measured
     for s in range(200):
@@ -93,11 +93,11 @@ def test_evaluation_under_disturbances_runs_batched_and_gives_the_sequential_num
 
 
 def test_unseen_arm_targets_lie_in_the_stated_band():
-    env = gym.make("dacph/Arm2-v0", target_range=(0.8, 1.2))
+    env = gym.make("dacph/Arm2-v1", target_range=(0.8, 1.2))
     for s in range(20):
         q_d = env.reset(seed=s)[1]["x_d"][:2]
         assert np.all((np.abs(q_d) >= 0.8) & (np.abs(q_d) <= 1.2))
-    default = gym.make("dacph/Arm2-v0")
+    default = gym.make("dacph/Arm2-v1")
     assert max(np.abs(default.reset(seed=s)[1]["x_d"][:2]).max() for s in range(20)) <= np.pi / 4
 
 
@@ -110,13 +110,13 @@ def test_unseen_arm_targets_lie_in_the_stated_band():
 ])
 def test_bad_disturbances_are_refused_with_the_keyword_named(kw, message):
     with pytest.raises(ValueError, match=message):
-        gym.make("dacph/Pendulum-v0", **kw)
+        gym.make("dacph/Pendulum-v1", **kw)
 
 
 def test_bad_target_ranges_are_refused_on_the_arms():
     for bad in ((1.2, 0.8), (-0.1, 0.5), 0.0, "wide"):
         with pytest.raises(ValueError, match="target_range"):
-            gym.make("dacph/Arm2-v0", target_range=bad)
+            gym.make("dacph/Arm2-v1", target_range=bad)
 
 
 def test_the_keywords_are_listed():

@@ -18,7 +18,7 @@ def _drive(env, key, seed=0, options=None):
 
 
 def test_oracle_regulates_the_paper_pendulum():
-    env = gym.make("dacph/Pendulum-v0", method="dac")
+    env = gym.make("dacph/Pendulum-v1", method="dac")
     for seed in range(3):
         _, infos = _drive(env, "next_u_oracle", seed)
         assert len(infos) == 200
@@ -26,7 +26,7 @@ def test_oracle_regulates_the_paper_pendulum():
 
 
 def test_with_coulomb_friction_the_lhs_alone_stalls_and_the_oracle_does_not():
-    env = gym.make("dacph/Pendulum-v0", friction={"coulomb": 1.0})
+    env = gym.make("dacph/Pendulum-v1", friction={"coulomb": 1.0})
     opts = {"qpos": [0.6], "qvel": [0.0]}
     _, lhs = _drive(env, "next_u_lhs", options=opts)
     _, oracle = _drive(env, "next_u_oracle", options=opts)
@@ -35,8 +35,8 @@ def test_with_coulomb_friction_the_lhs_alone_stalls_and_the_oracle_does_not():
 
 
 def test_friction_changes_the_trajectory_but_not_pi_c():
-    a = gym.make("dacph/Pendulum-v0").unwrapped
-    b = gym.make("dacph/Pendulum-v0", friction={"viscous": 1.0, "coulomb": 0.3}).unwrapped
+    a = gym.make("dacph/Pendulum-v1").unwrapped
+    b = gym.make("dacph/Pendulum-v1", friction={"viscous": 1.0, "coulomb": 0.3}).unwrapped
     opts = {"qpos": [0.4], "qvel": [0.3]}
     _, ia = a.reset(seed=0, options=opts)
     _, ib = b.reset(seed=0, options=opts)
@@ -49,9 +49,9 @@ def test_friction_changes_the_trajectory_but_not_pi_c():
 
 
 def test_residual_action_adds_to_the_lhs_input():
-    env = gym.make("dacph/Pendulum-v0", method="residual")
+    env = gym.make("dacph/Pendulum-v1", method="residual")
     # a zero residual is the dac env driven by its own lhs input: the same inputs and states
-    dac = gym.make("dacph/Pendulum-v0", method="dac")
+    dac = gym.make("dacph/Pendulum-v1", method="dac")
     _, d_info = dac.reset(seed=1)
     env.reset(seed=1)
     for _ in range(5):
@@ -65,25 +65,25 @@ def test_residual_action_adds_to_the_lhs_input():
 
 
 def test_fall_terminates_and_charges_the_boundary_cost():
-    env = gym.make("dacph/Pendulum-v0")
+    env = gym.make("dacph/Pendulum-v1")
     env.reset(seed=0, options={"qpos": [1.5], "qvel": [3.0]})
     _, r, term, trunc, info = env.step(np.array([15.0], np.float32))
     assert term and not trunc and info["reward_terms"]["fall"] < -500
-    env_none = gym.make("dacph/Pendulum-v0", fall="none")
+    env_none = gym.make("dacph/Pendulum-v1", fall="none")
     env_none.reset(seed=0, options={"qpos": [1.5], "qvel": [3.0]})
     _, _, term, _, _ = env_none.step(np.array([15.0], np.float32))
     assert not term
 
 
 def test_diverging_simulation_ends_the_episode_and_is_flagged():
-    env = gym.make("dacph/Arm2-v0")
+    env = gym.make("dacph/Arm2-v1")
     obs0, _ = env.reset(seed=0, options={"qpos": [0.0, 0.0], "qvel": [5e3, -5e3]})
     obs, reward, term, trunc, info = env.step(np.zeros(2, np.float32))
     assert term and info["diverged"] and np.isfinite(obs).all() and np.isfinite(reward)
 
 
 def test_out_of_range_actions_are_clipped_and_nan_is_refused():
-    env = gym.make("dacph/Pendulum-v0")
+    env = gym.make("dacph/Pendulum-v1")
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1e6], np.float32))
     assert info["u"][0] == pytest.approx(15.0)
@@ -104,18 +104,18 @@ def test_out_of_range_actions_are_clipped_and_nan_is_refused():
 ])
 def test_bad_keywords_are_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **kwargs)
+        gym.make("dacph/Pendulum-v1", **kwargs)
 
 
 def test_unknown_task_lists_the_valid_ones():
     with pytest.raises(ValueError, match=r"unknown task 'hopper'; known tasks: pendulum, pendulum-hard, cartpole"):
         envs.make("hopper")
     with pytest.raises(ValueError, match="unknown arm task"):
-        gym.make("dacph/Arm2-v0", task="juggle")
+        gym.make("dacph/Arm2-v1", task="juggle")
 
 
 def test_randomized_friction_differs_between_episodes_and_reaches_the_oracle():
-    env = gym.make("dacph/Pendulum-v0", randomize={"viscous": (0.0, 1.0)}).unwrapped
+    env = gym.make("dacph/Pendulum-v1", randomize={"viscous": (0.0, 1.0)}).unwrapped
     seen = set()
     for seed in range(3):
         env.reset(seed=seed)
@@ -126,13 +126,13 @@ def test_randomized_friction_differs_between_episodes_and_reaches_the_oracle():
 
 
 def test_friction_scale_multiplies_viscous_friction():
-    env = gym.make("dacph/Pendulum-v0", friction_scale=3.0).unwrapped
+    env = gym.make("dacph/Pendulum-v1", friction_scale=3.0).unwrapped
     env.reset(seed=0)
     assert env.plant.model.dof_damping[0] == pytest.approx(0.3)
 
 
 def test_cartpole_reports_the_unattainable_port_error():
-    env = gym.make("dacph/CartPole-v0")
+    env = gym.make("dacph/CartPole-v1")
     _, info = env.reset(seed=0, options={"qpos": [0.0, 0.1], "qvel": [0.0, 1.0]})
     _, _, _, _, info = env.step(info["next_u_oracle"])
     assert info["pi_c"][1] == 0.0
@@ -143,7 +143,7 @@ def test_cartpole_reports_the_unattainable_port_error():
 
 
 def test_arm_tracking_reference_moves():
-    env = gym.make("dacph/Arm2-v0", task="track", method="e2e")
+    env = gym.make("dacph/Arm2-v1", task="track", method="e2e")
     obs, info = env.reset(seed=0)
     assert obs.shape == (12,)
     _, infos = _drive(env, "next_u_oracle")
@@ -157,7 +157,7 @@ def test_env_oracle_is_dacphs_oracle_map():
     import dacph
 
     friction = {"viscous": 0.2, "coulomb": 0.3, "bias": 0.1, "gear_error": 0.1}
-    env = gym.make("dacph/Arm2-v0", friction=friction).unwrapped
+    env = gym.make("dacph/Arm2-v1", friction=friction).unwrapped
     _, info = env.reset(seed=4, options={"qpos": [0.1, -0.2], "qvel": [0.5, -1.0]})
     qdot = env.plant.qdot
     expected = env.ph.actuation.B_pinv @ (info["pi_c"] - dacph.Friction(**friction).force(qdot)) / 1.1
@@ -169,18 +169,18 @@ def test_the_oracle_input_respects_the_torque_limit_single_and_batched():
     """u_oracle is clipped to what the plant delivers (ctrlrange narrowed to torque_limit),
     not to the wider ctrlrange: from a state far from the target the law asks for more."""
     kw = dict(lhs="momentum", friction={"torque_limit": 4.0})
-    single = gym.make("dacph/Arm2-v0", **kw).unwrapped
+    single = gym.make("dacph/Arm2-v1", **kw).unwrapped
     _, info = single.reset(seed=0, options={"qpos": [1.5, -1.5]})
-    wide = gym.make("dacph/Arm2-v0", lhs="momentum").unwrapped
+    wide = gym.make("dacph/Arm2-v1", lhs="momentum").unwrapped
     _, info_wide = wide.reset(seed=0, options={"qpos": [1.5, -1.5]})
     assert np.abs(info_wide["u_oracle"]).max() > 4.0  # the law's demand exceeds the limit
     np.testing.assert_allclose(info["u_oracle"], np.clip(info_wide["u_oracle"], -4, 4))
-    vec = gym.make_vec("dacph/Arm2-v0", num_envs=2, **kw)
+    vec = gym.make_vec("dacph/Arm2-v1", num_envs=2, **kw)
     _, vinfo = vec.reset(seed=0, options={"qpos": np.array([[1.5, -1.5], [1.5, -1.5]])})
     np.testing.assert_allclose(vinfo["u_oracle"][0], info["u_oracle"])
 
 
 def test_an_episode_shorter_than_one_control_period_is_refused():
     with pytest.raises(ValueError, match=r"episode_seconds must be at least one control period \(0.05 s\)"):
-        gym.make("dacph/Pendulum-v0", episode_seconds=0.01)
-    assert gym.make("dacph/Pendulum-v0", episode_seconds=0.05).unwrapped.max_steps == 1
+        gym.make("dacph/Pendulum-v1", episode_seconds=0.01)
+    assert gym.make("dacph/Pendulum-v1", episode_seconds=0.05).unwrapped.max_steps == 1

@@ -132,7 +132,7 @@ def test_contract(env_id, method):
 
 
 @pytest.mark.parametrize("reward", ["state", "port", "both", "alive", "tolerance", "tolerance_effort"])
-@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/Arm2-v0"])
+@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v1", "dacph/Arm2-v1"])
 def test_reward_follows_its_formula_in_every_mode(env_id, reward):
     env = gym.make(env_id, method="dac", reward=reward)
     steps = _rollout(env, 1)  # _rollout checks each step against expected_reward
@@ -140,7 +140,7 @@ def test_reward_follows_its_formula_in_every_mode(env_id, reward):
     assert len(set(rewards)) > 1, "a rollout of random actions must see different rewards"
 
 
-@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/Arm2-v0"])
+@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v1", "dacph/Arm2-v1"])
 def test_torchrl_check_env_specs(env_id):
     from torchrl.envs.utils import check_env_specs
 
@@ -156,7 +156,7 @@ def test_dm_env_adapter_episode():
 
     from envs.adapters import DmEnvAdapter
 
-    env = DmEnvAdapter(gym.make("dacph/Pendulum-v0", episode_seconds=0.5), seed=0)
+    env = DmEnvAdapter(gym.make("dacph/Pendulum-v1", episode_seconds=0.5), seed=0)
     ts = env.reset()
     assert ts.first() and env.observation_spec().shape == ts.observation.shape
     steps = 0
@@ -168,11 +168,11 @@ def test_dm_env_adapter_episode():
 
 def test_armN_accepts_2_to_10_links_and_names_bad_values():
     # dac observes (q, p, q_d, p_d, Pi_c): 5 n; e2e (q, p, q_d, p_d): 4 n
-    assert gym.make("dacph/ArmN-v0", n_links=10).observation_space.shape == (50,)
-    assert gym.make("dacph/ArmN-v0", n_links=10, method="e2e").observation_space.shape == (40,)
+    assert gym.make("dacph/ArmN-v1", n_links=10).observation_space.shape == (50,)
+    assert gym.make("dacph/ArmN-v1", n_links=10, method="e2e").observation_space.shape == (40,)
     for bad in (1, 11):
         with pytest.raises(ValueError, match=r"n_links must be an integer in 2..10, got " + str(bad)):
-            gym.make("dacph/ArmN-v0", n_links=bad)
+            gym.make("dacph/ArmN-v1", n_links=bad)
 
 
 def test_residual_scale_narrows_the_residuals_range_and_only_applies_to_residual():

@@ -100,4 +100,4 @@ def test_training_aids_are_training_only():
 ])
 def test_bad_excitation_keywords_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **kw)
+        gym.make("dacph/Pendulum-v1", **kw)

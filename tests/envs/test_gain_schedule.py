@@ -10,7 +10,7 @@ DESIGNS = [[-0.5, -1.5], [-2.0, -5.0], [-1.0, -3.0]]
 
 
 def _env(**kw):
-    return gym.make("dacph/Pendulum-v0", gain_schedule=DESIGNS, **kw).unwrapped
+    return gym.make("dacph/Pendulum-v1", gain_schedule=DESIGNS, **kw).unwrapped
 
 
 def _pick(env, a_k: float) -> int:
@@ -27,7 +27,7 @@ def test_the_pick_cuts_minus_one_to_one_into_equal_bins():
 
 
 def test_a_picked_design_drives_pi_c_as_that_design_alone_would():
-    sched, fixed = _env(), gym.make("dacph/Pendulum-v0", gains=DESIGNS[1]).unwrapped
+    sched, fixed = _env(), gym.make("dacph/Pendulum-v1", gains=DESIGNS[1]).unwrapped
     _, i_s = sched.reset(seed=4)
     _, i_f = fixed.reset(seed=4)
     assert not np.allclose(i_s["next_pi_c"], i_f["next_pi_c"])  # the episode starts on design 0
@@ -70,9 +70,9 @@ def test_the_references_run_the_first_design_fixed():
 ])
 def test_bad_schedules_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **kw)
+        gym.make("dacph/Pendulum-v1", **kw)
     with pytest.raises(ValueError, match="LQR"):
-        gym.make("dacph/CartPole-v0", gain_schedule=[[1, 0.1], [2, 0.1]])
+        gym.make("dacph/CartPole-v1", gain_schedule=[[1, 0.1], [2, 0.1]])
 
 
 def test_an_action_without_the_pick_is_refused():

@@ -18,7 +18,7 @@ import envs  # noqa: F401  (registers the ids)
 
 #: examples per property (DACPH_HYPOTHESIS_EXAMPLES=1000 for a longer search)
 EXAMPLES = int(os.environ.get("DACPH_HYPOTHESIS_EXAMPLES", 60))
-IDS = {"dacph/Pendulum-v0": 1, "dacph/CartPole-v0": 2, "dacph/Arm2-v0": 2}
+IDS = {"dacph/Pendulum-v1": 1, "dacph/CartPole-v1": 2, "dacph/Arm2-v1": 2}
 #: bad numbers of every kind: NaN, infinities, negative, zero, a bool, a string
 BAD = st.sampled_from([math.nan, math.inf, -math.inf, -1.0, 0.0, True, "x", None])
 NUM = st.floats(allow_nan=True, allow_infinity=True, width=32)
@@ -109,7 +109,7 @@ def test_a_diverging_plant_ends_the_episode_with_diverged_true():
     """An arm started at 4000 rad/s on one joint leaves MuJoCo's range within a step or two:
     the episode ends, diverged is set, the observation is the last finite one, and the next
     reset is clean."""
-    env = gym.make("dacph/Arm2-v0", fall="none").unwrapped
+    env = gym.make("dacph/Arm2-v1", fall="none").unwrapped
     env.reset(seed=0, options={"qpos": [0.0, 0.0], "qvel": [4e3, 0.0]})
     for _ in range(5):
         obs, reward, terminated, _, info = env.step(np.zeros(2, np.float32))

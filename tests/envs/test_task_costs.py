@@ -144,13 +144,13 @@ def test_a_fall_under_the_tolerance_reward_earns_nothing_but_costs_the_boundary(
 ])
 def test_bad_task_keywords_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", **bad)
+        gym.make("dacph/Pendulum-v1", **bad)
 
 
 def test_the_cart_pole_fall_limit_takes_one_value_per_limited_dof():
-    assert gym.make("dacph/CartPole-v0", fall_limit=[1.5, 0.5]).unwrapped.task.fall_limit.tolist() == [1.5, 0.5]
+    assert gym.make("dacph/CartPole-v1", fall_limit=[1.5, 0.5]).unwrapped.task.fall_limit.tolist() == [1.5, 0.5]
     with pytest.raises(ValueError, match="fall_limit needs one value or 2"):
-        gym.make("dacph/CartPole-v0", fall_limit=[1.5, 0.5, 0.1])
+        gym.make("dacph/CartPole-v1", fall_limit=[1.5, 0.5, 0.1])
 
 
 def test_the_alive_reward_is_one_minus_the_evaluation_cost_until_a_fall():

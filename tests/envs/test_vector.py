@@ -8,44 +8,44 @@ from envs.vector import DACVectorEnv
 
 N = 3
 CONFIGS = [
-    ("dacph/Pendulum-v0", dict(episode_seconds=1.0)),  # random torques: falls and time limits
-    ("dacph/Pendulum-v0", dict(method="residual", integrator=True, reward="both", episode_seconds=0.6)),
-    ("dacph/Arm2-v0", dict(method="e2e", task="track", fall="terminate", episode_seconds=0.3,
+    ("dacph/Pendulum-v1", dict(episode_seconds=1.0)),  # random torques: falls and time limits
+    ("dacph/Pendulum-v1", dict(method="residual", integrator=True, reward="both", episode_seconds=0.6)),
+    ("dacph/Arm2-v1", dict(method="e2e", task="track", fall="terminate", episode_seconds=0.3,
                            randomize={"viscous": (0.0, 0.3), "coulomb": (0.0, 0.2),
                                       "actuator_lag": (0.0, 0.02), "gear_error": (-0.1, 0.1)})),
-    ("dacph/CartPole-v0", dict(reward="both", episode_seconds=0.4)),
-    ("dacph/CartPole-v0", dict(reward="tolerance", friction={"coulomb": [0.5, 0.0]},
+    ("dacph/CartPole-v1", dict(reward="both", episode_seconds=0.4)),
+    ("dacph/CartPole-v1", dict(reward="tolerance", friction={"coulomb": [0.5, 0.0]},
                                episode_seconds=0.4)),
-    ("dacph/CartPole-v0", dict(method="residual", integrator=True, reward="tolerance_effort",
+    ("dacph/CartPole-v1", dict(method="residual", integrator=True, reward="tolerance_effort",
                                friction={"bias": [0.5, 0.0]}, episode_seconds=0.4)),
-    ("dacph/Arm2-v0", dict(reward="tolerance", fall="terminate", fall_limit=0.9,
+    ("dacph/Arm2-v1", dict(reward="tolerance", fall="terminate", fall_limit=0.9,
                            episode_seconds=0.3)),
-    ("dacph/ArmN-v0", dict(n_links=3, lhs="momentum", friction={"bias": 0.05}, episode_seconds=0.2)),
+    ("dacph/ArmN-v1", dict(n_links=3, lhs="momentum", friction={"bias": 0.05}, episode_seconds=0.2)),
     # the evaluation disturbances: each row draws from its own generator in the single env's
     # order, across resets that continue the stream (NEXT_STEP autoreset) too
-    ("dacph/Pendulum-v0", dict(method="residual", integrator=True, obs_noise=(0.02, 0.2),
+    ("dacph/Pendulum-v1", dict(method="residual", integrator=True, obs_noise=(0.02, 0.2),
                                torque_noise=0.3, episode_seconds=0.6)),
-    ("dacph/CartPole-v0", dict(delay=2, impulse=(3.0, 0.06), torque_noise=0.5,
+    ("dacph/CartPole-v1", dict(delay=2, impulse=(3.0, 0.06), torque_noise=0.5,
                                obs_noise=0.01, episode_seconds=0.4)),
-    ("dacph/Arm2-v0", dict(method="e2e", task="track", fall="terminate", obs_noise=(0.01, 0.1),
+    ("dacph/Arm2-v1", dict(method="e2e", task="track", fall="terminate", obs_noise=(0.01, 0.1),
                            delay=1, impulse=(2.0, 0.05), episode_seconds=0.3)),
-    ("dacph/CartPole-v0", dict(method="residual", integrator=True, delay=1, obs_noise=0.005,
+    ("dacph/CartPole-v1", dict(method="residual", integrator=True, delay=1, obs_noise=0.005,
                                episode_seconds=0.4)),
     # the controller-side features: per-row observers, excitation signals, R^PE windows, shield
     # QPs, adaptive models and scheduled designs, each row on its own
-    ("dacph/Pendulum-v0", dict(observe="q", obs_noise=(0.01, 0.0), episode_seconds=0.6)),
-    ("dacph/Arm2-v0", dict(observe="q", observer_pole=0.3, episode_seconds=0.2)),
-    ("dacph/Pendulum-v0", dict(excitation={"amplitude": 1.5, "band": [0.1, 2.0]}, pe_weight=0.01,
+    ("dacph/Pendulum-v1", dict(observe="q", obs_noise=(0.01, 0.0), episode_seconds=0.6)),
+    ("dacph/Arm2-v1", dict(observe="q", observer_pole=0.3, episode_seconds=0.2)),
+    ("dacph/Pendulum-v1", dict(excitation={"amplitude": 1.5, "band": [0.1, 2.0]}, pe_weight=0.01,
                                episode_seconds=0.6)),
-    ("dacph/Pendulum-v0", dict(excitation={"amplitude": 1.0, "kind": "prbs", "band": [0.2, 2.0]},
+    ("dacph/Pendulum-v1", dict(excitation={"amplitude": 1.0, "kind": "prbs", "band": [0.2, 2.0]},
                                episode_seconds=0.6)),
-    ("dacph/Pendulum-v0", dict(shield="cbf", episode_seconds=0.6)),
-    ("dacph/Arm2-v0", dict(shield="cbf", shield_limit=0.6, episode_seconds=0.2)),
-    ("dacph/Pendulum-v0", dict(mass_scale=1.5, adaptive=True, episode_seconds=0.6)),
-    ("dacph/Arm2-v0", dict(lhs="computed_torque", mass_scale=[1.3, 0.8], adaptive=True,
+    ("dacph/Pendulum-v1", dict(shield="cbf", episode_seconds=0.6)),
+    ("dacph/Arm2-v1", dict(shield="cbf", shield_limit=0.6, episode_seconds=0.2)),
+    ("dacph/Pendulum-v1", dict(mass_scale=1.5, adaptive=True, episode_seconds=0.6)),
+    ("dacph/Arm2-v1", dict(lhs="computed_torque", mass_scale=[1.3, 0.8], adaptive=True,
                            episode_seconds=0.2)),
-    ("dacph/Pendulum-v0", dict(gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]], episode_seconds=0.6)),
-    ("dacph/Pendulum-v0", dict(method="residual", mass_scale=1.2, adaptive=True, shield="cbf",
+    ("dacph/Pendulum-v1", dict(gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]], episode_seconds=0.6)),
+    ("dacph/Pendulum-v1", dict(method="residual", mass_scale=1.2, adaptive=True, shield="cbf",
                                gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]], observe="q",
                                excitation=1.0, pe_weight=0.01, delay=1, torque_noise=0.2,
                                randomize={"coulomb": (0.0, 0.3)}, episode_seconds=0.5)),
@@ -113,7 +113,7 @@ def test_vector_matches_single_envs(env_id, kwargs):
 
 def test_vector_diverged_row_ends_flagged_like_the_single_env():
     options = {"qpos": np.zeros((N, 1)), "qvel": np.array([[0.0], [5e3], [0.0]])}  # row 1 too fast
-    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=N)
+    vec = gym.make_vec("dacph/Pendulum-v1", num_envs=N)
     _, info = vec.reset(seed=0, options=options)
     _, reward, term, _, info = vec.step(info["next_u_lhs"])
     assert term.tolist() == [False, True, False] and info["diverged"].tolist() == [False, True, False]
@@ -123,13 +123,13 @@ def test_vector_diverged_row_ends_flagged_like_the_single_env():
     charge = task.w.q * float((q_fall - task.q_d) @ (q_fall - task.q_d)) + task.w.constraint * f
     steps = vec.unwrapped.max_steps  # the diverged step and every step after it
     assert reward[1] == pytest.approx(-charge * steps, rel=1e-9) and charge > 0
-    _run_pair("dacph/Pendulum-v0", {}, steps=3, seed=0, options=options)
+    _run_pair("dacph/Pendulum-v1", {}, steps=3, seed=0, options=options)
     arm = {"qpos": np.zeros((N, 2)), "qvel": np.array([[0.0, 0.0], [0.0, 0.0], [4e3, 0.0]])}
-    _run_pair("dacph/Arm2-v0", {"task": "track", "method": "e2e"}, steps=3, seed=0, options=arm)
+    _run_pair("dacph/Arm2-v1", {"task": "track", "method": "e2e"}, steps=3, seed=0, options=arm)
 
 
 def test_make_vec_uses_the_batched_env_and_checks_its_input():
-    vec = gym.make_vec("dacph/Arm2-v0", num_envs=2)
+    vec = gym.make_vec("dacph/Arm2-v1", num_envs=2)
     assert isinstance(vec.unwrapped, DACVectorEnv) and vec.observation_space.shape == (2, 10)
     with pytest.raises(gym.error.ResetNeeded):
         vec.step(np.zeros((2, 2), np.float32))
@@ -141,9 +141,9 @@ def test_make_vec_uses_the_batched_env_and_checks_its_input():
     with pytest.raises(ValueError, match="num_envs"):
         DACVectorEnv("arm2", num_envs=0)
     with pytest.raises(ValueError, match="unknown method"):
-        gym.make_vec("dacph/Arm2-v0", num_envs=2, method="bogus")
+        gym.make_vec("dacph/Arm2-v1", num_envs=2, method="bogus")
     obs_list, _ = vec.reset(seed=[7, 3])  # one seed per sub-environment
-    np.testing.assert_array_equal(obs_list[1], gym.make_vec("dacph/Arm2-v0", num_envs=2).reset(seed=2)[0][1])
+    np.testing.assert_array_equal(obs_list[1], gym.make_vec("dacph/Arm2-v1", num_envs=2).reset(seed=2)[0][1])
     with pytest.raises(ValueError, match="2 seeds"):
         vec.reset(seed=[1, 2, 3])
     assert isinstance(envs.make_vec("pendulum", 2), DACVectorEnv)
@@ -152,11 +152,11 @@ def test_make_vec_uses_the_batched_env_and_checks_its_input():
 
 
 def test_reset_mask_resets_only_the_masked_rows():
-    vec = gym.make_vec("dacph/Arm2-v0", num_envs=N, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    vec = gym.make_vec("dacph/Arm2-v1", num_envs=N, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     obs0, info = vec.reset(seed=1)
     for _ in range(5):
         obs, _, _, _, info = vec.step(info["next_u_lhs"])
-    single = gym.make("dacph/Arm2-v0").unwrapped
+    single = gym.make("dacph/Arm2-v1").unwrapped
     first, _ = single.reset(seed=1 + 2)
     obs_r, info_r = vec.reset(seed=1, options={"reset_mask": np.array([False, False, True])})
     np.testing.assert_array_equal(obs_r[:2], obs[:2])
@@ -164,14 +164,14 @@ def test_reset_mask_resets_only_the_masked_rows():
     assert info_r["reset_mask"].tolist() == [False, False, True]
     assert vec.unwrapped.steps.tolist() == [5, 5, 0]
     with pytest.raises(ValueError, match="autoreset_mode"):
-        gym.make_vec("dacph/Arm2-v0", num_envs=2, autoreset_mode="SameStep")
+        gym.make_vec("dacph/Arm2-v1", num_envs=2, autoreset_mode="SameStep")
 
 
 def test_torchrl_wraps_the_vector_env_with_partial_resets():
     from torchrl.envs import GymWrapper
     from torchrl.envs.utils import check_env_specs
 
-    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=4, episode_seconds=0.5,
+    vec = gym.make_vec("dacph/Pendulum-v1", num_envs=4, episode_seconds=0.5,
                        autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     env = GymWrapper(vec)
     assert tuple(env.batch_size) == (4,)
@@ -192,9 +192,9 @@ def test_disabled_autoreset_leaves_ended_rows_as_they_ended():
     observation stays, reward and cost are 0, it does not end again; the other rows still
     match their single envs, and a masked reset starts the row afresh."""
     kwargs = dict(episode_seconds=2.0)  # 40 steps
-    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=N, autoreset_mode=gym.vector.AutoresetMode.DISABLED,
+    vec = gym.make_vec("dacph/Pendulum-v1", num_envs=N, autoreset_mode=gym.vector.AutoresetMode.DISABLED,
                        **kwargs)
-    singles = [gym.make("dacph/Pendulum-v0", **kwargs).unwrapped for _ in range(N)]
+    singles = [gym.make("dacph/Pendulum-v1", **kwargs).unwrapped for _ in range(N)]
     obs_v, info_v = vec.reset(seed=[3, 4, 5])
     outs = [s.reset(seed=3 + i) for i, s in enumerate(singles)]
     weight = np.array([[1.0], [0.0], [0.0]], np.float32)  # row 0 holds, rows 1 and 2 fall

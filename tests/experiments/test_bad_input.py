@@ -248,19 +248,19 @@ def _step(env_id, action, **kw):
 
 API_CASES = [
     (lambda: envs.make("moon"), "moon"),
-    (lambda: gym.make("dacph/Pendulum-v0", method="ppo"), "ppo"),
-    (lambda: gym.make("dacph/Pendulum-v0").reset(seed=0, options={"qpos": [np.nan]}), "qpos"),
-    (lambda: gym.make("dacph/Pendulum-v0").reset(seed=0, options={"qpos": [0, 0]}), "qpos"),
-    (lambda: gym.make("dacph/Pendulum-v0").reset(seed=0, options={"wat": 1}), "wat"),
-    (lambda: _step("dacph/Pendulum-v0", np.array([np.nan], np.float32)), "action"),
-    (lambda: _step("dacph/Arm2-v0", np.zeros(3, np.float32)), "shape"),
+    (lambda: gym.make("dacph/Pendulum-v1", method="ppo"), "ppo"),
+    (lambda: gym.make("dacph/Pendulum-v1").reset(seed=0, options={"qpos": [np.nan]}), "qpos"),
+    (lambda: gym.make("dacph/Pendulum-v1").reset(seed=0, options={"qpos": [0, 0]}), "qpos"),
+    (lambda: gym.make("dacph/Pendulum-v1").reset(seed=0, options={"wat": 1}), "wat"),
+    (lambda: _step("dacph/Pendulum-v1", np.array([np.nan], np.float32)), "action"),
+    (lambda: _step("dacph/Arm2-v1", np.zeros(3, np.float32)), "shape"),
     (lambda: SACConfig(gamma=float("nan")), "gamma"),
     (lambda: SACConfig.from_dict({"hidden": [8]}), "hidden"),
     (lambda: TrainConfig.from_dict({"epsiodes": 3}), "epsiodes"),
     (lambda: TrainConfig(seed=True).validate(), "seed"),
     (lambda: TrainConfig(episodes=2.5).validate(), "episodes"),
-    (lambda: gym.make("dacph/Pendulum-v0", delay=True), "delay"),
-    (lambda: gym.make("dacph/Arm2-v0", target_range=(1.0, 0.5)), "target_range"),
+    (lambda: gym.make("dacph/Pendulum-v1", delay=True), "delay"),
+    (lambda: gym.make("dacph/Arm2-v1", target_range=(1.0, 0.5)), "target_range"),
 ]
 
 

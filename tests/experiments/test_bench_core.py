@@ -9,8 +9,8 @@ from experiments import bench_core
 
 
 def test_raw_replay_is_the_envs_own_trajectory():
-    for make, plants_of in ((lambda: gym.make("dacph/Arm2-v0"), lambda e: [e.unwrapped.plant]),
-                            (lambda: gym.make_vec("dacph/Arm2-v0", num_envs=3),
+    for make, plants_of in ((lambda: gym.make("dacph/Arm2-v1"), lambda e: [e.unwrapped.plant]),
+                            (lambda: gym.make_vec("dacph/Arm2-v1", num_envs=3),
                              lambda e: e.unwrapped.plants.plants)):
         env = make()
         _, info = env.reset(seed=4)
@@ -29,9 +29,9 @@ def test_raw_replay_is_the_envs_own_trajectory():
 
 
 def test_every_step_time_row_runs():
-    rows = [bench_core.env_vs_raw("dacph/Pendulum-v0", blocks=2, block_steps=3),
-            bench_core.minimal_step_vs_raw("dacph/Arm2-v0", blocks=2, block_steps=3),
-            bench_core.vector_vs_raw("dacph/Arm2-v0", 3, blocks=2, block_steps=2)]
+    rows = [bench_core.env_vs_raw("dacph/Pendulum-v1", blocks=2, block_steps=3),
+            bench_core.minimal_step_vs_raw("dacph/Arm2-v1", blocks=2, block_steps=3),
+            bench_core.vector_vs_raw("dacph/Arm2-v1", 3, blocks=2, block_steps=2)]
     assert [r["substeps"] for r in rows] == [50, 10, 10]
     for r in rows:
         assert np.isfinite([r["env_us"], r["raw_us"], r["ratio"], r["median_block_ratio"]]).all()

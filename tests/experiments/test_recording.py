@@ -267,7 +267,7 @@ def env_rollout(env_id: str, n_steps: int = ENV_STEPS, policy: str = "oracle", *
 
 
 def test_a_real_recording_logs_the_total_reward_the_env_returned(tmp_path):
-    env = gym.make("dacph/Pendulum-v0")
+    env = gym.make("dacph/Pendulum-v1")
     _, info = env.reset(seed=0)
     qpos, times, infos, rewards = [np.array(info["qpos"])], [info["time"]], [], []
     for _ in range(6):
@@ -351,7 +351,7 @@ def view_angles(eye: dict, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def tracking(tmp_path_factory):
-    model, rollout = env_rollout("dacph/Arm2-v0", task="track")
+    model, rollout = env_rollout("dacph/Arm2-v1", task="track")
     path = recording.save_rollout(tmp_path_factory.mktemp("track") / "track.rrd", model, **rollout)
     return model, rollout, path
 
@@ -392,7 +392,7 @@ def test_ghost_geometry_is_translucent_and_solid(tracking):
     assert robot & 0xFF == 255 and robot != color  # the robot itself stays opaque, own colour
 
 
-@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v0", "dacph/CartPole-v0"])
+@pytest.mark.parametrize("env_id", ["dacph/Pendulum-v1", "dacph/CartPole-v1"])
 def test_upright_tasks_show_the_target_upright_at_the_origin(env_id, tmp_path):
     model, rollout = env_rollout(env_id, n_steps=3)
     path = recording.save_rollout(tmp_path / "r.rrd", model, **rollout)
@@ -420,8 +420,8 @@ def test_3d_eye_frames_every_reachable_pose(xml, tmp_path):
 
 @pytest.fixture(scope="module")
 def comparison(tmp_path_factory):
-    model, oracle = env_rollout("dacph/Arm2-v0")
-    _, idle = env_rollout("dacph/Arm2-v0", n_steps=12, policy="zero")
+    model, oracle = env_rollout("dacph/Arm2-v1")
+    _, idle = env_rollout("dacph/Arm2-v1", n_steps=12, policy="zero")
     rollouts = {"oracle": oracle, "zero torque": idle}
     folder = tmp_path_factory.mktemp("compare")
     path = recording.save_comparison(folder / "cmp.rrd", model, rollouts)
