@@ -9,6 +9,9 @@
     dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
     dacph generalize --runs DIR | --quick          trained policies over a grid of unseen conditions
     dacph hypotheses [--quick]                     the paper's claims, one experiment and verdict each
+    dacph score --method FILE.py:make --out DIR    your own controller or learner on the suite's
+                                                   protocol, beside the reference leaderboard
+    dacph leaderboard [--write] [--references]     the committed reference leaderboard (leaderboard/)
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/rundirs.py for their layout. The verbs' code: experiments/protocols/.
@@ -202,13 +205,33 @@ def cmd_eval(
         raise ValueError(f"{', '.join(both)} given twice: as --{both[0].replace('_', '-')} and "
                          f"in --env; use one")
     overrides.update(extra)
-    summary, folder = evaluate_run(run_dir, env_overrides=overrides, episodes=episodes, out=out,
-                                   record=record)
+    from experiments.score import evaluate_score_run, is_score_run  # noqa: PLC0415
+
+    run = evaluate_score_run if is_score_run(run_dir) else evaluate_run
+    summary, folder = run(run_dir, env_overrides=overrides, episodes=episodes, out=out,
+                          record=record)
     print(f"{summary['task']}/{summary['method']}/seed {summary['seed']} "
           f"(checkpoint episode {summary['checkpoint_episode']}): eval cost "
           f"{summary['eval_cost_mean']:.3f}, oracle {summary['oracle_cost_mean']:.3f}, "
           f"cost ratio {summary['cost_ratio']:.3f} -> {folder}")
     _check_recordings([folder])
+
+
+# ---------------------------------------------------------------------------- leaderboard
+def cmd_leaderboard(write: bool = False, references: bool = False) -> None:
+    """Print the committed reference leaderboard (leaderboard/LEADERBOARD.md's table), made
+    from its data files (leaderboard/*.csv).
+
+    Args:
+        write: write it to leaderboard/LEADERBOARD.md.
+        references: first recompute leaderboard/references.csv (lhs and oracle on every task's
+            evaluation states, deterministic) and record its commit and package versions.
+    """
+    from experiments.leaderboard import ROOT, MARKDOWN, main as board  # noqa: PLC0415
+
+    print(board(write=write, references_=references), end="")
+    if write:
+        print(f"wrote {ROOT / MARKDOWN}")
 
 
 # ---------------------------------------------------------------------------- view, demo
@@ -302,17 +325,19 @@ from experiments.protocols.generalize import GeneralizeConfig, run_generalize  #
 from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses  # noqa: E402
 from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
 from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
+from experiments.score import ScoreConfig, run_score  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
-    "hypotheses": HypothesesConfig,
+    "hypotheses": HypothesesConfig, "score": ScoreConfig, "leaderboard": cmd_leaderboard,
     "view": cmd_view, "demo": cmd_demo,
     "bench-core": cmd_bench_core, "bench-profile": cmd_bench_profile, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,
-            GeneralizeConfig: run_generalize, HypothesesConfig: run_hypotheses}
+            GeneralizeConfig: run_generalize, HypothesesConfig: run_hypotheses,
+            ScoreConfig: run_score}
 
 
 def merge_repeated(argv: list[str], flag: str = "--env") -> list[str]:

@@ -7,6 +7,7 @@ import pytest
 import envs
 from agents import make_baseline
 from experiments import evaluate as ev
+from experiments import leaderboard
 
 REQUIRED = ("pendulum", "cartpole", "arm2-reach", "arm2-track", "chain3-reach", "chain5-reach",
             "pendulum-hard", "cartpole-hard", "arm2-hard")
@@ -39,6 +40,14 @@ def test_reference_costs_are_reproduced(name):
     for m in ("lhs", "oracle"):
         assert got[m] == pytest.approx(spec.reference[m], rel=1e-6), (name, m, got[m])
     assert got["oracle"] > 1e-3  # a score divides by it: never about zero
+    # the committed leaderboard's reference rows (leaderboard/references.csv), which dacph score
+    # reads instead of rerunning them
+    committed = leaderboard.references()
+    assert spec.id in committed, (f"{spec.id} has no row in leaderboard/references.csv: run "
+                                  f"`dacph leaderboard --references --write` and commit it")
+    for m in ("lhs", "oracle"):
+        assert got[m] == pytest.approx(committed[spec.id][m], rel=1e-9), (spec.id, m, got[m])
+    assert committed[spec.id]["eval_states"] == ev.EVAL_EPISODES
 
 
 @pytest.mark.parametrize("name", [n for n in envs.TASKS if n.endswith("-hard")])

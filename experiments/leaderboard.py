@@ -1,0 +1,220 @@
+"""The committed reference leaderboard: the built-in methods' scores per task version, as data
+files in ``leaderboard/`` (read by ``dacph score``, which never retrains them).
+
+- ``leaderboard/learned.csv``: task_id, method, seed, cost_ratio: dac, e2e and residual on the
+  full protocol (seeds 15-19, the task's budget and SAC, the policy selected on the validation
+  states, the 50 evaluation states); cost_ratio = mean cost / the oracle's on the same states.
+- ``leaderboard/references.csv``: task_id, eval_states, lhs_cost, oracle_cost: the two
+  deterministic baselines' mean evaluation cost, recomputed by ``dacph leaderboard
+  --references`` (and by a test).
+- ``leaderboard/provenance.json``: per file, where its numbers come from: the commits, the
+  package versions and the command.
+- ``leaderboard/*/scores.csv`` (other folders, e.g. ``baselines/``, ``optimum/``): more
+  methods in the columns task_id, method, seed, cost_ratio (or score), read where present.
+- ``leaderboard/LEADERBOARD.md``: the table generated from them (``dacph leaderboard --write``).
+
+The score of a run is the suite's normalized score, oracle cost / cost (1 = the oracle's cost,
+above 1 = cheaper); lhs and oracle, which take no seed, count once per reported seed.
+"""
+from __future__ import annotations
+
+import csv
+import importlib.metadata
+import json
+import math
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1] / "leaderboard"
+LEARNED = "learned.csv"
+REFERENCES = "references.csv"
+PROVENANCE = "provenance.json"
+MARKDOWN = "LEADERBOARD.md"
+#: the seeds the committed rows report (the suite's fresh seeds)
+SEEDS = tuple(range(15, 20))
+BUILT_IN = ("dac", "e2e", "residual", "lhs", "oracle")
+#: the packages whose versions a provenance records
+PACKAGES = ("dacph", "numpy", "mujoco", "pin", "gymnasium", "torch", "torchrl", "rliable")
+#: within this many times the oracle's cost counts as "within target" (the suite's)
+TARGET_RATIO = 1.2
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def references(root: Path = ROOT) -> dict[str, dict[str, float]]:
+    """task_id -> {"lhs": cost, "oracle": cost, "eval_states": n}."""
+    out = {}
+    for r in _read_csv(Path(root) / REFERENCES):
+        out[r["task_id"]] = {"lhs": float(r["lhs_cost"]), "oracle": float(r["oracle_cost"]),
+                             "eval_states": int(r["eval_states"])}
+    return out
+
+
+def rows(root: Path = ROOT) -> list[dict[str, Any]]:
+    """Every committed per-seed row: task_id, method, seed, cost_ratio, score, source (the file),
+    the lhs and oracle rows made from references.csv (one per seed of ``SEEDS``)."""
+    root = Path(root)
+    out: list[dict[str, Any]] = []
+
+    def add(task_id, method, seed, ratio, source):
+        out.append({"task_id": task_id, "method": method, "seed": int(seed),
+                    "cost_ratio": ratio, "score": 1.0 / ratio if ratio > 0 else math.nan,
+                    "source": source})
+
+    for r in _read_csv(root / LEARNED):
+        add(r["task_id"], r["method"], r["seed"], float(r["cost_ratio"]), LEARNED)
+    for task_id, ref in references(root).items():
+        for s in SEEDS:
+            add(task_id, "lhs", s, ref["lhs"] / ref["oracle"], REFERENCES)
+            add(task_id, "oracle", s, 1.0, REFERENCES)
+    for path in sorted(root.glob("*/scores.csv")):
+        extra = _read_csv(path)
+        if not extra or not {"task_id", "method", "seed"} <= set(extra[0]):
+            continue
+        for r in extra:
+            ratio = (float(r["cost_ratio"]) if r.get("cost_ratio") not in (None, "")
+                     else 1.0 / float(r["score"]))
+            add(r["task_id"], r["method"], r["seed"], ratio, str(path.relative_to(root)))
+    return out
+
+
+def methods_of(table: list[dict[str, Any]]) -> list[str]:
+    """The methods of ``table`` in leaderboard order: the built-in ones, then the others."""
+    seen = list(dict.fromkeys(r["method"] for r in table))
+    return [m for m in BUILT_IN if m in seen] + [m for m in seen if m not in BUILT_IN]
+
+
+def score_matrix(table: list[dict[str, Any]], method: str, task_ids: list[str]) -> np.ndarray:
+    """[runs, tasks] normalized scores of ``method`` (rliable's layout), runs by seed order;
+    nan where a task has fewer runs."""
+    cols = [[r["score"] for r in sorted(table, key=lambda r: r["seed"])
+             if r["method"] == method and r["task_id"] == t] for t in task_ids]
+    n = max((len(c) for c in cols), default=0)
+    return np.array([[c[i] if i < len(c) else math.nan for c in cols] for i in range(n)])
+
+
+def provenance(root: Path = ROOT) -> dict[str, Any]:
+    return json.loads((Path(root) / PROVENANCE).read_text())
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for p in PACKAGES:
+        try:
+            out[p] = importlib.metadata.version(p)
+        except importlib.metadata.PackageNotFoundError:
+            out[p] = "not installed"
+    return out
+
+
+def git_commit() -> str:
+    """This checkout's commit (with ``+dirty`` when files differ from it)."""
+    here = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True, check=True).stdout
+        return head + ("+dirty" if dirty.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+# ---------------------------------------------------------------------------- references
+def compute_references(tasks: list[str] | None = None) -> dict[str, dict[str, float]]:
+    """task_id -> the lhs and oracle mean evaluation costs on the task's evaluation states,
+    computed now (each as one vector-env batch)."""
+    from agents import make_baseline  # noqa: PLC0415
+    from experiments import evaluate as ev  # noqa: PLC0415
+
+    table = ev.task_table()
+    out = {}
+    for t in tasks or list(table):
+        seeds = ev.eval_seeds(ev.EVAL_EPISODES)
+        cost = {m: ev.mean_cost(ev.evaluate(ev.make_env(t, m), make_baseline(m), seeds))
+                for m in ("lhs", "oracle")}
+        out[table[t].id] = {**cost, "eval_states": len(seeds)}
+    return out
+
+
+def write_references(root: Path = ROOT) -> Path:
+    """Recompute references.csv for every registered task and record its provenance."""
+    from experiments.files import atomic_write_text  # noqa: PLC0415
+
+    refs = compute_references()
+    lines = ["task_id,eval_states,lhs_cost,oracle_cost"]
+    lines += [f"{t},{r['eval_states']},{r['lhs']!r},{r['oracle']!r}" for t, r in refs.items()]
+    atomic_write_text(Path(root) / REFERENCES, "\n".join(lines) + "\n")
+    prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
+    prov[REFERENCES] = {
+        "command": "dacph leaderboard --references",
+        "commit": git_commit(), "package_versions": package_versions(),
+        "what": "lhs and oracle: mean evaluation cost on each task's evaluation states "
+                "(experiments.evaluate.eval_seeds), as one vector-env batch; deterministic"}
+    atomic_write_text(Path(root) / PROVENANCE, json.dumps(prov, indent=1) + "\n")
+    return Path(root) / REFERENCES
+
+
+# ---------------------------------------------------------------------------- the table
+def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
+    """LEADERBOARD.md: per task version, each method's normalized score IQM [95 % CI] over its
+    seeds (and the seeds within 1.2x of the oracle's cost), and the aggregate over tasks."""
+    from experiments import stats  # noqa: PLC0415
+    from experiments.report import md_row  # noqa: PLC0415
+
+    table = rows(root)
+    prov = provenance(root)
+    task_ids = list(dict.fromkeys(r["task_id"] for r in table))
+    methods = methods_of(table)
+    mats = {m: score_matrix(table, m, task_ids) for m in methods}
+    L = ["# dacph reference leaderboard", "",
+         "Generated by `dacph leaderboard --write` from the data files beside it "
+         f"({LEARNED}, {REFERENCES}{', ' if len(set(r['source'] for r in table)) > 2 else ''}"
+         + ", ".join(sorted({r['source'] for r in table} - {LEARNED, REFERENCES}))
+         + f"; their provenance in {PROVENANCE}). Cells: normalized score oracle cost / cost "
+         "(1 = the oracle's cost, above 1 = cheaper), IQM [95 % CI] over seeds 15-19 "
+         "(rliable, stratified bootstrap), and the seeds within "
+         f"{TARGET_RATIO}x of the oracle's cost. lhs and oracle take no seed. Score your own "
+         "method beside these rows with `dacph score` (docs/your-method.md).", "",
+         md_row(["task", *methods]), "|---" * (len(methods) + 1) + "|"]
+    for j, t in enumerate(task_ids):
+        cells = []
+        for m in methods:
+            col = mats[m][:, j] if mats[m].size else np.array([])
+            col = col[np.isfinite(col)]
+            if not col.size:
+                cells.append("-")
+                continue
+            e = stats.interval_estimates({m: col}, reps=reps)[m]
+            k = int(np.sum(1.0 / col <= TARGET_RATIO))
+            cells.append(f"{e.fmt('.3g')} ({k}/{col.size})")
+        L.append(md_row([t, *cells]))
+    full = [m for m in methods if mats[m].size and np.isfinite(mats[m]).all()]
+    agg = stats.interval_estimates({m: mats[m] for m in full}, reps=reps)
+    L.append(md_row([f"aggregate ({len(task_ids)} tasks)",
+                     *[agg[m].fmt(".3g") if m in agg else "-" for m in methods]]))
+    L += ["", "## Provenance", ""]
+    for name, p in prov.items():
+        L.append(f"- `{name}`: " + "; ".join(f"{k}: {v}" for k, v in p.items()
+                                              if k not in ("package_versions", "check_iqm")))
+        if p.get("package_versions"):
+            L.append("  packages: " + ", ".join(f"{k} {v}" for k, v in
+                                                p["package_versions"].items()))
+    return "\n".join(L) + "\n"
+
+
+def main(write: bool = False, references_: bool = False) -> str:
+    from experiments.files import atomic_write_text  # noqa: PLC0415
+
+    if references_:
+        write_references()
+    text = markdown()
+    if write:
+        atomic_write_text(ROOT / MARKDOWN, text)
+    return text
