@@ -17,7 +17,7 @@ environment that it keeps to itself (the plant and its friction are not among it
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Iterator
+from typing import Any
 
 import gymnasium as gym
 
@@ -56,30 +56,16 @@ def _why(key: str) -> str:
     return "it is not part of the public contract (envs.public.PUBLIC_INFO)"
 
 
-class PublicInfo(Mapping):
-    """A read-only view of ``info`` with only the ``PUBLIC_INFO`` keys; reading another key
-    raises a KeyError naming it and why it is withheld."""
+class PublicInfo(dict):
+    """``info`` with only the ``PUBLIC_INFO`` keys (a dict: a wrapper may add its own);
+    reading a withheld key raises a KeyError naming it and why it is withheld."""
 
     def __init__(self, info: Mapping[str, Any]) -> None:
-        self._info = {k: v for k, v in info.items() if k in PUBLIC_INFO}
-        self.withheld = tuple(k for k in info if k not in PUBLIC_INFO)
+        super().__init__((k, v) for k, v in info.items() if k in PUBLIC_INFO)
 
-    def __getitem__(self, key: str) -> Any:
-        try:
-            return self._info[key]
-        except KeyError:
-            raise KeyError(f"info[{key!r}] is withheld from outside methods: {_why(key)}; an "
-                           f"outside method sees {', '.join(self._info)} (docs/your-method.md)"
-                           ) from None
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._info)
-
-    def __len__(self) -> int:
-        return len(self._info)
-
-    def __repr__(self) -> str:
-        return f"PublicInfo({sorted(self._info)})"
+    def __missing__(self, key: str) -> Any:
+        raise KeyError(f"info[{key!r}] is withheld from outside methods: {_why(key)}; an "
+                       f"outside method sees {', '.join(self)} (docs/your-method.md)")
 
 
 class PublicEnv(gym.Env):

@@ -1,0 +1,65 @@
+"""The committed reference leaderboard (leaderboard/): complete, consistent, and its table in
+sync with its data. The lhs and oracle rows are recomputed in tests/envs/test_registry.py."""
+import json
+
+import numpy as np
+import pytest
+
+import envs
+from envs.versions import RETIRED
+from experiments import leaderboard as lb
+from experiments import stats
+from experiments.cli import main
+
+
+def test_every_task_version_has_every_built_in_method_on_seeds_15_to_19():
+    rows = lb.rows()
+    ids = {r["task_id"] for r in rows}
+    assert ids <= {s.id for s in envs.TASKS.values()} | set(RETIRED), ids
+    for spec in envs.TASKS.values():
+        for m in lb.BUILT_IN:
+            seeds = sorted(r["seed"] for r in rows if r["task_id"] == spec.id and r["method"] == m)
+            assert seeds == list(lb.SEEDS), (spec.id, m, seeds)
+
+
+def test_the_transcribed_rows_give_the_published_iqms():
+    """learned.csv was transcribed from a table that rounded the ratios: its IQMs must be the
+    ones published beside it, to their 2-3 significant figures."""
+    rows = lb.rows()
+    check = lb.provenance()["learned.csv"]["check_iqm"]
+    for task_id, by_method in check.items():
+        for m, published in by_method.items():
+            s = np.array([r["score"] for r in rows if r["task_id"] == task_id
+                          and r["method"] == m])
+            assert stats.iqm(s) == pytest.approx(published, rel=0.012, abs=1e-4), (task_id, m)
+
+
+def test_every_file_names_its_provenance():
+    prov = lb.provenance()
+    assert "transcribed from README.md" in prov["learned.csv"]["source"]
+    assert ".." in prov["learned.csv"]["commits"]
+    ref = prov["references.csv"]
+    assert len(ref["commit"].split("+")[0]) == 40 and ref["package_versions"]["mujoco"]
+
+
+def test_the_committed_table_is_generated_from_the_files(capsys):
+    """LEADERBOARD.md is what `dacph leaderboard` makes of the data files now."""
+    assert (lb.ROOT / lb.MARKDOWN).read_text() == lb.markdown(), (
+        "leaderboard/LEADERBOARD.md is not what its data files give: run `dacph leaderboard "
+        "--write` and commit it")
+    assert main(["leaderboard"]) == 0
+    assert capsys.readouterr().out == lb.markdown()
+
+
+def test_more_methods_from_a_subfolder_join_the_rows(tmp_path):
+    for name in (lb.LEARNED, lb.REFERENCES, lb.PROVENANCE):
+        (tmp_path / name).write_text((lb.ROOT / name).read_text())
+    (tmp_path / "baselines").mkdir()
+    (tmp_path / "baselines" / "scores.csv").write_text(
+        "task_id,method,seed,cost_ratio\n" + "".join(f"pendulum-v1,pd,{s},2.0\n"
+                                                      for s in lb.SEEDS))
+    rows = [r for r in lb.rows(tmp_path) if r["method"] == "pd"]
+    assert [r["score"] for r in rows] == [0.5] * 5
+    assert rows[0]["source"] == "baselines/scores.csv"
+    assert "| task | dac | e2e | residual | lhs | oracle | pd |" in lb.markdown(tmp_path, reps=50)
+    json.loads((tmp_path / lb.PROVENANCE).read_text())

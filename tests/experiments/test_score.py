@@ -1,0 +1,135 @@
+"""dacph score: outside methods on the suite's protocol, under the public contract."""
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import envs
+from experiments import leaderboard as lb
+from experiments import methods as mt
+from experiments import rundirs as rd
+from experiments.cli import main
+from experiments.score import ScoreConfig, plan, score_job
+
+OUTSIDE = Path(__file__).parent / "methods" / "outside.py"
+
+
+def spec(factory: str) -> str:
+    return f"{OUTSIDE}:{factory}"
+
+
+def _one(factory: str, task: str, out: Path, **changes):
+    """Plan ``factory`` on ``task`` and run its first run in this process."""
+    runs, refused = plan(ScoreConfig(method=spec(factory), tasks=(task,), out=out))
+    assert not refused, refused
+    run = dataclasses.replace(runs[0], **changes)
+    path, reused, _ = score_job(run.to_dict())
+    return run, Path(path)
+
+
+def test_a_controller_that_follows_the_lhs_law_scores_as_lhs(tmp_path):
+    """Its rows are the committed lhs reference's, and `dacph eval` of its run gives them
+    again."""
+    cfg, run = _one("make", "pendulum-hard", tmp_path)
+    s = rd.read_json(run / rd.SUMMARY)
+    ref = lb.references()["pendulum-hard-v1"]
+    assert s["kind"] == "controller" and s["select"] == "controller"
+    assert s["eval_cost_mean"] == pytest.approx(ref["lhs"], rel=1e-12)
+    assert s["oracle_cost_mean"] == pytest.approx(ref["oracle"], rel=1e-12)
+    assert s["actions_clipped"]["rows"] == 0
+    assert main(["eval", str(run)]) == 0
+    again = rd.read_json(run / "evals" / "default" / rd.SUMMARY)
+    assert again["eval_cost_mean"] == s["eval_cost_mean"]
+    assert (run / "evals" / "default" / rd.EVAL).read_text() == (run / rd.EVAL).read_text()
+    # a finished run is reused
+    assert score_job(cfg.to_dict())[1] is True
+
+
+def test_a_policy_that_reads_the_oracle_fails_naming_the_key(tmp_path):
+    _, run = _one("cheat", "pendulum", tmp_path)
+    err = rd.read_json(run / rd.FAILED)["error"]
+    assert "method outside.cheat on task pendulum: act raised KeyError" in err
+    assert "info['next_u_oracle'] is withheld from outside methods: it is privileged" in err
+    assert sorted(p.name for p in run.iterdir()) == [rd.CONFIG, rd.FAILED]  # nothing half-written
+
+
+@pytest.mark.parametrize("factory, expected", [
+    ("wrong_shape", "act returned an action of shape (2,); expected shape (1,) (refused)"),
+    ("nan_action", "act returned a non-finite action"),
+    ("greedy", "the learner stepped past its budget of 45 episodes and 9000 env steps"),
+])
+def test_bad_actions_and_budgets_are_refused_with_method_and_task(tmp_path, factory, expected):
+    _, run = _one(factory, "pendulum", tmp_path)
+    err = rd.read_json(run / rd.FAILED)["error"]
+    assert err.startswith("method outside") and "pendulum" in err and expected in err, err
+    assert not (run / rd.SUMMARY).exists()
+
+
+def test_actions_outside_the_space_are_clipped_and_counted(tmp_path):
+    _, run = _one("too_large", "pendulum", tmp_path)
+    s = rd.read_json(run / rd.SUMMARY)
+    assert s["actions_clipped"]["rows"] == s["actions_clipped"]["of"] > 0
+    # clipped to the motor's limit: the input applied is the action space's bound
+    assert s["eval_control_energy_mean"] > 0 and np.isfinite(s["eval_cost_mean"])
+
+
+def test_a_learner_trains_on_the_training_design_and_is_selected_on_validation(tmp_path):
+    cfg, run = _one("offers", "arm2-reach", tmp_path, episodes=2,
+                    env_steps=2 * mt.task_info("arm2-reach").episode_steps)
+    s = rd.read_json(run / rd.SUMMARY)
+    # the one episode ran its full length: the arms' training episodes do not end at a fall
+    assert s["episodes"] == 1 and s["env_steps"] == envs.make("arm2-reach").unwrapped.max_steps
+    assert s["select"] == "best" and s["candidates"] == 3 and s["selected_episode"] == 1
+    assert s["cost_ratio"] == pytest.approx(
+        lb.references()["arm2-reach-v1"]["lhs"] / lb.references()["arm2-reach-v1"]["oracle"])
+    assert s["last_policy"]["cost_ratio"] > 5  # the zero input falls
+    metrics = (run / rd.METRICS).read_text().splitlines()
+    assert metrics[0].startswith("episode,env_steps,return,cost,length")
+    assert (run / "figures" / "learning_curve.png").stat().st_size > 0
+
+
+def test_the_training_env_is_public_and_hides_the_plant():
+    counter = {"episodes": 0, "env_steps": 0, "rows": []}
+    env = mt.training_env_factory("pendulum-hard", 15, mt.Budget(1, 10), method="m",
+                                  counter=counter)()
+    obs, info = env.reset()
+    assert "next_u_oracle" not in info and "u_oracle" not in info and "e_pi" not in info
+    assert env.spec is None and env.unwrapped is env
+    assert not any("friction" in k for k in vars(env))
+    with pytest.raises(KeyError, match=r"info\['u_oracle'\] is withheld"):
+        info["u_oracle"]
+
+
+@pytest.mark.parametrize("method, expected", [
+    ("nomodule_xyz:make", "method nomodule_xyz:make: no module 'nomodule_xyz'"),
+    (f"{OUTSIDE}:absent", "has no 'absent'; it defines"),
+    ("no/such/file.py:make", "no file no/such/file.py"),
+    ("examples", "is not MODULE:FACTORY or FILE.py:FACTORY"),
+])
+def test_a_method_that_cannot_be_loaded_is_refused_before_anything_runs(
+        tmp_path, capsys, method, expected):
+    assert main(["score", "--method", method, "--tasks", "pendulum", "--out",
+                 str(tmp_path / "o")]) == 2
+    assert expected in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_one_tasks_failure_leaves_the_others_and_exits_1(tmp_path, capsys):
+    """A factory that raises on the cart-pole: the pendulum is scored and reported beside the
+    references, the cart-pole's failure is named, exit status 1."""
+    out = tmp_path / "o"
+    assert main(["score", "--method", spec("picky"), "--tasks", "pendulum", "cartpole",
+                 "--out", str(out), "--workers", "1", "--bootstrap-reps", "50",
+                 "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "cartpole: method" in err and "the factory raised RuntimeError: no cart-poles" in err
+    board = (out / "leaderboard.md").read_text()
+    assert "| pendulum-v1 | 0.96 [0.96, 0.96] | 2.63 [2.62, 2.64] |" in board
+    assert "| cartpole-v1 | failed: method" in board
+    s = json.loads((out / "summary.json").read_text())
+    assert s["scored"] == ["pendulum"] and "cartpole" in s["errors"]
+    assert (out / "pendulum" / "report.md").is_file() and (out / "figures" /
+                                                           "scores_by_task.png").is_file()
+    assert s["p_better"]["pendulum"]["dac"]["point"] == 0.0  # lhs is below every learner
