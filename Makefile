@@ -40,6 +40,7 @@ FLAGS ?=
 HYP ?= h1 reward integrator gamma
 full: install
 	$(BIN)/dacph suite --first-seed 15 --seeds 5 --out $(FULL)/suite-full $(FLAGS)
+	$(BIN)/dacph leaderboard --from-suite $(FULL)/suite-full --references --write
 	$(BIN)/dacph hypotheses --first-seed 15 --experiments $(HYP) --runs-from $(FULL)/suite-full \
 		--out $(FULL)/hyp-full $(FLAGS)
 	$(BIN)/dacph generalize --runs $(FULL)/suite-full --out $(FULL)/gen-full $(FLAGS)

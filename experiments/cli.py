@@ -68,7 +68,7 @@ def cmd_list() -> None:
         law = type(env.lhs).__name__.replace("LHS", "")
         law += " (LQR gains)" if spec.kwargs.get("gains") == "lqr" else ""
         law += " + integrator" if getattr(env.lhs, "K_Ip", None) is not None else ""
-        print(f"  {'':<14} {spec.env_id}: {spec.description}; LHS {law}; cost weights "
+        print(f"  {'':<14} {spec.id} ({spec.env_id}): {spec.description}; LHS {law}; cost weights "
               f"(q, p, u, c) = {env.task.W.as_list()}, fall {env.task.fall}, boundary cost "
               f"{env.task.boundary_cost():.4g}/step"
               + "".join(f"; training episodes: {k}={v}" for k, v in spec.training.items())
@@ -218,7 +218,8 @@ def cmd_eval(
 
 
 # ---------------------------------------------------------------------------- leaderboard
-def cmd_leaderboard(write: bool = False, references: bool = False) -> None:
+def cmd_leaderboard(write: bool = False, references: bool = False,
+                    from_suite: Path | None = None) -> None:
     """Print the committed reference leaderboard (leaderboard/LEADERBOARD.md's table), made
     from its data files (leaderboard/*.csv).
 
@@ -226,10 +227,12 @@ def cmd_leaderboard(write: bool = False, references: bool = False) -> None:
         write: write it to leaderboard/LEADERBOARD.md.
         references: first recompute leaderboard/references.csv (lhs and oracle on every task's
             evaluation states, deterministic) and record its commit and package versions.
+        from_suite: first rewrite leaderboard/learned.csv from this finished full ``dacph
+            suite`` folder (``make full`` does, after a version bump).
     """
     from experiments.leaderboard import ROOT, MARKDOWN, main as board  # noqa: PLC0415
 
-    print(board(write=write, references_=references), end="")
+    print(board(write=write, references_=references, from_suite=from_suite), end="")
     if write:
         print(f"wrote {ROOT / MARKDOWN}")
 

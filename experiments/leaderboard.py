@@ -161,6 +161,40 @@ def write_references(root: Path = ROOT) -> Path:
     return Path(root) / REFERENCES
 
 
+def import_suite(folder: Path, root: Path = ROOT) -> Path:
+    """learned.csv from a finished ``dacph suite`` (its scores.csv: the learned methods' rows of
+    every task, by their versioned ids), with its provenance: this commit and package
+    versions, and the suite's protocol (``make full`` runs it after the suite)."""
+    from experiments import evaluate as ev  # noqa: PLC0415
+    from experiments.files import atomic_write_text  # noqa: PLC0415
+
+    folder = Path(folder)
+    src = folder / "scores.csv"
+    summary = folder / "summary.json"
+    if not src.is_file() or not summary.is_file():
+        raise ValueError(f"--from-suite {folder}: no finished dacph suite there (no scores.csv "
+                         f"and summary.json)")
+    s = json.loads(summary.read_text())
+    if s.get("pending_tasks") or s.get("quick"):
+        raise ValueError(f"--from-suite {folder}: the suite is partial or --quick "
+                         f"(pending {s.get('pending_tasks')}, quick {s.get('quick')}); the "
+                         f"leaderboard takes the full protocol only")
+    table = ev.task_table()
+    lines = ["task_id,method,seed,cost_ratio"]
+    for r in _read_csv(src):
+        if r["method"] in ev.LEARNED_METHODS:
+            lines.append(f"{table[r['task']].id},{r['method']},{r['seed']},"
+                         f"{float(r['cost_ratio'])!r}")
+    atomic_write_text(Path(root) / LEARNED, "\n".join(lines) + "\n")
+    prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
+    prov[LEARNED] = {"source": f"dacph suite's scores.csv ({folder})",
+                     "command": "dacph leaderboard --from-suite DIR (make full)",
+                     "commit": git_commit(), "package_versions": package_versions(),
+                     "seeds": s.get("seed_list"), "select": s.get("select")}
+    atomic_write_text(Path(root) / PROVENANCE, json.dumps(prov, indent=1) + "\n")
+    return Path(root) / LEARNED
+
+
 # ---------------------------------------------------------------------------- the table
 def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
     """LEADERBOARD.md: per task version, each method's normalized score IQM [95 % CI] over its
@@ -209,9 +243,11 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
     return "\n".join(L) + "\n"
 
 
-def main(write: bool = False, references_: bool = False) -> str:
+def main(write: bool = False, references_: bool = False, from_suite: Path | None = None) -> str:
     from experiments.files import atomic_write_text  # noqa: PLC0415
 
+    if from_suite is not None:
+        import_suite(from_suite)
     if references_:
         write_references()
     text = markdown()

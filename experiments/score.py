@@ -385,6 +385,9 @@ def plan(cfg: ScoreConfig) -> tuple[list[ScoreRun], dict[str, str]]:
         except mt.MethodError as e:
             refused[t] = str(e)
             continue
+        if kind == "controller" and (cfg.seeds, cfg.first_seed) != (SEEDS, FIRST_SEED):
+            raise ValueError(f"--seeds and --first-seed apply to a learner; {cfg.method} is a "
+                             f"controller on {t} (it takes no seed and runs once per task)")
         steps = table[t].episodes * mt.task_info(t).episode_steps
         seeds = ([cfg.first_seed] if kind == "controller"
                  else range(cfg.first_seed, cfg.first_seed + cfg.seeds))

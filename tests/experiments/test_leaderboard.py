@@ -63,3 +63,20 @@ def test_more_methods_from_a_subfolder_join_the_rows(tmp_path):
     assert rows[0]["source"] == "baselines/scores.csv"
     assert "| task | dac | e2e | residual | lhs | oracle | pd |" in lb.markdown(tmp_path, reps=50)
     json.loads((tmp_path / lb.PROVENANCE).read_text())
+
+
+def test_make_full_rewrites_the_learned_rows_from_a_full_suite(tmp_path):
+    root, suite = tmp_path / "lb", tmp_path / "suite"
+    root.mkdir()
+    suite.mkdir()
+    (root / lb.PROVENANCE).write_text("{}")
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum,dac,15,0.5\n"
+                                      "pendulum,lhs,15,1.04\n")
+    (suite / "summary.json").write_text(json.dumps({"pending_tasks": ["cartpole"]}))
+    with pytest.raises(ValueError, match="the suite is partial or --quick"):
+        lb.import_suite(suite, root)
+    (suite / "summary.json").write_text(json.dumps({"pending_tasks": [], "quick": False,
+                                                    "seed_list": [15], "select": "best"}))
+    lb.import_suite(suite, root)
+    assert (root / lb.LEARNED).read_text() == "task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.5\n"
+    assert lb.provenance(root)[lb.LEARNED]["seeds"] == [15]

@@ -107,10 +107,11 @@ def test_the_training_env_is_public_and_hides_the_plant():
     (f"{OUTSIDE}:absent", "has no 'absent'; it defines"),
     ("no/such/file.py:make", "no file no/such/file.py"),
     ("examples", "is not MODULE:FACTORY or FILE.py:FACTORY"),
+    (f"{OUTSIDE}:make --seeds 3", "--seeds and --first-seed apply to a learner"),
 ])
 def test_a_method_that_cannot_be_loaded_is_refused_before_anything_runs(
         tmp_path, capsys, method, expected):
-    assert main(["score", "--method", method, "--tasks", "pendulum", "--out",
+    assert main(["score", "--method", *method.split(), "--tasks", "pendulum", "--out",
                  str(tmp_path / "o")]) == 2
     assert expected in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
