@@ -20,7 +20,9 @@ from .vector import DACVectorEnv
 KEYWORDS = {
     "method": f"one of {METHODS}",
     "gains": "(k21, k22) momentum law, (kp, kd) computed torque, (Q diag, R) cart-pole LQR",
-    "lhs": f"one of {LHS_LAWS} (fully actuated systems)",
+    "lhs": f"one of {LHS_LAWS}: momentum and computed_torque on the fully actuated systems, "
+           "energy (swing-up: energy pumping, then the balancing law of gains) on the pendulum "
+           "and the cart-pole",
     "integrator": "False | True (the paper's K_I; the cart-pole: its LQR with the integral of the cart's position) | K_I matrix",
     "reward": "state | port | both | tolerance (bounded, in (0, 1]) | tolerance_effort "
               "(the state part bounded, minus w_u |u|^2) | alive (1 - the state cost)",
@@ -66,7 +68,10 @@ KEYWORDS = {
     "gain_schedule": "pi_K: a list of 2-8 gain pairs; dac and residual get one more action "
                      "that picks the next period's design (episodes start on the first)",
     "switch_penalty": "reward charged per change of design (default 0.1); gain_schedule only",
-    "task": "arms: reach | track",
+    "energy": "True: the energy ledger, info energy = {H, supplied, dissipated, external, "
+              "residual} in J from the episode's start (the plant steps substep by substep)",
+    "task": "arms: reach | track; pendulum and cart-pole: balance | swingup (from hanging, "
+            "the pole's angle wrapped, info dmc_reward)",
     "n_links": "ArmN: 2..10",
 }
 
@@ -77,6 +82,8 @@ def _register() -> None:
         "dacph/CartPole-v0": {"system": "cartpole"},
         "dacph/Arm2-v0": {"system": "arm2"},
         "dacph/ArmN-v0": {"system": "chain", "n_links": 3},
+        "dacph/PendulumSwingup-v1": {"system": "pendulum", "task": "swingup", "lhs": "energy"},
+        "dacph/CartPoleSwingup-v1": {"system": "cartpole", "task": "swingup", "lhs": "energy"},
     }
     for env_id, kwargs in specs.items():
         if env_id not in gym.registry:

@@ -16,17 +16,37 @@ import numpy as np
 from dacph import (PAPER_GAINS, PAPER_K_I, ComputedTorqueLHS, Friction, LQRLHS, MechanicalPH,
                    MomentumLHS)
 from dacph.lhs import momentum_lqr_gains
+from dacph.swingup import EnergyPump, EnergyShapingLHS
 
 from .models import CHAIN_DAMPING, model_path
 from .plant import MujocoPlant
-from .tasks import ArmTask, CartPoleTask, PendulumTask
+from .tasks import ArmTask, CartPoleSwingupTask, CartPoleTask, PendulumSwingupTask, PendulumTask
 
 METHODS = ("dac", "e2e", "residual")
 #: the cart-pole LQR's weight on the integral of the cart's position error (integrator=True)
 CARTPOLE_INTEGRAL_WEIGHT = 10.0
 #: the residual's range du in +-RESIDUAL_SCALE x the input's half range (keyword residual_scale)
 RESIDUAL_SCALE = 1.0
-LHS_LAWS = ("momentum", "computed_torque")
+LHS_LAWS = ("momentum", "computed_torque", "energy")
+#: the pendulum's and the cart-pole's tasks (keyword task); the arms': tasks.ArmTask.MODES
+SWING_TASKS = ("balance", "swingup")
+#: the energy-shaping swing-up law's design per system (lhs="energy", dacph.swingup): the
+#: pumping gain k_E and its limit (pendulum: Pi_c within +-10 N.m; cart-pole: the cart's
+#: acceleration within +-10 m/s^2), the cart's (k_x, k_v), and the switch to the balancing law
+#: (enter within enter_angle rad of upright with |E - E*| < enter_energy x (E* - E_hanging),
+#: leave past exit_angle). Measured from hanging (offsets within +-0.2 rad), the oracle: the
+#: pendulum up in 3.5 s at most (with enter 0.5 rad the hard variant's oracle stalled at the
+#: 0.42 rad where its 4 N.m delivered torque holds gravity); the cart-pole with k_E 1,000 up in
+#: 3.4 s with the cart within 1.3 m (k_E 300: never up in 10 s; k_x, k_v = 1, 2: the cart to
+#: 1.8 m)
+SWINGUP_DESIGN = {
+    "pendulum": dict(k_E=0.5, limit=10.0, enter_angle=0.3, exit_angle=0.8, enter_energy=0.1),
+    "cartpole": dict(k_E=1000.0, limit=10.0, cart_gains=(2.0, 3.0), enter_angle=0.3,
+                     exit_angle=0.6, enter_energy=0.2),
+}
+#: the balancing law's gains of the energy-shaping law on the pendulum: critically damped,
+#: eigenvalues -2, -2 (the paper's (-0.5, -1.5) settle in about 8 s)
+ENERGY_BALANCE_GAINS = (-4.0, -4.0)
 SYSTEMS = ("pendulum", "cartpole", "arm2", "chain")
 
 #: per-system defaults: (lhs law, control period s, episode length s). The pendulum is the
@@ -43,11 +63,7 @@ _DEFAULT_GAINS = {"pendulum": PAPER_GAINS, "arm2": (-16.0, -8.0), "chain": (-16.
                   "cartpole": ((10.0, 50.0, 1.0, 1.0), 0.1)}
 #: keywords that apply to some systems only: (the systems, how a message names them)
 _APPLIES = {"n_links": (("chain",), "the generated chain (ArmN) only"),
-            "task": (("arm2", "chain"), "the arms (arm2, chain) only"),
-            "target_range": (("arm2", "chain"), "the arms (arm2, chain) only"),
-            "lhs": (("pendulum", "arm2", "chain"),
-                    "the fully actuated systems only; the cart-pole's LHS is its LQR (set its "
-                    "weights with gains=(Q, R))")}
+            "target_range": (("arm2", "chain"), "the arms (arm2, chain) only")}
 #: (model file, limited dofs, hard limit, input range) -> the largest holding effort |u|^2
 _HOLDING_EFFORT: dict[tuple, float] = {}
 
@@ -117,7 +133,7 @@ class EnvConfig:
                  friction_scale: float = 1.0, residual_scale=None, target_range=None):
         if system not in SYSTEMS:
             raise ValueError(f"unknown system {system!r}; accepted: {SYSTEMS}")
-        given = dict(n_links=n_links, task=task, lhs=lhs, target_range=target_range)
+        given = dict(n_links=n_links, target_range=target_range)
         bad = [k for k, v in given.items() if v is not None and system not in _APPLIES[k][0]]
         if bad:
             raise ValueError(f"{', '.join(f'{k}={given[k]!r}' for k in bad)} does not apply "
@@ -129,6 +145,12 @@ class EnvConfig:
         self.lhs_kind = law0 if lhs is None else lhs
         if self.lhs_kind not in LHS_LAWS:
             raise ValueError(f"unknown lhs law {lhs!r}; accepted: {LHS_LAWS}")
+        if system == "cartpole" and self.lhs_kind not in (law0, "energy"):
+            raise ValueError(f"lhs={lhs!r} does not apply to the cartpole: its LHS is its LQR "
+                             "(set its weights with gains=(Q, R)) or lhs='energy' (swing-up)")
+        if self.lhs_kind == "energy" and system not in SWINGUP_DESIGN:
+            raise ValueError(f"lhs='energy' (swing-up) applies to {tuple(SWINGUP_DESIGN)} only, "
+                             f"got the {system}")
         self.system, self.method, self.given_gains = system, method, gains
         self.model_path = model_path(system, n_links=n_links)
         self.ph = MechanicalPH.from_mjcf(self.model_path)
@@ -182,10 +204,12 @@ class EnvConfig:
         if self.system != "cartpole" and fall_limit is not None and np.ndim(fall_limit) != 0:
             raise ValueError(f"fall_limit must be one angle in rad on the {self.system}, got "
                              f"{fall_limit!r}")
-        if self.system == "pendulum":
-            out = PendulumTask(**kw)
-        elif self.system == "cartpole":
-            out = CartPoleTask(**kw)
+        if self.system in ("pendulum", "cartpole"):
+            if task not in (None, *SWING_TASKS):
+                raise ValueError(f"unknown {self.system} task {task!r}; accepted: {SWING_TASKS}")
+            swingup = task == "swingup"
+            out = ((PendulumSwingupTask if swingup else PendulumTask) if self.system == "pendulum"
+                   else (CartPoleSwingupTask if swingup else CartPoleTask))(**kw)
         else:
             if target_range is not None:
                 kw["target_range"] = _target_range(target_range)
@@ -221,10 +245,13 @@ class EnvConfig:
         system, law, ph = self.system, self.lhs_kind, self.ph if ph is None else ph
         if isinstance(gains, str):
             gains, integrator = self._lqr_gains(gains, integrator, ph)
-        if gains is None:  # the system's own gains for its default law, else the law's generic ones
+        if gains is None and law == "energy":  # the balancing law's gains
+            gains = _DEFAULT_GAINS[system] if system == "cartpole" else ENERGY_BALANCE_GAINS
+        elif gains is None:  # the system's own gains for its default law, else the law's generic ones
             gains = _DEFAULT_GAINS[system] if law == DEFAULT_TIMING[system][0] else _LAW_GAINS[law]
         if record:  #: the LHS design in use (``dacph generalize`` retunes from it)
-            self.gains, self.lhs_law = gains, "lqr" if system == "cartpole" else law
+            self.gains = gains
+            self.lhs_law = "lqr" if system == "cartpole" and law != "energy" else law
             self.integrator = integrator  # as resolved (gains='lqr' designs K_I too)
         pair = "(Q diagonal, R) of the LQR" if system == "cartpole" else "(K21, K22) or (Kp, Kd)"
         if not is_pair(gains):
@@ -237,6 +264,8 @@ class EnvConfig:
             raise ValueError(f"gains must be a pair {pair} of finite numbers (scalars, diagonals "
                              f"or matrices), got {gains!r}")
         off = integrator in (False, None, "off")
+        if law == "energy":
+            return self._energy_law(ph, gains, off)
         if system == "cartpole":
             if not off and integrator is not True:
                 raise ValueError(f"integrator on the cart-pole's LQR must be True or False "
@@ -254,6 +283,23 @@ class EnvConfig:
         else:
             K_I = None if off else np.asarray(integrator, float)
         return MomentumLHS(ph, *gains, K_I=K_I)
+
+    def _energy_law(self, ph: MechanicalPH, gains, off: bool) -> EnergyShapingLHS:
+        """lhs='energy': energy pumping (``SWINGUP_DESIGN``) and the balancing law of
+        ``gains`` (the momentum law's (K21, K22) on the pendulum, the LQR's (Q, R) on the
+        cart-pole), which runs without an integrator (it would wind up while pumping)."""
+        if not off:
+            raise ValueError("integrator does not apply with lhs='energy' (the balancing law "
+                             "runs without one)")
+        design = dict(SWINGUP_DESIGN[self.system])
+        switch = {k: design.pop(k) for k in ("enter_angle", "exit_angle", "enter_energy")}
+        if self.system == "cartpole":
+            Q, R = gains
+            balance = LQRLHS(ph, np.diag(np.broadcast_to(np.asarray(Q, float), (2 * self.n,))), R)
+        else:
+            balance = MomentumLHS(ph, *gains)
+        pole = self.n - 1  # the pendulum's hinge, the cart-pole's pole
+        return EnergyShapingLHS(EnergyPump(ph, pole=pole, **design), balance, **switch)
 
     def _lqr_gains(self, gains, integrator, ph):
         """gains='lqr': the momentum law's (K21, K22) from the discrete LQR of its linearized

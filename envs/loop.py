@@ -105,6 +105,7 @@ class ControlLoop:
         self.lhs_models = [cfg.ph] * N  # the model each row's LHS law runs on
         self._wants_u_known = any(c.wants_u_known for c in self.components)
         self.unactuated = np.setdiff1d(np.arange(n), cfg.actuated)
+        self._wrapped = self.task.wrapped
         self._all = np.arange(N)
         self.q_target, self.phase = np.zeros((N, n)), np.zeros((N, n))
         self.boundary, self.charge = np.zeros(N), np.zeros(N)  # per-step cost and charge of a fall
@@ -153,7 +154,7 @@ class ControlLoop:
         if not mask.all():
             for k, v in info.items():
                 if k != "reward_terms":
-                    info[k] = np.where(mask.reshape((N,) + (1,) * (v.ndim - 1)), v, 0).astype(v.dtype)
+                    info[k] = _masked(mask, v)
         return S.obs.copy(), info
 
     def _option(self, options: dict, key: str, default: np.ndarray) -> np.ndarray:
@@ -259,6 +260,9 @@ class ControlLoop:
         others keep their measurement), then the design (its hooks first after a step)."""
         ph, S = self.ph, self.state
         Q, QD = self.plants.Q, self.plants.QD  # fresh arrays each period, never written in place
+        if self._wrapped is not None:  # the swing-up tasks' pole angle, in [-pi, pi)
+            Q = Q.copy()
+            Q[:, self._wrapped] = np.mod(Q[:, self._wrapped] + np.pi, 2.0 * np.pi) - np.pi
         P = ph.momentum_batch(Q, QD)
         m = Period(Q, QD, P, Q, QD, P)
         for hook in self._hooks["measure"]:
@@ -336,6 +340,14 @@ class ControlLoop:
         return info
 
 
+def _masked(mask: np.ndarray, v):
+    """``v`` (N, ...) with the rows outside ``mask`` zeroed; a dict of such arrays entry by
+    entry (an info group such as ``energy``)."""
+    if isinstance(v, dict):
+        return {k: _masked(mask, x) for k, x in v.items()}
+    return np.where(mask.reshape((len(mask),) + (1,) * (v.ndim - 1)), v, 0).astype(v.dtype)
+
+
 def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=()) -> dict:
     """Row i of a batched info as the single env's info: per-row scalars as Python numbers
     (``cost`` a numpy float64), array rows as arrays, and only the reward terms that apply;
@@ -358,6 +370,8 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
                           if t not in ("fall", "diverged") or (t == "fall" and fell)}
         elif k == "cost":
             out[k] = v[i]
+        elif isinstance(v, dict):  # an info group of per-row scalars (``energy``)
+            out[k] = {t: x.item(i) for t, x in v.items()}
         elif v.ndim == 1:
             out[k] = v.item(i)
         else:

@@ -27,6 +27,55 @@ _INTEGRATORS = {
 }
 
 
+class EnergyLedger:
+    """The energy a plant exchanges, accumulated over MuJoCo's substeps since :meth:`reset`.
+
+    Per substep of length h, from the forces of the forward pass at its start and the motion
+    it integrates (dq = q(t + h) - q(t); only hinge and slide joints, nq == nv):
+    supplied += qfrc_actuator . dq (the actuator forces the plant really applies, after the
+    gear error, the lag and the saturation: exact while they are constant over the substep, as
+    under the zero-order hold), external += qfrc_applied . dq (the friction's bias, the impulse
+    pushes), dissipated += h/2 (b v(t)^2 + b v(t + h)^2) (viscous, b = dof_damping, the
+    trapezoid rule) - qfrc_constraint . dq (frictionloss, MuJoCo's soft Coulomb friction, and
+    any other constraint). J.
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self) -> None:
+        self.supplied = self.external = self.dissipated = 0.0
+        #: the episode has just started (its first info sets H(0))
+        self.fresh = True
+
+    def substeps(self, m, d, n: int, integrate, forwarded: bool) -> None:
+        """Run ``n`` substeps of mj_step (bitwise its trajectory), accumulating the ledger;
+        ``forwarded``: the first substep's forward pass has run (MujocoPlant.apply)."""
+        h, b = m.opt.timestep, m.dof_damping
+        qpos, qvel = d.qpos, d.qvel
+        supplied = external = dissipated = 0.0
+        for k in range(n):
+            if k or not forwarded:
+                mujoco.mj_checkPos(m, d)
+                mujoco.mj_checkVel(m, d)
+                mujoco.mj_forward(m, d)
+                mujoco.mj_checkAcc(m, d)
+            q0, v0 = qpos.copy(), qvel.copy()
+            f_act, f_app = d.qfrc_actuator.copy(), d.qfrc_applied.copy()
+            f_con = d.qfrc_constraint.copy()
+            if integrate is None:  # an integrator without a step of its own: mj_step's
+                mujoco.mj_step(m, d)
+            else:
+                integrate(m, d)
+            dq = qpos - q0
+            supplied += f_act @ dq
+            external += f_app @ dq
+            dissipated += 0.5 * h * float(b @ (v0 * v0 + qvel * qvel)) - f_con @ dq
+        self.supplied += float(supplied)
+        self.external += float(external)
+        self.dissipated += float(dissipated)
+
+
 class MujocoPlant:
     """A MuJoCo model stepped at a control period with zero-order-hold inputs.
 
@@ -61,6 +110,9 @@ class MujocoPlant:
             mujoco.mjtWarning.mjWARN_BADQACC)]
         self._warnings0 = 0
         self.nq, self.nv, self.nu = self.model.nq, self.model.nv, self.model.nu
+        #: the energy ledger (envs/components/energy.py), None when off: advance then steps
+        #: substep by substep to accumulate it
+        self.ledger: EnergyLedger | None = None
         self._gear0 = self.model.actuator_gear[:, 0].copy()
         self._lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._hi = self.model.actuator_ctrlrange[:, 1].copy()
@@ -130,7 +182,9 @@ class MujocoPlant:
         state, |qvel| above MAX_SPEED or |qpos| above MAX_QPOS.
         """
         m, d = self.model, self.data
-        if self._forwarded:
+        if self.ledger is not None:
+            self.ledger.substeps(m, d, self.substeps, self._integrate, self._forwarded)
+        elif self._forwarded:
             self._integrate(m, d)
             if self.substeps > 1:
                 mujoco.mj_step(m, d, nstep=self.substeps - 1)
@@ -204,6 +258,7 @@ class PlantBatch:
         self._warnings0 = np.zeros(N, np.int64)  # bad-state warning counts after the last period
         self._A = np.zeros((N, p0.nv))  # qacc at the start of the period, rows written in place
         self._A_rows = list(self._A)
+        self._ledgers = [p.ledger for p in plants]
         for i in range(N):
             self.sync_row(i)
 
@@ -266,12 +321,16 @@ class PlantBatch:
         rk4, runge_kutta = _INTEGRATORS[int(mujoco.mjtIntegrator.mjINT_RK4)], mujoco.mj_RungeKutta
         # The integrate branches repeat MujocoPlant.advance's inline: a shared helper measured
         # 0.5-1.5 us per plant more, on a 1.10x budget of about 9 us (Arm2).
-        for (m, d, ctrl, qacc, _, _, integrate), u_i, a_i in zip(selected, inputs, accs):
+        ledgers = self._ledgers if rows is None else [self._ledgers[i] for i in rows]
+        for (m, d, ctrl, qacc, _, _, integrate), u_i, a_i, ledger in zip(selected, inputs, accs,
+                                                                        ledgers):
             ctrl[:] = u_i
             forward(m, d)  # as MujocoPlant.apply, then .advance
             check_acc(m, d)
             a_i[:] = qacc
-            if integrate is rk4:  # the lambda's body, one Python frame less
+            if ledger is not None:
+                ledger.substeps(m, d, sub, integrate, integrate is not None)
+            elif integrate is rk4:  # the lambda's body, one Python frame less
                 runge_kutta(m, d, 4)
                 if sub > 1:
                     step(m, d, sub - 1)

@@ -8,7 +8,8 @@ lhs, oracle) runs on the same design; a method's own setting (``reward=port``, f
 an extra keyword on top, and the evaluation cost stays the task's (``info["cost"]``).
 
 The ``-hard`` variants add Coulomb friction and an actuator gear error the LHS does not know,
-so that ``lhs`` costs at least 1.5x the oracle and learning the RHS map matters.
+so that ``lhs`` costs at least 1.5x the oracle and learning the RHS map matters. The
+``-swingup`` tasks start hanging and run the energy-shaping LHS (dacph.swingup).
 """
 from __future__ import annotations
 
@@ -134,6 +135,14 @@ _CARTPOLE_HARD = {"friction": {"viscous": [0.1, 0.01], "coulomb": [1.0, 0.0], "g
 _ARM2_HARD = {"friction": {"viscous": 0.1, "coulomb": 1.0, "gear_error": -0.5,
                            "torque_limit": 2 * _ARM2_LIMIT}}
 _ARM2_SIZED = {"friction": {"torque_limit": _ARM2_LIMIT}}
+#: the swing-up tasks' design: from hanging, the energy-shaping LHS (dacph.swingup)
+_SWINGUP = {"task": "swingup", "lhs": "energy"}
+#: the hard swing-up pendulum: pendulum-hard's Coulomb friction and gear error, and a torque
+#: limit of 5 N.m (4 N.m delivered after the gear error) below the 9.81 N.m that holds the pole
+#: horizontal, so it must pump; measured from hanging on 5 evaluation states, lhs never up in
+#: 10 s (the balance falls: its gravity compensation is short by the gear error), the oracle up
+#: in 4.2 s at most
+_PENDULUM_SWINGUP_HARD = {"friction": {**_PENDULUM_HARD["friction"], "torque_limit": 5.0}}
 
 _SPECS = [
     TaskSpec("pendulum", "dacph/Pendulum-v0", {}, 45,
@@ -166,6 +175,36 @@ _SPECS = [
              "plain LQR: the cart's integral would reject the RHS's constant part, which this "
              "variant leaves to learning (with it lhs is 1.67x, without 1.81x)",
              tags=("cartpole", "underactuated", "hard")),
+    TaskSpec("pendulum-swingup", "dacph/PendulumSwingup-v1", _SWINGUP, 45,
+             "swing the paper's pendulum up from hanging and balance it (dm_control's "
+             "pendulum.swingup; energy-shaping LHS)",
+             "energy pumping toward the upright's energy, then the momentum law within 0.3 rad "
+             "of upright (hysteresis: back to pumping past 0.8 rad); starts hanging within "
+             "+-0.2 rad, the cost on the wrapped angle to upright; the lhs swings up within "
+             "4 s from every evaluation state; no fall, the pole may turn over",
+             tags=("swingup", "pendulum")),
+    TaskSpec("pendulum-swingup-hard", "dacph/PendulumSwingup-v1",
+             {**_SWINGUP, **_PENDULUM_SWINGUP_HARD}, 45,
+             "pendulum-swingup with Coulomb friction 0.5 N.m, a -20 % gear error and a 5 N.m "
+             "torque limit, below the static hold torque (it must pump)",
+             "an RHS the LHS does not know: the balance, short of gravity by the gear error, "
+             "never holds the upright under lhs; the oracle swings up and holds",
+             tags=("swingup", "pendulum", "hard")),
+    TaskSpec("cartpole-swingup", "dacph/CartPoleSwingup-v1", _SWINGUP, 45,
+             "swing the cart-pole's pole up from hanging and balance it with the cart near 0 "
+             "(dm_control's cartpole.swingup; energy-shaping LHS)",
+             "pole energy pumping through the cart's acceleration (collocated partial feedback "
+             "linearization) with the cart pulled to 0, then the cart-pole's LQR within 0.3 rad "
+             "(back to pumping past 0.6 rad); starts hanging within +-0.2 rad; the cart leaving "
+             "|x| > 2.4 m ends the episode",
+             tags=("swingup", "cartpole", "underactuated")),
+    TaskSpec("cartpole-swingup-hard", "dacph/CartPoleSwingup-v1",
+             {**_SWINGUP, **_CARTPOLE_HARD}, 45,
+             "cartpole-swingup with cartpole-hard's 1 N Coulomb friction on the cart and -30 % "
+             "gear error",
+             "an RHS the LHS does not know: the pumping and the balance deliver 70 % of the "
+             "force and lose 1 N to Coulomb friction",
+             tags=("swingup", "cartpole", "underactuated", "hard")),
     TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARMS, **_ARM2_SIZED}, 45,
              "planar 2-link arm: reach and hold random joint targets (momentum LHS with LQR gains "
              "and an integrator, 10 N.m motors)",
@@ -216,6 +255,10 @@ _REFERENCE = {
     "pendulum-hard": {"lhs": 1173.643669, "oracle": 134.8464914},
     "cartpole": {"lhs": 3.892904071, "oracle": 3.889780903},
     "cartpole-hard": {"lhs": 21.93639286, "oracle": 13.26135584},
+    "pendulum-swingup": {"lhs": 0.0, "oracle": 0.0},
+    "pendulum-swingup-hard": {"lhs": 0.0, "oracle": 0.0},
+    "cartpole-swingup": {"lhs": 0.0, "oracle": 0.0},
+    "cartpole-swingup-hard": {"lhs": 0.0, "oracle": 0.0},
     "arm2-reach": {"lhs": 146.0490213, "oracle": 147.0934975},
     "arm2-track": {"lhs": 294.0665422, "oracle": 300.4286639},
     "arm2-hard": {"lhs": 1003.7085, "oracle": 535.6981022},

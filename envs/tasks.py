@@ -101,6 +101,8 @@ class Task(ABC):
 
     #: the target moves between or within episodes (the arms): dac and residual observe it
     TARGET_VARIES = False
+    #: the dofs whose angle the environment wraps to [-pi, pi) (the swing-up tasks' pole)
+    wrapped: np.ndarray | None = None
 
     def __init__(self, n: int, *, reward: str, weights, cost_weights: RewardWeights, soft_limit,
                  fall_limit, fall: str, tolerance_margin: float,
@@ -404,3 +406,90 @@ class ArmTask(Task):
         arrays broadcast, so rows of a batch work too."""
         a, w, s = self.amplitude, self.omega, self.omega * t + phase
         return q_d + a * np.sin(s), a * w * np.cos(s), -a * w**2 * np.sin(s)
+
+
+#: dm_control's swing-up rewards: the pendulum's pole within 8 degrees of upright (suite
+#: pendulum.swingup), the cart-pole's smooth product of upright, centered, small control and
+#: small velocity (suite cartpole.swingup)
+DMC_PENDULUM_COSINE = float(np.cos(np.deg2rad(8.0)))
+
+
+class SwingupTask:
+    """What the swing-up tasks add to their balancing task: episodes start hanging (the pole
+    at pi plus a small random offset, at rest), the pole's angle is wrapped to [-pi, pi) so
+    that the evaluation cost is on the upright target from either side, and dm_control's
+    swing-up reward of a step (:meth:`dmc_reward_batch`, in [0, 1]) is reported beside the
+    cost. ``pole``: the wrapped hinge; ``hanging_offset``: the offset's range (rad)."""
+
+    TASK = "swingup"
+
+    def _swingup(self, pole: int, hanging_offset: float):
+        if not (np.isfinite(hanging_offset) and 0 <= hanging_offset < np.pi):
+            raise ValueError(f"hanging_offset must be in [0, pi) rad, got {hanging_offset!r}")
+        self.pole, self.hanging_offset = pole, float(hanging_offset)
+        #: the dofs whose angle the environment wraps to [-pi, pi) before anything reads it
+        self.wrapped = np.array([pole])
+
+    def initial_state(self, rng):
+        q = np.zeros(self.n)
+        q[self.pole] = np.pi + rng.uniform(-self.hanging_offset, self.hanging_offset)
+        return q, np.zeros(self.n)
+
+
+class PendulumSwingupTask(SwingupTask, PendulumTask):
+    """Swing the pendulum up from hanging and balance it upright (dm_control's
+    pendulum.swingup): no soft limit and no fall (the pole may turn over), the paper's cost
+    weights on the wrapped angle."""
+
+    def __init__(self, *, hanging_offset=0.2, fall="none", soft_limit=np.inf,
+                 fall_limit=np.inf, **kw):
+        super().__init__(fall=fall, soft_limit=soft_limit, fall_limit=fall_limit, **kw)
+        self._swingup(0, hanging_offset)
+
+    def boundary_cost(self, weights=None, *, holding=True):
+        """The pendulum hanging (e_q = pi) and the largest holding effort: what staying costs
+        at worst (the swing-up pendulum has no fall, so this is never charged by default)."""
+        w = self.W if weights is None else weights
+        return w.q * np.pi ** 2 + (w.u * self.u_hold_sq if holding else 0.0)
+
+    def box_states(self, rng, k: int = 2048):
+        return np.linspace(-np.pi, np.pi, k)[:, None]
+
+    def dmc_reward_batch(self, Q, QD, u_unit) -> np.ndarray:
+        """dm_control's pendulum.swingup reward of every row: 1 within 8 degrees of upright."""
+        return dm_rewards.tolerance(np.cos(Q[:, 0]), bounds=(DMC_PENDULUM_COSINE, 1.0))
+
+
+class CartPoleSwingupTask(SwingupTask, CartPoleTask):
+    """Swing the cart-pole's pole up from hanging and balance it with the cart near 0
+    (dm_control's cartpole.swingup): the cart's soft limit and rail end as on the balancing
+    task, the pole free to turn over; its angle is wrapped."""
+
+    def __init__(self, *, hanging_offset=0.2, fall_limit=2.4, soft_limit=1.0, **kw):
+        Task.__init__(self, 2, reward=kw.pop("reward", "state"), weights=kw.pop("weights", None),
+                      cost_weights=self.COST, soft_limit=soft_limit, fall_limit=fall_limit,
+                      fall=kw.pop("fall", "terminate"),
+                      tolerance_margin=kw.pop("tolerance_margin", 0.1),
+                      tolerance_sigmoid=kw.pop("tolerance_sigmoid", "gaussian"),
+                      limited_dofs=[0])
+        if kw:
+            raise TypeError(f"unexpected keywords {sorted(kw)}")
+        self._swingup(1, hanging_offset)
+
+    def boundary_cost(self, weights=None, *, holding=True):
+        """The cart at the rail's end with the pole hanging (e_q = (2.4, pi)), the soft
+        penalty there and the largest holding effort."""
+        w = self.W if weights is None else weights
+        q = np.array([float(self.fall_limit[0]), 0.0])
+        effort = w.u * self.u_hold_sq if holding else 0.0
+        return w.q * (q[0] ** 2 + np.pi ** 2) + w.constraint * self.constraint(q) + effort
+
+    def dmc_reward_batch(self, Q, QD, u_unit) -> np.ndarray:
+        """dm_control's smooth cartpole.swingup reward of every row: upright x small control
+        x small velocity x centered, the control as a share of the motor's range."""
+        upright = (np.cos(Q[:, 1]) + 1.0) / 2.0
+        centered = (1.0 + dm_rewards.tolerance(Q[:, 0], margin=2.0)) / 2.0
+        small_control = (4.0 + dm_rewards.tolerance(u_unit[:, 0], margin=1.0, value_at_margin=0.0,
+                                                    sigmoid="quadratic")) / 5.0
+        small_velocity = (1.0 + dm_rewards.tolerance(QD[:, 1], margin=5.0)) / 2.0
+        return upright * small_control * small_velocity * centered

@@ -128,8 +128,12 @@ class DACVectorEnv(VectorEnv):
         obs, reward, terminated, truncated, info = self.loop.step(a, rows)
         if reset_info is not None:  # rows reset at this step
             for key, value in info.items():
-                if key != "reward_terms":
-                    value[resetting] = reset_info[key][resetting] if key in reset_info else 0
+                if key == "reward_terms":
+                    continue
+                group = value if isinstance(value, dict) else {None: value}  # ``energy``
+                for sub, v in group.items():
+                    src = reset_info.get(key) if sub is None else reset_info.get(key, {}).get(sub)
+                    v[resetting] = src[resetting] if src is not None else 0
         idle = np.flatnonzero(skipped)
         if len(idle):  # ended rows left as they ended (DISABLED mode), reset rows as reset
             reward[idle], terminated[idle], truncated[idle] = 0.0, False, False

@@ -7,6 +7,7 @@ in this order too). A new feature is one file here and one entry below.
 from .adaptive import Adaptive
 from .base import HOOKS, Component
 from .delay import Delay
+from .energy import ENERGY_KEYS, Energy
 from .excitation import Excitation
 from .impulse import Impulse
 from .mass import MassScale
@@ -16,9 +17,10 @@ from .pe_reward import PEReward
 from .randomize import RANDOMIZABLE, Randomize
 from .schedule import Schedule
 from .shield import Shield
+from .swingup import Swingup
 from .torque_noise import TorqueNoise
 
 COMPONENTS = (Randomize, MassScale, Adaptive, Excitation, PEReward, Schedule, Shield, Delay,
-              TorqueNoise, Impulse, ObsNoise, Observer)
+              TorqueNoise, Impulse, ObsNoise, Observer, Swingup, Energy)
 
-__all__ = ["COMPONENTS", "HOOKS", "RANDOMIZABLE", "Component"]
+__all__ = ["COMPONENTS", "ENERGY_KEYS", "HOOKS", "RANDOMIZABLE", "Component"]
