@@ -145,7 +145,7 @@ class EnvConfig:
         self.lhs_kind = law0 if lhs is None else lhs
         if self.lhs_kind not in LHS_LAWS:
             raise ValueError(f"unknown lhs law {lhs!r}; accepted: {LHS_LAWS}")
-        if system == "cartpole" and self.lhs_kind not in (law0, "energy"):
+        if system == "cartpole" and lhs not in (None, "energy"):
             raise ValueError(f"lhs={lhs!r} does not apply to the cartpole: its LHS is its LQR "
                              "(set its weights with gains=(Q, R)) or lhs='energy' (swing-up)")
         if self.lhs_kind == "energy" and system not in SWINGUP_DESIGN:

@@ -159,7 +159,45 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
         control_period=control_period)
     if infos and "shield_intervened" in infos[0]:  # shield='cbf'
         out.update(shield_metrics(*(np.array([i[k] for i in infos]) for k in SHIELD_KEYS)))
+    if infos and "dmc_reward" in infos[0]:  # the swing-up tasks
+        out.update(swingup_metrics(np.array([i["dmc_reward"] for i in infos], float),
+                                   col("e_q"), control_period))
+    if infos and "energy" in infos[0]:  # energy=True
+        out.update(energy_metrics({k: np.array([i["energy"][k] for i in infos], float)
+                                   for k in infos[0]["energy"]}))
     return out
+
+
+#: a swing-up episode is up once its pole stays within this of upright to the episode's end (rad)
+UPRIGHT_BAND = 0.2
+
+
+def swingup_metrics(dmc_reward: np.ndarray, e_q: np.ndarray, control_period: float) -> dict:
+    """A swing-up episode's dm_control score (1000 x the mean of its per-step dm_control
+    swing-up reward: dm_control's 0-1000 scale for episodes of any length), upright_s: the time
+    from which the pole (the last dof) stays within UPRIGHT_BAND of upright (s; nan if it is
+    not up at the end) and upright_end: whether it is."""
+    inside = np.abs(e_q[:, -1]) < UPRIGHT_BAND
+    outside = np.flatnonzero(~inside)
+    up = bool(len(inside)) and bool(inside[-1])
+    start = 0 if not len(outside) else outside[-1] + 1
+    return {"dmc_score": float(1000.0 * np.mean(dmc_reward)),
+            "upright_s": float((start + 1) * control_period) if up else math.nan,
+            "upright_end": up}
+
+
+def energy_metrics(energy: dict[str, np.ndarray]) -> dict:
+    """An episode's energy ledger (info ``energy``, per step): the final supplied, dissipated
+    and external energy and residual (J), the largest |residual| over the episode and the
+    largest |H| (J), and their ratio energy_residual_rel."""
+    H_max = float(np.max(np.abs(energy["H"])))
+    res_max = float(np.max(np.abs(energy["residual"])))
+    return {"energy_supplied": float(energy["supplied"][-1]),
+            "energy_dissipated": float(energy["dissipated"][-1]),
+            "energy_external": float(energy["external"][-1]),
+            "energy_residual": float(energy["residual"][-1]),
+            "energy_residual_max": res_max, "energy_H_max": H_max,
+            "energy_residual_rel": res_max / H_max if H_max > 0 else math.nan}
 
 
 #: the shield's info entries, in the order shield_metrics takes them
@@ -304,13 +342,19 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
     keys = ("cost", "e_q", "e_pi", "u", "u_oracle", "soft_violation", "diverged")
     if vec.loop.step_info & set(SHIELD_KEYS):
         keys += SHIELD_KEYS
+    if "dmc_reward" in vec.loop.step_info:
+        keys += ("dmc_reward",)
+    ledger = "energy" in info
     trace: dict[str, list[np.ndarray]] = {k: [] for k in ("reward", *keys)}
+    trace.update({f"energy.{k}": [] for k in (info["energy"] if ledger else ())})
     while live.any():
         action = act_batch(policy, obs, info, rows=np.flatnonzero(live), fill=fill)
         obs, reward, term, trunc, info = vec.step(action)
         trace["reward"].append(np.array(reward, float))
         for k in keys:
             trace[k].append(np.array(info[k]))
+        for k, v in (info["energy"].items() if ledger else ()):
+            trace[f"energy.{k}"].append(np.array(v))
         length += live
         terminated |= live & term
         live &= ~(term | trunc)
@@ -328,6 +372,11 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
             diverged=bool(row["diverged"][-1]), control_period=Ts)
         if SHIELD_KEYS[0] in row:
             metrics.update(shield_metrics(*(row[k] for k in SHIELD_KEYS)))
+        if "dmc_reward" in row:
+            metrics.update(swingup_metrics(row["dmc_reward"].astype(float), flat(row["e_q"]), Ts))
+        if ledger:
+            metrics.update(energy_metrics({k.split(".", 1)[1]: v.astype(float)
+                                           for k, v in row.items() if k.startswith("energy.")}))
         rolls.append(Rollout(int(seed), metrics, e_q=flat(row["e_q"])))
     return rolls
 
@@ -410,6 +459,7 @@ def evaluate_policy(task: str, method: str, policy: Policy, *, episodes: int,
     one batch, the ``keep_traces`` traced episodes one after another on the single env).
 
     Returns (policy rollouts, oracle rollouts, the policy's env, for recordings)."""
+    env_kwargs = {"energy": True, **(env_kwargs or {})}  # eval.csv carries the energy ledger
     env = make_env(task, method, env_kwargs)
     oracle_env = make_env(task, "oracle", env_kwargs)
     seeds = eval_seeds(episodes)

@@ -49,11 +49,16 @@ CONFIGS = [
                                gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]], observe="q",
                                excitation=1.0, pe_weight=0.01, delay=1, torque_noise=0.2,
                                randomize={"coulomb": (0.0, 0.3)}, episode_seconds=0.5)),
+    # the swing-up (each row pumping or balancing on its own) and the energy ledger
+    ("dacph/PendulumSwingup-v1", dict(energy=True, friction={"coulomb": 0.3}, impulse=(2.0, 0.2),
+                                      episode_seconds=0.6)),
+    ("dacph/CartPoleSwingup-v1", dict(method="residual", energy=True, episode_seconds=0.4)),
 ]
 COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
             "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi",
             "cost", "p_error", "q_error", "theta_hat", "gain_design", "excitation",
-            "shield_intervened", "shield_infeasible", "shield_violation")
+            "shield_intervened", "shield_infeasible", "shield_violation", "swingup_mode",
+            "dmc_reward")
 
 
 def _close(a, b, what):
@@ -98,6 +103,8 @@ def _run_pair(env_id, kwargs, steps, seed=5, options=None, action_noise=1.0):
             for k in COMPARED:
                 if k in inf:
                     _close(info_v[k][i], inf[k], f"info {k} at {where}")
+            for k, v in inf.get("energy", {}).items():
+                _close(info_v["energy"][k][i], v, f"info energy {k} at {where}")
             if inf["reward_terms"]:  # a step, not an autoreset: batched terms against the single env's
                 for k, v in info_v["reward_terms"].items():
                     assert v[i] == pytest.approx(inf["reward_terms"].get(k, 0.0), rel=1e-9, abs=1e-9), (where, k)

@@ -1,6 +1,7 @@
 """Record the single environment's golden trajectories (tests/envs/test_golden.py replays them).
 
     .venv/bin/python tests/envs/golden/make_golden.py      # writes tests/envs/golden/golden.npz
+    .venv/bin/python tests/envs/golden/make_golden.py --new   # adds the configurations it lacks
 
 Every feature of the environment alone, and in the combinations the experiments use, on the
 pendulum, the cart-pole, arm2 and a chain: a few short episodes each, through falls, time limits
@@ -9,7 +10,7 @@ the generator's stream). Actions are the LHS input plus clipped Gaussian noise, 
 trajectory so that a replay applies exactly the same inputs.
 
 Per configuration the file holds the actions, the observations, rewards and ends, and every info
-entry (``reward_terms`` flattened to ``reward_terms.<term>``) as a float array with a mask of the
+entry (``reward_terms`` flattened to ``reward_terms.<term>``, ``energy`` to ``energy.<entry>``) as a float array with a mask of the
 records that carry it, plus each key's Python type: the info contract. Regenerate it only when a
 change is meant to move the trajectories, and say so in CHANGELOG.md.
 """
@@ -124,6 +125,11 @@ CONFIGS: dict[str, tuple[str, dict, int, float]] = {
     "pendulum-adaptive-schedule": ("dacph/Pendulum-v0", dict(mass_scale=1.2, adaptive=True,
                                                              gain_schedule=_SCHEDULE,
                                                              episode_seconds=0.5), 40, 0.5),
+    # the energy ledger: with Coulomb friction and the impulse's external work; a swing-up
+    "pendulum-energy": ("dacph/Pendulum-v0", dict(energy=True, friction={"coulomb": 0.3},
+                                                  impulse=(2.0, 0.2), episode_seconds=0.6), 40, 1.0),
+    "cartpole-swingup-hard-energy": ("cartpole-swingup-hard", dict(energy=True, method="e2e",
+                                                                   episode_seconds=0.5), 40, 0.3),
     "pendulum-everything": ("dacph/Pendulum-v0", dict(observe="q", excitation=_EXC, pe_weight=0.01,
                                                       shield="cbf", mass_scale=1.2, adaptive=True,
                                                       gain_schedule=_SCHEDULE, **_DIST,
@@ -147,8 +153,8 @@ def make_env(target: str, kwargs: dict):
 def _flat(info: dict) -> dict:
     out = {}
     for k, v in info.items():
-        if k == "reward_terms":
-            out.update({f"reward_terms.{t}": x for t, x in v.items()})
+        if isinstance(v, dict):  # reward_terms, energy
+            out.update({f"{k}.{t}": x for t, x in v.items()})
         else:
             out[k] = v
     return out
@@ -219,9 +225,16 @@ def pack(actions, records) -> dict[str, np.ndarray]:
     return out
 
 
-def main() -> None:
+def main(new_only: bool = False) -> None:
+    """Record every configuration; ``new_only``: keep the file's and record those it lacks."""
     arrays = {}
+    if new_only:
+        with np.load(HERE / "golden.npz") as old:
+            arrays = {k: old[k] for k in old.files}
+    have = {k.split("|", 1)[0] for k in arrays}
     for name, (target, kwargs, steps, noise) in CONFIGS.items():
+        if name in have:
+            continue
         actions, records = run(name)
         ends = sum(r[3] or r[4] for r in records)
         falls = sum(r[3] for r in records)
@@ -232,4 +245,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(new_only="--new" in sys.argv[1:])
