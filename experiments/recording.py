@@ -21,7 +21,9 @@ Entities of a rollout (names are escaped with ``rr.escape_entity_path_part``)
         bodies' poses at ``q_d`` (``mj_kinematics``) at ``world/target/{body}``, and the end
         effectors (``tip_points``) as points at ``world/target/tip``. Rows as for ``signals``.
     ``signals/...``
-        Scalars from the per-step ``info`` dicts, one entity per component (see ``_SIGNALS``).
+        Scalars from the per-step ``info`` dicts, one entity per component (see ``_SIGNALS``);
+        ``signals/energy/{H, supplied, dissipated, external, residual}``: H and, with the
+        energy ledger (env keyword ``energy=True``), its entries in J.
         ``infos[t]`` is what ``env.step`` returned after step ``t``, so it is logged at
         ``step = t + 1`` and ``sim_time = times[t + 1]``: ``T`` rows, or ``T + 1`` when a
         ``reset_info`` is given (logged at step 0).
@@ -724,6 +726,8 @@ def _info_value(row: Mapping[str, Any], key: str) -> Any | None:
     ``reward_terms``, as the env computes it) derived when absent, and ``reward_terms/NAME``."""
     if key.startswith("reward_terms/"):
         return (row.get("reward_terms") or {}).get(key.removeprefix("reward_terms/"))
+    if key.startswith("energy/"):  # the energy ledger's entries (env keyword energy=True)
+        return (row.get("energy") or {}).get(key.removeprefix("energy/"))
     if key == "reward" and key not in row and row.get("reward_terms"):
         try:
             return sum(float(v) for v in row["reward_terms"].values())
@@ -758,6 +762,8 @@ def _signal_columns(
             out[f"{prefix}/{i}"] = (idx, values[:, i])
     terms = sorted({str(name) for r in rows for name in (r.get("reward_terms") or {})})
     scalars = [("H", "signals/energy/H"), ("reward", "signals/reward/total")]
+    scalars += [(f"energy/{k}", f"signals/energy/{k}")
+                for k in ("supplied", "dissipated", "external", "residual")]
     scalars += [(f"reward_terms/{n}", f"signals/reward/{_esc(n)}") for n in terms]
     for key, entity in scalars:
         idx, values = gather(key)

@@ -127,9 +127,10 @@ def conditions(task: str, env_kwargs: dict[str, Any] | None = None) -> list[Cond
 def retuned_gains(env, factor: float):
     """The env's LHS design made ``factor`` times as fast: for the momentum law and computed
     torque (K21, K22) -> (factor^2 K21, factor K22) (natural frequency x factor, same damping
-    ratio); for the cart-pole's LQR (Q, R) -> (Q, R / factor^4) (a cheaper input, a faster loop)."""
+    ratio); for the cart-pole's LQR (Q, R) -> (Q, R / factor^4) (a cheaper input, a faster loop).
+    The energy-shaping law (lhs='energy') retunes its balancing law's gains the same way."""
     a, b = env.gains
-    if env.lhs_law == "lqr":
+    if env.lhs_law == "lqr" or env.system == "cartpole":
         return (np.asarray(a, float).tolist(), float(np.asarray(b, float)) / factor ** 4)
     return ((np.asarray(a, float) * factor ** 2).tolist(), (np.asarray(b, float) * factor).tolist())
 

@@ -98,3 +98,22 @@ def test_the_evaluation_reports_the_ledger_and_dm_controls_score():
     for a, b in zip(rolls, seq):
         for k, v in a.metrics.items():
             assert b.metrics[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+
+
+def test_the_ledger_is_a_rerun_panel(tmp_path):
+    from experiments import recording  # noqa: PLC0415
+
+    env = envs.make("pendulum-swingup", energy=True, episode_seconds=0.5)
+    _, info = env.reset(seed=0)
+    qpos, times, infos, done = [info["qpos"]], [info["time"]], [], False
+    while not done:
+        _, _, te, tr, info = env.step(info["next_u_lhs"])
+        qpos.append(info["qpos"])
+        times.append(info["time"])
+        infos.append(info)
+        done = te or tr
+    path = recording.save_rollout(tmp_path / "r.rrd", env.unwrapped.mj_model,
+                                  qpos=np.array(qpos), times=np.array(times), infos=infos)
+    counts = recording.read_recording(path)
+    for k in ("H", "supplied", "dissipated", "external", "residual"):
+        assert counts[f"signals/energy/{k}"] == len(infos)

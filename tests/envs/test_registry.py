@@ -47,6 +47,17 @@ def test_hard_variants_make_learning_the_rhs_matter(name):
     assert ref["lhs"] >= 1.5 * ref["oracle"], (name, ref)
 
 
+@pytest.mark.parametrize("name", ["pendulum-swingup", "cartpole-swingup"])
+def test_the_energy_shaping_lhs_swings_up_and_balances_from_every_evaluation_state(name):
+    """The nominal swing-up tasks' lhs alone: from hanging to upright (within 0.2 rad to the
+    episode's end) within 10 s on all 50 evaluation states; on the hard variants it does not
+    (test_hard_variants_make_learning_the_rhs_matter)."""
+    rolls = _rollouts(name, "lhs")
+    assert len(rolls) == 50 and all(r.metrics["upright_end"] for r in rolls)
+    assert max(r.metrics["upright_s"] for r in rolls) < 10.0
+    assert not any(r.metrics["hard_violation"] for r in rolls)
+
+
 def test_the_hard_arms_oracle_holds_on_every_evaluation_state():
     """arm2-hard's motors are sized for its gear error: the oracle, which inverts the RHS, never
     saturates into a fall (with -30 % on 10 N.m motors it fell from 8 of the 50 states), so its
