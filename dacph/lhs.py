@@ -73,6 +73,15 @@ def _require_hurwitz(A: np.ndarray, what: str, *, marginal: int = 0) -> np.ndarr
     return eig
 
 
+def lyapunov_matrix(K_s: np.ndarray) -> np.ndarray:
+    """P > 0 with K_s^T P + P K_s = -I: V(x) = x^T P x decreases along xdot = K_s x (the
+    design's closed loop, Hurwitz by construction)."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    P = solve_continuous_lyapunov(K_s.T, -np.eye(len(K_s)))
+    return 0.5 * (P + P.T)
+
+
 class MomentumLHS:
     """The paper's momentum-form LHS law for fully actuated systems.
 
@@ -154,6 +163,16 @@ class MomentumLHS:
             out = out + Z @ self.K_Ip.T
         return out
 
+    def lyapunov_batch(self, Q, P, ref: Reference, QD) -> np.ndarray:
+        """The design's Lyapunov function of every row (N,): V = x^T P x, x = (e_q, e_p), P
+        from K_s^T P + P K_s = -I (the closed loop the law gives the conservative model about
+        q_check; the integrator's state is left out)."""
+        if not hasattr(self, "_P_lyap"):
+            self._P_lyap = lyapunov_matrix(self.K_s)
+        E_p = P - self.model.momentum_batch(ref.q, ref.qdot) if ref.moving else P
+        X = np.concatenate([Q - ref.q, E_p], axis=1)
+        return np.vecdot(X @ self._P_lyap, X)
+
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         """Integrate zdot = (e_q, e_p) over dt seconds (forward Euler, zero-order hold)."""
         if self.K_Ip is not None:
@@ -188,6 +207,14 @@ class ComputedTorqueLHS:
         else:  # set points: the same sum without the zero feed-forward terms
             qddot = (Q - ref.q) @ self.Kp.T + QD @ self.Kd.T
         return self.model.rnea_batch(Q, QD, qddot)
+
+    def lyapunov_batch(self, Q, P, ref: Reference, QD) -> np.ndarray:
+        """The design's Lyapunov function of every row (N,): V = x^T P x, x = (e_q, e_qdot),
+        K_s^T P + P K_s = -I (the closed loop is exactly K_s on the nominal model)."""
+        if not hasattr(self, "_P_lyap"):
+            self._P_lyap = lyapunov_matrix(self.K_s)
+        X = np.concatenate([Q - ref.q, QD - ref.qdot], axis=1)
+        return np.vecdot(X @ self._P_lyap, X)
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         pass
@@ -230,6 +257,7 @@ class LQRLHS:
         if integral is None:
             P = solve_continuous_are(self.A, self.B_lin, Q, R)
             self.K = np.linalg.solve(R, self.B_lin.T @ P)
+            self._P_lyap = P  # the LQR's value function: its Lyapunov function
         else:
             w_i = np.broadcast_to(np.asarray(integral, float), (n,))
             if not (np.isfinite(w_i).all() and (w_i >= 0).all() and (w_i > 0).any()):
@@ -271,6 +299,15 @@ class LQRLHS:
         E = np.concatenate([Q - ref.q, QD - ref.qdot], axis=1)
         out = (self.w_eq - E @ self.K.T) @ self.model.B.T
         return out if self.K_Ip is None else out + Z @ self.K_Ip.T
+
+    def lyapunov_batch(self, Q, P, ref: Reference, QD) -> np.ndarray:
+        """The design's Lyapunov function of every row (N,): V = e^T P e, e = (q - q_d,
+        qdot - qdot_d), P the Riccati solution (the LQR's cost to go on the linearized loop;
+        with the integral, the solution of K_s^T P + P K_s = -I of its (q, qdot) loop)."""
+        if not hasattr(self, "_P_lyap"):
+            self._P_lyap = lyapunov_matrix(self.K_s)
+        X = np.concatenate([Q - ref.q, QD - ref.qdot], axis=1)
+        return np.vecdot(X @ self._P_lyap, X)
 
     def advance(self, q, p, ref: Reference, dt: float) -> None:
         """Integrate zdot = (e_q, e_p) over dt seconds (forward Euler; only e_q's integrated

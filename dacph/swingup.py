@@ -100,6 +100,11 @@ class EnergyPump:
                          - M[c, p] * h[p] / M[p, p])
         return out
 
+    def lyapunov_batch(self, Q, P, ref: Reference, QD) -> np.ndarray:
+        """The pump's Lyapunov function of every row (N,): V = (E - E*)^2 / 2 (J^2), which
+        the conservative closed loop does not increase."""
+        return 0.5 * self.energy_error(Q, QD) ** 2
+
     def pi_c(self, q, p, ref: Reference, qdot=None) -> np.ndarray:
         qdot = self.model.velocity(q, p) if qdot is None else qdot
         return self.pi_c_batch(np.asarray(q, float)[None], None, ref, np.asarray(qdot, float)[None])[0]

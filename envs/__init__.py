@@ -70,6 +70,8 @@ KEYWORDS = {
     "switch_penalty": "reward charged per change of design (default 0.1); gain_schedule only",
     "energy": "True: the energy ledger, info energy = {H, supplied, dissipated, external, "
               "residual} in J from the episode's start (the plant steps substep by substep)",
+    "certificate": "True: the LHS design's Lyapunov function along the rollout, info lyapunov and "
+                   "lyapunov_change (V at the period's end minus at its start, same law)",
     "task": "arms: reach | track; pendulum and cart-pole: balance | swingup (from hanging, "
             "the pole's angle wrapped, info dmc_reward)",
     "n_links": "ArmN: 2..10",

@@ -438,22 +438,13 @@ class SwingupTask:
 
 class PendulumSwingupTask(SwingupTask, PendulumTask):
     """Swing the pendulum up from hanging and balance it upright (dm_control's
-    pendulum.swingup): no soft limit and no fall (the pole may turn over), the paper's cost
-    weights on the wrapped angle."""
+    pendulum.swingup): no soft limit and no fall (the pole may turn over; its wrapped angle
+    never leaves the hard limit pi), the paper's cost weights on the wrapped angle."""
 
     def __init__(self, *, hanging_offset=0.2, fall="none", soft_limit=np.inf,
-                 fall_limit=np.inf, **kw):
+                 fall_limit=np.pi, **kw):
         super().__init__(fall=fall, soft_limit=soft_limit, fall_limit=fall_limit, **kw)
         self._swingup(0, hanging_offset)
-
-    def boundary_cost(self, weights=None, *, holding=True):
-        """The pendulum hanging (e_q = pi) and the largest holding effort: what staying costs
-        at worst (the swing-up pendulum has no fall, so this is never charged by default)."""
-        w = self.W if weights is None else weights
-        return w.q * np.pi ** 2 + (w.u * self.u_hold_sq if holding else 0.0)
-
-    def box_states(self, rng, k: int = 2048):
-        return np.linspace(-np.pi, np.pi, k)[:, None]
 
     def dmc_reward_batch(self, Q, QD, u_unit) -> np.ndarray:
         """dm_control's pendulum.swingup reward of every row: 1 within 8 degrees of upright."""
@@ -463,26 +454,11 @@ class PendulumSwingupTask(SwingupTask, PendulumTask):
 class CartPoleSwingupTask(SwingupTask, CartPoleTask):
     """Swing the cart-pole's pole up from hanging and balance it with the cart near 0
     (dm_control's cartpole.swingup): the cart's soft limit and rail end as on the balancing
-    task, the pole free to turn over; its angle is wrapped."""
+    task; the pole may turn over (its wrapped angle never leaves the hard limit pi)."""
 
-    def __init__(self, *, hanging_offset=0.2, fall_limit=2.4, soft_limit=1.0, **kw):
-        Task.__init__(self, 2, reward=kw.pop("reward", "state"), weights=kw.pop("weights", None),
-                      cost_weights=self.COST, soft_limit=soft_limit, fall_limit=fall_limit,
-                      fall=kw.pop("fall", "terminate"),
-                      tolerance_margin=kw.pop("tolerance_margin", 0.1),
-                      tolerance_sigmoid=kw.pop("tolerance_sigmoid", "gaussian"),
-                      limited_dofs=[0])
-        if kw:
-            raise TypeError(f"unexpected keywords {sorted(kw)}")
+    def __init__(self, *, hanging_offset=0.2, fall_limit=(2.4, np.pi), **kw):
+        super().__init__(fall_limit=fall_limit, **kw)
         self._swingup(1, hanging_offset)
-
-    def boundary_cost(self, weights=None, *, holding=True):
-        """The cart at the rail's end with the pole hanging (e_q = (2.4, pi)), the soft
-        penalty there and the largest holding effort."""
-        w = self.W if weights is None else weights
-        q = np.array([float(self.fall_limit[0]), 0.0])
-        effort = w.u * self.u_hold_sq if holding else 0.0
-        return w.q * (q[0] ** 2 + np.pi ** 2) + w.constraint * self.constraint(q) + effort
 
     def dmc_reward_batch(self, Q, QD, u_unit) -> np.ndarray:
         """dm_control's smooth cartpole.swingup reward of every row: upright x small control

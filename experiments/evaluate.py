@@ -165,7 +165,25 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
     if infos and "energy" in infos[0]:  # energy=True
         out.update(energy_metrics({k: np.array([i["energy"][k] for i in infos], float)
                                    for k in infos[0]["energy"]}))
+    if infos and "lyapunov_change" in infos[0]:  # certificate=True
+        out.update(certificate_metrics(np.array([i["lyapunov_change"] for i in infos], float)))
     return out
+
+
+#: a period's Lyapunov change up to this counts as no increase (rounding at the equilibrium)
+LYAPUNOV_TOLERANCE = 1e-9
+
+
+def certificate_metrics(change: np.ndarray) -> dict:
+    """An episode's stability certificate from its per-period change of the LHS design's
+    Lyapunov function (info ``lyapunov_change``): lyapunov_decrease_share, the share of the
+    periods in which it did not increase (by more than LYAPUNOV_TOLERANCE), and
+    lyapunov_max_increase, its largest increase in one period (negative if it always fell)."""
+    change = change[np.isfinite(change)]
+    if not len(change):
+        return {"lyapunov_decrease_share": math.nan, "lyapunov_max_increase": math.nan}
+    return {"lyapunov_decrease_share": float(np.mean(change <= LYAPUNOV_TOLERANCE)),
+            "lyapunov_max_increase": float(np.max(change))}
 
 
 #: a swing-up episode is up once its pole stays within this of upright to the episode's end (rad)
@@ -345,6 +363,8 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
     if "dmc_reward" in vec.loop.step_info:
         keys += ("dmc_reward",)
     ledger = "energy" in info
+    if "lyapunov_change" in info:
+        keys += ("lyapunov_change",)
     trace: dict[str, list[np.ndarray]] = {k: [] for k in ("reward", *keys)}
     trace.update({f"energy.{k}": [] for k in (info["energy"] if ledger else ())})
     while live.any():
@@ -374,6 +394,8 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
             metrics.update(shield_metrics(*(row[k] for k in SHIELD_KEYS)))
         if "dmc_reward" in row:
             metrics.update(swingup_metrics(row["dmc_reward"].astype(float), flat(row["e_q"]), Ts))
+        if "lyapunov_change" in row:
+            metrics.update(certificate_metrics(row["lyapunov_change"].astype(float)))
         if ledger:
             metrics.update(energy_metrics({k.split(".", 1)[1]: v.astype(float)
                                            for k, v in row.items() if k.startswith("energy.")}))
@@ -459,7 +481,8 @@ def evaluate_policy(task: str, method: str, policy: Policy, *, episodes: int,
     one batch, the ``keep_traces`` traced episodes one after another on the single env).
 
     Returns (policy rollouts, oracle rollouts, the policy's env, for recordings)."""
-    env_kwargs = {"energy": True, **(env_kwargs or {})}  # eval.csv carries the energy ledger
+    # eval.csv carries the energy ledger and the stability certificate
+    env_kwargs = {"energy": True, "certificate": True, **(env_kwargs or {})}
     env = make_env(task, method, env_kwargs)
     oracle_env = make_env(task, "oracle", env_kwargs)
     seeds = eval_seeds(episodes)

@@ -5,6 +5,7 @@ hooks of those in use in this order (so, within a stage, the draws from a row's 
 in this order too). A new feature is one file here and one entry below.
 """
 from .adaptive import Adaptive
+from .certificate import Certificate
 from .base import HOOKS, Component
 from .delay import Delay
 from .energy import ENERGY_KEYS, Energy
@@ -21,6 +22,6 @@ from .swingup import Swingup
 from .torque_noise import TorqueNoise
 
 COMPONENTS = (Randomize, MassScale, Adaptive, Excitation, PEReward, Schedule, Shield, Delay,
-              TorqueNoise, Impulse, ObsNoise, Observer, Swingup, Energy)
+              TorqueNoise, Impulse, ObsNoise, Observer, Swingup, Energy, Certificate)
 
 __all__ = ["COMPONENTS", "ENERGY_KEYS", "HOOKS", "RANDOMIZABLE", "Component"]

@@ -52,13 +52,16 @@ CONFIGS = [
     # the swing-up (each row pumping or balancing on its own) and the energy ledger
     ("dacph/PendulumSwingup-v1", dict(energy=True, friction={"coulomb": 0.3}, impulse=(2.0, 0.2),
                                       episode_seconds=0.6)),
-    ("dacph/CartPoleSwingup-v1", dict(method="residual", energy=True, episode_seconds=0.4)),
+    ("dacph/CartPoleSwingup-v1", dict(method="residual", energy=True, certificate=True,
+                                      episode_seconds=0.4)),
+    ("dacph/Pendulum-v0", dict(certificate=True, gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]],
+                               episode_seconds=0.6)),
 ]
 COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
             "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi",
             "cost", "p_error", "q_error", "theta_hat", "gain_design", "excitation",
             "shield_intervened", "shield_infeasible", "shield_violation", "swingup_mode",
-            "dmc_reward")
+            "dmc_reward", "lyapunov", "lyapunov_change")
 
 
 def _close(a, b, what):
