@@ -180,15 +180,18 @@ _SPECS = [
              "pendulum.swingup; energy-shaping LHS)",
              "energy pumping toward the upright's energy, then the momentum law within 0.3 rad "
              "of upright (hysteresis: back to pumping past 0.8 rad); starts hanging within "
-             "+-0.2 rad, the cost on the wrapped angle to upright; the lhs swings up within "
-             "4 s from every evaluation state; no fall, the pole may turn over",
+             "+-0.2 rad, the cost on the wrapped angle to upright; the lhs is up (within 0.2 "
+             "rad to the end) within 4.2 s from every one of the 50 evaluation states; no fall, "
+             "the pole may turn over; 45 episodes (DAC seed 0: 0.77x the oracle on the "
+             "validation states after 8)",
              tags=("swingup", "pendulum")),
     TaskSpec("pendulum-swingup-hard", "dacph/PendulumSwingup-v1",
              {**_SWINGUP, **_PENDULUM_SWINGUP_HARD}, 45,
              "pendulum-swingup with Coulomb friction 0.5 N.m, a -20 % gear error and a 5 N.m "
              "torque limit, below the static hold torque (it must pump)",
              "an RHS the LHS does not know: the balance, short of gravity by the gear error, "
-             "never holds the upright under lhs; the oracle swings up and holds",
+             "never holds the upright under lhs (up on none of the 50 evaluation states, 2.18x "
+             "the oracle); the oracle is up on all within 4.6 s",
              tags=("swingup", "pendulum", "hard")),
     TaskSpec("cartpole-swingup", "dacph/CartPoleSwingup-v1", _SWINGUP, 45,
              "swing the cart-pole's pole up from hanging and balance it with the cart near 0 "
@@ -196,14 +199,16 @@ _SPECS = [
              "pole energy pumping through the cart's acceleration (collocated partial feedback "
              "linearization) with the cart pulled to 0, then the cart-pole's LQR within 0.3 rad "
              "(back to pumping past 0.6 rad); starts hanging within +-0.2 rad; the cart leaving "
-             "|x| > 2.4 m ends the episode",
+             "|x| > 2.4 m ends the episode; the lhs is up within 3.5 s from every one of the 50 "
+             "evaluation states",
              tags=("swingup", "cartpole", "underactuated")),
     TaskSpec("cartpole-swingup-hard", "dacph/CartPoleSwingup-v1",
              {**_SWINGUP, **_CARTPOLE_HARD}, 45,
              "cartpole-swingup with cartpole-hard's 1 N Coulomb friction on the cart and -30 % "
              "gear error",
              "an RHS the LHS does not know: the pumping and the balance deliver 70 % of the "
-             "force and lose 1 N to Coulomb friction",
+             "force and lose 1 N to Coulomb friction (lhs up at the end on 39 of the 50 "
+             "evaluation states, 2.07x the oracle, which is up on all within 4.3 s)",
              tags=("swingup", "cartpole", "underactuated", "hard")),
     TaskSpec("arm2-reach", "dacph/Arm2-v0", {**_ARMS, **_ARM2_SIZED}, 45,
              "planar 2-link arm: reach and hold random joint targets (momentum LHS with LQR gains "
@@ -255,10 +260,10 @@ _REFERENCE = {
     "pendulum-hard": {"lhs": 1173.643669, "oracle": 134.8464914},
     "cartpole": {"lhs": 3.892904071, "oracle": 3.889780903},
     "cartpole-hard": {"lhs": 21.93639286, "oracle": 13.26135584},
-    "pendulum-swingup": {"lhs": 0.0, "oracle": 0.0},
-    "pendulum-swingup-hard": {"lhs": 0.0, "oracle": 0.0},
-    "cartpole-swingup": {"lhs": 0.0, "oracle": 0.0},
-    "cartpole-swingup-hard": {"lhs": 0.0, "oracle": 0.0},
+    "pendulum-swingup": {"lhs": 427.9053386, "oracle": 417.2764058},
+    "pendulum-swingup-hard": {"lhs": 1314.908113, "oracle": 603.6837716},
+    "cartpole-swingup": {"lhs": 728.4958102, "oracle": 654.4892565},
+    "cartpole-swingup-hard": {"lhs": 1562.333491, "oracle": 753.027617},
     "arm2-reach": {"lhs": 146.0490213, "oracle": 147.0934975},
     "arm2-track": {"lhs": 294.0665422, "oracle": 300.4286639},
     "arm2-hard": {"lhs": 1003.7085, "oracle": 535.6981022},

@@ -62,7 +62,7 @@ def cmd_list() -> None:
         print(f"  {name:<14} {spec.episodes:>6} {env.max_steps:>5} {env.control_period:>6g} "
               f"{env.task.reward_mode:<16} {ref.get('lhs', float('nan')):>9.4g} "
               f"{ref.get('oracle', float('nan')):>9.4g} {ratio:>10}  {fr}")
-        law = type(env.lhs).__name__.replace("LHS", "")
+        law = type(env.loop.cfg.lhs).__name__.replace("LHS", "")
         law += " (LQR gains)" if spec.kwargs.get("gains") == "lqr" else ""
         law += " + integrator" if getattr(env.lhs, "K_Ip", None) is not None else ""
         print(f"  {'':<14} {spec.env_id}: {spec.description}; LHS {law}; cost weights "

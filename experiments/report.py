@@ -133,6 +133,21 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
          f"- note: the oracle u* is not the optimum of the `{env['reward']}` reward (it pays "
          f"effort the reward may rate otherwise), so a cost ratio below 1 is possible."),
     ]
+    if "eval_dmc_score_mean" in s:  # the swing-up tasks
+        lines.append(f"- dm_control's swing-up score {s['eval_dmc_score_mean']:.1f} of 1000 "
+                     f"(oracle {s.get('oracle_dmc_score_mean', float('nan')):.1f}); up at the "
+                     f"end from {100 * s.get('eval_upright_end_mean', float('nan')):.0f} % of "
+                     f"the states")
+    if "eval_energy_supplied_mean" in s:  # the energy ledger
+        lines.append(f"- energy ledger, per episode: supplied {s['eval_energy_supplied_mean']:.3f} "
+                     f"J, dissipated {s['eval_energy_dissipated_mean']:.3f} J, largest |residual| "
+                     f"{s['eval_energy_residual_rel_mean']:.1e} of the largest |H| (mean)")
+    if "eval_lyapunov_decrease_share_mean" in s:  # the stability certificate
+        lines.append(f"- stability certificate: the LHS design's Lyapunov function did not "
+                     f"increase in {100 * s['eval_lyapunov_decrease_share_mean']:.1f} % of the "
+                     f"periods (oracle {100 * s.get('oracle_lyapunov_decrease_share_mean', float('nan')):.1f} "
+                     f"%); largest increase in one period {s['eval_lyapunov_max_increase_mean']:.3g} "
+                     f"(episode mean)")
     if s.get("select") == "best":
         last = s.get("last_policy", {})
         lines.append(f"- reported policy: the one selected on {len(s.get('validation_seeds', []))} "
