@@ -104,8 +104,10 @@ FOV_Y = math.radians(55.0)
 """Vertical field of view of Rerun's 3D eye (``Eye::DEFAULT_FOV_Y`` in the viewer)."""
 VIEW_ASPECT = 1.0
 """Width / height assumed for the 3D view of the default blueprint when framing the robot."""
-COMPARISON_VIEW_ASPECT = 2.0
-"""Width / height assumed for the full-width 3D view of a comparison."""
+COMPARISON_VIEW_ASPECT = 3.5
+"""Width / height assumed for the full-width 3D view of a comparison: the top half of the
+window, about 3.9 in the web viewer at 1600 x 900 (with 2, five pendulums filled the middle
+half of the view's width and a quarter of its height)."""
 FRAME_MARGIN = 1.15
 """Slack around the framed box (1 = the box's edge touches the view's edge)."""
 COMPARISON_SPACING = 1.2

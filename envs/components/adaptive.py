@@ -26,6 +26,9 @@ class Adaptive(Component):
         refuse_unless(adaptive, "adaptive=True", adaptation_gain=adaptation_gain)
         if not adaptive:
             return None
+        if cfg.lhs_kind == "energy":
+            raise ValueError("adaptive applies to the momentum and computed-torque LHS laws, "
+                             "not the energy-shaping swing-up law")
         if cfg.system == "cartpole":
             raise ValueError("adaptive applies to the momentum and computed-torque LHS laws; "
                              "the cart-pole's LQR is designed once on the nominal model")

@@ -27,9 +27,9 @@ class Schedule(Component):
         if cfg.method not in ("dac", "residual"):
             raise ValueError(f"gain_schedule applies to methods dac and residual (their input "
                              f"follows Pi_c), got method {cfg.method!r}")
-        if cfg.system == "cartpole":
+        if cfg.system == "cartpole" or cfg.lhs_kind == "energy":
             raise ValueError("gain_schedule applies to the momentum and computed-torque laws, "
-                             "not the cart-pole's LQR")
+                             "not the cart-pole's LQR or the energy-shaping swing-up law")
         if cfg.given_gains is not None:
             raise ValueError("give the designs in gain_schedule (its first is the starting one), "
                              "not gains as well")

@@ -119,6 +119,10 @@ def test_swingup_keywords_are_checked():
         envs.DACEnv("cartpole", lhs="momentum")
     with pytest.raises(ValueError, match="unknown arm task 'swingup'"):
         envs.DACEnv("arm2", task="swingup")
+    with pytest.raises(ValueError, match="gain_schedule applies .* not .* the energy-shaping"):
+        envs.DACEnv("pendulum", lhs="energy", gain_schedule=[[-1, -2], [-4, -4]])
+    with pytest.raises(ValueError, match="adaptive applies .* not the energy-shaping"):
+        envs.DACEnv("pendulum", lhs="energy", adaptive=True)
 
 
 def test_wrap_angle():
