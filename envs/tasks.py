@@ -101,6 +101,8 @@ class Task(ABC):
 
     #: the target moves between or within episodes (the arms): dac and residual observe it
     TARGET_VARIES = False
+    #: the dofs whose angle the environment wraps to [-pi, pi) (the swing-up tasks' pole)
+    wrapped: np.ndarray | None = None
 
     def __init__(self, n: int, *, reward: str, weights, cost_weights: RewardWeights, soft_limit,
                  fall_limit, fall: str, tolerance_margin: float,
@@ -404,3 +406,66 @@ class ArmTask(Task):
         arrays broadcast, so rows of a batch work too."""
         a, w, s = self.amplitude, self.omega, self.omega * t + phase
         return q_d + a * np.sin(s), a * w * np.cos(s), -a * w**2 * np.sin(s)
+
+
+#: dm_control's swing-up rewards: the pendulum's pole within 8 degrees of upright (suite
+#: pendulum.swingup), the cart-pole's smooth product of upright, centered, small control and
+#: small velocity (suite cartpole.swingup)
+DMC_PENDULUM_COSINE = float(np.cos(np.deg2rad(8.0)))
+
+
+class SwingupTask:
+    """What the swing-up tasks add to their balancing task: episodes start hanging (the pole
+    at pi plus a small random offset, at rest), the pole's angle is wrapped to [-pi, pi) so
+    that the evaluation cost is on the upright target from either side, and dm_control's
+    swing-up reward of a step (:meth:`dmc_reward_batch`, in [0, 1]) is reported beside the
+    cost. ``pole``: the wrapped hinge; ``hanging_offset``: the offset's range (rad)."""
+
+    TASK = "swingup"
+
+    def _swingup(self, pole: int, hanging_offset: float):
+        if not (np.isfinite(hanging_offset) and 0 <= hanging_offset < np.pi):
+            raise ValueError(f"hanging_offset must be in [0, pi) rad, got {hanging_offset!r}")
+        self.pole, self.hanging_offset = pole, float(hanging_offset)
+        #: the dofs whose angle the environment wraps to [-pi, pi) before anything reads it
+        self.wrapped = np.array([pole])
+
+    def initial_state(self, rng):
+        q = np.zeros(self.n)
+        q[self.pole] = np.pi + rng.uniform(-self.hanging_offset, self.hanging_offset)
+        return q, np.zeros(self.n)
+
+
+class PendulumSwingupTask(SwingupTask, PendulumTask):
+    """Swing the pendulum up from hanging and balance it upright (dm_control's
+    pendulum.swingup): no soft limit and no fall (the pole may turn over; its wrapped angle
+    never leaves the hard limit pi), the paper's cost weights on the wrapped angle."""
+
+    def __init__(self, *, hanging_offset=0.2, fall="none", soft_limit=np.inf,
+                 fall_limit=np.pi, **kw):
+        super().__init__(fall=fall, soft_limit=soft_limit, fall_limit=fall_limit, **kw)
+        self._swingup(0, hanging_offset)
+
+    def dmc_reward_batch(self, Q, QD, u_unit) -> np.ndarray:
+        """dm_control's pendulum.swingup reward of every row: 1 within 8 degrees of upright."""
+        return dm_rewards.tolerance(np.cos(Q[:, 0]), bounds=(DMC_PENDULUM_COSINE, 1.0))
+
+
+class CartPoleSwingupTask(SwingupTask, CartPoleTask):
+    """Swing the cart-pole's pole up from hanging and balance it with the cart near 0
+    (dm_control's cartpole.swingup): the cart's soft limit and rail end as on the balancing
+    task; the pole may turn over (its wrapped angle never leaves the hard limit pi)."""
+
+    def __init__(self, *, hanging_offset=0.2, fall_limit=(2.4, np.pi), **kw):
+        super().__init__(fall_limit=fall_limit, **kw)
+        self._swingup(1, hanging_offset)
+
+    def dmc_reward_batch(self, Q, QD, u_unit) -> np.ndarray:
+        """dm_control's smooth cartpole.swingup reward of every row: upright x small control
+        x small velocity x centered, the control as a share of the motor's range."""
+        upright = (np.cos(Q[:, 1]) + 1.0) / 2.0
+        centered = (1.0 + dm_rewards.tolerance(Q[:, 0], margin=2.0)) / 2.0
+        small_control = (4.0 + dm_rewards.tolerance(u_unit[:, 0], margin=1.0, value_at_margin=0.0,
+                                                    sigmoid="quadratic")) / 5.0
+        small_velocity = (1.0 + dm_rewards.tolerance(QD[:, 1], margin=5.0)) / 2.0
+        return upright * small_control * small_velocity * centered

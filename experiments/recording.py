@@ -21,7 +21,9 @@ Entities of a rollout (names are escaped with ``rr.escape_entity_path_part``)
         bodies' poses at ``q_d`` (``mj_kinematics``) at ``world/target/{body}``, and the end
         effectors (``tip_points``) as points at ``world/target/tip``. Rows as for ``signals``.
     ``signals/...``
-        Scalars from the per-step ``info`` dicts, one entity per component (see ``_SIGNALS``).
+        Scalars from the per-step ``info`` dicts, one entity per component (see ``_SIGNALS``);
+        ``signals/energy/{H, supplied, dissipated, external, residual}``: H and, with the
+        energy ledger (env keyword ``energy=True``), its entries in J.
         ``infos[t]`` is what ``env.step`` returned after step ``t``, so it is logged at
         ``step = t + 1`` and ``sim_time = times[t + 1]``: ``T`` rows, or ``T + 1`` when a
         ``reset_info`` is given (logged at step 0).
@@ -102,8 +104,10 @@ FOV_Y = math.radians(55.0)
 """Vertical field of view of Rerun's 3D eye (``Eye::DEFAULT_FOV_Y`` in the viewer)."""
 VIEW_ASPECT = 1.0
 """Width / height assumed for the 3D view of the default blueprint when framing the robot."""
-COMPARISON_VIEW_ASPECT = 2.0
-"""Width / height assumed for the full-width 3D view of a comparison."""
+COMPARISON_VIEW_ASPECT = 3.5
+"""Width / height assumed for the full-width 3D view of a comparison: the top half of the
+window, about 3.9 in the web viewer at 1600 x 900 (with 2, five pendulums filled the middle
+half of the view's width and a quarter of its height)."""
 FRAME_MARGIN = 1.15
 """Slack around the framed box (1 = the box's edge touches the view's edge)."""
 COMPARISON_SPACING = 1.2
@@ -724,6 +728,8 @@ def _info_value(row: Mapping[str, Any], key: str) -> Any | None:
     ``reward_terms``, as the env computes it) derived when absent, and ``reward_terms/NAME``."""
     if key.startswith("reward_terms/"):
         return (row.get("reward_terms") or {}).get(key.removeprefix("reward_terms/"))
+    if key.startswith("energy/"):  # the energy ledger's entries (env keyword energy=True)
+        return (row.get("energy") or {}).get(key.removeprefix("energy/"))
     if key == "reward" and key not in row and row.get("reward_terms"):
         try:
             return sum(float(v) for v in row["reward_terms"].values())
@@ -758,6 +764,8 @@ def _signal_columns(
             out[f"{prefix}/{i}"] = (idx, values[:, i])
     terms = sorted({str(name) for r in rows for name in (r.get("reward_terms") or {})})
     scalars = [("H", "signals/energy/H"), ("reward", "signals/reward/total")]
+    scalars += [(f"energy/{k}", f"signals/energy/{k}")
+                for k in ("supplied", "dissipated", "external", "residual")]
     scalars += [(f"reward_terms/{n}", f"signals/reward/{_esc(n)}") for n in terms]
     for key, entity in scalars:
         idx, values = gather(key)
