@@ -310,6 +310,10 @@ def _run(cfg: ScoreRun) -> dict[str, Any]:
             files[POLICY_FILE] = pickle.dumps(policy)
         except Exception as e:  # noqa: BLE001
             summary["policy_file_note"] = f"the policy does not pickle ({type(e).__name__}: {e})"
+    fig = Path(cfg.out) / f".fig_{cfg.name}_rollout.png"
+    _rollout_figure(cfg.task, cfg.method, checked, fig)
+    files[f"{rd.FIGURES}/final_rollouts.png"] = fig.read_bytes()
+    fig.unlink()
     files[rd.REPORT] = _run_report(summary)
     files[rd.SUMMARY] = json.dumps(summary, indent=2, default=_jsonable) + "\n"  # summary last
     return dict(sorted(files.items(), key=lambda kv: kv[0] == rd.SUMMARY))
@@ -463,8 +467,7 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
                if refs[m].size}
         col = {m: v for m, v in col.items() if v.size}
         per_task[t] = stats.interval_estimates({name: mine[t], **col}, reps=reps)
-        p_better[t] = {m: stats.probability_of_improvement(mine[t], v, reps=reps)
-                       for m, v in col.items()}
+        p_better[t] = {m: _p_point(mine[t], v) for m, v in col.items()}
     full = {m: v for m, v in refs.items() if v.size and np.isfinite(v).all()}
     agg = stats.interval_estimates({name: mat, **full}, reps=reps) if scored else {}
     p_agg = ({m: stats.probability_of_improvement(mat, v, reps=reps) for m, v in full.items()}
@@ -512,6 +515,16 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
     return path
 
 
+def _p_point(x: np.ndarray, y: np.ndarray) -> stats.Estimate:
+    """P(X > Y) on one task without its bootstrap interval (rliable's Mann-Whitney statistic):
+    at 1-5 runs a task's interval says little, and each costs about 2 s; the aggregate's has
+    one."""
+    stats._load_rliable()
+    p = float(stats.rl_metrics.probability_of_improvement(
+        np.asarray(x, float)[:, None], np.asarray(y, float)[:, None]))
+    return stats.Estimate(p, math.nan, math.nan)
+
+
 def _plain(o: Any) -> Any:
     """JSON-ready: nan as None."""
     if isinstance(o, dict):
@@ -529,8 +542,10 @@ def _task_report(cfg: ScoreConfig, task: str, name: str, results: list[dict[str,
     (folder / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     spec = ev.task_table()[task]
     figs = []
-    if results:
-        figs.append(_rollout_figure(task, name, results[0], folder / rd.FIGURES))
+    first = Path(results[0]["run"]) / rd.FIGURES / "final_rollouts.png" if results else None
+    if first is not None and first.is_file():
+        figs.append(folder / rd.FIGURES / "final_rollouts.png")
+        shutil.copyfile(first, figs[-1])
     write_csv(folder / "results.csv", [
         {"method": name, "seed": r["seed"], "eval_cost": r["eval_cost_mean"],
          "oracle_cost": r["oracle_cost_mean"], "cost_ratio": r["cost_ratio"],
@@ -572,30 +587,26 @@ def _task_report(cfg: ScoreConfig, task: str, name: str, results: list[dict[str,
                   "|---|---|---|"]
             for m, e in est.items():
                 p = p_better.get(m)
-                L.append(md_row([m, e.fmt(".3g"), p.fmt(".2f") if p is not None else "-"]))
+                L.append(md_row([m, e.fmt(".3g"), f"{p.point:.2f}" if p is not None else "-"]))
     L += ["", "## Files", ""] + [f"- `{Path(p).relative_to(folder)}`" for p in figs if p] + [
         "- `results.csv` (one row per run), `summary.json`, `runs/*/` (each run's config, "
         "eval.csv, summary.json, report.md)", ""]
     atomic_write_text(folder / rd.REPORT, "\n".join(L))
 
 
-def _rollout_figure(task: str, name: str, result: dict[str, Any], folder: Path) -> Path | None:
+def _rollout_figure(task: str, name: str, policy: Any, path: Path) -> Path:
     """The method's reported policy, lhs and the oracle from one evaluation state (joint 1)."""
     from agents import make_baseline  # noqa: PLC0415
     from experiments.protocols.compare import showcase_seeds  # noqa: PLC0415
 
-    try:
-        policy = load_policy(Path(result["run"]))
-    except (mt.MethodError, rd.RunDirError):
-        return None
     seed = showcase_seeds(task, {}, 1)
     traces = {}
     for m, p in ((name, policy), ("lhs", make_baseline("lhs")), ("oracle", make_baseline("oracle"))):
         r = ev.evaluate(ev.make_env(task, "dac"), p, seed, keep_traces=1)[0]
         traces[m] = plots.Trace.from_rollout(r)
-    return plots.methods_rollout_figure(traces, folder / "final_rollouts.png",
-                                        title=f"{task}: {name}, lhs and oracle from evaluation "
-                                              f"state {seed[0]} (joint 1)")
+    return plots.methods_rollout_figure(traces, path, title=f"{task}: {name}, lhs and oracle "
+                                                            f"from evaluation state {seed[0]} "
+                                                            f"(joint 1)")
 
 
 def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, results) -> str:
@@ -636,12 +647,12 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
                          *[agg[m].fmt(".3g") if m in agg else "-" for m in head]]))
     L += ["", f"## P({name} better than the reference method)", "",
           "The chance that a run of this method scores above a run of the reference "
-          "(Mann-Whitney over runs, averaged over tasks), with its 95 % CI; above 0.5 favours "
-          "this method.", "", md_row(["task", *ref_methods]),
+          "(Mann-Whitney over runs; over tasks, their average, with its 95 % stratified-"
+          "bootstrap CI); above 0.5 favours this method.", "", md_row(["task", *ref_methods]),
           "|---" * (len(ref_methods) + 1) + "|"]
     for t in s["scored"]:
-        L.append(md_row([table[t].id, *[p_better[t][m].fmt(".2f") if m in p_better[t] else "-"
-                                        for m in ref_methods]]))
+        L.append(md_row([table[t].id, *[f"{p_better[t][m].point:.2f}" if m in p_better[t]
+                                        else "-" for m in ref_methods]]))
     if p_agg:
         L.append(md_row([f"aggregate ({len(s['scored'])} tasks)",
                          *[p_agg[m].fmt(".2f") if m in p_agg else "-" for m in ref_methods]]))

@@ -13,11 +13,16 @@ from experiments.cli import main
 
 
 def test_every_task_version_has_every_built_in_method_on_seeds_15_to_19():
+    """Every row names a registered (or retired) task version; a task with learned rows has
+    all three learned methods on seeds 15-19, and every task has its lhs and oracle rows
+    (a new task's learned rows come with its first full suite, make full)."""
     rows = lb.rows()
     ids = {r["task_id"] for r in rows}
     assert ids <= {s.id for s in envs.TASKS.values()} | set(RETIRED), ids
+    learned = {r["task_id"] for r in rows if r["source"] == lb.LEARNED}
+    assert {"pendulum-v1", "arm2-hard-v1", "chain5-reach-v1"} <= learned
     for spec in envs.TASKS.values():
-        for m in lb.BUILT_IN:
+        for m in lb.BUILT_IN if spec.id in learned else ("lhs", "oracle"):
             seeds = sorted(r["seed"] for r in rows if r["task_id"] == spec.id and r["method"] == m)
             assert seeds == list(lb.SEEDS), (spec.id, m, seeds)
 
