@@ -8,7 +8,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= runs/quick
 
-.PHONY: install bench test full
+.PHONY: install bench test full mutate
 install: $(VENV)/.installed
 
 # torch 2.13.0 first: it is a CPU build on this machine's disk; the pyproject range accepts it.
@@ -50,3 +50,12 @@ full: install
 	$(BIN)/dacph compare --task pendulum-hard --methods dac --env reward=port --seeds 5 \
 		--first-seed 15 --out $(FULL)/port-hard $(FLAGS)
 	$(BIN)/dacph generalize --runs $(FULL)/port-hard --no-randomized --out $(FULL)/gen-port-hard $(FLAGS)
+
+# Mutation testing of the core (docs/mutation.md): one mutmut pass per group of modules, each
+# running only its own tests; writes runs/mutate/report.md. Not part of `make test` (hours on
+# 2 cores; a second call re-runs only what changed). GROUPS: some of stats fast components
+# dacph tasks evaluate.
+GROUPS ?= stats fast components dacph tasks evaluate
+mutate: install
+	$(BIN)/pip install -q -e ".[test,mutate]"
+	nice -n 10 $(BIN)/python tools/mutate.py --groups $(GROUPS)

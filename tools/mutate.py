@@ -1,0 +1,204 @@
+"""Mutation testing of the core with mutmut (``make mutate``; docs/mutation.md).
+
+One mutmut pass per group of core modules, each in its own folder ``runs/mutate/<group>/``
+with its own configuration: the group's files are mutated, and only the group's test files
+are run (mutmut then runs, for each mutant, only those of them that call the mutated
+function). The packages are copied whole into the pass's ``mutants/`` folder, so every import
+resolves to the copy, never to the checkout or an installed version. mutmut keeps its results
+there: a second call re-runs only what changed (edited functions, edited tests).
+
+After the passes, ``runs/mutate/report.md`` lists, per module, how many mutants the tests
+killed, and every survivor with its diff and, where it is equivalent to the original, the
+reason written in ``tools/mutation_equivalent.toml``.
+
+    python tools/mutate.py                     # every group, then the report
+    python tools/mutate.py --groups stats fast # some groups, then the report of all
+    python tools/mutate.py --report-only
+"""
+from __future__ import annotations
+
+import fnmatch
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tyro
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "runs" / "mutate"
+EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
+PACKAGES = ("dacph", "envs", "agents", "experiments", "assets")
+
+#: group -> (the files it mutates, the pytest arguments that select its tests)
+GROUPS: dict[str, tuple[list[str], list[str]]] = {
+    "stats": (["experiments/stats.py"],
+              ["tests/experiments/test_stats.py", "tests/experiments/test_stats_mutants.py"]),
+    "fast": (["agents/sac/fast.py"],
+             ["tests/agents/test_sac_fast_mutants.py",
+              "tests/agents/test_sac.py::test_fast_update_matches_torchrl_sacloss",
+              "tests/agents/test_sac.py::test_actor_warmup_trains_the_critics_alone_first"]),
+    "components": (["envs/components/*"],
+                   ["tests/envs/test_components_mutants.py", "tests/envs/test_disturbances.py",
+                    "tests/envs/test_excitation.py", "tests/envs/test_gain_schedule.py"]),
+    "dacph": (["dacph/*"],
+              ["tests/dacph/"]),
+    "tasks": (["envs/tasks.py", "envs/registry.py"],
+              ["tests/envs/test_task_costs.py", "tests/envs/test_golden.py"]),
+    "evaluate": (["experiments/evaluate.py"],
+                 ["tests/experiments/test_batched_eval.py"]),
+}
+
+#: mutmut's exit codes (mutmut.stats.status_by_exit_code), in the words of the report
+STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests",
+          36: "timeout", -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout",
+          -11: "segfault", -9: "segfault", None: "not checked"}
+CAUGHT = ("killed", "timeout", "segfault")
+
+
+@dataclass
+class Args:
+    """Mutation testing of the core (docs/mutation.md)."""
+
+    groups: list[str] = field(default_factory=lambda: list(GROUPS))
+    """the groups to run, of: stats fast components dacph tasks evaluate"""
+    max_children: int = 2
+    """mutants tested at once"""
+    report_only: bool = False
+    """write runs/mutate/report.md from the results there, run nothing"""
+
+
+def _config(files: list[str], tests: list[str]) -> str:
+    """The pass's pyproject.toml: mutmut's settings and the project's pytest settings."""
+    q = lambda xs: "[" + ", ".join(json.dumps(x) for x in xs) + "]"  # noqa: E731
+    pytest_opts = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]
+    return "\n".join([
+        "[tool.mutmut]",
+        f"source_paths = {q(PACKAGES)}",
+        f"only_mutate = {q(files)}",
+        # one mutant per string literal (wrapped in XX); a case change says no more
+        'disable_mutation_types = ["string.lower", "string.upper", "string.method.swap"]',
+        f"pytest_add_cli_args_test_selection = {q(tests)}",
+        "[tool.pytest.ini_options]",
+        f"addopts = {json.dumps(pytest_opts['ini_options'].get('addopts', ''))}",
+        "",
+    ])
+
+
+def _refresh_copies(work: Path, files: list[str]) -> None:
+    """mutmut copies a file into mutants/ once; refresh the copies of the files it does not
+    mutate (it re-creates the mutated ones itself when their source changes)."""
+    mutants = work / "mutants"
+    for pkg in PACKAGES:
+        for src in (ROOT / pkg).rglob("*"):
+            rel = src.relative_to(ROOT).as_posix()
+            if not src.is_file() or "__pycache__" in rel or any(fnmatch.fnmatch(rel, f) for f in files):
+                continue
+            dst = mutants / rel
+            if dst.exists() and dst.read_bytes() != src.read_bytes():
+                shutil.copy2(src, dst)
+
+
+def run_group(name: str, max_children: int) -> float:
+    """One mutmut pass; returns its wall time (s), also kept in the pass's folder."""
+    files, tests = GROUPS[name]
+    work = OUT / name
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "pyproject.toml").write_text(_config(files, tests))
+    for link in (*PACKAGES, "tests"):
+        if not (work / link).is_symlink():
+            (work / link).symlink_to(ROOT / link)
+    _refresh_copies(work, files)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # the copy, not the checkout
+    mutmut = Path(sys.executable).parent / "mutmut"
+    print(f"== {name}: mutating {' '.join(files)}; tests {' '.join(tests)}", flush=True)
+    start = time.perf_counter()
+    proc = subprocess.run([str(mutmut), "run", "--max-children", str(max_children)], cwd=work,
+                          env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    wall = time.perf_counter() - start
+    (work / "mutmut.log").write_text(proc.stdout)
+    tail = proc.stdout.replace("\r", "\n").strip().splitlines()[-3:]
+    print("\n".join(tail), f"\n   {wall:.0f} s (exit {proc.returncode})", flush=True)
+    (work / "wall.json").write_text(json.dumps({"wall_s": wall, "exit": proc.returncode}))
+    if proc.returncode != 0:
+        raise SystemExit(f"mutmut failed in {work} (exit {proc.returncode}); see {work / 'mutmut.log'}")
+    return wall
+
+
+def _diff(work: Path, mutant: str) -> str:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([str(Path(sys.executable).parent / "mutmut"), "show", mutant], cwd=work,
+                         env=env, capture_output=True, text=True).stdout
+    return "\n".join(line for line in out.splitlines() if line[:1] in "+-" and line[:3] not in ("---", "+++"))
+
+
+def _reason(mutant: str, reasons: dict[str, str]) -> str | None:
+    for pattern, why in reasons.items():
+        if fnmatch.fnmatchcase(mutant, pattern):
+            return why
+    return None
+
+
+def report() -> Path:
+    """runs/mutate/report.md from every pass's results."""
+    reasons = tomllib.loads(EQUIVALENT.read_text()).get("equivalent", {}) if EQUIVALENT.exists() else {}
+    rows, survivors = [], []
+    for name in GROUPS:
+        work = OUT / name
+        if not (work / "mutants").is_dir():
+            rows.append(f"| {name} | not run | | | | | | |")
+            continue
+        wall = json.loads((work / "wall.json").read_text())["wall_s"] if (work / "wall.json").exists() else float("nan")
+        for meta in sorted((work / "mutants").rglob("*.py.meta")):
+            codes = json.loads(meta.read_text())["exit_code_by_key"]
+            if not codes:
+                continue
+            module = meta.relative_to(work / "mutants").as_posix().removesuffix(".meta")
+            status = {k: STATUS.get(v, "suspicious") for k, v in codes.items()}
+            caught = sum(s in CAUGHT for s in status.values())
+            left = sorted(k for k, s in status.items() if s not in CAUGHT)
+            equiv = [k for k in left if _reason(k, reasons)]
+            unchecked = sum(s == "not checked" for s in status.values())
+            n = len(codes)
+            rate = caught / n
+            rate_eq = caught / (n - len(equiv)) if n > len(equiv) else 1.0
+            rows.append(f"| {module} ({name}, {wall:.0f} s) | {n} | {caught} | {len(left) - len(equiv)} "
+                        f"| {len(equiv)} | {unchecked} | {100 * rate:.1f} % | {100 * rate_eq:.1f} % |")
+            survivors += [(module, k, status[k], _reason(k, reasons), work) for k in left]
+    lines = ["# Mutation testing of the core", "",
+             "Written by `make mutate` (tools/mutate.py; docs/mutation.md). Caught: killed by a "
+             "test, or a timeout. Rate: caught / mutants; without equivalents: caught / (mutants "
+             "- equivalent survivors).", "",
+             "| module (pass, its wall time) | mutants | caught | survived | equivalent | not checked "
+             "| rate | without equivalents |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "",
+             "## Survivors", ""]
+    for module, k, s, why, work in survivors:
+        if s == "not checked":
+            continue
+        lines += [f"### {k} ({s})", "", why and f"Equivalent: {why}" or "**No reason written.**", "",
+                  "```diff", _diff(work, k), "```", ""]
+    path = OUT / "report.md"
+    OUT.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main() -> None:
+    args = tyro.cli(Args)
+    unknown = sorted(set(args.groups) - set(GROUPS))
+    if unknown:
+        raise SystemExit(f"unknown group(s) {unknown}; accepted: {list(GROUPS)}")
+    if not args.report_only:
+        for name in args.groups:
+            run_group(name, args.max_children)
+    print(f"report: {report()}")
+
+
+if __name__ == "__main__":
+    main()
