@@ -57,5 +57,5 @@ full: install
 # dacph tasks evaluate.
 GROUPS ?= stats fast components dacph tasks evaluate
 mutate: install
-	$(BIN)/pip install -q -e ".[test,mutate]"
+	$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install -q -e ".[test,mutate]"
 	nice -n 10 $(BIN)/python tools/mutate.py --groups $(GROUPS)

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import math
 import os
+import random
 import shutil
 import subprocess
 import sys
@@ -42,10 +44,12 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "fast": (["agents/sac/fast.py"],
              ["tests/agents/test_sac_fast_mutants.py",
               "tests/agents/test_sac.py::test_fast_update_matches_torchrl_sacloss",
+              "tests/agents/test_sac.py::test_deterministic_action_matches_torchrl_and_respects_the_bounds",
               "tests/agents/test_sac.py::test_actor_warmup_trains_the_critics_alone_first"]),
     "components": (["envs/components/*"],
-                   ["tests/envs/test_components_mutants.py", "tests/envs/test_disturbances.py",
-                    "tests/envs/test_excitation.py", "tests/envs/test_gain_schedule.py"]),
+                   ["tests/envs/test_disturbances.py", "tests/envs/test_excitation.py",
+                    "tests/envs/test_gain_schedule.py", "tests/dacph/test_adaptive.py",
+                    "tests/dacph/test_observer.py", "tests/dacph/test_shield.py"]),
     "dacph": (["dacph/*"],
               ["tests/dacph/"]),
     "tasks": (["envs/tasks.py", "envs/registry.py"],
@@ -69,6 +73,8 @@ class Args:
     """the groups to run, of: stats fast components dacph tasks evaluate"""
     max_children: int = 2
     """mutants tested at once"""
+    sample: int | None = None
+    """test only this many mutants of each module (a seeded draw; the report says so)"""
     report_only: bool = False
     """write runs/mutate/report.md from the results there, run nothing"""
 
@@ -104,8 +110,42 @@ def _refresh_copies(work: Path, files: list[str]) -> None:
                 shutil.copy2(src, dst)
 
 
-def run_group(name: str, max_children: int) -> float:
-    """One mutmut pass; returns its wall time (s), also kept in the pass's folder."""
+#: mutmut's own first step (the start of ``mutmut run``): copy the packages, write the mutants
+GENERATE = """
+from mutmut.__main__ import create_mutants, store_lines_covered_by_tests
+from mutmut.configuration import config
+from mutmut.mutation.trampoline import set_mutant_under_test
+from mutmut.utils.file_utils import copy_also_copy_files, copy_src_dir, setup_source_paths
+set_mutant_under_test("mutant_generation")
+config().mutants_dir.mkdir(exist_ok=True)
+copy_src_dir(); copy_also_copy_files(); setup_source_paths(); store_lines_covered_by_tests()
+create_mutants(2)
+"""
+
+
+def _results(work: Path) -> dict[str, dict[str, int | None]]:
+    """{module path: {mutant: mutmut's exit code, None where not run yet}}."""
+    out = {}
+    for meta in sorted((work / "mutants").rglob("*.py.meta")):
+        codes = json.loads(meta.read_text())["exit_code_by_key"]
+        if codes:
+            out[meta.relative_to(work / "mutants").as_posix().removesuffix(".meta")] = codes
+    return out
+
+
+def _sample(work: Path, k: int | None) -> set[str] | None:
+    """The mutants of the pass's sample: ``k`` of each module, drawn with a seed of the module's
+    name (the same draw on every call while the module's mutants stay the same); None: all."""
+    if k is None:
+        return None
+    picked: set[str] = set()
+    for module, codes in _results(work).items():
+        names = sorted(codes)
+        picked |= set(random.Random(module).sample(names, min(k, len(names))))
+    return picked
+
+
+def _prepare(name: str) -> Path:
     files, tests = GROUPS[name]
     work = OUT / name
     work.mkdir(parents=True, exist_ok=True)
@@ -114,15 +154,31 @@ def run_group(name: str, max_children: int) -> float:
         if not (work / link).is_symlink():
             (work / link).symlink_to(ROOT / link)
     _refresh_copies(work, files)
+    return work
+
+
+def run_group(name: str, max_children: int, sample: int | None) -> float:
+    """One mutmut pass; returns its wall time (s), also kept in the pass's folder."""
+    files, tests = GROUPS[name]
+    work = _prepare(name)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # the copy, not the checkout
     mutmut = Path(sys.executable).parent / "mutmut"
     print(f"== {name}: mutating {' '.join(files)}; tests {' '.join(tests)}", flush=True)
     start = time.perf_counter()
-    proc = subprocess.run([str(mutmut), "run", "--max-children", str(max_children)], cwd=work,
-                          env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    subprocess.run([sys.executable, "-c", GENERATE], cwd=work, env=env, check=True,
+                   stdout=subprocess.DEVNULL)
+    picked = _sample(work, sample)
+    (work / "sample.json").write_text(json.dumps(sorted(picked) if picked is not None else None))
+    todo = [] if picked is None else sorted(
+        m for codes in _results(work).values() for m, c in codes.items() if m in picked and c is None)
+    if picked is not None and not todo:
+        print("   every mutant of the sample has its result", flush=True)
+        return float(json.loads((work / "wall.json").read_text())["wall_s"]) if (work / "wall.json").exists() else 0.0
+    with open(work / "mutmut.log", "w") as log:  # mutmut's progress, as it goes
+        proc = subprocess.run([str(mutmut), "run", "--max-children", str(max_children), *todo],
+                              cwd=work, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     wall = time.perf_counter() - start
-    (work / "mutmut.log").write_text(proc.stdout)
-    tail = proc.stdout.replace("\r", "\n").strip().splitlines()[-3:]
+    tail = (work / "mutmut.log").read_text().replace("\r", "\n").strip().splitlines()[-3:]
     print("\n".join(tail), f"\n   {wall:.0f} s (exit {proc.returncode})", flush=True)
     (work / "wall.json").write_text(json.dumps({"wall_s": wall, "exit": proc.returncode}))
     if proc.returncode != 0:
@@ -145,44 +201,43 @@ def _reason(mutant: str, reasons: dict[str, str]) -> str | None:
 
 
 def report() -> Path:
-    """runs/mutate/report.md from every pass's results."""
+    """runs/mutate/report.md from every pass's results (a pass run with ``--sample``: its
+    sample only)."""
     reasons = tomllib.loads(EQUIVALENT.read_text()).get("equivalent", {}) if EQUIVALENT.exists() else {}
     rows, survivors = [], []
     for name in GROUPS:
         work = OUT / name
         if not (work / "mutants").is_dir():
-            rows.append(f"| {name} | not run | | | | | | |")
+            rows.append(f"| ({name}: not run) | | | | | | | | |")
             continue
-        wall = json.loads((work / "wall.json").read_text())["wall_s"] if (work / "wall.json").exists() else float("nan")
-        for meta in sorted((work / "mutants").rglob("*.py.meta")):
-            codes = json.loads(meta.read_text())["exit_code_by_key"]
-            if not codes:
-                continue
-            module = meta.relative_to(work / "mutants").as_posix().removesuffix(".meta")
+        wall = json.loads((work / "wall.json").read_text())["wall_s"] if (work / "wall.json").exists() else math.nan
+        picked = json.loads((work / "sample.json").read_text()) if (work / "sample.json").exists() else None
+        for module, codes in _results(work).items():
+            total = len(codes)
+            if picked is not None:
+                codes = {k: v for k, v in codes.items() if k in set(picked)}
             status = {k: STATUS.get(v, "suspicious") for k, v in codes.items()}
-            caught = sum(s in CAUGHT for s in status.values())
-            left = sorted(k for k, s in status.items() if s not in CAUGHT)
+            checked = {k: s for k, s in status.items() if s != "not checked"}
+            caught = sum(s in CAUGHT for s in checked.values())
+            left = sorted(k for k, s in checked.items() if s not in CAUGHT)
             equiv = [k for k in left if _reason(k, reasons)]
-            unchecked = sum(s == "not checked" for s in status.values())
-            n = len(codes)
-            rate = caught / n
-            rate_eq = caught / (n - len(equiv)) if n > len(equiv) else 1.0
-            rows.append(f"| {module} ({name}, {wall:.0f} s) | {n} | {caught} | {len(left) - len(equiv)} "
-                        f"| {len(equiv)} | {unchecked} | {100 * rate:.1f} % | {100 * rate_eq:.1f} % |")
-            survivors += [(module, k, status[k], _reason(k, reasons), work) for k in left]
+            n = len(checked)
+            rate = f"{100 * caught / n:.1f} %" if n else "-"
+            rate_eq = f"{100 * caught / (n - len(equiv)):.1f} %" if n > len(equiv) else "-"
+            rows.append(f"| {module} | {name}, {wall:.0f} s | {total} | {n} | {caught} "
+                        f"| {len(left) - len(equiv)} | {len(equiv)} | {rate} | {rate_eq} |")
+            survivors += [(k, checked[k], _reason(k, reasons), work) for k in left]
     lines = ["# Mutation testing of the core", "",
-             "Written by `make mutate` (tools/mutate.py; docs/mutation.md). Caught: killed by a "
-             "test, or a timeout. Rate: caught / mutants; without equivalents: caught / (mutants "
-             "- equivalent survivors).", "",
-             "| module (pass, its wall time) | mutants | caught | survived | equivalent | not checked "
+             "Written by `make mutate` (tools/mutate.py; docs/mutation.md). Tested: the mutants "
+             "run (all, or the pass's seeded sample). Caught: killed by a test, or a timeout. "
+             "Rate: caught / tested; without equivalents: caught / (tested - equivalent).", "",
+             "| module | pass, wall time | mutants | tested | caught | survived | equivalent "
              "| rate | without equivalents |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows, "",
              "## Survivors", ""]
-    for module, k, s, why, work in survivors:
-        if s == "not checked":
-            continue
-        lines += [f"### {k} ({s})", "", why and f"Equivalent: {why}" or "**No reason written.**", "",
-                  "```diff", _diff(work, k), "```", ""]
+    for k, s, why, work in survivors:
+        lines += [f"### {k} ({s})", "", f"Equivalent: {why}" if why else "**No reason written.**",
+                  "", "```diff", _diff(work, k), "```", ""]
     path = OUT / "report.md"
     OUT.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines))
@@ -196,7 +251,7 @@ def main() -> None:
         raise SystemExit(f"unknown group(s) {unknown}; accepted: {list(GROUPS)}")
     if not args.report_only:
         for name in args.groups:
-            run_group(name, args.max_children)
+            run_group(name, args.max_children, args.sample)
     print(f"report: {report()}")
 
 

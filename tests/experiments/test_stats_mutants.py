@@ -73,12 +73,22 @@ def test_the_numpy_bootstrap_is_a_percentile_bootstrap_too(numpy_backend):
         assert p.lo < p.hi
 
 
+@pytest.mark.filterwarnings("error")  # quietly: nothing is computed on an empty side
 @pytest.mark.parametrize("x, y", [([np.nan, np.nan], [1.0, 2.0]), ([1.0, 2.0], [np.nan]),
                                   ([np.nan], [np.nan])])
 def test_nothing_to_compare_gives_no_probability(x, y):
     p = stats.probability_of_improvement(x, y, reps=20)
     assert all(math.isnan(v) for v in (p.point, p.lo, p.hi))
     assert stats.verdict(p) == "n/a"
+
+
+def test_a_method_without_scores_gets_no_estimate_and_the_others_theirs():
+    est = stats.interval_estimates({"none": [], "nan": [np.nan, np.nan], "x": X}, reps=40, seed=1)
+    assert list(est) == ["none", "nan", "x"]
+    for name in ("none", "nan"):
+        assert all(math.isnan(v) for v in (est[name].point, est[name].lo, est[name].hi))
+    assert (est["x"].lo, est["x"].hi) == pytest.approx(ref.bootstrap_interval(X, reps=40, seed=1),
+                                                       rel=1e-12)
 
 
 @pytest.mark.parametrize("lo, hi, word", [(0.5, 0.9, "inconclusive"), (0.51, 0.9, "supported"),
