@@ -169,18 +169,21 @@ def run_group(name: str, max_children: int, sample: int | None) -> float:
                    stdout=subprocess.DEVNULL)
     picked = _sample(work, sample)
     (work / "sample.json").write_text(json.dumps(sorted(picked) if picked is not None else None))
-    todo = [] if picked is None else sorted(
-        m for codes in _results(work).values() for m, c in codes.items() if m in picked and c is None)
-    if picked is not None and not todo:
-        print("   every mutant of the sample has its result", flush=True)
-        return float(json.loads((work / "wall.json").read_text())["wall_s"]) if (work / "wall.json").exists() else 0.0
+    # what has no result yet, and the survivors (new tests may kill them); the rest stands
+    todo = sorted(m for codes in _results(work).values() for m, c in codes.items()
+                  if (picked is None or m in picked) and STATUS.get(c, "suspicious") not in CAUGHT)
+    if not todo:
+        print("   every mutant has been caught", flush=True)
+        return 0.0
     with open(work / "mutmut.log", "w") as log:  # mutmut's progress, as it goes
         proc = subprocess.run([str(mutmut), "run", "--max-children", str(max_children), *todo],
                               cwd=work, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     wall = time.perf_counter() - start
     tail = (work / "mutmut.log").read_text().replace("\r", "\n").strip().splitlines()[-3:]
     print("\n".join(tail), f"\n   {wall:.0f} s (exit {proc.returncode})", flush=True)
-    (work / "wall.json").write_text(json.dumps({"wall_s": wall, "exit": proc.returncode}))
+    calls = json.loads((work / "wall.json").read_text())["calls"] if (work / "wall.json").exists() else []
+    calls.append({"wall_s": round(wall, 1), "mutants": len(todo), "exit": proc.returncode})
+    (work / "wall.json").write_text(json.dumps({"calls": calls}))
     if proc.returncode != 0:
         raise SystemExit(f"mutmut failed in {work} (exit {proc.returncode}); see {work / 'mutmut.log'}")
     return wall
@@ -210,7 +213,8 @@ def report() -> Path:
         if not (work / "mutants").is_dir():
             rows.append(f"| ({name}: not run) | | | | | | | | |")
             continue
-        wall = json.loads((work / "wall.json").read_text())["wall_s"] if (work / "wall.json").exists() else math.nan
+        calls = json.loads((work / "wall.json").read_text())["calls"] if (work / "wall.json").exists() else []
+        wall = sum(c["wall_s"] for c in calls) if calls else math.nan
         picked = json.loads((work / "sample.json").read_text()) if (work / "sample.json").exists() else None
         for module, codes in _results(work).items():
             total = len(codes)
@@ -224,7 +228,7 @@ def report() -> Path:
             n = len(checked)
             rate = f"{100 * caught / n:.1f} %" if n else "-"
             rate_eq = f"{100 * caught / (n - len(equiv)):.1f} %" if n > len(equiv) else "-"
-            rows.append(f"| {module} | {name}, {wall:.0f} s | {total} | {n} | {caught} "
+            rows.append(f"| {module} | {name}, {wall:.0f} s in {len(calls)} calls | {total} | {n} | {caught} "
                         f"| {len(left) - len(equiv)} | {len(equiv)} | {rate} | {rate_eq} |")
             survivors += [(k, checked[k], _reason(k, reasons), work) for k in left]
     lines = ["# Mutation testing of the core", "",
