@@ -45,6 +45,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
              ["tests/agents/test_sac_fast_mutants.py",
               "tests/agents/test_sac.py::test_fast_update_matches_torchrl_sacloss",
               "tests/agents/test_sac.py::test_deterministic_action_matches_torchrl_and_respects_the_bounds",
+              "tests/agents/test_sac.py::test_explore_is_uniform_first_then_samples_the_actor_within_bounds",
               "tests/agents/test_sac.py::test_actor_warmup_trains_the_critics_alone_first"]),
     "components": (["envs/components/*"],
                    ["tests/envs/test_disturbances.py", "tests/envs/test_excitation.py",
@@ -169,23 +170,33 @@ def run_group(name: str, max_children: int, sample: int | None) -> float:
                    stdout=subprocess.DEVNULL)
     picked = _sample(work, sample)
     (work / "sample.json").write_text(json.dumps(sorted(picked) if picked is not None else None))
-    # what has no result yet, and the survivors (new tests may kill them); the rest stands
-    todo = sorted(m for codes in _results(work).values() for m, c in codes.items()
-                  if (picked is None or m in picked) and STATUS.get(c, "suspicious") not in CAUGHT)
-    if not todo:
-        print("   every mutant has been caught", flush=True)
-        return 0.0
-    with open(work / "mutmut.log", "w") as log:  # mutmut's progress, as it goes
+    log_text, todo, rc = "", [], 0
+    for _ in range(3):  # mutmut forgets the results that edited tests may change: run those again
+        # what has no result yet, and the survivors (new tests may kill them); the rest stands
+        todo = sorted(m for codes in _results(work).values() for m, c in codes.items()
+                      if (picked is None or m in picked) and STATUS.get(c, "suspicious") not in CAUGHT
+                      and (c is None or not log_text))
+        if not todo:
+            break
         proc = subprocess.run([str(mutmut), "run", "--max-children", str(max_children), *todo],
-                              cwd=work, env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+                              cwd=work, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True)
+        log_text += proc.stdout
+        (work / "mutmut.log").write_text(log_text)
+        rc = proc.returncode
+        if rc != 0:
+            break
     wall = time.perf_counter() - start
-    tail = (work / "mutmut.log").read_text().replace("\r", "\n").strip().splitlines()[-3:]
-    print("\n".join(tail), f"\n   {wall:.0f} s (exit {proc.returncode})", flush=True)
+    if not log_text:
+        print("   every mutant has been caught", flush=True)
+        return wall
+    tail = log_text.replace("\r", "\n").strip().splitlines()[-3:]
+    print("\n".join(tail), f"\n   {wall:.0f} s (exit {rc})", flush=True)
     calls = json.loads((work / "wall.json").read_text())["calls"] if (work / "wall.json").exists() else []
-    calls.append({"wall_s": round(wall, 1), "mutants": len(todo), "exit": proc.returncode})
+    calls.append({"wall_s": round(wall, 1), "exit": rc})
     (work / "wall.json").write_text(json.dumps({"calls": calls}))
-    if proc.returncode != 0:
-        raise SystemExit(f"mutmut failed in {work} (exit {proc.returncode}); see {work / 'mutmut.log'}")
+    if rc != 0:
+        raise SystemExit(f"mutmut failed in {work} (exit {rc}); see {work / 'mutmut.log'}")
     return wall
 
 
