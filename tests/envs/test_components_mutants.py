@@ -50,3 +50,17 @@ def test_an_empty_randomize_draws_nothing():
     assert env.friction == plain.friction
     env.reset(seed=2)
     assert env.friction == plain.friction
+
+
+def test_the_adaptive_law_starts_from_the_given_gains():
+    """At an episode's start the adaptive LHS holds the nominal model, so its Pi_c is the fixed
+    law's of the same gains, and not the default gains' Pi_c."""
+    gains = (-2.0, -5.0)
+    pi_c = {}
+    for name, kw in {"adaptive": dict(adaptive=True, gains=gains), "fixed": dict(gains=gains),
+                     "default": dict(adaptive=True)}.items():
+        env = gym.make("dacph/Pendulum-v0", **kw)
+        _, info = env.reset(seed=0, options={"qpos": [0.4], "qvel": [-0.3]})
+        pi_c[name] = float(info["pi_c"][0])
+    assert pi_c["adaptive"] == pytest.approx(pi_c["fixed"], abs=1e-12)
+    assert abs(pi_c["adaptive"] - pi_c["default"]) > 1e-3
