@@ -54,8 +54,9 @@ full: install
 # Mutation testing of the core (docs/mutation.md): one mutmut pass per group of modules, each
 # running only its own tests; writes runs/mutate/report.md. Not part of `make test` (hours on
 # 2 cores; a second call re-runs only what changed). GROUPS: some of stats fast components
-# dacph tasks evaluate.
+# dacph tasks evaluate; SAMPLE=K: K mutants of each module, a seeded draw.
 GROUPS ?= stats fast components dacph tasks evaluate
+SAMPLE ?=
 mutate: install
 	$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install -q -e ".[test,mutate]"
-	nice -n 10 $(BIN)/python tools/mutate.py --groups $(GROUPS)
+	nice -n 10 $(BIN)/python tools/mutate.py --groups $(GROUPS) $(if $(SAMPLE),--sample $(SAMPLE))
