@@ -3,6 +3,7 @@ that ``randomize`` draws per episode, and what it refuses."""
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import envs  # noqa: F401
@@ -64,3 +65,40 @@ def test_the_adaptive_law_starts_from_the_given_gains():
         pi_c[name] = float(info["pi_c"][0])
     assert pi_c["adaptive"] == pytest.approx(pi_c["fixed"], abs=1e-12)
     assert abs(pi_c["adaptive"] - pi_c["default"]) > 1e-3
+
+
+def test_a_delay_of_up_to_100_periods_is_accepted_and_101_refused():
+    gym.make("dacph/Pendulum-v0", delay=100)
+    with pytest.raises(ValueError, match="delay must be a whole number of control periods in "
+                                         "0..100, got 101"):
+        gym.make("dacph/Pendulum-v0", delay=101)
+
+
+@pytest.mark.parametrize("kw", [dict(obs_noise=(0.02, 0.3)), dict(observe="q")])
+def test_rows_that_are_not_reset_keep_their_measurement(kw):
+    """A partial reset of the vector env measures the reset row anew; the other rows keep the
+    noisy (or observed) state they measured at their last step."""
+    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=3,
+                       autoreset_mode=gym.vector.AutoresetMode.DISABLED, **kw)
+    obs, info = vec.reset(seed=4)
+    for _ in range(4):
+        obs, _, _, _, info = vec.step(info["next_u_lhs"])
+    obs_r, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(obs_r[[0, 2]], obs[[0, 2]])
+    assert not np.array_equal(obs_r[1], obs[1])
+
+
+def test_torque_noise_draws_each_input_of_a_row_on_its_own():
+    """The first step from the same state with and without the noise: the delivered inputs
+    differ by one draw per input (a draw shared by both joints would differ by equal amounts)."""
+    noisy = gym.make("dacph/Arm2-v0", torque_noise=0.5, fall="none")
+    plain = gym.make("dacph/Arm2-v0", fall="none")
+    noise = []
+    for seed in range(6):
+        for env in (noisy, plain):
+            env.reset(seed=seed)
+        a = np.zeros(2, np.float32)
+        noise.append(noisy.step(a)[4]["u"] - plain.step(a)[4]["u"])
+    noise = np.array(noise)
+    assert np.abs(noise).max() > 0.1  # the noise is there
+    assert np.abs(noise[:, 0] - noise[:, 1]).min() > 1e-6
