@@ -54,7 +54,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
                     "tests/dacph/test_observer.py", "tests/dacph/test_shield.py",
                     "tests/envs/test_golden.py"]),
     "dacph": (["dacph/*"],
-              ["tests/dacph/", "tests/envs/test_golden.py"]),
+              ["tests/dacph/", "tests/envs/test_golden.py"]),  # with test_dacph_mutants.py
     "tasks": (["envs/tasks.py", "envs/registry.py"],
               ["tests/envs/test_task_costs.py", "tests/envs/test_golden.py"]),
     "evaluate": (["experiments/evaluate.py"],
