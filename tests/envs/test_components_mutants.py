@@ -43,6 +43,12 @@ def test_bad_randomize_is_refused_with_the_field_named(randomize, match):
         gym.make("dacph/Pendulum-v0", randomize=randomize)
 
 
+def test_a_range_of_one_value_is_that_value():
+    env = gym.make("dacph/Pendulum-v0", randomize={"viscous": (0.2, 0.2)}).unwrapped
+    env.reset(seed=5)
+    assert env.friction.viscous == 0.2
+
+
 def test_an_empty_randomize_draws_nothing():
     env = gym.make("dacph/Pendulum-v0", randomize={}).unwrapped
     plain = gym.make("dacph/Pendulum-v0").unwrapped
@@ -77,15 +83,22 @@ def test_a_delay_of_up_to_100_periods_is_accepted_and_101_refused():
 @pytest.mark.parametrize("kw", [dict(obs_noise=(0.02, 0.3)), dict(observe="q")])
 def test_rows_that_are_not_reset_keep_their_measurement(kw):
     """A partial reset of the vector env measures the reset row anew; the other rows keep the
-    noisy (or observed) state they measured at their last step."""
-    vec = gym.make_vec("dacph/Pendulum-v0", num_envs=3,
-                       autoreset_mode=gym.vector.AutoresetMode.DISABLED, **kw)
-    obs, info = vec.reset(seed=4)
-    for _ in range(4):
-        obs, _, _, _, info = vec.step(info["next_u_lhs"])
-    obs_r, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
-    np.testing.assert_array_equal(obs_r[[0, 2]], obs[[0, 2]])
-    assert not np.array_equal(obs_r[1], obs[1])
+    noisy (or observed) state they measured at their last step, and step on from it as a twin
+    env that was not reset does."""
+    vecs = [gym.make_vec("dacph/Pendulum-v0", num_envs=3,
+                         autoreset_mode=gym.vector.AutoresetMode.DISABLED, **kw) for _ in range(2)]
+    zero = np.zeros((3, 1), np.float32)
+    out = []
+    for k, vec in enumerate(vecs):
+        vec.reset(seed=4)
+        for _ in range(4):
+            obs, *_ = vec.step(zero)
+        if k == 1:
+            obs_r, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
+            np.testing.assert_array_equal(obs_r[[0, 2]], obs[[0, 2]])
+            assert not np.array_equal(obs_r[1], obs[1])
+        out.append(vec.step(zero)[0])
+    np.testing.assert_array_equal(out[1][[0, 2]], out[0][[0, 2]])
 
 
 def test_torque_noise_draws_each_input_of_a_row_on_its_own():
