@@ -5,7 +5,8 @@ with its own configuration: the group's files are mutated, and only the group's 
 are run (mutmut then runs, for each mutant, only those of them that call the mutated
 function). The packages are copied whole into the pass's ``mutants/`` folder, so every import
 resolves to the copy, never to the checkout or an installed version. mutmut keeps its results
-there: a second call re-runs only what changed (edited functions, edited tests).
+there: a second call runs the mutants without a result and the survivors (new tests may kill
+them), and mutmut itself forgets what edited functions or tests may change.
 
 After the passes, ``runs/mutate/report.md`` lists, per module, how many mutants the tests
 killed, and every survivor with its diff and, where it is equivalent to the original, the
@@ -13,6 +14,7 @@ reason written in ``tools/mutation_equivalent.toml``.
 
     python tools/mutate.py                     # every group, then the report
     python tools/mutate.py --groups stats fast # some groups, then the report of all
+    python tools/mutate.py --sample 20         # 20 mutants of each module (a seeded draw)
     python tools/mutate.py --report-only
 """
 from __future__ import annotations
