@@ -9,6 +9,7 @@
     dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
     dacph generalize --runs DIR | --quick          trained policies over a grid of unseen conditions
     dacph hypotheses [--quick]                     the paper's claims, one experiment and verdict each
+    dacph references [--tasks ...] [--optimum]     tune pd/lqr, or compute the known-plant optimum
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/rundirs.py for their layout. The verbs' code: experiments/protocols/.
@@ -296,6 +297,34 @@ def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
     bench(steps=steps, sizes=sizes, compile=compile)
 
 
+# ---------------------------------------------------------------------------- references
+def cmd_references(tasks: tuple[str, ...] = (), optimum: bool = False,
+                   states: tuple[int, ...] = ()) -> None:
+    """Tune the classical references (pd, lqr) on each task and score them with lhs and the
+    oracle on the evaluation states: leaderboard/baselines/<task>-v1.json. With --optimum,
+    compute the known-plant optimum instead: leaderboard/optimum/<task>-v1.csv.
+
+    Args:
+        tasks: tasks (default: every task).
+        optimum: compute the optimal reference (trajectory optimization on the true plant).
+        states: with --optimum, only these evaluation state indices (0-49), written to a file
+            of their own (``<task>-v1.partial.csv``) for checks.
+    """
+    tasks = tasks or tuple(ev.task_table())
+    if optimum:
+        from experiments.optimum import regenerate as optimum_regenerate  # noqa: PLC0415
+
+        for p in optimum_regenerate(tasks, states=states or None):
+            print(f"wrote {p}")
+        return
+    if states:
+        raise ValueError("--states applies to --optimum only")
+    from experiments.references import regenerate  # noqa: PLC0415
+
+    for p in regenerate(tasks):
+        print(f"wrote {p}")
+
+
 # ---------------------------------------------------------------------------- main
 from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E402
 from experiments.protocols.generalize import GeneralizeConfig, run_generalize  # noqa: E402
@@ -308,7 +337,7 @@ VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
     "hypotheses": HypothesesConfig,
-    "view": cmd_view, "demo": cmd_demo,
+    "view": cmd_view, "demo": cmd_demo, "references": cmd_references,
     "bench-core": cmd_bench_core, "bench-profile": cmd_bench_profile, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,

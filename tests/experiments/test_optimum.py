@@ -1,0 +1,57 @@
+"""The known-plant optimum (experiments/optimum.py): recomputed states, the model it optimizes."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from agents import make_baseline
+from experiments import evaluate as ev
+from experiments import optimum as op
+from experiments.references import load_baselines
+
+
+def test_box_qp_is_the_brute_force_minimum():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        L = rng.normal(size=(3, 3))
+        H, g = L @ L.T + 0.1 * np.eye(3), rng.normal(size=3) * 3
+        lo, hi = -np.ones(3) * 0.5, np.ones(3) * 0.7
+        x, _ = op._box_qp(H, g, lo, hi, np.zeros(3))
+        f = lambda z: 0.5 * z @ H @ z + g @ z  # noqa: E731
+        grid = np.linspace(0, 1, 41)
+        best = min(f(lo + (hi - lo) * np.array(p)) for p in itertools.product(grid, repeat=3))
+        assert f(x) <= best + 1e-9
+        assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
+
+
+@pytest.mark.parametrize("task", ["pendulum-hard", "arm2-track"])
+def test_the_model_is_the_env(task):
+    """The optimizer's plant, reference and cost reproduce the env's episode of the oracle."""
+    seed = ev.eval_seeds(2)[1]
+    env = ev.make_env(task, "oracle")
+    roll = ev.run_episode(env, make_baseline("oracle"), seed=seed, keep_trace=True)
+    U = np.array([np.asarray(i["u"], float) for i in roll.infos])
+    prob = op._Problem(task, seed)
+    Q, V, Ua = prob.simulate(U)
+    np.testing.assert_array_equal(Q[:len(U)], np.array([i["qpos"] for i in roll.infos]))
+    assert prob.stage_costs(Q, V, Ua).sum() == pytest.approx(roll.metrics["cost"], rel=1e-12)
+    assert op.replay_cost(task, seed, U) == pytest.approx(roll.metrics["cost"], rel=1e-12)
+
+
+@pytest.mark.parametrize("task,index", [("pendulum", 1), ("arm2-reach", 3)])
+def test_committed_states_recompute(task, index):
+    row = next(r for r in op.load_optimum(task) if r["index"] == index)
+    got = op.optimize_state(task, index)
+    assert got["seed"] == row["seed"]
+    assert got["cost"] == pytest.approx(row["cost"], rel=1e-6)
+
+
+@pytest.mark.parametrize("task", ["pendulum", "arm2-reach"])
+def test_optimum_is_at_most_every_reference_on_every_state(task):
+    rows, base = op.load_optimum(task), load_baselines(task)
+    assert [r["seed"] for r in rows] == base["evaluation"]["seeds"]
+    for name in ("lhs", "oracle", "pd", "lqr"):
+        assert all(r["cost"] <= c for r, c in zip(rows, base["evaluation"]["cost"][name]))
+    assert "commit=" in rows[0]["provenance"] and "solver.max_iterations" in rows[0]["provenance"]
