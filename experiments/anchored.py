@@ -27,6 +27,8 @@ __all__ = ["Anchors", "MIN_SPAN", "anchored_score", "anchors", "gap_to_optimum",
 
 #: the smallest (floor - optimum) / floor a task may have for its score to be defined
 MIN_SPAN = 0.01
+#: how close a row's oracle cost must be to the anchors' for the row to be scored
+ORACLE_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,9 @@ class Anchors:
     floor: float
     optimum: float
     states: int
+    #: the oracle's mean cost on the same states: a row is scored only where its own oracle
+    #: reference agrees (the same task design and evaluation states)
+    oracle: float = math.nan
 
     def score(self, cost: float) -> float:
         return anchored_score(cost, self.floor, self.optimum)
@@ -75,7 +80,7 @@ def anchors(task: str) -> Anchors:
     method, floor = floor_of(base)
     opt = float(np.mean([r["cost"] for r in rows]))
     anchored_score(floor, floor, opt)  # checks the span
-    return Anchors(task, method, floor, opt, len(rows))
+    return Anchors(task, method, floor, opt, len(rows), float(base["evaluation"]["mean"]["oracle"]))
 
 
 def gap_to_optimum(cost: float, optimum: float) -> float:
@@ -86,7 +91,9 @@ def gap_to_optimum(cost: float, optimum: float) -> float:
 def score_rows(rows: Iterable[dict[str, Any]], *, cost_key: str = "eval_cost"
                ) -> list[dict[str, Any]]:
     """``rows`` (each with ``task`` and ``cost_key``) with ``anchored_score`` and
-    ``gap_to_optimum`` added; nan for a task without committed anchors."""
+    ``gap_to_optimum`` added; nan for a task without committed anchors, and for a row whose
+    ``oracle_cost`` (where it has one) is not the anchors' oracle cost to ``ORACLE_RTOL``: a run
+    on other states (``--quick``, ``--eval-episodes``) or another design (``--env``)."""
     cache: dict[str, Anchors | None] = {}
     out = []
     for r in rows:
@@ -97,7 +104,71 @@ def score_rows(rows: Iterable[dict[str, Any]], *, cost_key: str = "eval_cost"
             except (FileNotFoundError, ValueError):
                 cache[t] = None
         a = cache[t]
+        if a is not None and "oracle_cost" in r and not math.isclose(
+                float(r["oracle_cost"]), a.oracle, rel_tol=ORACLE_RTOL):
+            a = None
         cost = float(r[cost_key])
         out.append({**r, "anchored_score": a.score(cost) if a else math.nan,
                     "gap_to_optimum": gap_to_optimum(cost, a.optimum) if a else math.nan})
     return out
+
+
+def markdown_section(rows: list[dict[str, Any]], tasks, methods, seeds, *, reps: int
+                     ) -> list[str]:
+    """The leaderboard's anchored-score table: per task and method the IQM [95 % CI] over
+    seeds of the anchored score and of the gap to the optimum (``rows``: ``score_rows``'s);
+    no lines when no task has committed anchors."""
+    from experiments import stats  # noqa: PLC0415
+
+    anchored = [t for t in tasks if any(r["task"] == t and math.isfinite(r["anchored_score"])
+                                        for r in rows)]
+    if not anchored:
+        return []
+
+    def est(t: str, key: str) -> dict[str, Any]:
+        return stats.interval_estimates(
+            {m: np.array([next((r[key] for r in rows if r["task"] == t and r["method"] == m
+                                and r["seed"] == s), math.nan) for s in seeds])
+             for m in methods}, reps=reps)
+
+    head = "| task | floor | optimum | " + " | ".join(methods) + " |"
+    L = ["## Anchored score", "",
+         "score = (floor - cost) / (floor - optimum): 0 at the floor (lhs, or zero input where lhs "
+         "costs more), 1 at the known-plant optimum (`leaderboard/optimum/`, docs/references.md); "
+         "IQM [95 % CI] over seeds, and below it the gap to the optimum, cost / optimum - 1.", "",
+         head, "|---" * (len(methods) + 3) + "|"]
+    for t in anchored:
+        a = anchors(t)
+        s, g = est(t, "anchored_score"), est(t, "gap_to_optimum")
+        L.append(f"| {t} | {a.floor_method} {a.floor:.4g} | {a.optimum:.4g} | "
+                 + " | ".join(f"{s[m].fmt('.3g')}<br>gap {g[m].fmt('.3g')}" for m in methods)
+                 + " |")
+    return L + [""]
+
+
+def reference_table(tasks: Iterable[str]) -> str:
+    """Markdown, from the committed files: per task the optimum, and for lhs, the oracle, pd
+    and lqr their mean cost, anchored score and gap to the optimum; the states where the optimum
+    is not within 2 % of (or below) the cheapest reference on that state."""
+    from experiments.optimum import load_optimum  # noqa: PLC0415
+    from experiments.references import load_baselines  # noqa: PLC0415
+
+    names = ("lhs", "oracle", "pd", "lqr")
+    L = ["| task | floor | optimum | " + " | ".join(names) + " | states within 2 % |",
+         "|---" * (len(names) + 4) + "|"]
+    for t in tasks:
+        try:
+            a, base, rows = anchors(t), load_baselines(t), load_optimum(t)
+        except (FileNotFoundError, ValueError):
+            continue
+        costs = base["evaluation"]["cost"]
+        opt = np.array([r["cost"] for r in rows])
+        best = np.min([costs[m] for m in names], axis=0)
+        ok = int(np.sum(opt <= 1.02 * best))
+        cells = []
+        for m in names:
+            c = float(np.mean(costs[m]))
+            cells.append(f"{c:.4g} ({a.score(c):.2f}, gap {gap_to_optimum(c, a.optimum):+.0%})")
+        L.append(f"| {t} | {a.floor_method} | {a.optimum:.4g} | " + " | ".join(cells)
+                 + f" | {ok}/{len(opt)} |")
+    return "\n".join(L)

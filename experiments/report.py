@@ -107,6 +107,19 @@ def _limits(limits, dofs, env) -> str:
 
 
 # ---------------------------------------------------------------------------- a run's report
+def _anchored_line(s: dict[str, Any]) -> list[str]:
+    """The run's anchored score and gap to the optimum (experiments/anchored.py), where the
+    task has committed anchors on the run's evaluation states."""
+    from experiments.anchored import score_rows  # noqa: PLC0415
+
+    r = score_rows([{"task": s["task"], "eval_cost": s["eval_cost_mean"],
+                     "oracle_cost": s["oracle_cost_mean"]}])[0]
+    if not math.isfinite(r["anchored_score"]):
+        return []
+    return [f"- anchored score {r['anchored_score']:.3f} (0: the floor, 1: the known-plant "
+            f"optimum; docs/references.md), gap to the optimum {r['gap_to_optimum']:+.1%}"]
+
+
 def write_run_report(run: Path, summary: dict[str, Any]) -> None:
     """RUN/report.md: what was run and the headline numbers (a run's summary.json), in a few
     lines."""
@@ -128,6 +141,7 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
         f"- **cost ratio {s['cost_ratio']:.3f}** (eval cost {s['eval_cost_mean']:.2f} vs "
         f"oracle {s['oracle_cost_mean']:.2f}); RMS |u - u*| "
         f"{s.get('eval_rms_u_minus_oracle_mean', float('nan')):.3f} {env['input_unit']}",
+        *_anchored_line(s),
         ("- note: under the port reward the oracle u* is the optimum of the training reward."
          if env["reward"] == "port" else
          f"- note: the oracle u* is not the optimum of the `{env['reward']}` reward (it pays "

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from agents import SACConfig
+from experiments import anchored
 from experiments import evaluate as ev
 from experiments import plots
 from experiments import rundirs as rd
@@ -205,7 +206,7 @@ def _scores(tasks, compares) -> tuple[list[dict[str, Any]], list[str]]:
                          "selected_episode": r.get("selected_episode") or None,
                          "last_cost_ratio": csv_float(r.get("last_cost_ratio") or "nan")})
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    return rows, methods
+    return anchored.score_rows(rows), methods
 
 
 def _within(rows, tasks, methods, ratio) -> dict[tuple[str, str], int]:
@@ -276,13 +277,15 @@ def _leaderboard(cfg: SuiteConfig, tasks, compares, reports, *, t_runs: float, t
     path = out / "leaderboard.md"
     falls = {(t, m): sum(r["falls"] for r in rows if r["task"] == t and r["method"] == m)
              for t in tasks for m in methods}
+    lines = anchored.markdown_section(rows, tasks, methods, seeds, reps=cfg.bootstrap_reps)
     atomic_write_text(path, _markdown(cfg, tasks, methods, n_seeds, summary, agg, per_task,
-                                      within, falls, compares, [fig, bars], within_last))
+                                      within, falls, compares, [fig, bars], within_last,
+                                      anchored_lines=lines))
     return path
 
 
 def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, compares,
-              figs, within_last) -> str:
+              figs, within_last, anchored_lines=()) -> str:
     best = cfg.select == "best"
     pending = s["pending_tasks"]
     L = ["# dacph suite: leaderboard" + (" (partial)" if pending else ""), ""]
@@ -319,6 +322,7 @@ def _markdown(cfg, tasks, methods, n_seeds, s, agg, per_task, within, falls, com
         kl = sum(within_last[(t, m)] for t in tasks)
         L.append(md_row([m, agg[m].fmt(".3g"), f"{k}/{n_seeds * len(tasks)}"]
                         + ([f"{kl}/{n_seeds * len(tasks)}"] if best else [])))
+    L += ["", *anchored_lines]
     L += ["", "## Per task", "",
           md_row(["task", "budget [episodes]", *methods]), "|---" * (len(methods) + 2) + "|"]
     for t in tasks:
