@@ -81,6 +81,9 @@ def cmd_list() -> None:
         "residual": "SAC on (x, Pi_c) -> du, u = B^+ Pi_c + du: residual policy learning",
         "lhs": "u = B^+ Pi_c: the model-based law with friction ignored (no learning)",
         "oracle": "u = u* = B^+ (Pi_c - tau_f): the law with the true friction (no learning)",
+        "pd": "PD (gravity compensated where fully actuated), gains tuned per task; privileged",
+        "lqr": "LQR at the target with the true viscous friction and gear, tuned per task; "
+               "privileged",
     }
     for m in ev.ALL_METHODS:
         print(f"  {m:<10} {desc[m]}")
@@ -299,7 +302,7 @@ def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
 
 # ---------------------------------------------------------------------------- references
 def cmd_references(tasks: tuple[str, ...] = (), optimum: bool = False,
-                   states: tuple[int, ...] = ()) -> None:
+                   states: tuple[int, ...] = (), table: bool = False) -> None:
     """Tune the classical references (pd, lqr) on each task and score them with lhs and the
     oracle on the evaluation states: leaderboard/baselines/<task>-v1.json. With --optimum,
     compute the known-plant optimum instead: leaderboard/optimum/<task>-v1.csv.
@@ -309,8 +312,19 @@ def cmd_references(tasks: tuple[str, ...] = (), optimum: bool = False,
         optimum: compute the optimal reference (trajectory optimization on the true plant).
         states: with --optimum, only these evaluation state indices (0-49), written to a file
             of their own (``<task>-v1.partial.csv``) for checks.
+        table: print the committed references' table (cost, anchored score and gap to the
+            optimum of lhs, oracle, pd and lqr per task) and compute nothing.
     """
     tasks = tasks or tuple(ev.task_table())
+    for t in tasks:
+        ev.check_task(t)
+    if table:
+        if optimum or states:
+            raise ValueError("--table prints the committed data; it takes no --optimum or --states")
+        from experiments.anchored import reference_table  # noqa: PLC0415
+
+        print(reference_table(tasks))
+        return
     if optimum:
         from experiments.optimum import regenerate as optimum_regenerate  # noqa: PLC0415
 

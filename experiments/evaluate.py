@@ -41,7 +41,9 @@ EVAL_SEED_BASE = 10_000
 EVAL_EPISODES = 50
 LEARNED_METHODS = ("dac", "e2e", "residual")
 BASELINE_METHODS = ("lhs", "oracle")
-ALL_METHODS = LEARNED_METHODS + BASELINE_METHODS
+#: the classical references, tuned once per task (agents/references.py, experiments/references.py)
+REFERENCE_METHODS = ("pd", "lqr")
+ALL_METHODS = LEARNED_METHODS + BASELINE_METHODS + REFERENCE_METHODS
 #: the threshold of "reached the oracle's cost": eval cost <= SUCCESS_RATIO * oracle cost
 SUCCESS_RATIO = 1.10
 
@@ -84,9 +86,10 @@ def task_sac(task: str, sac: "SACConfig") -> "SACConfig":
 
 
 def env_method(method: str) -> str:
-    """The environment semantics a method runs on (baselines drive the ``dac`` env)."""
+    """The environment semantics a method runs on (baselines and references drive the ``dac``
+    env)."""
     check_method(method)
-    return "dac" if method in BASELINE_METHODS else method
+    return "dac" if method in BASELINE_METHODS + REFERENCE_METHODS else method
 
 
 def check_method(method: str) -> None:
@@ -127,7 +130,7 @@ def resolved_env_kwargs(task: str, method: str, env_kwargs: dict[str, Any] | Non
     if not training:  # excitation and R^PE shape training only; every evaluation runs without
         for k in TRAINING_AIDS:
             kw.pop(k, None)
-    if method in BASELINE_METHODS and "gain_schedule" in kw:  # the references run on the
+    if method in BASELINE_METHODS + REFERENCE_METHODS and "gain_schedule" in kw:  # the references run on the
         kw["gains"] = kw.pop("gain_schedule")[0]  # schedule's first design, fixed
         kw.pop("switch_penalty", None)
     if kw["method"] != "residual":  # the residual's own keyword: a residual run's oracle and

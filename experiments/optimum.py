@@ -324,7 +324,7 @@ def optimize_state(task: str, index: int, settings: SolverSettings = SolverSetti
                    ) -> dict[str, Any]:
     """The optimum's row of evaluation state ``index`` (0-49) of ``task``."""
     seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     base = _baseline_inputs(task, seed)
     start = min(base, key=lambda k: base[k][0])
     prob = _Problem(task, seed)
@@ -337,7 +337,8 @@ def optimize_state(task: str, index: int, settings: SolverSettings = SolverSetti
         cost, U = base[start][0], U0
     return {"index": index, "seed": seed, "cost": cost, "warm_start": start,
             "warm_start_cost": base[start][0], "iterations": iterations,
-            "solve_s": round(time.perf_counter() - t0, 2)}
+            "wall_s": round(time.perf_counter() - t0, 2),
+            "cpu_s": round(time.process_time() - c0, 2)}
 
 
 def load_optimum(task: str, version: str = "v1") -> list[dict[str, Any]]:

@@ -292,7 +292,8 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     band = lambda c: {m: (e, *stats.curve_band(v, reps=300)) for m, (e, v) in c.items()}  # noqa: E731
     band_cost = band({m: c for m, c in curves_cost.items() if m in ev.LEARNED_METHODS})
     band_ret = band(curves_ret)
-    ref = {m: float(np.nanmean(curves_cost[m][1])) for m in ev.BASELINE_METHODS if m in curves_cost}
+    ref = {m: float(np.nanmean(curves_cost[m][1]))
+           for m in ev.BASELINE_METHODS + ev.REFERENCE_METHODS if m in curves_cost}
 
     # --- final-policy rollouts of every method (first seed) from the same evaluation states: the
     # one farthest from the target among the first five first (the figure shows it), then others

@@ -44,6 +44,7 @@ import numpy as np
 import tyro
 
 from agents import SACConfig, make_baseline
+from experiments.references import make_tuned
 from experiments import evaluate as ev
 from experiments import plots
 from experiments import rundirs as rd
@@ -419,7 +420,9 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
     prog.add("oracle_reference", clock() - t_ref)
     prog.add("setup", t_ref - t_setup)
-    policy = agent if learned else make_baseline(cfg.method)
+    policy = agent if learned else (make_tuned(cfg.task, cfg.method, eval_env)
+                                    if cfg.method in ev.REFERENCE_METHODS
+                                    else make_baseline(cfg.method))
     selecting = learned and cfg.select == "best"
     best = checkpoint.get("best_policy") if checkpoint is not None else None
 

@@ -39,9 +39,9 @@ def suite_out(tmp_path_factory) -> Path:
 def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     s = json.loads((suite_out / "summary.json").read_text())
     assert s["tasks"] == list(TASKS)
-    assert set(s["methods"]) == {"dac", "e2e", "residual", "lhs", "oracle"}
+    assert set(s["methods"]) == {"dac", "e2e", "residual", "lhs", "oracle", "pd", "lqr"}
     rows = read_csv(suite_out / "scores.csv")
-    assert len(rows) == len(TASKS) * 5
+    assert len(rows) == len(TASKS) * 7
     assert {int(r["seed"]) for r in rows} == {10}  # reported on a fresh seed by default
     for r in rows:
         cost, oracle, score = float(r["eval_cost"]), float(r["oracle_cost"]), float(r["score"])
