@@ -361,7 +361,9 @@ def _worker(args):
 
 def regenerate(tasks: tuple[str, ...], *, states=None, workers: int = 2) -> list[Path]:
     """Compute the optimum on every evaluation state of each task (``states``: only these
-    indices, written to ``<task>-v1.partial.csv``), ``workers`` processes."""
+    indices, written to ``<task>-v1.partial.csv``), ``workers`` processes. Each state's row is
+    kept as it ends (``<file>.inprogress``), so a call stopped part way resumes from the states
+    it had, under the same solver settings."""
     import multiprocessing as mp  # noqa: PLC0415
 
     from tqdm import tqdm  # noqa: PLC0415
@@ -379,18 +381,30 @@ def regenerate(tasks: tuple[str, ...], *, states=None, workers: int = 2) -> list
     ctx = mp.get_context("forkserver")
     with ctx.Pool(workers) as pool:
         for task in tasks:
-            t0 = time.perf_counter()
-            rows = list(tqdm(pool.imap(_worker, [(task, i) for i in idx]), total=len(idx),
-                             desc=f"optimum {task}", unit="state"))
-            wall = time.perf_counter() - t0
-            prov = {**provenance(), **{f"solver.{k}": v for k, v in asdict(SolverSettings()).items()},
-                    "workers": workers, "wall_s": round(wall, 1)}
             path = optimum_path(task)
             if states is not None:
                 path = path.with_suffix(".partial.csv")
+            # the states done by an interrupted call of the same settings, kept as they end
+            done_path = path.with_name(path.name + ".inprogress")
+            done = {}
+            if done_path.is_file():
+                from experiments.files import read_csv  # noqa: PLC0415
+                done = {int(r["index"]): r for r in read_csv(done_path)
+                        if r.get("settings") == repr(SolverSettings())}
+            todo = [i for i in idx if i not in done]
+            t0 = time.perf_counter()
+            for r in tqdm(pool.imap(_worker, [(task, i) for i in todo]), total=len(idx),
+                          initial=len(idx) - len(todo), desc=f"optimum {task}", unit="state"):
+                done[r["index"]] = {**r, "settings": repr(SolverSettings())}
+                write_csv(done_path, [done[i] for i in sorted(done)])
+            wall = time.perf_counter() - t0
+            prov = {**provenance(), **{f"solver.{k}": v for k, v in asdict(SolverSettings()).items()},
+                    "workers": workers, "wall_s_of_this_call": round(wall, 1)}
+            rows = [{k: v for k, v in done[i].items() if k != "settings"} for i in idx]
             for r in rows:
                 r["provenance"] = ""
             rows[0]["provenance"] = "; ".join(f"{k}={v}" for k, v in prov.items())
             write_csv(path, rows)
+            done_path.unlink(missing_ok=True)
             paths.append(path)
     return paths

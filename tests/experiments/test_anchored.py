@@ -45,3 +45,12 @@ def test_anchors_from_the_committed_rows(task):
         assert r["gap_to_optimum"] == pytest.approx(gap_to_optimum(c, a.optimum))
         assert r["gap_to_optimum"] >= 0  # the optimum is at most every reference's cost
     assert math.isnan(score_rows([{"task": "no-such-task", "eval_cost": 1.0}])[0]["anchored_score"])
+
+
+def test_rows_on_other_states_or_designs_are_not_scored():
+    a = anchors("pendulum")
+    same, other = score_rows([{"task": "pendulum", "eval_cost": a.floor, "oracle_cost": a.oracle},
+                              {"task": "pendulum", "eval_cost": a.floor,
+                               "oracle_cost": a.oracle * 1.01}])
+    assert same["anchored_score"] == 0.0
+    assert math.isnan(other["anchored_score"]) and math.isnan(other["gap_to_optimum"])
