@@ -378,6 +378,7 @@ def regenerate(tasks: tuple[str, ...], *, states=None, workers: int = 2) -> list
     if bad:
         raise ValueError(f"state indices must be in 0..{ev.EVAL_EPISODES - 1}, got {bad}")
     paths = []
+    start = provenance()  # the checkout the solver runs from
     ctx = mp.get_context("forkserver")
     with ctx.Pool(workers) as pool:
         for task in tasks:
@@ -398,7 +399,7 @@ def regenerate(tasks: tuple[str, ...], *, states=None, workers: int = 2) -> list
                 done[r["index"]] = {**r, "settings": repr(SolverSettings())}
                 write_csv(done_path, [done[i] for i in sorted(done)])
             wall = time.perf_counter() - t0
-            prov = {**provenance(), **{f"solver.{k}": v for k, v in asdict(SolverSettings()).items()},
+            prov = {**start, **{f"solver.{k}": v for k, v in asdict(SolverSettings()).items()},
                     "workers": workers, "wall_s_of_this_call": round(wall, 1)}
             rows = [{k: v for k, v in done[i].items() if k != "settings"} for i in idx]
             for r in rows:

@@ -181,6 +181,7 @@ def regenerate(tasks: tuple[str, ...], *, out: Path = DATA_DIR) -> list[Path]:
     for t in tasks:
         ev.check_task(t)
     paths = []
+    start = provenance()  # the checkout the tuning runs from
     bar = tqdm(total=len(tasks) * len(REFERENCES) * TUNING["budget"], desc="references",
                unit="eval")
     for task in tasks:
@@ -204,7 +205,7 @@ def regenerate(tasks: tuple[str, ...], *, out: Path = DATA_DIR) -> list[Path]:
                 "fell": {k: v[1] for k, v in per_state.items()},
                 "mean": {k: float(np.mean(v[0])) for k, v in per_state.items()},
             },
-            "provenance": provenance(),
+            "provenance": start,
         }
         path = Path(out) / f"{task}-{TASK_VERSION}.json"
         write_json(path, data)
