@@ -18,12 +18,16 @@ from experiments.checkpoints import latest_checkpoint, load_latest_checkpoint
 from experiments.checks import check_out_folder, check_whole
 from experiments.files import write_csv, write_json
 from experiments.protocols.train import TrainConfig, agent_specs, make_training_env
+from experiments.references import make_tuned
 
 
 def load_policy(run: Path, cfg: TrainConfig, observation_spec=None, action_spec=None):
     """(policy, its episode): the run's reported policy from its newest checkpoint, the one
     selected on the validation states under ``select='best'`` (a baseline for lhs / oracle
-    runs, episode None)."""
+    runs, the tuned reference for pd / lqr, episode None)."""
+    if cfg.method in ev.REFERENCE_METHODS:  # built for the run's own evaluation env
+        env = ev.make_env(cfg.task, cfg.method, cfg.env_kwargs())
+        return make_tuned(cfg.task, cfg.method, env), None
     if cfg.method not in ev.LEARNED_METHODS:
         return make_baseline(cfg.method), None
     latest = load_latest_checkpoint(run)

@@ -44,7 +44,6 @@ import numpy as np
 import tyro
 
 from agents import SACConfig, make_baseline
-from experiments.references import make_tuned
 from experiments import evaluate as ev
 from experiments import plots
 from experiments import rundirs as rd
@@ -53,6 +52,7 @@ from experiments.checkpoints import (atomic_torch_save, checkpoint_path, latest_
 from experiments.checks import check_fields
 from experiments.files import write_csv, write_json
 from experiments.provenance import code_provenance, result_config, run_state
+from experiments.references import make_tuned
 from experiments.report import write_run_report
 
 if TYPE_CHECKING:
