@@ -48,7 +48,7 @@ def reference(tmp_path_factory) -> Path:
     return train(tiny(tmp_path_factory.mktemp("ref")))
 
 
-@pytest.mark.parametrize("method", ["dac", "e2e", "residual", "lhs", "oracle"])
+@pytest.mark.parametrize("method", ["dac", "e2e", "residual", "lhs", "oracle", "pd", "lqr"])
 def test_every_method_writes_a_valid_run_directory(tmp_path, method, reference):
     run = reference if method == "dac" else train(tiny(tmp_path, method, episodes=2,
                                                        record_episodes=1 if method == "e2e" else 0))
