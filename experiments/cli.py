@@ -12,6 +12,7 @@
     dacph score --method FILE.py:make --out DIR    your own controller or learner on the suite's
                                                    protocol, beside the reference leaderboard
     dacph leaderboard [--write] [--references]     the committed reference leaderboard (leaderboard/)
+    dacph references [--tasks ...] [--optimum]     tune pd/lqr, or compute the known-plant optimum
 
 Run directories are ``OUT/{task}__{method}__{seed}__{YYYYmmdd-HHMMSS}`` (``--name`` overrides the
 last part); see experiments/rundirs.py for their layout. The verbs' code: experiments/protocols/.
@@ -83,6 +84,9 @@ def cmd_list() -> None:
         "residual": "SAC on (x, Pi_c) -> du, u = B^+ Pi_c + du: residual policy learning",
         "lhs": "u = B^+ Pi_c: the model-based law with friction ignored (no learning)",
         "oracle": "u = u* = B^+ (Pi_c - tau_f): the law with the true friction (no learning)",
+        "pd": "PD (gravity compensated where fully actuated), gains tuned per task; privileged",
+        "lqr": "LQR at the target with the true viscous friction and gear, tuned per task; "
+               "privileged",
     }
     for m in ev.ALL_METHODS:
         print(f"  {m:<10} {desc[m]}")
@@ -322,6 +326,45 @@ def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
     bench(steps=steps, sizes=sizes, compile=compile)
 
 
+# ---------------------------------------------------------------------------- references
+def cmd_references(tasks: tuple[str, ...] = (), optimum: bool = False,
+                   states: tuple[int, ...] = (), table: bool = False) -> None:
+    """Tune the classical references (pd, lqr) on each task and score them with lhs and the
+    oracle on the evaluation states: leaderboard/baselines/<task>-v1.json. With --optimum,
+    compute the known-plant optimum instead: leaderboard/optimum/<task>-v1.csv.
+
+    Args:
+        tasks: tasks (default: every task).
+        optimum: compute the optimal reference (trajectory optimization on the true plant).
+        states: with --optimum, only these evaluation state indices (0-49), written to a file
+            of their own (``<task>-v1.partial.csv``) for checks.
+        table: print the committed references' table (cost, anchored score and gap to the
+            optimum of lhs, oracle, pd and lqr per task) and compute nothing.
+    """
+    tasks = tasks or tuple(ev.task_table())
+    for t in tasks:
+        ev.check_task(t)
+    if table:
+        if optimum or states:
+            raise ValueError("--table prints the committed data; it takes no --optimum or --states")
+        from experiments.anchored import reference_table  # noqa: PLC0415
+
+        print(reference_table(tasks))
+        return
+    if optimum:
+        from experiments.optimum import regenerate as optimum_regenerate  # noqa: PLC0415
+
+        for p in optimum_regenerate(tasks, states=states or None):
+            print(f"wrote {p}")
+        return
+    if states:
+        raise ValueError("--states applies to --optimum only")
+    from experiments.references import regenerate  # noqa: PLC0415
+
+    for p in regenerate(tasks):
+        print(f"wrote {p}")
+
+
 # ---------------------------------------------------------------------------- main
 from experiments.protocols.compare import CompareConfig, run_compare  # noqa: E402
 from experiments.protocols.generalize import GeneralizeConfig, run_generalize  # noqa: E402
@@ -335,7 +378,7 @@ VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
     "hypotheses": HypothesesConfig, "score": ScoreConfig, "leaderboard": cmd_leaderboard,
-    "view": cmd_view, "demo": cmd_demo,
+    "view": cmd_view, "demo": cmd_demo, "references": cmd_references,
     "bench-core": cmd_bench_core, "bench-profile": cmd_bench_profile, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,

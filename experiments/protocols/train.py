@@ -52,6 +52,7 @@ from experiments.checkpoints import (atomic_torch_save, checkpoint_path, latest_
 from experiments.checks import check_fields
 from experiments.files import write_csv, write_json
 from experiments.provenance import code_provenance, result_config, run_state
+from experiments.references import make_tuned
 from experiments.report import write_run_report
 
 if TYPE_CHECKING:
@@ -419,7 +420,9 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     oracle_curve_cost = ev.mean_cost(ev.evaluate(oracle_env, make_baseline("oracle"), curve_seeds))
     prog.add("oracle_reference", clock() - t_ref)
     prog.add("setup", t_ref - t_setup)
-    policy = agent if learned else make_baseline(cfg.method)
+    policy = agent if learned else (make_tuned(cfg.task, cfg.method, eval_env)
+                                    if cfg.method in ev.REFERENCE_METHODS
+                                    else make_baseline(cfg.method))
     selecting = learned and cfg.select == "best"
     best = checkpoint.get("best_policy") if checkpoint is not None else None
 
