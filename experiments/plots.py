@@ -98,9 +98,11 @@ def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, titl
     """A run's learning curve from its metrics.csv rows: training cost and the validation
     cost ratio per episode, the reported policy's episode marked (``selected``). Written like
     every file of a run directory (fsync'ed, renamed)."""
-    ep = [r["episode"] for r in rows]
+    train = [(r["episode"], r["cost"]) for r in rows if r.get("cost") is not None]
     fig, (a1, a2) = _pyplot().subplots(2, 1, figsize=(7, 6), sharex=True)
-    a1.plot(ep, [max(r["cost"], 1e-9) for r in rows], ".-", label="training episode cost")
+    if train:  # a baseline run has no training episodes
+        a1.plot([e for e, _ in train], [max(c, 1e-9) for _, c in train], ".-",
+                label="training episode cost")
     ev = [(r["episode"], r["eval_cost"], r["oracle_cost"]) for r in rows
           if r.get("eval_cost") is not None]
     if ev:

@@ -115,10 +115,14 @@ def write_run_report(run: Path, summary: dict[str, Any]) -> None:
     lines = [
         f"# {s['task']} / {s['method']} / seed {s['seed']}",
         "",
-        f"- training: {s['episodes']} episodes, {s.get('env_steps', '?')} env steps, "
-        f"{s.get('train_time_s', float('nan')):.1f} s training "
-        f"({s.get('train_steps_per_s', float('nan')):.0f} steps/s incl. updates), "
-        f"{s.get('eval_time_s', float('nan')):.1f} s learning-curve evaluation",
+        (f"- training: {s['episodes']} episodes, {s.get('env_steps', '?')} env steps, "
+         f"{s.get('train_time_s', float('nan')):.1f} s training "
+         f"({s.get('train_steps_per_s') or float('nan'):.0f} steps/s incl. updates), "
+         f"{s.get('eval_time_s', float('nan')):.1f} s learning-curve evaluation"
+         if s.get("env_steps") or s.get("sac") else
+         f"- training: none (a deterministic baseline: its learning curve over the "
+         f"{s['episodes']}-episode budget is one evaluation on the validation states, "
+         f"{s.get('eval_time_s', float('nan')):.1f} s)"),
         f"- task design ({s['task']}): training reward `{env['reward']}`, evaluation fall "
         f"handling `{env['fall']}`"
         + "".join(f", training episodes `{k}={v}`" for k, v in env["training"].items())

@@ -1,8 +1,11 @@
-"""Training: one loop for every method, stepping the Gymnasium env and feeding the agent, exact resume.
+"""Training: one loop for every learned method, stepping the Gymnasium env and feeding the agent, exact resume.
 
-Learned methods (dac, e2e, residual) are SAC on their own environment semantics; the baselines
-(lhs, oracle) drive the ``dac`` environment with the input the environment computed for them, so
-their ``metrics.csv`` rows come from the same loop and the same training initial states.
+Learned methods (dac, e2e, residual) are SAC on their own environment semantics. The baselines
+(lhs, oracle) learn nothing and are deterministic: a baseline run makes no training episode;
+its learning curve is one evaluation on the validation states, written at every curve point
+(a constant line), and its final evaluation is every run's. Several seeds of one learned
+method can also train as one batch in one process (experiments/protocols/batch.py), each
+into its own run directory as here.
 
 Exact resume. Checkpoints are taken at episode boundaries and hold the agent (networks, targets,
 optimizers, log-alpha, observation statistics, replay buffer, counters), the torch / numpy /
@@ -420,7 +423,10 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     prog.add("oracle_reference", clock() - t_ref)
     prog.add("setup", t_ref - t_setup)
     policy = agent if learned else make_baseline(cfg.method)
-    selecting = learned and cfg.select == "best"
+    if not learned:
+        return _baseline_session(run, cfg, policy, prog, eval_env, curve_seeds, eval_vec,
+                                 oracle_curve_cost, env, stop_after=stop_after)
+    selecting = cfg.select == "best"
     best = checkpoint.get("best_policy") if checkpoint is not None else None
 
     bar = _progress_bar(cfg, prog.episode)
@@ -527,6 +533,38 @@ def _session(run: Path, cfg: TrainConfig, *, checkpoint: dict | None,
     return run
 
 
+def _baseline_session(run: Path, cfg: TrainConfig, policy, prog: _Progress, eval_env,
+                      curve_seeds: list[int], eval_vec, oracle_curve_cost: float,
+                      env: SeededResets, *, stop_after: int | None) -> Path:
+    """A baseline (lhs, oracle) run: no training episodes. Its policy is deterministic and
+    learns nothing, so its learning curve is one evaluation on the validation states, the
+    same at every curve point (metrics.csv's rows carry it, with no training columns)."""
+    env.close()
+    t_eval = time.perf_counter()
+    c = ev.mean_cost(ev.evaluate(eval_env, policy, curve_seeds, vec=eval_vec)) if (
+        cfg.eval_every) else None
+    dt = time.perf_counter() - t_eval
+    prog.eval_time_s += dt
+    prog.add("validation", dt)
+    last = cfg.episodes if stop_after is None else min(stop_after, cfg.episodes)
+    prog.rows = []  # a resumed baseline evaluates again: its rows are written anew
+    for e in range(1, last + 1):
+        if c is None or not (e % cfg.eval_every == 0 or e == cfg.episodes):
+            continue
+        prog.rows.append({"episode": e, "env_steps": 0, "updates": 0, "eval_cost": c,
+                          "oracle_cost": oracle_curve_cost,
+                          "eval_cost_ratio": ev.cost_ratio(c, oracle_curve_cost),
+                          "wall_time_s": prog.eval_time_s,
+                          **{f"time_{k}_s": prog.profile.get(k, 0.0) for k in LOOP_PHASES}})
+    prog.episode = last
+    write_csv(run / rd.METRICS, prog.rows)
+    _save_checkpoint(run, cfg, prog, None, env)
+    if last < cfg.episodes:
+        return run  # stopped on purpose (stop_after); `resume` evaluates again
+    _finish(run, cfg, policy, prog)
+    return run
+
+
 def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
             best: dict | None = None) -> dict[str, Any]:
     """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last).
@@ -584,14 +622,17 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
 
 
 def _save_checkpoint(run: Path, cfg: TrainConfig, prog: _Progress, agent: SACAgent | None,
-                     seeded: SeededResets, best: dict | None = None) -> None:
+                     seeded: SeededResets, best: dict | None = None,
+                     rng: dict[str, Any] | None = None) -> None:
+    """Checkpoint ``prog.episode``; ``rng``: the run's generator states (default: this
+    process's global ones, ``_rng_state``)."""
     ckpt = {
         "format": 1,
         "episode": prog.episode,
         "config": cfg.to_dict(),
         "agent": agent.state_dict() if agent is not None else None,
         "best_policy": best,  # the selected policy so far (select="best"), else None
-        "rng": _rng_state(),
+        "rng": _rng_state() if rng is None else rng,
         "reset_stream": seeded.state(),
         "progress": dataclasses.asdict(prog),
     }

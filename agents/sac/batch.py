@@ -1,0 +1,562 @@
+"""S SAC agents of one configuration (S seeds of one task and method) trained in lockstep: one
+batched update for all of them.
+
+``SeedBatch`` holds S ordinary ``SACAgent``s (each built under its own seed, so each starts
+from the parameters it would have alone) and trains them together:
+
+- the parameters, target critics, evaluation averages, log-alphas and Adam moments of the S
+  agents live in flat [S, ...] tensors, one per network (actor [S, P_actor]; critics
+  [S, 2, P_critic], the twin pair of each seed side by side), so that an Adam step, a Polyak
+  step or a gradient-norm clip is a handful of tensor operations for every seed at once;
+- an update is agents/sac/fast.py's with a seed axis: the actors as batched matrix products
+  over [S, out, in] weights, the 2S critics over [2S, out, in], every loss a mean over each
+  seed's own minibatch, and the gradients written out by hand as there;
+- each seed keeps what it has alone: its replay buffer (``agent.replay``), its counters
+  (frames, updates, the update-to-data ratio's debt, the episode top-up), its observation
+  statistics, and its own torch generator, from which its minibatches, the noise of its
+  reparametrized samples and its exploration are drawn in the order the agent alone draws
+  them from the global generator. A seed in a batch therefore makes the updates it would make
+  alone, on the same minibatches with the same noise, to float rounding (a batch's matrix
+  products round differently from one seed's).
+
+Seeds need not make the same number of updates at a step (an episode that ended early gets
+its top-up, a seed still in its random phase makes none): a step's updates run in rounds, and
+a seed sits out the rounds it does not owe (its Adam, Polyak and averaging steps are masked,
+and it draws nothing). ``sync(i)`` writes seed i's state back into ``agents[i]`` (its
+networks, targets, log-alpha and optimizer state, in the agent's own layout), after which
+``agents[i].state_dict()`` is the checkpoint the agent alone would write and ``agents[i].act``
+its evaluation policy; ``load(i)`` reads an agent's state in again (after its
+``load_state_dict``).
+
+Adam is written out here (masked, with a step count per seed and network) in torch's formula;
+gradient clipping is torch's ``clip_grad_norm_`` per seed and network.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from agents.sac.agent import SACAgent
+from agents.sac.fast import TANH_MAX, _buf
+
+__all__ = ["SeedBatch"]
+
+_LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
+_BETAS, _EPS = (0.9, 0.999), 1e-8  # torch.optim.Adam's defaults, which SACAgent uses
+
+
+class _Flat:
+    """One network of every seed as a flat tensor ``data`` [S, *pre, P] (``pre``: (2,) for the
+    twin critics), with views of each parameter: ``views[k]`` [S*prod(pre), *shape]."""
+
+    def __init__(self, S: int, pre: tuple[int, ...], shapes: Sequence[torch.Size]) -> None:
+        self.S, self.pre, self.shapes = S, pre, [torch.Size(s) for s in shapes]
+        self.sizes = [int(math.prod(s)) for s in self.shapes]
+        self.offsets = np.cumsum([0] + self.sizes).tolist()
+        self.data = torch.zeros(S, *pre, self.offsets[-1])
+        self.views = self.split(self.data)
+
+    def split(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        """Views of ``flat`` (laid out as ``data``) per parameter, the seed and ``pre`` axes
+        merged into one leading axis."""
+        rows = flat.view(-1, self.offsets[-1])
+        return [rows[:, a:a + n].view(rows.shape[0], *s)
+                for a, n, s in zip(self.offsets, self.sizes, self.shapes)]
+
+    def zeros(self) -> torch.Tensor:
+        return torch.zeros_like(self.data)
+
+    def seed_views(self, flat: torch.Tensor, i: int) -> list[torch.Tensor]:
+        """Seed i's parameters in ``flat``, each shaped as the agent holds it ([*pre, *shape])."""
+        row = flat[i]
+        return [row[..., a:a + n].reshape(*self.pre, *s) if self.pre else row[a:a + n].view(s)
+                for a, n, s in zip(self.offsets, self.sizes, self.shapes)]
+
+    def read(self, flat: torch.Tensor, i: int, tensors: Sequence[torch.Tensor]) -> None:
+        for v, t in zip(self.seed_views(flat, i), tensors):
+            v.copy_(t.detach().reshape(v.shape))
+
+    def write(self, flat: torch.Tensor, i: int, tensors: Sequence[torch.Tensor]) -> None:
+        with torch.no_grad():
+            for v, t in zip(self.seed_views(flat, i), tensors):
+                t.copy_(v.reshape(t.shape))
+
+
+class _Adam:
+    """Adam over one network's flat parameters of every seed, with a step count per seed and
+    a mask of the seeds that step (torch.optim.Adam's formula: bias-corrected moments,
+    p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps))."""
+
+    def __init__(self, flat: _Flat) -> None:
+        self.flat = flat
+        self.m, self.v = flat.zeros(), flat.zeros()
+        self.step = torch.zeros(flat.S)
+        self._shape = (flat.S,) + (1,) * (flat.data.dim() - 1)
+
+    def update(self, grad: torch.Tensor, lr: torch.Tensor, active: torch.Tensor | None) -> None:
+        """One step of the seeds in ``active`` (a bool [S] mask; None: all) with learning rates
+        ``lr`` [S]."""
+        b1, b2 = _BETAS
+        shape = self._shape
+        if active is None:
+            self.step += 1
+            w1, w2 = 1 - b1, 1 - b2
+        else:
+            a = active.to(grad.dtype)
+            self.step += a
+            grad = torch.where(active.view(shape), grad, 0.0)
+            w1, w2 = (a * (1 - b1)).view(shape), (a * (1 - b2)).view(shape)
+        t = self.step.clamp_min(1.0)
+        bc1, bc2 = 1 - b1 ** t, 1 - b2 ** t
+        self.m.lerp_(grad, w1)
+        self.v.lerp_(grad.square(), w2)
+        size = lr / bc1 if active is None else lr / bc1 * a
+        denom = (self.v.sqrt() / bc2.sqrt().view(shape)).add_(_EPS)
+        self.flat.data.addcdiv_(self.m * size.view(shape), denom, value=-1.0)
+
+
+class SeedBatch:
+    """S ``SACAgent``s of one configuration and one pair of spaces, trained in lockstep
+    (module docstring); ``generators[i]`` is seed i's torch generator (its state: what the
+    global generator's would be for that seed alone)."""
+
+    def __init__(self, agents: Sequence[SACAgent], generators: Sequence[torch.Generator]) -> None:
+        if not agents or len(agents) != len(generators):
+            raise ValueError(f"a seed batch needs one generator per agent (and at least one "
+                             f"agent), got {len(agents)} agents and {len(generators)} generators")
+        a0 = agents[0]
+        for a in agents[1:]:
+            if (a.config != a0.config or a.obs_dim != a0.obs_dim or a.act_dim != a0.act_dim
+                    or not torch.equal(a._a_half, a0._a_half)
+                    or not torch.equal(a._a_mid, a0._a_mid)):
+                raise ValueError("a seed batch trains agents of one configuration and one pair "
+                                 "of observation and action spaces")
+        if a0.config.implementation != "fast":
+            raise ValueError("a seed batch runs the fast update (sac.implementation='fast'), "
+                             f"got {a0.config.implementation!r}")
+        self.agents, self.gens = list(agents), list(generators)
+        self.S = S = len(agents)
+        self.config = cfg = a0.config
+        fast = a0._fast
+        self._actor_layers = [act for _, _, act in fast.actor.layers]
+        self._critic_layers = [(norm[2] if norm else None, act)
+                               for _, _, norm, act in fast.critics.layers]
+        self.scale_bias, self.scale_min = fast.actor.scale_bias, fast.actor.scale_min
+        self.log_prob_const, self.target_entropy = fast.log_prob_const, fast.target_entropy
+        self.gamma, self.act_dim, self.obs_dim = fast.gamma, a0.act_dim, a0.obs_dim
+        self.min_log_alpha, self.max_log_alpha = fast.min_log_alpha, fast.max_log_alpha
+        self.a_mid, self.a_half = a0._a_mid.clone(), a0._a_half.clone()
+        self.ema = cfg.eval_ema is not None
+        self._base_lr = {"actor": cfg.actor_lr, "critic": cfg.critic_lr, "alpha": cfg.alpha_lr}
+
+        self.actor = _Flat(S, (), [p.shape for p in fast.actor.params])
+        self.critic = _Flat(S, (2,), [p.shape[1:] for p in fast.critics.params])
+        self.target = _Flat(S, (2,), [p.shape[1:] for p in fast.targets.params])
+        self.eval = _Flat(S, (), [p.shape for p in a0._ema[0]]) if self.ema else None
+        self.alpha = _Flat(S, (), [fast.log_alpha.shape])
+        self.opt = {"actor": _Adam(self.actor), "critic": _Adam(self.critic),
+                    "alpha": _Adam(self.alpha)}
+        self.grads = {k: f.zeros() for k, f in (("actor", self.actor), ("critic", self.critic),
+                                                ("alpha", self.alpha))}
+        self._gviews = {k: self._flat(k).split(g) for k, g in self.grads.items()}
+        self.norm_loc = torch.zeros(S, 1, self.obs_dim)
+        self.norm_scale = torch.ones(S, 1, self.obs_dim)
+        self.norm_clip = [a.normalizer.module.clip for a in agents]
+        self.norm_on = a0.normalizer.module.enabled
+        # the critics' weights as [2S, out, in], the actor's as [S, out, in] (views of the flat)
+        self._A = [self.actor.views[k:k + 2] for k in range(0, len(self.actor.views), 2)]
+        self._C = self._critic_params(self.critic.views)
+        self._T = self._critic_params(self.target.views)
+        self.ws: dict[tuple, torch.Tensor] = {}
+        # each seed's minibatch, gathered from its replay buffer into [S, B, ...]
+        B = cfg.batch_size
+        self._batch = {"obs": torch.zeros(S, B, self.obs_dim),
+                       "action": torch.zeros(S, B, self.act_dim), "reward": torch.zeros(S, B),
+                       "next_obs": torch.zeros(S, B, self.obs_dim),
+                       "terminated": torch.zeros(S, B)}
+        self._eps = torch.zeros(2, S, B, self.act_dim)
+        for i in range(S):
+            self.load(i)
+
+    def _flat(self, name: str) -> _Flat:
+        return {"actor": self.actor, "critic": self.critic, "alpha": self.alpha}[name]
+
+    def _critic_params(self, views: list[torch.Tensor]) -> list[tuple]:
+        out, k = [], 0
+        for eps, _ in self._critic_layers:
+            w, b = views[k], views[k + 1]
+            k += 2
+            norm = None
+            if eps is not None:
+                norm = (views[k], views[k + 1], eps)
+                k += 2
+            out.append((w, b, norm))
+        return out
+
+    # ------------------------------------------------------------------ agents <-> batch
+    def _agent_tensors(self, a: SACAgent) -> dict[str, list[torch.Tensor]]:
+        t = {"actor": a._fast.actor.params, "critic": a._fast.critics.params,
+             "target": a._fast.targets.params, "alpha": [a.loss.log_alpha]}
+        if self.ema:
+            t["eval"] = a._ema[0]
+        return t
+
+    def _flats(self) -> dict[str, _Flat]:
+        f = {"actor": self.actor, "critic": self.critic, "target": self.target,
+             "alpha": self.alpha}
+        if self.ema:
+            f["eval"] = self.eval
+        return f
+
+    def load(self, i: int) -> None:
+        """Read ``agents[i]``'s networks, log-alpha, optimizer state and observation
+        statistics into the batch (after the agent's ``load_state_dict``)."""
+        a = self.agents[i]
+        tensors, flats = self._agent_tensors(a), self._flats()
+        for k, f in flats.items():
+            f.read(f.data, i, tensors[k])
+        for g in a.optimizer.param_groups:
+            opt, flat = self.opt[g["name"]], self._flat(g["name"])
+            order = {id(p): j for j, p in enumerate(tensors[g["name"]])}
+            states = [a.optimizer.state.get(p, {}) for p in g["params"]]
+            steps = {float(s["step"]) for s in states if "step" in s}
+            if len(steps) > 1:
+                raise ValueError(f"the {g['name']} parameters of seed {i} have taken different "
+                                 f"numbers of Adam steps {sorted(steps)}")
+            opt.step[i] = steps.pop() if steps else 0.0
+            mv = ([torch.zeros_like(p) for p in tensors[g["name"]]],
+                  [torch.zeros_like(p) for p in tensors[g["name"]]])
+            for p, s in zip(g["params"], states):
+                if s:
+                    mv[0][order[id(p)]] = s["exp_avg"]
+                    mv[1][order[id(p)]] = s["exp_avg_sq"]
+            flat.read(opt.m, i, mv[0])
+            flat.read(opt.v, i, mv[1])
+        self._load_normalizer(i)
+
+    def _load_normalizer(self, i: int) -> None:
+        norm = self.agents[i].normalizer.module
+        self.norm_loc[i, 0].copy_(norm.loc)
+        self.norm_scale[i, 0].copy_(norm.scale)
+
+    def sync(self, i: int) -> None:
+        """Write seed i's state into ``agents[i]`` (networks, targets, evaluation average,
+        log-alpha, optimizer state and learning rates in the agent's own layout)."""
+        a = self.agents[i]
+        tensors, flats = self._agent_tensors(a), self._flats()
+        for k, f in flats.items():
+            f.write(f.data, i, tensors[k])
+        for g in a.optimizer.param_groups:
+            opt, flat = self.opt[g["name"]], self._flat(g["name"])
+            step = float(opt.step[i])
+            if step == 0:  # never stepped: torch's Adam holds no state for these yet
+                for p in g["params"]:
+                    a.optimizer.state.pop(p, None)
+                continue
+            ms, vs = flat.seed_views(opt.m, i), flat.seed_views(opt.v, i)
+            order = {id(p): j for j, p in enumerate(tensors[g["name"]])}
+            for p in g["params"]:
+                j = order[id(p)]
+                a.optimizer.state[p] = {"step": torch.tensor(step, dtype=torch.float32),
+                                        "exp_avg": ms[j].reshape(p.shape).clone(),
+                                        "exp_avg_sq": vs[j].reshape(p.shape).clone()}
+            # the rate of the agent's last update (set before it, at updates - 1)
+            g["lr"] = self._base_lr[g["name"]] * (
+                1.0 if self.config.lr_half_life is None
+                else 0.5 ** (max(a.updates - 1, 0) / self.config.lr_half_life))
+
+    # ------------------------------------------------------------------ acting
+    @torch.no_grad()
+    def explore(self, obs: np.ndarray, rows: Sequence[int]) -> np.ndarray:
+        """The collection policy of seeds ``rows`` on their observations ``obs`` [len(rows),
+        obs_dim]: ``SACAgent.explore`` of each, its noise drawn from its own generator."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(len(rows), 1, -1)
+        out = torch.empty(len(rows), self.act_dim)
+        rand = [k for k, i in enumerate(rows)
+                if self.agents[i].frames < self.config.init_random_frames]
+        for k in rand:
+            out[k] = self.a_mid + self.a_half * (
+                2 * torch.rand(self.act_dim, generator=self.gens[rows[k]]) - 1)
+        pol = [k for k in range(len(rows)) if k not in set(rand)]
+        if pol:
+            idx = torch.tensor([rows[k] for k in pol])
+            loc, scale, _ = self._actor(self._normalize(x[pol], idx), idx=idx)
+            noise = torch.stack([torch.empty(self.act_dim).normal_(generator=self.gens[rows[k]])
+                                 for k in pol]).unsqueeze(1)
+            pre = loc + scale * noise
+            out[pol] = (self.a_mid + self.a_half * torch.tanh(pre).clamp(-TANH_MAX, TANH_MAX)
+                        ).squeeze(1)
+        return out.numpy()
+
+    def _normalize(self, x: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+        if not self.norm_on:
+            return x
+        loc, scale = (self.norm_loc, self.norm_scale) if idx is None else (
+            self.norm_loc[idx], self.norm_scale[idx])
+        return ((x - loc) / scale).clamp(-self.norm_clip[0], self.norm_clip[0])
+
+    # ------------------------------------------------------------------ learning
+    def observe(self, rows: Sequence[int], obs, action, reward, next_obs, terminated, done
+                ) -> list[dict[str, float]]:
+        """``SACAgent.observe`` of one transition for each seed in ``rows`` (arrays with one
+        row per entry of ``rows``): store it and run the updates now due, every seed's at
+        once. Returns each seed's mean losses of its updates (empty when it made none)."""
+        cfg = self.config
+        n = len(rows)
+        obs = torch.as_tensor(np.asarray(obs, np.float32)).reshape(n, self.obs_dim)
+        act = torch.as_tensor(np.asarray(action, np.float32)).reshape(n, self.act_dim)
+        rew = torch.as_tensor(np.asarray(reward, np.float32)).reshape(n)
+        nxt = torch.as_tensor(np.asarray(next_obs, np.float32)).reshape(n, self.obs_dim)
+        term = torch.as_tensor(np.asarray(terminated, np.float32)).reshape(n)
+        done = np.asarray(done, bool).reshape(n)
+        due = np.zeros(self.S, np.int64)
+        for k, i in enumerate(rows):
+            a = self.agents[i]
+            a.replay.extend(obs=obs[k:k + 1], action=act[k:k + 1], reward=rew[k:k + 1],
+                            next_obs=nxt[k:k + 1], terminated=term[k:k + 1])
+            a.frames += 1
+            d = a.updates_due()
+            a._utd_updates += d
+            if done[k] and a.frames >= a.learning_starts:
+                d = max(d, cfg.min_updates_per_episode - a.episode_updates)
+            due[i] = d
+        sums = self.update(due)
+        out = []
+        for k, i in enumerate(rows):
+            if done[k]:
+                self.agents[i].episode_updates = 0
+            out.append(dict(zip(_LOSS_KEYS, (sums[i] / due[i]).tolist())) if due[i] else {})
+        return out
+
+    def update(self, due: np.ndarray) -> torch.Tensor:
+        """``due[i]`` gradient updates of seed i, in rounds of one update of every seed that
+        still owes one; returns the summed losses [S, 5]."""
+        sums = torch.zeros(self.S, 5)
+        rounds = int(due.max(initial=0))
+        if not rounds:
+            return sums
+        for i in np.flatnonzero(due):
+            norm = self.agents[i].normalizer.module
+            if len(self.agents[i].replay) == 0:
+                raise RuntimeError("SeedBatch.update called with an empty replay buffer")
+            if norm.enabled and not bool(norm.fitted):
+                norm.fit(self.agents[i].replay.observations())
+                self._load_normalizer(i)
+        flush = self.config.flush_denormal
+        if flush:
+            torch.set_flush_denormal(True)
+        try:
+            for r in range(rounds):
+                on = due > r
+                sums += self._round(on)
+        finally:
+            if flush:
+                torch.set_flush_denormal(False)
+        return sums
+
+    def _lr(self, name: str, updates: torch.Tensor) -> torch.Tensor:
+        cfg = self.config
+        base = self._base_lr[name]
+        if cfg.lr_half_life is None:
+            return torch.full(updates.shape, base)
+        return base * 0.5 ** (updates / cfg.lr_half_life)
+
+    def _round(self, on: np.ndarray) -> torch.Tensor:
+        """One update of the seeds where ``on``; the others draw nothing and change nothing."""
+        cfg, S, B = self.config, self.S, self.config.batch_size
+        seeds = np.flatnonzero(on)
+        b = self._batch
+        for i in seeds:  # the agent's order of draws: the minibatch, then eps', then eps
+            rep, g = self.agents[i].replay, self.gens[i]
+            idx = torch.randint(rep.size, (B,), generator=g)
+            for k, store in rep.data.items():
+                torch.index_select(store, 0, idx, out=b[k][i])
+            self._eps[0, i].normal_(generator=g)
+            self._eps[1, i].normal_(generator=g)
+        obs_n, next_n = self._normalize(b["obs"]), self._normalize(b["next_obs"])
+        reward = b["reward"] * cfg.reward_scale if cfg.reward_scale != 1.0 else b["reward"]
+        out = self._step(obs_n, b["action"], reward, next_n, b["terminated"], self._eps[0],
+                         self._eps[1])
+        updates = torch.tensor([float(a.updates) for a in self.agents])
+        mask = torch.as_tensor(on)
+        every = bool(on.all())
+        warm = updates >= cfg.actor_warmup  # critic burn-in: the actor and alpha wait
+        for name in ("critic", "actor", "alpha"):
+            if name == "alpha" and cfg.fixed_alpha:
+                continue
+            active = mask if name == "critic" else mask & warm
+            if cfg.max_grad_norm is not None:
+                self._clip(self.grads[name])
+            self.opt[name].update(self.grads[name], self._lr(name, updates),
+                                  None if every and bool(active.all()) else active)
+        with torch.no_grad():
+            tau = cfg.tau if every else (mask.float() * cfg.tau).view(S, 1, 1)
+            self.target.data.lerp_(self.critic.data, tau)
+            if self.ema:
+                e = cfg.eval_ema if every else (mask.float() * cfg.eval_ema).view(S, 1)
+                self.eval.data.lerp_(self.actor.data, e)
+        for i in seeds:
+            self.agents[i].updates += 1
+            self.agents[i].episode_updates += 1
+        return out * mask.view(S, 1).float()
+
+    def _clip(self, grad: torch.Tensor) -> None:
+        """torch's clip_grad_norm_ of each seed's gradient of one network."""
+        norm = grad.reshape(self.S, -1).norm(dim=1)
+        coef = (self.config.max_grad_norm / (norm + 1e-6)).clamp(max=1.0)
+        grad.mul_(coef.view((self.S,) + (1,) * (grad.dim() - 1)))
+
+    # ------------------------------------------------------------------ the batched update
+    def _alpha(self) -> torch.Tensor:
+        la = self.alpha.data
+        if self.min_log_alpha is not None or self.max_log_alpha is not None:
+            la.clamp_(self.min_log_alpha, self.max_log_alpha)
+        return la.reshape(self.S).exp()
+
+    def _actor(self, x: torch.Tensor, cache: list | None = None, tag: str | None = None,
+               idx: torch.Tensor | None = None):
+        """(loc, scale, softplus input) of each seed's actor on its rows ``x`` [S', B, in]
+        (``idx``: the seeds of the S' rows; None: every seed)."""
+        for k, ((w, b), act) in enumerate(zip(self._A, self._actor_layers)):
+            if idx is not None:
+                w, b = w[idx], b[idx]
+            if cache is not None:
+                cache.append(x)
+            x = (torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if tag is None else
+                 torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2), out=_buf(
+                     self.ws, (tag, k), (x.shape[0], x.shape[1], w.shape[1]))))
+            if act is not None:
+                x = act[0](x)
+                if cache is not None:
+                    cache.append(x)
+        loc, s = x.chunk(2, -1)
+        s = s + self.scale_bias
+        return loc, torch.nn.functional.softplus(s) + self.scale_min, s
+
+    def _actor_back(self, cache: list, g: torch.Tensor) -> None:
+        """The actor's gradients (into ``grads["actor"]``) from dL/d(output) ``g`` [S, B, out]."""
+        gv = self._gviews["actor"]
+        i = len(cache)
+        for k in range(len(self._A) - 1, -1, -1):
+            w, _ = self._A[k]
+            act = self._actor_layers[k]
+            if act is not None:
+                i -= 1
+                g = act[1](g, cache[i])
+            i -= 1
+            torch.sum(g, 1, out=gv[2 * k + 1])
+            torch.bmm(g.transpose(1, 2), cache[i], out=gv[2 * k])
+            if k:
+                g = torch.bmm(g, w, out=_buf(self.ws, ("ga", k), (g.shape[0], g.shape[1],
+                                                                  w.shape[2])))
+
+    def _critics(self, params: list[tuple], x: torch.Tensor, cache: list | None = None,
+                 tag: str = "") -> torch.Tensor:
+        """Q of both critics of every seed on its input ``x`` [S, B, in] -> [S, 2, B]."""
+        S, B = x.shape[0], x.shape[1]
+        h = x.transpose(1, 2).unsqueeze(1).expand(S, 2, x.shape[2], B).reshape(2 * S, -1, B)
+        for k, ((w, b, norm), (_, act)) in enumerate(zip(params, self._critic_layers)):
+            if cache is not None:
+                cache.append(h)
+            h = torch.baddbmm(b.unsqueeze(2), w, h,
+                              out=_buf(self.ws, (tag, k), (2 * S, w.shape[1], B)))
+            if norm is not None:
+                nw, nb, eps = norm
+                hc = h - h.mean(1, keepdim=True)
+                rstd = torch.rsqrt(hc.square().mean(1, keepdim=True) + eps)
+                y = hc.mul_(rstd)
+                if cache is not None:
+                    cache += [y, rstd]
+                h = torch.addcmul(nb.unsqueeze(2), y, nw.unsqueeze(2))
+            if act is not None:
+                h = act[0](h)
+                if cache is not None:
+                    cache.append(h)
+        return h.view(S, 2, B)
+
+    def _critics_back(self, cache: list, g: torch.Tensor, *, weights: bool
+                      ) -> torch.Tensor | None:
+        """From dL/dQ ``g`` [S, 2, B]: the critics' gradients into ``grads["critic"]``
+        (``weights``) or, without them, the gradient of each seed's input [S, B, in], summed
+        over its two critics."""
+        S = g.shape[0]
+        g = g.reshape(2 * S, 1, -1)
+        gv = self._gviews["critic"]
+        # the views' order: per layer weight, bias [, norm weight, norm bias]
+        slots, k = [], 0
+        for eps, _ in self._critic_layers:
+            slots.append((k, k + 1, (k + 2, k + 3) if eps is not None else None))
+            k += 4 if eps is not None else 2
+        i = len(cache)
+        for k in range(len(self._C) - 1, -1, -1):
+            w, _, norm = self._C[k]
+            _, act = self._critic_layers[k]
+            if act is not None:
+                i -= 1
+                g = act[1](g, cache[i])
+            if norm is not None:
+                y, rstd = cache[i - 2], cache[i - 1]
+                i -= 2
+                if weights:
+                    torch.sum(g, 2, out=gv[slots[k][2][1]])
+                    torch.sum(g * y, 2, out=gv[slots[k][2][0]])
+                dy = g * norm[0].unsqueeze(2)
+                g = rstd * (dy - dy.mean(1, keepdim=True) - y * (dy * y).mean(1, keepdim=True))
+            i -= 1
+            if weights:
+                torch.sum(g, 2, out=gv[slots[k][1]])
+                torch.bmm(g, cache[i].transpose(1, 2), out=gv[slots[k][0]])
+            if k or not weights:
+                g = torch.bmm(w.transpose(1, 2), g,
+                              out=_buf(self.ws, ("gc", k), (2 * S, w.shape[2], g.shape[2])))
+        return None if weights else g.view(S, 2, g.shape[1], g.shape[2]).sum(1).transpose(1, 2)
+
+    def _sample(self, loc, scale, eps):
+        pre = torch.addcmul(loc, scale, eps)
+        tanh = torch.tanh(pre)
+        log_prob = (2.0 * torch.logaddexp(pre, -pre) - scale.log() - 0.5 * eps.square()
+                    ).sum(-1) + self.log_prob_const
+        return tanh, log_prob
+
+    @torch.no_grad()
+    def _step(self, obs_n, action, reward, next_n, terminated, eps_next, eps_cur
+              ) -> torch.Tensor:
+        """``FastSAC.step`` of every seed on its own minibatch ([S, B, ...] inputs): the
+        gradients go to ``grads``; returns (actor, critic, alpha loss, alpha, entropy) [S, 5]."""
+        S, n = obs_n.shape[0], obs_n.shape[1]
+        alpha = self._alpha()
+        a_col = alpha.view(S, 1)
+        loc, scale, _ = self._actor(next_n, tag="next")
+        t_next, logp_next = self._sample(loc, scale, eps_next)
+        q_next = self._critics(self._T, torch.cat(
+            [next_n, t_next.clamp(-TANH_MAX, TANH_MAX)], -1), tag="target")
+        target = reward + self.gamma * (1.0 - terminated) * (
+            torch.minimum(q_next[:, 0], q_next[:, 1]) - a_col * logp_next)
+        cache: list = []
+        q = self._critics(self._C, torch.cat([obs_n, (action - self.a_mid) / self.a_half], -1),
+                          cache, tag="q")
+        diff = q - target.unsqueeze(1)
+        loss_q = diff.square().sum(1).mean(-1)
+        self._critics_back(cache, diff * (2.0 / n), weights=True)
+        a_cache: list = []
+        loc, scale, s = self._actor(obs_n, a_cache, tag="cur")
+        tanh, logp = self._sample(loc, scale, eps_cur)
+        p_cache: list = []
+        q_pi = self._critics(self._C, torch.cat([obs_n, tanh.clamp(-TANH_MAX, TANH_MAX)], -1),
+                             p_cache, tag="pi")
+        first = q_pi[:, 0] <= q_pi[:, 1]
+        loss_actor = (a_col * logp - torch.where(first, q_pi[:, 0], q_pi[:, 1])).mean(-1)
+        g_min = torch.stack([first, ~first], 1).to(q_pi.dtype) * (-1.0 / n)
+        d_input = self._critics_back(p_cache, g_min, weights=False)
+        d_logp = (alpha / n).view(S, 1, 1)
+        d_pre = d_input[..., -self.act_dim:] * (1.0 - tanh.square()) + (2.0 * d_logp) * tanh
+        d_scale = d_pre * eps_cur - d_logp / scale
+        self._actor_back(a_cache, torch.cat([d_pre, d_scale * torch.sigmoid(s)], -1))
+        logp_err = logp + self.target_entropy
+        log_alpha = self.alpha.data.reshape(S)
+        loss_alpha = (-log_alpha.view(S, 1) * logp_err).mean(-1)
+        self.grads["alpha"].copy_(-logp_err.mean(-1).view(self.grads["alpha"].shape))
+        return torch.stack([loss_actor, loss_q, loss_alpha, alpha, -logp.mean(-1)], 1)
