@@ -49,21 +49,29 @@ def launch(verb: str, out: Path, cfgs: Sequence[Any],
            report: Callable[[list[Result]], R], provenance: Callable[[Any], dict[str, Any]]
            | None = None, backend: str = "process", address: str | None = None,
            workers: int | None = None, progress: bool = True, desc: str | None = None,
-           what: str = "runs", on_done: Callable[[int, Result], None] | None = None) -> R:
+           what: str = "runs", on_done: Callable[[int, Result], None] | None = None,
+           groups: Sequence[Sequence[int]] | None = None) -> R:
     """Plan ``cfgs`` (TrainConfigs; ``provenance`` as :func:`plan` takes it), hold ``out`` for
     ``dacph verb``, print the plan's line (``what``: what the runs are, e.g. "runs in 3 tasks";
     with ``progress``), run ``job`` on every config on ``backend`` (``workers``, ``address``,
     ``desc``, ``on_done``: :func:`experiments.pool.run_all`'s) and return ``report(results)``,
-    the results in ``cfgs`` order, still holding ``out``. With no config, nothing is said or
-    run and ``report`` gets no result."""
+    the results in ``cfgs`` order, still holding ``out``. ``groups``: the runs that go to a
+    worker as one job (seed batches, :func:`experiments.protocols.batch.seed_groups`; ``job``
+    then takes a list of dicts, :func:`experiments.pool.run_all`). With no config, nothing is
+    said or run and ``report`` gets no result."""
     check_backend(backend, address)
     states = plan(cfgs, provenance)
     with folder_lock(out, verb):
         done: list[Result] = []
         if cfgs:
             if progress:
-                print(plan_line(states, what, cfgs=cfgs, workers=plan_workers(
-                    backend, address, workers, len(cfgs))), flush=True)
+                units = len(groups) if groups is not None else len(cfgs)
+                line = plan_line(states, what, cfgs=cfgs, workers=plan_workers(
+                    backend, address, workers, units))
+                if groups is not None and units < len(cfgs):
+                    line += (f"; {len(cfgs)} runs in {units} jobs (seeds of one task and "
+                             "method train as one batch)")
+                print(line, flush=True)
             done = run_all(cfgs, job, workers=workers, progress=progress, desc=desc or verb,
-                           backend=backend, address=address, on_done=on_done)
+                           backend=backend, address=address, on_done=on_done, groups=groups)
         return report(done)

@@ -121,10 +121,11 @@ def backend_description(backend: str, address: str | None, workers: int | None,
     return f"a local Ray, {n} CPUs" if backend == "ray" else f"{n} worker processes"
 
 
-def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool, float]], *,
+def run_all(cfgs: Sequence[Any], job: Callable[[Any], Any], *,
             workers: int | None, progress: bool, desc: str = "compare",
             backend: str = "process", address: str | None = None,
-            on_done: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+            on_done: Callable[[int, dict[str, Any]], None] | None = None,
+            groups: Sequence[Sequence[int]] | None = None) -> list[dict[str, Any]]:
     """Run ``job(cfg.to_dict())`` for every config (a TrainConfig: ``to_dict``, ``name``,
     ``task``, ``method``, ``seed``); one dict per run, in ``cfgs`` order. ``job`` is a
     module-level function (the workers import it by name) that returns (run directory, reused?,
@@ -137,29 +138,56 @@ def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool
     retried from its checkpoint when its worker dies), on a local Ray of ``workers`` CPUs or,
     with ``address``, on that cluster (:mod:`experiments.ray_backend`).
 
+    ``groups``: lists of indices into ``cfgs`` (each config in one) that go to a worker as
+    one job, ``job([cfg.to_dict() for each member])`` returning one (run directory, reused?,
+    wall seconds) per member (a seed batch, ``protocols.batch.train_group_job``); a group
+    that raises fails each of its runs with its error. ``workers`` then counts groups.
+
     A failing run does not stop the others; after all have ended, the failures are raised
     together (the finished runs stay on disk, so the next compare reuses them)."""
     check_backend(backend, address)
+    units = [list(g) for g in groups] if groups is not None else [[i] for i in range(len(cfgs))]
+    if groups is not None and sorted(i for g in units for i in g) != list(range(len(cfgs))):
+        raise ValueError(f"groups must hold every one of the {len(cfgs)} configs once, got "
+                         f"{units}")
     if backend == "ray":
         from experiments import ray_backend  # noqa: PLC0415
 
         return ray_backend.run_all(cfgs, job, workers=workers, progress=progress, desc=desc,
-                                   address=address, on_done=on_done)
+                                   address=address, on_done=on_done,
+                                   groups=units if groups is not None else None)
     tally = RunTally(cfgs, progress=progress, desc=desc, on_done=on_done)
     try:
-        with running(worker_count(workers, len(cfgs))) as pool:
-            futures = {pool.submit(job, c.to_dict()): i for i, c in enumerate(cfgs)}
+        with running(worker_count(workers, len(units))) as pool:
+            futures = {pool.submit(job, unit_args(cfgs, g, groups is not None)): g
+                       for g in units}
             for fut in cf.as_completed(futures):
-                i = futures[fut]
-                try:
-                    run, reused, wall = fut.result()
-                except Exception as e:  # noqa: BLE001 - reported below with the run's name
-                    tally.fail(i, e)
-                else:
-                    tally.done(i, run, reused, wall)
+                finish_unit(tally, futures[fut], fut.result, groups is not None)
     finally:
         tally.close()
     return tally.outcome()
+
+
+def unit_args(cfgs: Sequence[Any], group: Sequence[int], grouped: bool,
+              dict_of: Callable[[Any], dict[str, Any]] | None = None) -> Any:
+    """The job's argument for one unit of :func:`run_all`: a config's dict, or with
+    ``grouped`` the list of its members' dicts (``dict_of``: how a config becomes one)."""
+    dict_of = dict_of or (lambda c: c.to_dict())
+    return [dict_of(cfgs[i]) for i in group] if grouped else dict_of(cfgs[group[0]])
+
+
+def finish_unit(tally: RunTally, group: Sequence[int], result: Callable[[], Any], grouped: bool,
+                path: Callable[[int, str], Any] = lambda i, run: run) -> None:
+    """Tally one unit's outcome: ``result()`` is its job's return value (or raises: every
+    member fails with the error); ``path(i, run)`` names a member's run directory."""
+    try:
+        out = result()
+    except Exception as e:  # noqa: BLE001 - reported with the runs' names
+        for i in group:
+            tally.fail(i, e)
+        return
+    for i, (run, reused, wall) in zip(group, out if grouped else [out]):
+        tally.done(i, path(i, run), reused, wall)
 
 
 def _sigterm_raises() -> Callable[[], None]:

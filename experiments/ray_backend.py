@@ -112,43 +112,53 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
         ray.shutdown()
 
 
-def _run_one(job: Callable[[dict[str, Any]], tuple[str, bool, float]],
-             cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
-    """One run in a Ray worker: the process pool's worker setup, then the job."""
+def _run_one(job: Callable[[Any], Any], cfg_dict: Any) -> Any:
+    """One run (or group of runs) in a Ray worker: the process pool's worker setup, then the
+    job."""
     init_worker()
     return job(cfg_dict)
 
 
-def run_all(cfgs: Sequence[Any], job: Callable[[dict[str, Any]], tuple[str, bool, float]], *,
+def run_all(cfgs: Sequence[Any], job: Callable[[Any], Any], *,
             workers: int | None, progress: bool, desc: str,
             address: str | None,
-            on_done: Callable[[int, dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """:func:`experiments.pool.run_all` on Ray: one task per config, results in ``cfgs``
-    order, ``on_done`` in the driver as each ends well, failures raised together at the end."""
+            on_done: Callable[[int, dict[str, Any]], None] | None = None,
+            groups: Sequence[Sequence[int]] | None = None) -> list[dict[str, Any]]:
+    """:func:`experiments.pool.run_all` on Ray: one task per config (or per group of
+    ``groups``, its job given the members' dicts), results in ``cfgs`` order, ``on_done`` in
+    the driver as each ends well, failures raised together at the end."""
+    from experiments.pool import finish_unit, unit_args  # noqa: PLC0415
+
+    units = [list(g) for g in groups] if groups is not None else [[i] for i in range(len(cfgs))]
+    grouped = groups is not None
+
+    def dict_of(c: Any) -> dict[str, Any]:
+        d = c.to_dict()
+        d["out"] = str(Path(c.out).resolve())  # the same folder from any working dir
+        return d
+
     with connected(address, workers) as ray:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(_run_one)
-        refs: dict[Any, int] = {}
+        refs: dict[Any, list[int]] = {}
         pending: list[Any] = []
         tally = RunTally(cfgs, progress=progress, desc=desc, on_done=on_done)
         try:
-            for i, c in enumerate(cfgs):
-                d = c.to_dict()
-                d["out"] = str(Path(c.out).resolve())  # the same folder from any working dir
-                ref = task.options(name=c.name).remote(job, d)
-                refs[ref] = i
+            for g in units:
+                ref = task.options(name="+".join(cfgs[i].name for i in g)).remote(
+                    job, unit_args(cfgs, g, grouped, dict_of))
+                refs[ref] = g
                 pending.append(ref)
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 for ref in ready:
-                    i = refs[ref]
-                    try:
-                        run, reused, wall = ray.get(ref)
-                    except ray.exceptions.RayTaskError as e:  # the job raised: its own error
-                        tally.fail(i, e.cause if isinstance(e.cause, BaseException) else e)
-                    except Exception as e:  # noqa: BLE001 - worker died past its retries, ...
-                        tally.fail(i, e)
-                    else:
-                        tally.done(i, _driver_path(run, cfgs[i].out), reused, wall)
+                    def result(ref=ref):
+                        try:
+                            return ray.get(ref)
+                        except ray.exceptions.RayTaskError as e:  # the job raised: its own error
+                            raise (e.cause if isinstance(e.cause, BaseException) else e) from None
+
+                    finish_unit(tally, refs[ref], result, grouped,
+                                lambda i, run: _driver_path(run, cfgs[i].out))
         except BaseException:
             # Ctrl-C (or the driver failing): stop every task still queued or running
             _cancel(ray, pending)

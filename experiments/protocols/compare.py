@@ -1,9 +1,12 @@
 """``dacph compare``: every method on one task, equal budgets and seeds, IQM with 95 % CIs.
 
 Methods (DESIGN 3.5): ``dac``, ``e2e``, ``residual`` (SAC, one shared ``SACConfig``) and ``lhs``,
-``oracle`` (no learning, run through the same training loop so their rows come from the same
-training initial states). Each (method, seed) is one training run in its own run directory
-``out/runs/{task}__{method}__{seed}``; they start as every protocol's do
+``oracle`` (no learning). Each (learned method, seed) is one training run in its own run
+directory ``out/runs/{task}__{method}__{seed}``; the seeds of a learned method train in
+lockstep as seed batches, one process each (experiments/protocols/batch.py: the same runs to
+float rounding; ``--sequential``: one process a run). A baseline is deterministic and learns
+nothing: one run, ``out/runs/{task}__{method}``, evaluated once, stands for every seed in the
+tables. The runs start as every protocol's do
 (:func:`experiments.launch.launch`: plan, lock, plan line, run) on the worker pool of
 :func:`experiments.pool.run_all` (forkserver context, ``max_workers = os.cpu_count()``, one torch
 thread per worker; or one Ray task per run with ``--backend ray``, locally or on the cluster at
@@ -41,6 +44,7 @@ from experiments.files import atomic_write_text, csv_float, read_csv, write_csv,
 from experiments.launch import launch
 from experiments.pool import backend_description
 from experiments.protocols.evaluate import load_run_policy
+from experiments.protocols.batch import protocol_groups, train_group_job
 from experiments.protocols.train import TrainConfig, parse_env_kwargs, provenance, train_job
 from experiments.report import (env_description, every, fall_text, fmt_range, jsonable, md_row,
                                 sac_changes)
@@ -129,6 +133,11 @@ class CompareConfig:
     """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
     other code or under another task design (their provenance.json differs); by default such a
     run is refused with the difference named."""
+    sequential: bool = False
+    """Train every seed in a process of its own (the reference path) instead of seed batches:
+    by default the seeds of a learned method train in lockstep in one process, as many
+    batches as there are workers (experiments/protocols/batch.py; the same runs to float
+    rounding)."""
 
     def resolved_seeds(self) -> int:
         return self.seeds if self.seeds is not None else (3 if self.quick else 10)
@@ -146,7 +155,9 @@ class CompareConfig:
         return self.episodes if self.episodes is not None else ev.task_table()[self.task].episodes
 
     def train_configs(self) -> list[TrainConfig]:
-        """One TrainConfig per (method, seed), learned methods first (they take longest)."""
+        """One TrainConfig per (learned method, seed), learned methods first (they take
+        longest), then one per baseline (lhs, oracle: deterministic, evaluated once for every
+        seed, in ``runs/{task}__{method}``)."""
         check_fields(self, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
                             "first_seed": 0, "episodes": 1, "eval_episodes": 1})
         for m in self.methods:
@@ -169,7 +180,13 @@ class CompareConfig:
                             env=tuple(self.env), sac=self.resolved_sac(),
                             task_sac=False, progress=False,  # resolved_sac has applied them
                             reuse_stale=self.reuse_stale, **proto)
-                for m in order for s in self.seed_list()]
+                for m in order for s in self.seed_list() if m in ev.LEARNED_METHODS]
+        cfgs += [TrainConfig(task=self.task, method=m, seed=self.first_seed,
+                             episodes=self.resolved_episodes(), out=Path(self.out) / "runs",
+                             name=f"{self.task}__{m}", env=tuple(self.env),
+                             sac=self.resolved_sac(), task_sac=False, progress=False,
+                             reuse_stale=self.reuse_stale, **proto)
+                 for m in order if m in ev.BASELINE_METHODS]
         for c in {c.method: c for c in cfgs}.values():  # bad keywords fail here, once a method
             c.validate()
         return cfgs
@@ -261,10 +278,30 @@ def run_compare(cfg: CompareConfig) -> Path:
     init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
     cfgs = cfg.train_configs()
-    return launch("compare", cfg.out, cfgs, train_job, provenance=provenance,
-                  backend=cfg.backend, address=cfg.address, workers=cfg.workers,
-                  progress=cfg.progress, report=lambda done: report_compare(
-                      cfg, cfgs, done, t_runs=time.perf_counter() - t0, t0=t0))
+    groups = protocol_groups(cfgs, sequential=cfg.sequential, backend=cfg.backend,
+                             address=cfg.address, workers=cfg.workers)
+    return launch("compare", cfg.out, cfgs, train_group_job if groups else train_job,
+                  provenance=provenance, backend=cfg.backend, address=cfg.address,
+                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  report=lambda done: report_compare(cfg, cfgs, done,
+                                                     t_runs=time.perf_counter() - t0, t0=t0))
+
+
+def seed_rows(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[str, Any]]
+              ) -> tuple[list[tuple[TrainConfig, Path]], list[dict[str, Any]]]:
+    """(config, run directory) and pool result per (method, seed) of the report: a learned
+    run is its seed's; a baseline's one run stands for every seed (it is deterministic and
+    learns nothing), under each seed's number."""
+    runs, dones = [], []
+    for c, d in zip(cfgs, done):
+        if c.method in ev.BASELINE_METHODS:
+            for s in cfg.seed_list():
+                runs.append((replace(c, seed=s), d["run"]))
+                dones.append(d)
+        else:
+            runs.append((c, d["run"]))
+            dones.append(d)
+    return runs, dones
 
 
 def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[str, Any]], *,
@@ -274,9 +311,9 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     out = Path(cfg.out)
     for sub in ("runs", rd.FIGURES, rd.ROLLOUTS):
         (out / sub).mkdir(parents=True, exist_ok=True)
-    runs = [(c, d["run"]) for c, d in zip(cfgs, done)]
+    runs, per_seed = seed_rows(cfg, cfgs, done)
     results = [run_result(run, c) | {"reused": d["reused"], "wall_s": d["wall_s"]}
-               for (c, run), d in zip(runs, done)]
+               for (c, run), d in zip(runs, per_seed)]
     methods = list(dict.fromkeys(c.method for c in cfgs))
 
     # --- statistics across seeds
@@ -291,7 +328,7 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
     curves_ret = _curves(runs, "return")
     band = lambda c: {m: (e, *stats.curve_band(v, reps=300)) for m, (e, v) in c.items()}  # noqa: E731
     band_cost = band({m: c for m, c in curves_cost.items() if m in ev.LEARNED_METHODS})
-    band_ret = band(curves_ret)
+    band_ret = band({m: c for m, c in curves_ret.items() if c[0].size})  # baselines: none
     ref = {m: float(np.nanmean(curves_cost[m][1])) for m in ev.BASELINE_METHODS if m in curves_cost}
 
     # --- final-policy rollouts of every method (first seed) from the same evaluation states: the
@@ -362,8 +399,11 @@ def report_compare(cfg: CompareConfig, cfgs: list[TrainConfig], done: list[dict[
         "env": env_desc, "bootstrap": stats.bootstrap_backend(),
         "iqm": {k: {m: vars(e) for m, e in t.items()} for k, t in table.items()},
         "reached_threshold": reached,
-        "runs_reused": int(sum(r["reused"] for r in results)), "runs": len(results),
-        "run_wall_s_sum": float(np.nansum([r["train_wall_s"] for r in results])),
+        "runs_reused": int(sum(d["reused"] for d in done)), "runs": len(cfgs),
+        # each run once (a baseline's stands for every seed)
+        "run_wall_s_sum": float(np.nansum([r["train_wall_s"] for r in results if r["method"]
+                                           in ev.LEARNED_METHODS or r["seed"] == cfg.first_seed])),
+        "seed_batches": not cfg.sequential,
         "workers": worker_count(cfg.workers, len(cfgs)),
         "backend": cfg.backend, "address": cfg.address,
         "ran_on": backend_description(cfg.backend, cfg.address, cfg.workers, len(cfgs)),
@@ -389,6 +429,11 @@ def _report(cfg: CompareConfig, s: dict, table, results, figs) -> str:
           f"- Task design ({cfg.task}): {env['design']}; keywords {env['task_kwargs'] or 'none'}"
           + "".join(f"; method `{m}`'s own: {kw}" for m, kw in env["task_methods"].items()
                     if m in s["methods"]) + ".",
+          "- Training: " + ("each seed in a process of its own" if cfg.sequential else
+                            "the seeds of each learned method in lockstep, as seed batches (the "
+                            "runs each seed makes alone, to float rounding)")
+          + "; lhs and oracle are deterministic and learn nothing: one run each, evaluated "
+          "once, stands for every seed.",
           f"- Evaluation cost (the task's own, the same for every method whatever its training "
           f"reward): sum over steps of W_q |e_q|^2 + W_p |e_p|^2 + W_u |u|^2 + W_c f(q), W = "
           f"{env['cost_weights']}, plus the boundary cost for every step after a fall.",

@@ -37,6 +37,7 @@ from experiments.files import atomic_write_text, csv_float, read_csv, write_csv,
 from experiments.launch import launch
 from experiments.pool import backend_description
 from experiments.protocols import compare as cmp
+from experiments.protocols.batch import protocol_groups, train_group_job
 from experiments.protocols.train import provenance, train_job
 from experiments.report import jsonable, md_row
 from experiments.workers import init_worker
@@ -102,6 +103,9 @@ class SuiteConfig:
     """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
     other code or under another task design (their provenance.json differs); by default such a
     run is refused with the difference named."""
+    sequential: bool = False
+    """Train every seed in a process of its own (the reference path) instead of seed batches
+    (``dacph compare --sequential``)."""
 
     def resolved_tasks(self) -> tuple[str, ...]:
         known = ev.task_table()
@@ -127,7 +131,8 @@ class SuiteConfig:
                                  workers=self.workers,
                                  backend=self.backend, address=self.address,
                                  record=self.record, bootstrap_reps=self.bootstrap_reps,
-                                 reuse_stale=self.reuse_stale, progress=False)
+                                 reuse_stale=self.reuse_stale, sequential=self.sequential,
+                                 progress=False)
 
 
 def run_suite(cfg: SuiteConfig) -> Path:
@@ -181,9 +186,12 @@ def run_suite(cfg: SuiteConfig) -> Path:
                 report(t)
         return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
 
+    groups = protocol_groups(flat, sequential=cfg.sequential, backend=cfg.backend,
+                             address=cfg.address, workers=cfg.workers)
     # one suite a folder: a second is refused at its start
-    return launch("suite", cfg.out, flat, train_job, provenance=provenance, backend=cfg.backend,
-                  address=cfg.address, workers=cfg.workers, progress=cfg.progress,
+    return launch("suite", cfg.out, flat, train_group_job if groups else train_job,
+                  provenance=provenance, backend=cfg.backend, address=cfg.address,
+                  workers=cfg.workers, progress=cfg.progress, groups=groups,
                   what=f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}", on_done=on_done,
                   report=leaderboard)
 
