@@ -14,13 +14,17 @@ the step count is exact):
 - stable-baselines3's SAC (``pip install -e '.[bench]'``; skipped, and said so, without it).
 
 It also prints the compute limit: the matmul FLOPs of one update over the GFLOP/s that
-``torch.mm`` reaches on this machine's thread at the hidden layer's shape.
+``torch.mm`` reaches on this machine's thread at the hidden layer's shape; and, with
+``--seeds S`` (5 by default, 0: none), the total env steps/s of S runs one after another
+against the same S seeds as one seed batch (experiments/protocols/batch.py), at 64x64 / batch
+64 and 256x256 / batch 128.
 """
 from __future__ import annotations
 
 import math
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -35,28 +39,59 @@ TASK, METHOD, RANDOM_STEPS = "pendulum", "dac", 100
 ENV = {"fall": "none"}
 
 
+def _bench_config(hidden: int, steps: int, out: Path, *, seed: int = 0, batch: int | None = None,
+                  implementation: str = "fast", compile: bool = False):
+    from experiments.protocols.train import TrainConfig  # noqa: PLC0415
+
+    batch = hidden if batch is None else batch
+    sac = SACConfig(hidden_sizes=(hidden, hidden), batch_size=batch, utd_ratio=1.0,
+                    critic_layer_norm=False, min_updates_per_episode=0,
+                    init_random_frames=RANDOM_STEPS, buffer_size=max(steps, batch),
+                    implementation=implementation, compile=compile)
+    return TrainConfig(task=TASK, method=METHOD, seed=seed, episodes=steps // episode_steps(),
+                       out=out, name=f"bench{seed}", sac=sac,
+                       env=tuple(f"{k}={v}" for k, v in ENV.items()), eval_every=0,
+                       eval_episodes=1, select="last", curve_eval_episodes=1,
+                       checkpoint_every=0, record_episodes=0, progress=False)
+
+
+def _trained(run: Path, steps: int) -> tuple[int, float]:
+    """(env steps, training seconds) of a finished bench run."""
+    from experiments import rundirs as rd  # noqa: PLC0415
+
+    s = rd.read_json(run / rd.SUMMARY)
+    if s["env_steps"] != steps:
+        raise RuntimeError(f"the run took {s['env_steps']} env steps, not {steps}")
+    return s["env_steps"], float(s["train_time_s"])
+
+
 def project_steps_per_s(hidden: int, steps: int, *, implementation: str = "fast",
                         compile: bool = False) -> float:
     """Env steps/s of ``dacph train`` (training time only: no evaluation, no checkpoints)."""
-    from experiments.protocols.train import TrainConfig, train  # noqa: PLC0415
-    from experiments import rundirs as rd  # noqa: PLC0415
+    from experiments.protocols.train import train  # noqa: PLC0415
 
-    sac = SACConfig(hidden_sizes=(hidden, hidden), batch_size=hidden, utd_ratio=1.0,
-                    critic_layer_norm=False, min_updates_per_episode=0,
-                    init_random_frames=RANDOM_STEPS, buffer_size=max(steps, hidden),
-                    implementation=implementation, compile=compile)
-    episodes = steps // episode_steps()
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = TrainConfig(task=TASK, method=METHOD, seed=0, episodes=episodes, out=Path(tmp),
-                          name="bench", sac=sac, env=tuple(f"{k}={v}" for k, v in ENV.items()),
-                          eval_every=0, eval_episodes=1, select="last",
-                          curve_eval_episodes=1, checkpoint_every=0, record_episodes=0,
-                          progress=False)
-        run = train(cfg)
-        s = rd.read_json(run / rd.SUMMARY)
-    if s["env_steps"] != steps:
-        raise RuntimeError(f"the run took {s['env_steps']} env steps, not {steps}")
-    return float(s["train_steps_per_s"])
+        n, t = _trained(train(_bench_config(hidden, steps, Path(tmp), implementation=implementation,
+                                            compile=compile)), steps)
+    return n / t
+
+
+def seed_batch_steps_per_s(hidden: int, batch: int, steps: int, seeds: int
+                           ) -> tuple[float, float]:
+    """Total env steps/s of ``seeds`` runs of ``steps`` env steps each: trained one after
+    another (``dacph train``, the sequential path), and as one seed batch
+    (experiments/protocols/batch.py); training time only."""
+    from experiments.protocols.batch import train_batch  # noqa: PLC0415
+    from experiments.protocols.train import train  # noqa: PLC0415
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfgs = [_bench_config(hidden, steps, Path(tmp) / "one", seed=s, batch=batch)
+                for s in range(seeds)]
+        alone = [_trained(train(c), steps) for c in cfgs]
+        together = [_trained(r, steps) for r in train_batch(
+            [replace(c, out=Path(tmp) / "batch") for c in cfgs])]
+    rate = lambda runs: sum(n for n, _ in runs) / sum(t for _, t in runs)  # noqa: E731
+    return rate(alone), rate(together)
 
 
 def episode_steps() -> int:
@@ -113,11 +148,19 @@ def matmul_gflops(hidden: int, batch: int, *, seconds: float = 1.0) -> float:
     return flop / best / 1e9
 
 
-def main(steps: int = 2000, sizes: tuple[int, ...] = (64, 256), compile: bool = False) -> None:
+#: the seed-batch rows: (width, batch size) with the --quick protocols' 64x64 / 64 and the
+#: default SAC's 256x256 / 128
+BATCH_ROWS = ((64, 64), (256, 128))
+
+
+def main(steps: int = 2000, sizes: tuple[int, ...] = (64, 256), compile: bool = False,
+         seeds: int = 5) -> None:
     if steps <= RANDOM_STEPS:
         raise ValueError(f"steps must exceed the {RANDOM_STEPS} random steps, got {steps}")
     if not sizes or any(h < 1 for h in sizes):
         raise ValueError(f"sizes must be positive widths, got {sizes}")
+    if seeds < 0 or seeds == 1:
+        raise ValueError(f"seeds must be 0 (no seed-batch rows) or >= 2, got {seeds}")
     n_ep = episode_steps()
     steps = max(n_ep, steps // n_ep * n_ep)  # whole episodes
     torch.set_num_threads(1)
@@ -153,6 +196,19 @@ def main(steps: int = 2000, sizes: tuple[int, ...] = (64, 256), compile: bool = 
                       "-" if sb3 is None else f"{fast / sb3:.2f}x", f"{flop / 1e9:.3f}",
                       f"{gflops:.0f}", f"{limit:.0f}", f"{fast / limit:.0%}")
     console.print(table)
+    if seeds:
+        batch_table = Table(title=f"{seeds} seeds: total env steps/s of {seeds} runs one after "
+                                  f"another and of one seed batch, {steps} steps each, same "
+                                  "settings otherwise")
+        for col in ("network", f"{seeds} single runs", "seed batch", "batch / single"):
+            batch_table.add_column(col, justify="right")
+        for h, b in BATCH_ROWS:
+            console.print(f"[dim]width {h}, batch {b}: {seeds} single runs and a seed "
+                          "batch ...[/dim]")
+            one, many = seed_batch_steps_per_s(h, b, steps, seeds)
+            batch_table.add_row(f"{h}x{h} / {b}", f"{one:.0f}", f"{many:.0f}",
+                                f"{many / one:.2f}x")
+        console.print(batch_table)
     for n in dict.fromkeys(notes):
         console.print(n)
     console.print("limit steps/s = mm GFLOP/s / update GFLOP: the update's matmuls alone at the "

@@ -282,7 +282,7 @@ def cmd_bench_profile(tasks: tuple[str, ...] = (), method: str = "dac", episodes
 
 
 def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
-                  compile: bool = False) -> None:
+                  compile: bool = False, seeds: int = 5) -> None:
     """SAC env steps/s of this project (fast and TorchRL-loss updates) beside stable-baselines3's
     (the optional ``bench`` extra), with the compute limit of the update's matmuls.
 
@@ -290,10 +290,12 @@ def cmd_bench_sac(steps: int = 2000, sizes: tuple[int, ...] = (64, 256),
         steps: environment steps per measurement (the first 100 random, without updates).
         sizes: network widths; each runs with batch size = width (64x64/64, 256x256/256).
         compile: also measure the fast update under torch.compile (adds its compile time).
+        seeds: also measure this many seeds as one seed batch against as many single runs
+            (64x64 / 64 and 256x256 / 128; 0: not).
     """
     from experiments.bench_sac import main as bench  # noqa: PLC0415
 
-    bench(steps=steps, sizes=sizes, compile=compile)
+    bench(steps=steps, sizes=sizes, compile=compile, seeds=seeds)
 
 
 # ---------------------------------------------------------------------------- main

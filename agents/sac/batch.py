@@ -28,8 +28,10 @@ networks, targets, log-alpha and optimizer state, in the agent's own layout), af
 its evaluation policy; ``load(i)`` reads an agent's state in again (after its
 ``load_state_dict``).
 
-Adam is written out here (masked, with a step count per seed and network) in torch's formula;
-gradient clipping is torch's ``clip_grad_norm_`` per seed and network.
+Adam is torch's fused kernel (the agents' own optimizer's) on each seed's flat rows, with a
+step count per seed and network; gradient clipping is torch's ``clip_grad_norm_`` per seed
+and network. The seeds' replay buffers are rows of one [S, capacity, ...] storage (each
+agent's buffer a view of its row), so a round draws every seed's minibatch in one gather.
 """
 from __future__ import annotations
 
@@ -86,36 +88,27 @@ class _Flat:
 
 
 class _Adam:
-    """Adam over one network's flat parameters of every seed, with a step count per seed and
-    a mask of the seeds that step (torch.optim.Adam's formula: bias-corrected moments,
-    p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps))."""
+    """torch's fused Adam (``torch._fused_adam_``, the kernel of the agents' own
+    ``torch.optim.Adam(fused=True)``) over one network's flat parameters, a tensor and a step
+    count per seed, stepping the seeds it is given."""
 
     def __init__(self, flat: _Flat) -> None:
         self.flat = flat
         self.m, self.v = flat.zeros(), flat.zeros()
-        self.step = torch.zeros(flat.S)
-        self._shape = (flat.S,) + (1,) * (flat.data.dim() - 1)
+        self.steps = [torch.zeros((), dtype=torch.float32) for _ in range(flat.S)]
 
-    def update(self, grad: torch.Tensor, lr: torch.Tensor, active: torch.Tensor | None) -> None:
-        """One step of the seeds in ``active`` (a bool [S] mask; None: all) with learning rates
-        ``lr`` [S]."""
-        b1, b2 = _BETAS
-        shape = self._shape
-        if active is None:
-            self.step += 1
-            w1, w2 = 1 - b1, 1 - b2
-        else:
-            a = active.to(grad.dtype)
-            self.step += a
-            grad = torch.where(active.view(shape), grad, 0.0)
-            w1, w2 = (a * (1 - b1)).view(shape), (a * (1 - b2)).view(shape)
-        t = self.step.clamp_min(1.0)
-        bc1, bc2 = 1 - b1 ** t, 1 - b2 ** t
-        self.m.lerp_(grad, w1)
-        self.v.lerp_(grad.square(), w2)
-        size = lr / bc1 if active is None else lr / bc1 * a
-        denom = (self.v.sqrt() / bc2.sqrt().view(shape)).add_(_EPS)
-        self.flat.data.addcdiv_(self.m * size.view(shape), denom, value=-1.0)
+    def update(self, grad: torch.Tensor, lr: list[float], seeds: Sequence[int]) -> None:
+        """One Adam step of each seed in ``seeds`` with its learning rate ``lr[i]``."""
+        by_lr: dict[float, list[int]] = {}
+        for i in seeds:
+            by_lr.setdefault(lr[i], []).append(int(i))
+        for rate, part in by_lr.items():
+            steps = [self.steps[i] for i in part]
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_([self.flat.data[i] for i in part], [grad[i] for i in part],
+                               [self.m[i] for i in part], [self.v[i] for i in part], [], steps,
+                               amsgrad=False, lr=rate, beta1=_BETAS[0], beta2=_BETAS[1],
+                               weight_decay=0.0, eps=_EPS, maximize=False)
 
 
 class SeedBatch:
@@ -178,6 +171,20 @@ class SeedBatch:
                        "next_obs": torch.zeros(S, B, self.obs_dim),
                        "terminated": torch.zeros(S, B)}
         self._eps = torch.zeros(2, S, B, self.act_dim)
+        self._idx = torch.zeros(S, B, dtype=torch.long)
+        # the seeds' replay buffers side by side, [S, capacity, ...]: each agent's buffer
+        # becomes its row (views: its own extend, load_state_dict and state_dict reach it), so
+        # that a round's minibatches are one gather per field
+        cap = a0.replay.capacity
+        self._store = {k: torch.zeros(S, *v.shape, dtype=v.dtype) for k, v in
+                       a0.replay.data.items()}
+        self._row0 = (torch.arange(S) * cap).view(S, 1)
+        for i, a in enumerate(agents):
+            if a.replay.capacity != cap:
+                raise ValueError("a seed batch needs replay buffers of one capacity")
+            for k, store in self._store.items():
+                store[i].copy_(a.replay.data[k])
+                a.replay.data[k] = store[i]
         for i in range(S):
             self.load(i)
 
@@ -226,7 +233,7 @@ class SeedBatch:
             if len(steps) > 1:
                 raise ValueError(f"the {g['name']} parameters of seed {i} have taken different "
                                  f"numbers of Adam steps {sorted(steps)}")
-            opt.step[i] = steps.pop() if steps else 0.0
+            opt.steps[i].fill_(steps.pop() if steps else 0.0)
             mv = ([torch.zeros_like(p) for p in tensors[g["name"]]],
                   [torch.zeros_like(p) for p in tensors[g["name"]]])
             for p, s in zip(g["params"], states):
@@ -251,7 +258,7 @@ class SeedBatch:
             f.write(f.data, i, tensors[k])
         for g in a.optimizer.param_groups:
             opt, flat = self.opt[g["name"]], self._flat(g["name"])
-            step = float(opt.step[i])
+            step = float(opt.steps[i])
             if step == 0:  # never stepped: torch's Adam holds no state for these yet
                 for p in g["params"]:
                     a.optimizer.state.pop(p, None)
@@ -282,7 +289,8 @@ class SeedBatch:
                 2 * torch.rand(self.act_dim, generator=self.gens[rows[k]]) - 1)
         pol = [k for k in range(len(rows)) if k not in set(rand)]
         if pol:
-            idx = torch.tensor([rows[k] for k in pol])
+            which = [rows[k] for k in pol]
+            idx = None if which == list(range(self.S)) else torch.tensor(which)
             loc, scale, _ = self._actor(self._normalize(x[pol], idx), idx=idx)
             noise = torch.stack([torch.empty(self.act_dim).normal_(generator=self.gens[rows[k]])
                                  for k in pol]).unsqueeze(1)
@@ -313,10 +321,18 @@ class SeedBatch:
         term = torch.as_tensor(np.asarray(terminated, np.float32)).reshape(n)
         done = np.asarray(done, bool).reshape(n)
         due = np.zeros(self.S, np.int64)
+        pos = []
+        for i in rows:  # Replay.extend of one transition per seed, written in one go below
+            rep = self.agents[i].replay
+            pos.append(rep.cursor)
+            rep.cursor = (rep.cursor + 1) % rep.capacity
+            rep.size = min(rep.size + 1, rep.capacity)
+        at = (torch.as_tensor(list(rows)), torch.as_tensor(pos))
+        for k, v in (("obs", obs), ("action", act), ("reward", rew), ("next_obs", nxt),
+                     ("terminated", term)):
+            self._store[k][at] = v
         for k, i in enumerate(rows):
             a = self.agents[i]
-            a.replay.extend(obs=obs[k:k + 1], action=act[k:k + 1], reward=rew[k:k + 1],
-                            next_obs=nxt[k:k + 1], terminated=term[k:k + 1])
             a.frames += 1
             d = a.updates_due()
             a._utd_updates += d
@@ -357,41 +373,41 @@ class SeedBatch:
                 torch.set_flush_denormal(False)
         return sums
 
-    def _lr(self, name: str, updates: torch.Tensor) -> torch.Tensor:
-        cfg = self.config
-        base = self._base_lr[name]
-        if cfg.lr_half_life is None:
-            return torch.full(updates.shape, base)
-        return base * 0.5 ** (updates / cfg.lr_half_life)
+    def _lr(self, name: str, updates: Sequence[int]) -> list[float]:
+        """Each seed's learning rate of ``name`` before its update number ``updates[i]``
+        (``SACAgent.update``'s)."""
+        base, half = self._base_lr[name], self.config.lr_half_life
+        return [base if half is None else base * 0.5 ** (u / half) for u in updates]
 
     def _round(self, on: np.ndarray) -> torch.Tensor:
         """One update of the seeds where ``on``; the others draw nothing and change nothing."""
         cfg, S, B = self.config, self.S, self.config.batch_size
         seeds = np.flatnonzero(on)
-        b = self._batch
+        b, idx = self._batch, self._idx
         for i in seeds:  # the agent's order of draws: the minibatch, then eps', then eps
-            rep, g = self.agents[i].replay, self.gens[i]
-            idx = torch.randint(rep.size, (B,), generator=g)
-            for k, store in rep.data.items():
-                torch.index_select(store, 0, idx, out=b[k][i])
+            g = self.gens[i]
+            torch.randint(self.agents[i].replay.size, (B,), generator=g, out=idx[i])
             self._eps[0, i].normal_(generator=g)
             self._eps[1, i].normal_(generator=g)
+        rows = (idx + self._row0).view(-1)  # into the joint storage, seed-major
+        for k, store in self._store.items():
+            torch.index_select(store.view(-1, *store.shape[2:]), 0, rows,
+                               out=b[k].view(-1, *b[k].shape[2:]))
         obs_n, next_n = self._normalize(b["obs"]), self._normalize(b["next_obs"])
         reward = b["reward"] * cfg.reward_scale if cfg.reward_scale != 1.0 else b["reward"]
         out = self._step(obs_n, b["action"], reward, next_n, b["terminated"], self._eps[0],
                          self._eps[1])
-        updates = torch.tensor([float(a.updates) for a in self.agents])
+        updates = [a.updates for a in self.agents]
         mask = torch.as_tensor(on)
         every = bool(on.all())
-        warm = updates >= cfg.actor_warmup  # critic burn-in: the actor and alpha wait
+        warm = [i for i in seeds if updates[i] >= cfg.actor_warmup]  # critic burn-in first
         for name in ("critic", "actor", "alpha"):
             if name == "alpha" and cfg.fixed_alpha:
                 continue
-            active = mask if name == "critic" else mask & warm
             if cfg.max_grad_norm is not None:
                 self._clip(self.grads[name])
             self.opt[name].update(self.grads[name], self._lr(name, updates),
-                                  None if every and bool(active.all()) else active)
+                                  seeds if name == "critic" else warm)
         with torch.no_grad():
             tau = cfg.tau if every else (mask.float() * cfg.tau).view(S, 1, 1)
             self.target.data.lerp_(self.critic.data, tau)

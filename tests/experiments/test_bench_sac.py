@@ -24,3 +24,13 @@ def test_bad_input_is_refused():
         bench_sac.main(steps=50)
     with pytest.raises(ValueError, match="sizes must be positive"):
         bench_sac.main(sizes=(0,))
+
+
+def test_seed_batch_rows_measure_the_same_runs_both_ways():
+    one, many = bench_sac.seed_batch_steps_per_s(8, 8, 2 * bench_sac.episode_steps(), 2)
+    assert one > 0 and many > 0  # (each run raises if it took another number of env steps)
+
+
+def test_a_seed_batch_of_one_is_refused():
+    with pytest.raises(ValueError, match="seeds must be 0"):
+        bench_sac.main(seeds=1)

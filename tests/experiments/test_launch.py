@@ -73,8 +73,8 @@ def test_runs_that_fail_while_running_exit_1_with_one_line(finished, capsys):
     plan and fails in its worker: the compare ends with exit status 1 and one line naming the
     run and its error; the other run is kept."""
     out, argv = finished
-    run = out / "runs" / "pendulum__lhs__0"
-    other = out / "runs" / "pendulum__oracle__0"
+    run = out / "runs" / "pendulum__lhs"
+    other = out / "runs" / "pendulum__oracle"
     (run / rd.SUMMARY).unlink()
     ckpts = list_checkpoints(run)
     assert ckpts
@@ -88,7 +88,7 @@ def test_runs_that_fail_while_running_exit_1_with_one_line(finished, capsys):
     assert len(lines) == 1, captured.err
     assert "Traceback" not in captured.err
     assert lines[0].startswith("dacph: error: 1 of 2 runs failed (the others are finished and "
-                               "will be reused): pendulum__lhs__0: RunDirError: checkpoint ")
+                               "will be reused): pendulum__lhs: RunDirError: checkpoint ")
     assert "is corrupt or unreadable" in lines[0]
     assert (other / rd.SUMMARY).stat().st_mtime_ns == kept
 

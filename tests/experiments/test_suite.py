@@ -51,7 +51,7 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     # suite's evaluation states (the suite ran them batched, in its workers)
     from agents import make_baseline  # noqa: PLC0415
     from experiments import evaluate as ev  # noqa: PLC0415
-    n = json.loads((suite_out / TASKS[0] / "runs" / f"{TASKS[0]}__lhs__10" / rd.SUMMARY
+    n = json.loads((suite_out / TASKS[0] / "runs" / f"{TASKS[0]}__lhs" / rd.SUMMARY
                     ).read_text())["eval_episodes"]
     assert n == EVAL  # --eval-episodes reaches every run
     for t in TASKS:
@@ -63,8 +63,9 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     # every row's costs are its run's eval.csv halves: the run's own episodes, then its
     # oracle reference's (an oracle run labels both "oracle"; its score is one over the other)
     for r in rows:
-        evals = read_csv(suite_out / r["task"] / "runs" / f"{r['task']}__{r['method']}__10"
-                         / rd.EVAL)
+        name = f"{r['task']}__{r['method']}" + ("" if r["method"] in ("lhs", "oracle")
+                                                 else "__10")  # a baseline: one run a task
+        evals = read_csv(suite_out / r["task"] / "runs" / name / rd.EVAL)
         own = [float(e["cost"]) for e in evals[:EVAL]]
         ref = [float(e["cost"]) for e in evals[EVAL:]]
         assert len(own) == len(ref) == EVAL and {e["policy"] for e in evals[:EVAL]} == {r["method"]}
@@ -191,8 +192,8 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
     import time  # noqa: PLC0415
 
     out = tmp_path / "suite"
-    first = out / "pendulum" / "runs" / "pendulum__lhs__10" / rd.SUMMARY
-    stray = out / "cartpole" / "runs" / "cartpole__oracle__10" / "notes.txt"
+    first = out / "pendulum" / "runs" / "pendulum__lhs" / rd.SUMMARY
+    stray = out / "cartpole" / "runs" / "cartpole__oracle" / "notes.txt"
 
     def break_cartpole():
         deadline = time.monotonic() + 300
@@ -203,7 +204,7 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
 
     spoiler = threading.Thread(target=break_cartpole, daemon=True)
     spoiler.start()
-    with pytest.raises(RuntimeError, match=r"(?s)1 of 4 runs failed.*cartpole__oracle__10: RunDirError"):
+    with pytest.raises(RuntimeError, match=r"(?s)1 of 4 runs failed.*cartpole__oracle: RunDirError"):
         run_suite(SuiteConfig(tasks=("pendulum", "cartpole"), methods=("lhs", "oracle"), out=out,
                               episodes=1, seeds=1, env=("episode_seconds=0.3",), eval_episodes=2,
                               workers=1, record=0, progress=False, bootstrap_reps=50))
@@ -217,7 +218,7 @@ def test_a_task_is_reported_as_soon_as_its_runs_end_and_a_failed_task_leaves_the
     assert "1 of 2 tasks reported; not in it: cartpole, whose runs had not all ended" in board
     assert [r["task"] for r in read_csv(out / "scores.csv")] == ["pendulum", "pendulum"]
     # cartpole's lhs run ended well and is kept for the next suite, which says so at its start
-    assert rd.is_finished(out / "cartpole" / "runs" / "cartpole__lhs__10")
+    assert rd.is_finished(out / "cartpole" / "runs" / "cartpole__lhs")
     stray.unlink()
     capsys.readouterr()
     run_suite(SuiteConfig(tasks=("pendulum", "cartpole"), methods=("lhs", "oracle"), out=out,
@@ -273,14 +274,14 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     states = [run_state(c) for c in flat]
     assert sorted({(c.seed, s) for c, s in zip(flat, states)}) == [(10, "finished"), (11, "new")]
     seconds = 0.0
-    for c in flat:
-        if c.seed == 10:
+    for c in flat:  # the learned runs' first seeds time their second (a baseline: one run)
+        if c.seed == 10 and c.method not in ("lhs", "oracle"):
             run = suite_out / c.task / "runs" / c.name
             seconds += float(read_csv(run / rd.METRICS)[-1]["wall_time_s"])
             seconds += json.loads((run / rd.SUMMARY).read_text())["eval_time_s"]
     line = plan_line(states, "runs", cfgs=flat, workers=2)
-    m = re.fullmatch(r"40 runs: 20 finished \(read, not trained again\), 20 to train; about "
-                     r"([\d.]+) (s|min) of worker time for 20 of them at the pace of the finished "
+    m = re.fullmatch(r"32 runs: 20 finished \(read, not trained again\), 12 to train; about "
+                     r"([\d.]+) (s|min) of worker time for 12 of them at the pace of the finished "
                      r"runs of their task and method \(about ([\d.]+) (s|min) on 2 workers\)", line)
     assert m, line
     unit = {"s": 1, "min": 60}
