@@ -97,18 +97,39 @@ class _Adam:
         self.m, self.v = flat.zeros(), flat.zeros()
         self.steps = [torch.zeros((), dtype=torch.float32) for _ in range(flat.S)]
 
-    def update(self, grad: torch.Tensor, lr: list[float], seeds: Sequence[int]) -> None:
-        """One Adam step of each seed in ``seeds`` with its learning rate ``lr[i]``."""
-        by_lr: dict[float, list[int]] = {}
-        for i in seeds:
-            by_lr.setdefault(lr[i], []).append(int(i))
-        for rate, part in by_lr.items():
+    def update(self, grad: torch.Tensor, lr: list[float], seeds: Sequence[int],
+               rows: Sequence[int]) -> None:
+        """One Adam step of each seed ``seeds[j]`` with its learning rate ``lr[seeds[j]]`` and
+        the gradient ``grad[rows[j]]``."""
+        by_lr: dict[float, list[tuple[int, int]]] = {}
+        for i, r in zip(seeds, rows):
+            by_lr.setdefault(lr[i], []).append((int(i), int(r)))
+        for rate, pairs in by_lr.items():
+            part = [i for i, _ in pairs]
             steps = [self.steps[i] for i in part]
             torch._foreach_add_(steps, 1)
-            torch._fused_adam_([self.flat.data[i] for i in part], [grad[i] for i in part],
+            torch._fused_adam_([self.flat.data[i] for i in part], [grad[r] for _, r in pairs],
                                [self.m[i] for i in part], [self.v[i] for i in part], [], steps,
                                amsgrad=False, lr=rate, beta1=_BETAS[0], beta2=_BETAS[1],
                                weight_decay=0.0, eps=_EPS, maximize=False)
+
+
+class _Net:
+    """The parameters an update computes with, flat ([S', ...] of actor, critics, target
+    critics, log-alpha: the batch's own tensors, or a few seeds' gathered copies), their
+    layers' views, and gradient buffers of the same layout."""
+
+    def __init__(self, batch: "SeedBatch", actor: torch.Tensor, critic: torch.Tensor,
+                 target: torch.Tensor, alpha: torch.Tensor) -> None:
+        self.actor, self.critic, self.target, self.alpha = actor, critic, target, alpha
+        a = batch.actor.split(actor)
+        self.A = [a[k:k + 2] for k in range(0, len(a), 2)]  # [S', out, in], [S', out]
+        self.C = batch._critic_params(batch.critic.split(critic))  # [2S', out, in], ...
+        self.T = batch._critic_params(batch.target.split(target))
+        self.grads = {"actor": torch.zeros_like(actor), "critic": torch.zeros_like(critic),
+                      "alpha": torch.zeros_like(alpha)}
+        self.gviews = {"actor": batch.actor.split(self.grads["actor"]),
+                       "critic": batch.critic.split(self.grads["critic"])}
 
 
 class SeedBatch:
@@ -152,17 +173,13 @@ class SeedBatch:
         self.alpha = _Flat(S, (), [fast.log_alpha.shape])
         self.opt = {"actor": _Adam(self.actor), "critic": _Adam(self.critic),
                     "alpha": _Adam(self.alpha)}
-        self.grads = {k: f.zeros() for k, f in (("actor", self.actor), ("critic", self.critic),
-                                                ("alpha", self.alpha))}
-        self._gviews = {k: self._flat(k).split(g) for k, g in self.grads.items()}
+        self._nets: dict[int, _Net] = {}  # the gathered parameters of rounds of k < S seeds
+        self._full = _Net(self, self.actor.data, self.critic.data, self.target.data,
+                          self.alpha.data)
         self.norm_loc = torch.zeros(S, 1, self.obs_dim)
         self.norm_scale = torch.ones(S, 1, self.obs_dim)
         self.norm_clip = [a.normalizer.module.clip for a in agents]
         self.norm_on = a0.normalizer.module.enabled
-        # the critics' weights as [2S, out, in], the actor's as [S, out, in] (views of the flat)
-        self._A = [self.actor.views[k:k + 2] for k in range(0, len(self.actor.views), 2)]
-        self._C = self._critic_params(self.critic.views)
-        self._T = self._critic_params(self.target.views)
         self.ws: dict[tuple, torch.Tensor] = {}
         # each seed's minibatch, gathered from its replay buffer into [S, B, ...]
         B = cfg.batch_size
@@ -190,6 +207,19 @@ class SeedBatch:
 
     def _flat(self, name: str) -> _Flat:
         return {"actor": self.actor, "critic": self.critic, "alpha": self.alpha}[name]
+
+    def _subset(self, idx: torch.Tensor) -> "_Net":
+        """The parameters of the seeds ``idx`` gathered into a net of their own (copies: a
+        round of a few seeds computes on them alone; its gradients come back by row)."""
+        k = len(idx)
+        net = self._nets.get(k)
+        if net is None:
+            net = self._nets[k] = _Net(self, *(f.data[:k].clone() for f in (
+                self.actor, self.critic, self.target, self.alpha)))
+        for f, mine in ((self.actor, net.actor), (self.critic, net.critic),
+                        (self.target, net.target), (self.alpha, net.alpha)):
+            torch.index_select(f.data, 0, idx, out=mine)
+        return net
 
     def _critic_params(self, views: list[torch.Tensor]) -> list[tuple]:
         out, k = [], 0
@@ -299,11 +329,15 @@ class SeedBatch:
                         ).squeeze(1)
         return out.numpy()
 
-    def _normalize(self, x: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+    def _normalize(self, x: torch.Tensor, idx: torch.Tensor | None = None,
+                   stats: tuple = (None, None)) -> torch.Tensor:
         if not self.norm_on:
             return x
-        loc, scale = (self.norm_loc, self.norm_scale) if idx is None else (
-            self.norm_loc[idx], self.norm_scale[idx])
+        if stats[0] is not None:
+            loc, scale = stats
+        else:
+            loc, scale = (self.norm_loc, self.norm_scale) if idx is None else (
+                self.norm_loc[idx], self.norm_scale[idx])
         return ((x - loc) / scale).clamp(-self.norm_clip[0], self.norm_clip[0])
 
     # ------------------------------------------------------------------ learning
@@ -380,7 +414,9 @@ class SeedBatch:
         return [base if half is None else base * 0.5 ** (u / half) for u in updates]
 
     def _round(self, on: np.ndarray) -> torch.Tensor:
-        """One update of the seeds where ``on``; the others draw nothing and change nothing."""
+        """One update of the seeds where ``on``; the others draw nothing and change nothing.
+        A round of every seed computes on the batch's own tensors; a round of fewer (a seed's
+        episode top-up) on their gathered copies, so that it costs what those seeds cost."""
         cfg, S, B = self.config, self.S, self.config.batch_size
         seeds = np.flatnonzero(on)
         b, idx = self._batch, self._idx
@@ -389,61 +425,83 @@ class SeedBatch:
             torch.randint(self.agents[i].replay.size, (B,), generator=g, out=idx[i])
             self._eps[0, i].normal_(generator=g)
             self._eps[1, i].normal_(generator=g)
-        rows = (idx + self._row0).view(-1)  # into the joint storage, seed-major
-        for k, store in self._store.items():
+        every = len(seeds) == S
+        sel = None if every else torch.as_tensor(seeds)
+        rows = ((idx + self._row0) if every else (idx + self._row0)[sel]).view(-1)
+        fields = {}
+        for k, store in self._store.items():  # into the joint storage, seed-major
+            out = b[k][:len(seeds)]
             torch.index_select(store.view(-1, *store.shape[2:]), 0, rows,
-                               out=b[k].view(-1, *b[k].shape[2:]))
-        obs_n, next_n = self._normalize(b["obs"]), self._normalize(b["next_obs"])
-        reward = b["reward"] * cfg.reward_scale if cfg.reward_scale != 1.0 else b["reward"]
-        out = self._step(obs_n, b["action"], reward, next_n, b["terminated"], self._eps[0],
-                         self._eps[1])
+                               out=out.view(-1, *out.shape[2:]))
+            fields[k] = out
+        eps = self._eps if every else self._eps[:, sel]
+        net = self._full if every else self._subset(sel)
+        lo, hi = self.min_log_alpha, self.max_log_alpha
+        if lo is not None or hi is not None:  # the agent clamps its log-alpha before a step
+            if every:
+                self.alpha.data.clamp_(lo, hi)
+            else:
+                self.alpha.data[sel] = self.alpha.data[sel].clamp(lo, hi)
+            net.alpha.clamp_(lo, hi)
+        norm = (None, None) if every else (self.norm_loc[sel], self.norm_scale[sel])
+        obs_n = self._normalize(fields["obs"], stats=norm)
+        next_n = self._normalize(fields["next_obs"], stats=norm)
+        reward = fields["reward"] * cfg.reward_scale if cfg.reward_scale != 1.0 else (
+            fields["reward"])
+        out = self._step(net, obs_n, fields["action"], reward, next_n, fields["terminated"],
+                         eps[0], eps[1])
         updates = [a.updates for a in self.agents]
-        mask = torch.as_tensor(on)
-        every = bool(on.all())
+        row = {int(i): j for j, i in enumerate(seeds)}  # a seed's row of ``net``
         warm = [i for i in seeds if updates[i] >= cfg.actor_warmup]  # critic burn-in first
         for name in ("critic", "actor", "alpha"):
             if name == "alpha" and cfg.fixed_alpha:
                 continue
             if cfg.max_grad_norm is not None:
-                self._clip(self.grads[name])
-            self.opt[name].update(self.grads[name], self._lr(name, updates),
-                                  seeds if name == "critic" else warm)
+                self._clip(net.grads[name])
+            stepping = seeds if name == "critic" else warm
+            self.opt[name].update(net.grads[name], self._lr(name, updates), stepping,
+                                  [row[int(i)] for i in stepping])
         with torch.no_grad():
-            tau = cfg.tau if every else (mask.float() * cfg.tau).view(S, 1, 1)
-            self.target.data.lerp_(self.critic.data, tau)
-            if self.ema:
-                e = cfg.eval_ema if every else (mask.float() * cfg.eval_ema).view(S, 1)
-                self.eval.data.lerp_(self.actor.data, e)
+            if every:
+                self.target.data.lerp_(self.critic.data, cfg.tau)
+                if self.ema:
+                    self.eval.data.lerp_(self.actor.data, cfg.eval_ema)
+            else:
+                self.target.data[sel] = torch.lerp(self.target.data[sel], self.critic.data[sel],
+                                                   cfg.tau)
+                if self.ema:
+                    self.eval.data[sel] = torch.lerp(self.eval.data[sel], self.actor.data[sel],
+                                                     cfg.eval_ema)
         for i in seeds:
             self.agents[i].updates += 1
             self.agents[i].episode_updates += 1
-        return out * mask.view(S, 1).float()
+        if every:
+            return out
+        full = torch.zeros(S, 5)
+        full[sel] = out
+        return full
 
     def _clip(self, grad: torch.Tensor) -> None:
-        """torch's clip_grad_norm_ of each seed's gradient of one network."""
-        norm = grad.reshape(self.S, -1).norm(dim=1)
+        """torch's clip_grad_norm_ of each seed's gradient of one network (a row each)."""
+        n = grad.shape[0]
+        norm = grad.reshape(n, -1).norm(dim=1)
         coef = (self.config.max_grad_norm / (norm + 1e-6)).clamp(max=1.0)
-        grad.mul_(coef.view((self.S,) + (1,) * (grad.dim() - 1)))
+        grad.mul_(coef.view((n,) + (1,) * (grad.dim() - 1)))
 
     # ------------------------------------------------------------------ the batched update
-    def _alpha(self) -> torch.Tensor:
-        la = self.alpha.data
-        if self.min_log_alpha is not None or self.max_log_alpha is not None:
-            la.clamp_(self.min_log_alpha, self.max_log_alpha)
-        return la.reshape(self.S).exp()
-
     def _actor(self, x: torch.Tensor, cache: list | None = None, tag: str | None = None,
-               idx: torch.Tensor | None = None):
+               idx: torch.Tensor | None = None, net: "_Net | None" = None):
         """(loc, scale, softplus input) of each seed's actor on its rows ``x`` [S', B, in]
-        (``idx``: the seeds of the S' rows; None: every seed)."""
-        for k, ((w, b), act) in enumerate(zip(self._A, self._actor_layers)):
+        (``net``'s seeds; ``idx``: the seeds of the S' rows among the batch's)."""
+        net = net or self._full
+        for k, ((w, b), act) in enumerate(zip(net.A, self._actor_layers)):
             if idx is not None:
                 w, b = w[idx], b[idx]
             if cache is not None:
                 cache.append(x)
             x = (torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2)) if tag is None else
                  torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2), out=_buf(
-                     self.ws, (tag, k), (x.shape[0], x.shape[1], w.shape[1]))))
+                     self.ws, (tag, k, x.shape[0]), (x.shape[0], x.shape[1], w.shape[1]))))
             if act is not None:
                 x = act[0](x)
                 if cache is not None:
@@ -452,12 +510,13 @@ class SeedBatch:
         s = s + self.scale_bias
         return loc, torch.nn.functional.softplus(s) + self.scale_min, s
 
-    def _actor_back(self, cache: list, g: torch.Tensor) -> None:
-        """The actor's gradients (into ``grads["actor"]``) from dL/d(output) ``g`` [S, B, out]."""
-        gv = self._gviews["actor"]
+    def _actor_back(self, net: "_Net", cache: list, g: torch.Tensor) -> None:
+        """The actor's gradients (into ``net.grads["actor"]``) from dL/d(output) ``g``
+        [S', B, out]."""
+        gv = net.gviews["actor"]
         i = len(cache)
-        for k in range(len(self._A) - 1, -1, -1):
-            w, _ = self._A[k]
+        for k in range(len(net.A) - 1, -1, -1):
+            w, _ = net.A[k]
             act = self._actor_layers[k]
             if act is not None:
                 i -= 1
@@ -466,8 +525,8 @@ class SeedBatch:
             torch.sum(g, 1, out=gv[2 * k + 1])
             torch.bmm(g.transpose(1, 2), cache[i], out=gv[2 * k])
             if k:
-                g = torch.bmm(g, w, out=_buf(self.ws, ("ga", k), (g.shape[0], g.shape[1],
-                                                                  w.shape[2])))
+                g = torch.bmm(g, w, out=_buf(self.ws, ("ga", k, g.shape[0]),
+                                             (g.shape[0], g.shape[1], w.shape[2])))
 
     def _critics(self, params: list[tuple], x: torch.Tensor, cache: list | None = None,
                  tag: str = "") -> torch.Tensor:
@@ -478,7 +537,7 @@ class SeedBatch:
             if cache is not None:
                 cache.append(h)
             h = torch.baddbmm(b.unsqueeze(2), w, h,
-                              out=_buf(self.ws, (tag, k), (2 * S, w.shape[1], B)))
+                              out=_buf(self.ws, (tag, k, S), (2 * S, w.shape[1], B)))
             if norm is not None:
                 nw, nb, eps = norm
                 hc = h - h.mean(1, keepdim=True)
@@ -493,22 +552,22 @@ class SeedBatch:
                     cache.append(h)
         return h.view(S, 2, B)
 
-    def _critics_back(self, cache: list, g: torch.Tensor, *, weights: bool
+    def _critics_back(self, net: "_Net", cache: list, g: torch.Tensor, *, weights: bool
                       ) -> torch.Tensor | None:
-        """From dL/dQ ``g`` [S, 2, B]: the critics' gradients into ``grads["critic"]``
-        (``weights``) or, without them, the gradient of each seed's input [S, B, in], summed
+        """From dL/dQ ``g`` [S', 2, B]: the critics' gradients into ``net.grads["critic"]``
+        (``weights``) or, without them, the gradient of each seed's input [S', B, in], summed
         over its two critics."""
         S = g.shape[0]
         g = g.reshape(2 * S, 1, -1)
-        gv = self._gviews["critic"]
+        gv = net.gviews["critic"]
         # the views' order: per layer weight, bias [, norm weight, norm bias]
         slots, k = [], 0
         for eps, _ in self._critic_layers:
             slots.append((k, k + 1, (k + 2, k + 3) if eps is not None else None))
             k += 4 if eps is not None else 2
         i = len(cache)
-        for k in range(len(self._C) - 1, -1, -1):
-            w, _, norm = self._C[k]
+        for k in range(len(net.C) - 1, -1, -1):
+            w, _, norm = net.C[k]
             _, act = self._critic_layers[k]
             if act is not None:
                 i -= 1
@@ -527,7 +586,7 @@ class SeedBatch:
                 torch.bmm(g, cache[i].transpose(1, 2), out=gv[slots[k][0]])
             if k or not weights:
                 g = torch.bmm(w.transpose(1, 2), g,
-                              out=_buf(self.ws, ("gc", k), (2 * S, w.shape[2], g.shape[2])))
+                              out=_buf(self.ws, ("gc", k, S), (2 * S, w.shape[2], g.shape[2])))
         return None if weights else g.view(S, 2, g.shape[1], g.shape[2]).sum(1).transpose(1, 2)
 
     def _sample(self, loc, scale, eps):
@@ -538,41 +597,41 @@ class SeedBatch:
         return tanh, log_prob
 
     @torch.no_grad()
-    def _step(self, obs_n, action, reward, next_n, terminated, eps_next, eps_cur
+    def _step(self, net: "_Net", obs_n, action, reward, next_n, terminated, eps_next, eps_cur
               ) -> torch.Tensor:
-        """``FastSAC.step`` of every seed on its own minibatch ([S, B, ...] inputs): the
-        gradients go to ``grads``; returns (actor, critic, alpha loss, alpha, entropy) [S, 5]."""
+        """``FastSAC.step`` of each seed of ``net`` on its own minibatch ([S', B, ...]
+        inputs): the gradients go to ``net.grads``; returns (actor, critic, alpha loss, alpha,
+        entropy) [S', 5]."""
         S, n = obs_n.shape[0], obs_n.shape[1]
-        alpha = self._alpha()
+        alpha = net.alpha.reshape(S).exp()
         a_col = alpha.view(S, 1)
-        loc, scale, _ = self._actor(next_n, tag="next")
+        loc, scale, _ = self._actor(next_n, tag="next", net=net)
         t_next, logp_next = self._sample(loc, scale, eps_next)
-        q_next = self._critics(self._T, torch.cat(
+        q_next = self._critics(net.T, torch.cat(
             [next_n, t_next.clamp(-TANH_MAX, TANH_MAX)], -1), tag="target")
         target = reward + self.gamma * (1.0 - terminated) * (
             torch.minimum(q_next[:, 0], q_next[:, 1]) - a_col * logp_next)
         cache: list = []
-        q = self._critics(self._C, torch.cat([obs_n, (action - self.a_mid) / self.a_half], -1),
+        q = self._critics(net.C, torch.cat([obs_n, (action - self.a_mid) / self.a_half], -1),
                           cache, tag="q")
         diff = q - target.unsqueeze(1)
         loss_q = diff.square().sum(1).mean(-1)
-        self._critics_back(cache, diff * (2.0 / n), weights=True)
+        self._critics_back(net, cache, diff * (2.0 / n), weights=True)
         a_cache: list = []
-        loc, scale, s = self._actor(obs_n, a_cache, tag="cur")
+        loc, scale, s = self._actor(obs_n, a_cache, tag="cur", net=net)
         tanh, logp = self._sample(loc, scale, eps_cur)
         p_cache: list = []
-        q_pi = self._critics(self._C, torch.cat([obs_n, tanh.clamp(-TANH_MAX, TANH_MAX)], -1),
+        q_pi = self._critics(net.C, torch.cat([obs_n, tanh.clamp(-TANH_MAX, TANH_MAX)], -1),
                              p_cache, tag="pi")
         first = q_pi[:, 0] <= q_pi[:, 1]
         loss_actor = (a_col * logp - torch.where(first, q_pi[:, 0], q_pi[:, 1])).mean(-1)
         g_min = torch.stack([first, ~first], 1).to(q_pi.dtype) * (-1.0 / n)
-        d_input = self._critics_back(p_cache, g_min, weights=False)
+        d_input = self._critics_back(net, p_cache, g_min, weights=False)
         d_logp = (alpha / n).view(S, 1, 1)
         d_pre = d_input[..., -self.act_dim:] * (1.0 - tanh.square()) + (2.0 * d_logp) * tanh
         d_scale = d_pre * eps_cur - d_logp / scale
-        self._actor_back(a_cache, torch.cat([d_pre, d_scale * torch.sigmoid(s)], -1))
+        self._actor_back(net, a_cache, torch.cat([d_pre, d_scale * torch.sigmoid(s)], -1))
         logp_err = logp + self.target_entropy
-        log_alpha = self.alpha.data.reshape(S)
-        loss_alpha = (-log_alpha.view(S, 1) * logp_err).mean(-1)
-        self.grads["alpha"].copy_(-logp_err.mean(-1).view(self.grads["alpha"].shape))
+        loss_alpha = (-net.alpha.reshape(S, 1) * logp_err).mean(-1)
+        net.grads["alpha"].copy_(-logp_err.mean(-1).view(net.grads["alpha"].shape))
         return torch.stack([loss_actor, loss_q, loss_alpha, alpha, -logp.mean(-1)], 1)
