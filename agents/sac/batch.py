@@ -188,6 +188,7 @@ class SeedBatch:
                        "next_obs": torch.zeros(S, B, self.obs_dim),
                        "terminated": torch.zeros(S, B)}
         self._eps = torch.zeros(2, S, B, self.act_dim)
+        self._pending: dict[int, int] = {}  # seed -> updates kept for ``flush``
         self._idx = torch.zeros(S, B, dtype=torch.long)
         # the seeds' replay buffers side by side, [S, capacity, ...]: each agent's buffer
         # becomes its row (views: its own extend, load_state_dict and state_dict reach it), so
@@ -341,11 +342,17 @@ class SeedBatch:
         return ((x - loc) / scale).clamp(-self.norm_clip[0], self.norm_clip[0])
 
     # ------------------------------------------------------------------ learning
-    def observe(self, rows: Sequence[int], obs, action, reward, next_obs, terminated, done
-                ) -> list[dict[str, float]]:
+    def observe(self, rows: Sequence[int], obs, action, reward, next_obs, terminated, done,
+                *, defer: bool = False) -> list[dict[str, float]]:
         """``SACAgent.observe`` of one transition for each seed in ``rows`` (arrays with one
         row per entry of ``rows``): store it and run the updates now due, every seed's at
-        once. Returns each seed's mean losses of its updates (empty when it made none)."""
+        once. Returns each seed's mean losses of its updates (empty when it made none).
+
+        ``defer``: a seed whose episode ends here (``done``) keeps its updates of this step
+        (the episode's top-up among them) for ``flush``, which runs those of every seed
+        waiting at once; its losses come from ``flush``. Nothing happens to a seed between
+        its episode's last step and its next action, so when its updates run does not
+        change them."""
         cfg = self.config
         n = len(rows)
         obs = torch.as_tensor(np.asarray(obs, np.float32)).reshape(n, self.obs_dim)
@@ -373,12 +380,34 @@ class SeedBatch:
             if done[k] and a.frames >= a.learning_starts:
                 d = max(d, cfg.min_updates_per_episode - a.episode_updates)
             due[i] = d
+        if defer:
+            for k, i in enumerate(rows):
+                if done[k]:
+                    self._pending[int(i)] = int(due[i])
+                    due[i] = 0
         sums = self.update(due)
         out = []
         for k, i in enumerate(rows):
+            if done[k] and defer:
+                out.append({})
+                continue
             if done[k]:
                 self.agents[i].episode_updates = 0
             out.append(dict(zip(_LOSS_KEYS, (sums[i] / due[i]).tolist())) if due[i] else {})
+        return out
+
+    def flush(self) -> dict[int, dict[str, float]]:
+        """Run the updates ``observe(..., defer=True)`` kept, every waiting seed's at once;
+        returns each waiting seed's mean losses of them (empty when it owed none)."""
+        due = np.zeros(self.S, np.int64)
+        for i, d in self._pending.items():
+            due[i] = d
+        sums = self.update(due)
+        out = {}
+        for i in self._pending:
+            self.agents[i].episode_updates = 0
+            out[i] = dict(zip(_LOSS_KEYS, (sums[i] / due[i]).tolist())) if due[i] else {}
+        self._pending = {}
         return out
 
     def update(self, due: np.ndarray) -> torch.Tensor:

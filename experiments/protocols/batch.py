@@ -11,7 +11,7 @@ summary.json and report; what they share is the work of a step:
 - one action selection of every seed's actor.
 
 A seed in a batch makes the updates, draws and episodes it makes alone, to float rounding
-(tests/experiments/test_batch.py). Each seed's episodes end at its own time (a fall ends a
+(tests/experiments/test_seed_batch.py). Each seed's episodes end at its own time (a fall ends a
 pendulum episode early): its episode boundary (metrics row, validation, checkpoint) is its
 own, and it leaves the batch when its budget is spent, its final evaluation and reports
 written at once. A checkpoint is the single run's (the seed's generator states and its
@@ -343,6 +343,12 @@ def _complete(m: _Member, batch, k: int) -> None:
 
 def _loop(members, todo, batch, single, eval_env, eval_vec, curve_seeds, oracle_curve_cost,
           bar, wants_more) -> None:
+    """Step the runs ``todo`` together. A run whose episode ends waits (its row idle) until
+    every run's episode has ended; then the updates of their last steps (the episodes'
+    top-ups) run as one batch, and each run's episode end follows. A run's own sequence of
+    steps and updates is the same whatever the others do, so the wait changes nothing in it;
+    it lets the top-ups, most of a run's updates when falls end its episodes early, run
+    together rather than each seed's alone."""
     clock = time.perf_counter
     restart = single.unwrapped.task.fall == "restart"
     max_steps = single.unwrapped.max_steps
@@ -354,10 +360,12 @@ def _loop(members, todo, batch, single, eval_env, eval_vec, curve_seeds, oracle_
     obs, _ = vec.reset(seed=[members[k].stream.draw() for k in todo])
     obs = np.array(obs, np.float32)
     live = list(todo)
+    waiting: dict[int, bool] = {}  # run -> its episode ended with a termination
     while live:
+        stepping = [k for k in live if k not in waiting]
         t0 = clock()
-        rows = [row_of[k] for k in live]
-        act = batch.explore(obs[rows], live)
+        rows = [row_of[k] for k in stepping]
+        act = batch.explore(obs[rows], stepping)
         actions[rows] = act
         t1 = clock()
         next_obs, reward, terminated, truncated, info = vec.step(actions)
@@ -366,7 +374,7 @@ def _loop(members, todo, batch, single, eval_env, eval_vec, curve_seeds, oracle_
         trunc = np.asarray(truncated, bool)[rows].copy()
         u_err2 = np.sum(np.square(np.asarray(info["u"], float) - np.asarray(
             info["u_oracle"], float)).reshape(vec.num_envs, -1), axis=1)
-        for j, k in enumerate(live):
+        for j, k in enumerate(stepping):
             m, r = members[k], rows[j]
             m.ret += float(reward[r])
             m.cost += float(info["cost"][r])
@@ -376,46 +384,60 @@ def _loop(members, todo, batch, single, eval_env, eval_vec, curve_seeds, oracle_
             if restart and m.length >= max_steps:
                 trunc[j] = True  # the episode's length in env steps is used
         done = trunc | (term & (not restart))
-        losses = batch.observe(live, obs[rows], act, np.asarray(reward)[rows],
-                               np.asarray(next_obs)[rows], term, done)
+        losses = batch.observe(stepping, obs[rows], act, np.asarray(reward)[rows],
+                               np.asarray(next_obs)[rows], term, done, defer=True)
         t3 = clock()
-        n = len(live)
-        for j, k in enumerate(live):
-            m = members[k]
-            m.prog.add("action", (t1 - t0) / n)
-            m.prog.add("env_step", (t2 - t1) / n)
-            m.prog.add("update", (t3 - t2) / n)
-            m.prog.train_time_s += (t3 - t0) / n
-            if losses[j]:
-                for key, v in losses[j].items():
-                    m.losses[key] = m.losses.get(key, 0.0) + v
-                m.n_loss += 1
-        obs = np.array(next_obs, np.float32)
+        _charge(members, stepping, losses, t0, t1, t2, t3)
+        new_obs = np.array(next_obs, np.float32)
+        obs[rows] = new_obs[rows]
         resets: dict[int, int] = {}  # row -> reset seed
-        for j, k in enumerate(live):
+        for j, k in enumerate(stepping):
             m = members[k]
             m.falls += int(term[j])
             if restart and term[j] and not trunc[j]:
                 resets[rows[j]] = m.stream.draw()  # a new initial state, in the same episode
-                continue
-            if not (term[j] or trunc[j]):
-                continue
-            resets[rows[j]] = m.stream.draw()  # drawn before the checkpoint: a resume replays it
-            _boundary(m, k, bool(term[j]), batch, eval_env, eval_vec, curve_seeds,
-                      oracle_curve_cost)
-            if bar is not None:
-                bar.update(1)
-            if not wants_more(m):
-                resets.pop(rows[j])
-                if m.prog.episode >= m.cfg.episodes:
-                    _complete(m, batch, k)
-        live = [k for k in live if wants_more(members[k])]
+            elif term[j] or trunc[j]:
+                waiting[k] = bool(term[j])
+        if len(waiting) == len(live):  # every run's episode has ended: their top-ups, then
+            t_flush = clock()          # their episode ends
+            kept = batch.flush()
+            _charge(members, list(kept), [kept[k] for k in kept], t_flush, t_flush, t_flush,
+                    clock())
+            for k, terminated_ in waiting.items():
+                m = members[k]
+                resets[row_of[k]] = m.stream.draw()  # before the checkpoint: a resume replays it
+                _boundary(m, k, terminated_, batch, eval_env, eval_vec, curve_seeds,
+                          oracle_curve_cost)
+                if bar is not None:
+                    bar.update(1)
+                if not wants_more(m):
+                    resets.pop(row_of[k])
+                    if m.prog.episode >= m.cfg.episodes:
+                        _complete(m, batch, k)
+            waiting = {}
+            live = [k for k in live if wants_more(members[k])]
         if resets:
             mask = np.zeros(vec.num_envs, bool)
             mask[list(resets)] = True
             seeds = [resets.get(r) for r in range(vec.num_envs)]
-            new_obs, _ = vec.reset(seed=seeds, options={"reset_mask": mask})
-            obs[mask] = np.asarray(new_obs, np.float32)[mask]
+            reset_obs, _ = vec.reset(seed=seeds, options={"reset_mask": mask})
+            obs[mask] = np.asarray(reset_obs, np.float32)[mask]
+
+
+def _charge(members, stepping, losses, t0, t1, t2, t3) -> None:
+    """A step's (or the waiting runs' top-ups') time, shared among its runs, and their
+    losses."""
+    n = max(len(stepping), 1)
+    for j, k in enumerate(stepping):
+        m = members[k]
+        m.prog.add("action", (t1 - t0) / n)
+        m.prog.add("env_step", (t2 - t1) / n)
+        m.prog.add("update", (t3 - t2) / n)
+        m.prog.train_time_s += (t3 - t0) / n
+        if losses[j]:
+            for key, v in losses[j].items():
+                m.losses[key] = m.losses.get(key, 0.0) + v
+            m.n_loss += 1
 
 
 def _boundary(m: _Member, k: int, terminated: bool, batch, eval_env, eval_vec, curve_seeds,
