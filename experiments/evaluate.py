@@ -45,6 +45,8 @@ BASELINE_METHODS = ("lhs", "oracle")
 #: the classical references, tuned once per task (agents/references.py, experiments/references.py)
 REFERENCE_METHODS = ("pd", "lqr")
 ALL_METHODS = LEARNED_METHODS + BASELINE_METHODS + REFERENCE_METHODS
+#: the methods that learn nothing and are deterministic: one run per task stands for every seed
+FIXED_METHODS = BASELINE_METHODS + REFERENCE_METHODS
 #: the threshold of "reached the oracle's cost": eval cost <= SUCCESS_RATIO * oracle cost
 SUCCESS_RATIO = 1.10
 
