@@ -93,7 +93,9 @@ class CompareConfig:
     lighter evaluation (a learning-curve point every 3 episodes on 3 states, final evaluation
     on 5 states). The budget (episodes) stays the paper's 45."""
     methods: tuple[str, ...] = ev.ALL_METHODS
-    """Methods to compare: dac, e2e, residual (SAC) and lhs, oracle (no learning)."""
+    """Methods to compare: dac, e2e, residual (SAC), lhs, oracle and the tuned references pd,
+    lqr (no learning). By default pd and lqr run on the tasks they are tuned for
+    (``dacph references --table``); named here, a task without tuned gains is refused."""
     seeds: int | None = None
     """Number of seeds per method, first_seed..first_seed+N-1 (None: 10; 3 with --quick)."""
     first_seed: int = 0
@@ -155,6 +157,15 @@ class CompareConfig:
         ev.check_task(self.task)
         return self.episodes if self.episodes is not None else ev.task_table()[self.task].episodes
 
+    def resolved_methods(self) -> tuple[str, ...]:
+        """The methods run: ``methods``, less the tuned references that have no committed gains
+        for this task when ``methods`` is left at its default (every method)."""
+        if tuple(self.methods) != ev.ALL_METHODS:
+            return tuple(self.methods)
+        from experiments.references import baselines_path  # noqa: PLC0415
+        return tuple(m for m in self.methods
+                     if m not in ev.REFERENCE_METHODS or baselines_path(self.task).exists())
+
     def train_configs(self) -> list[TrainConfig]:
         """One TrainConfig per (learned method, seed), learned methods first (they take
         longest), then one per baseline (lhs, oracle: deterministic, evaluated once for every
@@ -175,7 +186,7 @@ class CompareConfig:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
         if self.first_seed < 0:
             raise ValueError(f"first_seed must be >= 0, got {self.first_seed}")
-        order = sorted(self.methods, key=lambda m: m not in ev.LEARNED_METHODS)
+        order = sorted(self.resolved_methods(), key=lambda m: m not in ev.LEARNED_METHODS)
         cfgs = [TrainConfig(task=self.task, method=m, seed=s, episodes=self.resolved_episodes(),
                             out=Path(self.out) / "runs", name=f"{self.task}__{m}__{s}",
                             env=tuple(self.env), sac=self.resolved_sac(),
