@@ -50,7 +50,7 @@ def test_the_lqr_law_integrates_its_errors():
 
 
 def test_the_adaptive_law_runs_on_a_chain_of_three_bodies():
-    env = gym.make("dacph/ArmN-v0", n_links=3, adaptive=True, mass_scale=[1.2, 0.9, 1.1],
+    env = gym.make("dacph/ArmN-v1", n_links=3, adaptive=True, mass_scale=[1.2, 0.9, 1.1],
                    episode_seconds=0.1)
     _, info = env.reset(seed=0)
     for _ in range(3):

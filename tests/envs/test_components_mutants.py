@@ -11,8 +11,8 @@ import envs  # noqa: F401
 
 def test_randomized_friction_is_drawn_in_each_range_and_leaves_the_rest():
     ranges = {"viscous": (0.1, 0.3), "coulomb": (0.05, 0.15), "armature": (0.01, 0.02)}
-    env = gym.make("dacph/Pendulum-v0", randomize=ranges).unwrapped
-    plain = gym.make("dacph/Pendulum-v0").unwrapped
+    env = gym.make("dacph/Pendulum-v1", randomize=ranges).unwrapped
+    plain = gym.make("dacph/Pendulum-v1").unwrapped
     plain.reset(seed=0)
     draws = {k: [] for k in ranges}
     for seed in range(12):
@@ -40,18 +40,18 @@ def test_randomized_friction_is_drawn_in_each_range_and_leaves_the_rest():
 ])
 def test_bad_randomize_is_refused_with_the_field_named(randomize, match):
     with pytest.raises(ValueError, match=match):
-        gym.make("dacph/Pendulum-v0", randomize=randomize)
+        gym.make("dacph/Pendulum-v1", randomize=randomize)
 
 
 def test_a_range_of_one_value_is_that_value():
-    env = gym.make("dacph/Pendulum-v0", randomize={"viscous": (0.2, 0.2)}).unwrapped
+    env = gym.make("dacph/Pendulum-v1", randomize={"viscous": (0.2, 0.2)}).unwrapped
     env.reset(seed=5)
     assert env.friction.viscous == 0.2
 
 
 def test_an_empty_randomize_draws_nothing():
-    env = gym.make("dacph/Pendulum-v0", randomize={}).unwrapped
-    plain = gym.make("dacph/Pendulum-v0").unwrapped
+    env = gym.make("dacph/Pendulum-v1", randomize={}).unwrapped
+    plain = gym.make("dacph/Pendulum-v1").unwrapped
     env.reset(seed=1)
     plain.reset(seed=1)
     assert env.friction == plain.friction
@@ -66,7 +66,7 @@ def test_the_adaptive_law_starts_from_the_given_gains():
     pi_c = {}
     for name, kw in {"adaptive": dict(adaptive=True, gains=gains), "fixed": dict(gains=gains),
                      "default": dict(adaptive=True)}.items():
-        env = gym.make("dacph/Pendulum-v0", **kw)
+        env = gym.make("dacph/Pendulum-v1", **kw)
         _, info = env.reset(seed=0, options={"qpos": [0.4], "qvel": [-0.3]})
         pi_c[name] = float(info["pi_c"][0])
     assert pi_c["adaptive"] == pytest.approx(pi_c["fixed"], abs=1e-12)
@@ -74,10 +74,10 @@ def test_the_adaptive_law_starts_from_the_given_gains():
 
 
 def test_a_delay_of_up_to_100_periods_is_accepted_and_101_refused():
-    gym.make("dacph/Pendulum-v0", delay=100)
+    gym.make("dacph/Pendulum-v1", delay=100)
     with pytest.raises(ValueError, match="delay must be a whole number of control periods in "
                                          "0..100, got 101"):
-        gym.make("dacph/Pendulum-v0", delay=101)
+        gym.make("dacph/Pendulum-v1", delay=101)
 
 
 @pytest.mark.parametrize("kw", [dict(obs_noise=(0.02, 0.3)), dict(observe="q")])
@@ -85,7 +85,7 @@ def test_rows_that_are_not_reset_keep_their_measurement(kw):
     """A partial reset of the vector env measures the reset row anew; the other rows keep the
     noisy (or observed) state they measured at their last step, and step on from it as a twin
     env that was not reset does."""
-    vecs = [gym.make_vec("dacph/Pendulum-v0", num_envs=3,
+    vecs = [gym.make_vec("dacph/Pendulum-v1", num_envs=3,
                          autoreset_mode=gym.vector.AutoresetMode.DISABLED, **kw) for _ in range(2)]
     zero = np.zeros((3, 1), np.float32)
     out = []
@@ -104,8 +104,8 @@ def test_rows_that_are_not_reset_keep_their_measurement(kw):
 def test_torque_noise_draws_each_input_of_a_row_on_its_own():
     """The first step from the same state with and without the noise: the delivered inputs
     differ by one draw per input (a draw shared by both joints would differ by equal amounts)."""
-    noisy = gym.make("dacph/Arm2-v0", torque_noise=0.5, fall="none")
-    plain = gym.make("dacph/Arm2-v0", fall="none")
+    noisy = gym.make("dacph/Arm2-v1", torque_noise=0.5, fall="none")
+    plain = gym.make("dacph/Arm2-v1", fall="none")
     noise = []
     for seed in range(6):
         for env in (noisy, plain):

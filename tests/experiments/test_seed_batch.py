@@ -111,15 +111,16 @@ def test_seed_groups_give_every_worker_a_batch():
     they go; every config in one group; a baseline (one run per task) alone."""
     cfgs = CompareConfig(task="pendulum", quick=True, seeds=5).train_configs()
     methods = [c.method for c in cfgs]
-    assert methods.count("lhs") == methods.count("oracle") == 1  # once per task
+    fixed = ("lhs", "oracle", "pd", "lqr")  # deterministic: one run per task
+    assert [methods.count(m) for m in fixed] == [1, 1, 1, 1]
     for workers, sizes in ((1, [5, 5, 5]), (2, [5, 5, 5]), (4, [3, 3, 3, 2, 2, 2]),
                            (8, [2] * 6 + [1] * 3), (15, [1] * 15)):
         groups = seed_groups(cfgs, workers)
         assert sorted(i for g in groups for i in g) == list(range(len(cfgs)))
         assert all(len({cfgs[i].method for i in g}) == 1 for g in groups)
-        learned = [g for g in groups if cfgs[g[0]].method not in ("lhs", "oracle")]
+        learned = [g for g in groups if cfgs[g[0]].method not in fixed]
         assert sorted((len(g) for g in learned), reverse=True) == sizes, workers
-        assert len(groups) - len(learned) == 2
+        assert len(groups) - len(learned) == len(fixed)
 
 
 def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tmp_path):

@@ -63,7 +63,7 @@ def test_suite_writes_a_leaderboard_over_every_task_and_method(suite_out):
     # every row's costs are its run's eval.csv halves: the run's own episodes, then its
     # oracle reference's (an oracle run labels both "oracle"; its score is one over the other)
     for r in rows:
-        name = f"{r['task']}__{r['method']}" + ("" if r["method"] in ("lhs", "oracle")
+        name = f"{r['task']}__{r['method']}" + ("" if r["method"] in ("lhs", "oracle", "pd", "lqr")
                                                  else "__10")  # a baseline: one run a task
         evals = read_csv(suite_out / r["task"] / "runs" / name / rd.EVAL)
         own = [float(e["cost"]) for e in evals[:EVAL]]
@@ -129,14 +129,14 @@ def test_suite_is_resumable_and_reuses_finished_runs(suite_out):
                           env=("episode_seconds=0.3",), eval_episodes=EVAL, workers=1,
                           progress=False, bootstrap_reps=100))
     task_summary = json.loads((suite_out / TASKS[0] / "summary.json").read_text())
-    assert task_summary["runs_reused"] == task_summary["runs"] == 5
+    assert task_summary["runs_reused"] == task_summary["runs"] == 7  # 3 learned + 4 fixed
     s1 = json.loads((suite_out / "summary.json").read_text())
     # the runs' own time is kept through the reuse: this call trained nothing
-    assert s1["runs_reused"] == s1["runs"] == 5
+    assert s1["runs_reused"] == s1["runs"] == 7
     assert s1["run_wall_s_sum"] == task_summary["run_wall_s_sum"] > 0
     assert s0["run_wall_s_sum"] > s1["run_wall_s_sum"]  # four tasks' runs against one's
     board = (suite_out / "leaderboard.md").read_text()
-    assert (f"5 of 5 runs finished before it started and were reused). The runs' own training "
+    assert (f"7 of 7 runs finished before it started and were reused). The runs' own training "
             f"loops took {s1['run_wall_s_sum'] / 3600:.2f} h of worker time") in board
     a0 = s0["per_task_iqm"][TASKS[0]]["dac"]["point"]
     a1 = s1["per_task_iqm"][TASKS[0]]["dac"]["point"]
@@ -275,12 +275,12 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     assert sorted({(c.seed, s) for c, s in zip(flat, states)}) == [(10, "finished"), (11, "new")]
     seconds = 0.0
     for c in flat:  # the learned runs' first seeds time their second (a baseline: one run)
-        if c.seed == 10 and c.method not in ("lhs", "oracle"):
+        if c.seed == 10 and c.method not in ("lhs", "oracle", "pd", "lqr"):
             run = suite_out / c.task / "runs" / c.name
             seconds += float(read_csv(run / rd.METRICS)[-1]["wall_time_s"])
             seconds += json.loads((run / rd.SUMMARY).read_text())["eval_time_s"]
     line = plan_line(states, "runs", cfgs=flat, workers=2)
-    m = re.fullmatch(r"32 runs: 20 finished \(read, not trained again\), 12 to train; about "
+    m = re.fullmatch(r"40 runs: 28 finished \(read, not trained again\), 12 to train; about "
                      r"([\d.]+) (s|min) of worker time for 12 of them at the pace of the finished "
                      r"runs of their task and method \(about ([\d.]+) (s|min) on 2 workers\)", line)
     assert m, line
@@ -293,10 +293,10 @@ def test_the_plan_line_times_what_is_left_by_the_finished_runs_of_each_task_and_
     pend = [c for c in flat if c.task == TASKS[0] and c.seed == 10]
     other = [replace(c, seed=12, name=c.name.replace("__10", "__12"))
              for c in flat if c.task != TASKS[0] and c.seed == 10]
-    line = plan_line(["finished"] * 5 + ["new"] * 15, cfgs=pend + other, workers=None)
-    assert line == ("20 runs: 5 finished (read, not trained again), 15 to train; 15 not timed "
+    line = plan_line(["finished"] * 7 + ["new"] * 21, cfgs=pend + other, workers=None)
+    assert line == ("28 runs: 7 finished (read, not trained again), 21 to train; 21 not timed "
                     "(no finished run of their task and method yet)")
-    assert plan_line(["new"] * 15, cfgs=other, workers=2) == "15 runs: 15 to train"
+    assert plan_line(["new"] * 21, cfgs=other, workers=2) == "21 runs: 21 to train"
 
 
 def test_a_folder_made_for_a_failed_protocol_is_removed_while_still_locked(tmp_path,

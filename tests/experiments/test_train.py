@@ -59,7 +59,7 @@ def test_every_method_writes_a_valid_run_directory(tmp_path, method, reference):
     cfg = TrainConfig.from_dict(rd.read_config(run))
     rows = read_csv(run / rd.METRICS)
     assert [int(r["episode"]) for r in rows] == list(range(1, cfg.episodes + 1))
-    if method in ("lhs", "oracle"):  # no training episode; one curve value at every point
+    if method in ("lhs", "oracle", "pd", "lqr"):  # no training episode; one curve value at every point
         assert {r.get("return", "") for r in rows} == {""}
         assert {r["env_steps"] for r in rows} == {"0"}
         assert len({r["eval_cost"] for r in rows}) == 1
