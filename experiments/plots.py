@@ -19,7 +19,8 @@ from experiments.files import atomic_write_bytes
 DPI = 130
 #: one color per method, fixed so every figure agrees
 METHOD_COLORS = {"dac": "tab:blue", "e2e": "tab:orange", "residual": "tab:green",
-                 "lhs": "tab:gray", "oracle": "black", "dac+rand": "tab:purple"}
+                 "lhs": "tab:gray", "oracle": "black", "dac+rand": "tab:purple",
+                 "pd": "tab:brown", "lqr": "tab:red"}
 Q_LABEL = r"$x_1 = q$ [rad]"
 P_LABEL = r"$x_2 = p$ [kg$\cdot$m$^2$/s]"
 TAU_LABEL = r"$\tau$ [N$\cdot$m]"
