@@ -1,7 +1,8 @@
 """The documentation describes the software as it is: every ``dacph`` command shown in README.md
 and docs/*.md parses with the CLI's own parser (its verb and flags exist; nothing runs), and
-the code, the tests, the README and the docs name no round of work, issue number or "until
-this change" history (that belongs in docs/log.md and CHANGELOG.md)."""
+the code, the tests, the README and the docs name no round of work, issue number or sentence
+about what the software did before a change (that belongs in docs/log.md and CHANGELOG.md).
+This file is checked like every other: the phrases it looks for are spelled in parts."""
 from __future__ import annotations
 
 import functools
@@ -111,10 +112,12 @@ def test_the_extractor_finds_commands_and_the_parser_refuses_a_bad_flag(capsys):
 # --------------------------------------------------------------------------- no history
 #: a numbered round of work, an issue reference, the missing design document, or a sentence
 #: about what the software did before a change
+_ROUND, _DOC, _HASH = "ses" + "sion", "DES" + "IGN", "#"  # in parts: this file is checked too
 HISTORY = re.compile(
-    r"\b[Ss]essions? \d+|(?<![&\w/])#\d+\b|\b[Ii]ssue #?\d+|\bDESIGN(?:\.md)? ?\d|DESIGN\.md"
-    r"|\b(?:until|since|before|after) (?:this|the last|that) (?:change|session|round)"
-    r"|\bthis session\b|\blast session\b|\bin session\b")
+    rf"\b[Ss]{_ROUND[1:]}s? \d+|(?<![&\w/]){_HASH}\d+\b|\b[Ii]ssue {_HASH}?\d+"
+    rf"|\b{_DOC}(?:\.md)? ?\d|{_DOC}\.md"
+    rf"|\b(?:until|since|before|after) (?:this|the last|that) (?:change|{_ROUND}|round)"
+    rf"|\bthis {_ROUND}\b|\blast {_ROUND}\b|\bin {_ROUND}\b")
 
 
 def _product_files() -> list[Path]:
@@ -131,13 +134,13 @@ def history_phrases(text: str) -> list[tuple[int, str]]:
 
 def test_the_product_tells_no_history():
     hits = [f"{p.relative_to(ROOT)}:{n}: {s!r}" for p in _product_files()
-            if p != Path(__file__).resolve() for n, s in history_phrases(p.read_text())]
+            for n, s in history_phrases(p.read_text())]
     assert not hits, "history outside docs/log.md and CHANGELOG.md:\n" + "\n".join(hits)
 
 
 @pytest.mark.parametrize("line", [
-    "measured in session 19", "see #10", "issue 12's target", "(DESIGN 3.4)",
-    "DESIGN.md section 6", "until this change the env", "Since the last session"])
+    f"measured in {_ROUND} 19", f"see {_HASH}10", "iss" + "ue 12's target", f"({_DOC} 3.4)",
+    f"{_DOC}.md section 6", "until " + "this change the env", f"Since the last {_ROUND}"])
 def test_a_history_phrase_is_found(line):
     assert history_phrases(line)
 
