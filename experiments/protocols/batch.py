@@ -41,12 +41,12 @@ import numpy as np
 
 from experiments import evaluate as ev
 from experiments import rundirs as rd
-from experiments.checkpoints import latest_checkpoint, load_latest_checkpoint
+from experiments.checkpoints import latest_checkpoint
 from experiments.files import write_csv, write_json
-from experiments.provenance import result_config, run_state
+from experiments.provenance import run_state
 from experiments.protocols.train import (LOOP_PHASES, TRAIN_RESET_STREAM, TrainConfig, _finish,
                                          _Progress, _progress_bar, _save_checkpoint, agent_specs,
-                                         provenance, train_job)
+                                         matching_checkpoint, provenance, train_job)
 
 #: the fields of a TrainConfig that may differ between the runs of one batch
 PER_SEED = ("seed", "name")
@@ -237,14 +237,7 @@ def train_batch(cfgs: Sequence[TrainConfig], *, stop_after: int | None = None) -
 
 def _resumed(cfg: TrainConfig, run: Path) -> _Member:
     saved = TrainConfig.from_dict(rd.read_config(run))
-    latest = load_latest_checkpoint(run)
-    ckpt = latest[2] if latest else None
-    if ckpt is not None:
-        diff = rd.config_diff(result_config(ckpt["config"]), result_config(saved.to_dict()))
-        if diff:
-            raise rd.RunDirError(f"checkpoint {latest[1]} does not match {run / rd.CONFIG}: "
-                                 + "; ".join(diff))
-    return _Member(saved, run, ckpt)
+    return _Member(saved, run, matching_checkpoint(run, saved))
 
 
 def _session(members: list[_Member], *, stop_after: int | None) -> None:

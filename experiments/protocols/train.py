@@ -327,6 +327,12 @@ def _resume(run: Path, *, stop_after: int | None) -> Path:
                              f"resume. Evaluate it with `dacph eval {run}` or train a new run.")
     cfg = TrainConfig.from_dict(rd.read_config(run))
     cfg.validate()
+    return _run(run, cfg, checkpoint=matching_checkpoint(run, cfg), stop_after=stop_after)
+
+
+def matching_checkpoint(run: Path, cfg: TrainConfig) -> dict | None:
+    """The latest checkpoint of ``run`` (None: none yet), refused unless it was made under
+    ``cfg``, the run's own config.json."""
     latest = load_latest_checkpoint(run)
     ckpt = latest[2] if latest else None
     if ckpt is not None:
@@ -334,7 +340,7 @@ def _resume(run: Path, *, stop_after: int | None) -> Path:
         if diff:
             raise rd.RunDirError(f"checkpoint {latest[1]} does not match {run / rd.CONFIG}: "
                                  + "; ".join(diff))
-    return _run(run, cfg, checkpoint=ckpt, stop_after=stop_after)
+    return ckpt
 
 
 def train_or_reuse(cfg: TrainConfig) -> Path:
