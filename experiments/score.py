@@ -688,7 +688,7 @@ def evaluate_score_run(run: Path, *, env_overrides: dict[str, Any], episodes: in
                        out: Path | None, record: int) -> tuple[dict[str, Any], Path]:
     """``dacph eval RUN`` of a score run: its policy (``load_policy``) under the public
     contract on the evaluation states, as ``experiments.protocols.evaluate.evaluate_run``."""
-    from experiments.protocols.evaluate import _tag, check_eval_overrides  # noqa: PLC0415
+    from experiments.protocols.evaluate import check_eval_overrides, eval_folder  # noqa: PLC0415
 
     run = rd.require_run_dir(Path(run))
     if not rd.is_finished(run):
@@ -702,10 +702,7 @@ def evaluate_score_run(run: Path, *, env_overrides: dict[str, Any], episodes: in
                               action_space=env.action_space)
     rolls, oracle, env = ev.evaluate_policy(cfg.task, "dac", policy, episodes=n,
                                             env_kwargs=env_overrides, keep_traces=record)
-    tags = [f"{k}={_tag(v)}" for k, v in sorted(env_overrides.items())]
-    if episodes is not None:
-        tags.append(f"episodes={n}")
-    folder = Path(out) if out is not None else run / "evals" / ("__".join(tags) or "default")
+    folder = eval_folder(run, out, env_overrides, None if episodes is None else n)
     write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
     summary = {"task": cfg.task, "task_id": cfg.task_id, "method": cfg.method,
                "seed": cfg.seed, "spec": cfg.spec, "checkpoint_episode": None,

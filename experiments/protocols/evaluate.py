@@ -113,10 +113,7 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
     ckpt_episode = latest[0] if latest is not None else None
     rolls, oracle, env = ev.evaluate_policy(cfg.task, cfg.method, policy, episodes=n,
                                             env_kwargs=env_kwargs, keep_traces=record)
-    tag_items = [f"{k}={_tag(v)}" for k, v in sorted(overrides.items())]
-    if episodes is not None:
-        tag_items.append(f"episodes={n}")
-    folder = Path(out) if out is not None else run / "evals" / ("__".join(tag_items) or "default")
+    folder = eval_folder(run, out, overrides, None if episodes is None else n)
     write_csv(folder / rd.EVAL, ev.eval_rows(cfg.method, rolls, oracle))
     summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed,
                "episodes": ckpt_episode, "checkpoint_episode": ckpt_episode,
@@ -131,6 +128,17 @@ def evaluate_run(run_dir: Path, *, env_overrides: dict[str, Any] | None = None,
             summary["rollouts_note"] = why
     write_json(folder / rd.SUMMARY, summary)
     return summary, folder
+
+
+def eval_folder(run: Path, out, overrides: dict[str, Any], episodes: int | None) -> Path:
+    """Where ``dacph eval`` writes: ``out``, or ``run/evals/`` named by the overrides and an
+    explicit episode count (``default`` without either)."""
+    if out is not None:
+        return Path(out)
+    tags = [f"{k}={_tag(v)}" for k, v in sorted(overrides.items())]
+    if episodes is not None:
+        tags.append(f"episodes={episodes}")
+    return run / "evals" / ("__".join(tags) or "default")
 
 
 def _tag(v: Any) -> str:
