@@ -6,6 +6,7 @@ on one torch thread, as the training protocol itself does: two workers each on t
 of one thread per core would share the cores at several times the cost."""
 import os
 
+import pytest
 import torch
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -31,3 +32,14 @@ def pytest_collection_modifyitems(items):
         path = item.nodeid.split("::")[0].removeprefix("tests/")
         return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
     items.sort(key=rank)  # stable
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """Training runs on one torch thread (as experiments/protocols/train.py does); tiny networks
+    on several threads of a loaded machine are 20x slower. A module asks for it with
+    ``pytestmark = pytest.mark.usefixtures("one_thread")``."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

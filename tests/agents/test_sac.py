@@ -12,14 +12,8 @@ from agents import BASELINES, CheckpointMismatch, SACAgent, SACConfig, make_base
 OBS_DIM, ACT_LOW, ACT_HIGH = 3, -15.0, 15.0
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Training runs on one torch thread (as experiments/protocols/train.py does); tiny networks on
-    several threads of a loaded machine are 20x slower."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+#: training runs on one torch thread (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _specs():

@@ -14,12 +14,8 @@ OBS_DIM, SEEDS, STEPS = 3, (0, 1, 2), 40
 ENDS = {0: (19, 39), 1: (9, 39), 2: (39,)}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+#: training runs on one torch thread (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _agent(cfg: SACConfig, seed: int) -> SACAgent:

@@ -17,12 +17,8 @@ OBS_DIM = 4
 LOW, HIGH = torch.tensor([-2.0, 0.5]), torch.tensor([6.0, 1.5])  # mid (2, 1), half (4, 0.5)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+#: training runs on one torch thread (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _agent(**kw) -> SACAgent:

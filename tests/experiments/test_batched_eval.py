@@ -27,12 +27,8 @@ SEEDS = ev.eval_seeds(5)
 TASKS = ("pendulum", "cartpole", "arm2-reach")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+#: training runs on one torch thread (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _fresh_sac(task: str, method: str) -> SACAgent:
