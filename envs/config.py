@@ -83,6 +83,17 @@ def number(name: str, value, *, positive: bool = True, optional: bool = False):
     return v
 
 
+def switch(name: str, value, what: str = "") -> bool:
+    """An on/off keyword: None or False is off, True on; anything else a ValueError naming it
+    (``what``: what it switches, for the message)."""
+    if value is None or value is False:
+        return False
+    if value is not True:
+        raise ValueError(f"{name} must be True or False{f' ({what})' if what else ''}, got "
+                         f"{value!r}")
+    return True
+
+
 def is_pair(value) -> bool:
     """A sequence of two items (not a string)."""
     return not isinstance(value, (str, bytes)) and hasattr(value, "__len__") and len(value) == 2

@@ -7,7 +7,7 @@ import numpy as np
 
 from dacph import MechanicalPH
 
-from ..config import number, refuse_unless
+from ..config import number, refuse_unless, switch
 from .base import Component
 
 
@@ -20,9 +20,7 @@ class Adaptive(Component):
 
     @classmethod
     def build(cls, cfg, adaptive=None, adaptation_gain=None):
-        adaptive = False if adaptive is None else adaptive
-        if not isinstance(adaptive, bool):
-            raise ValueError(f"adaptive must be True or False, got {adaptive!r}")
+        adaptive = switch("adaptive", adaptive)
         refuse_unless(adaptive, "adaptive=True", adaptation_gain=adaptation_gain)
         if not adaptive:
             return None

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config import switch
 from .base import Component
 
 
@@ -36,12 +37,9 @@ class Certificate(Component):
 
     @classmethod
     def build(cls, cfg, certificate=None):
-        if certificate is None or certificate is False:
-            return None
-        if certificate is not True:
-            raise ValueError(f"certificate must be True or False (the LHS design's Lyapunov "
-                             f"function along the rollout, info lyapunov), got {certificate!r}")
-        return cls()
+        on = switch("certificate", certificate,
+                    "the LHS design's Lyapunov function along the rollout, info lyapunov")
+        return cls() if on else None
 
     def bind(self, loop):
         loop.state.features["certificate"] = {"acting": list(loop.state.laws),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config import switch
 from ..plant import EnergyLedger
 from .base import Component
 
@@ -29,12 +30,7 @@ class Energy(Component):
 
     @classmethod
     def build(cls, cfg, energy=None):
-        if energy is None or energy is False:
-            return None
-        if energy is not True:
-            raise ValueError(f"energy must be True or False (the energy ledger, info energy), "
-                             f"got {energy!r}")
-        return cls()
+        return cls() if switch("energy", energy, "the energy ledger, info energy") else None
 
     def plant(self, plant):
         plant.ledger = EnergyLedger()
