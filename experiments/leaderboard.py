@@ -7,6 +7,9 @@ files in ``leaderboard/`` (read by ``dacph score``, which never retrains them).
 - ``leaderboard/references.csv``: task_id, eval_states, lhs_cost, oracle_cost: the two
   deterministic baselines' mean evaluation cost, recomputed by ``dacph leaderboard
   --references`` (and by a test).
+- ``leaderboard/states/<task_id>.csv``: seed, lhs_cost, oracle_cost: the same two baselines'
+  cost on each evaluation state (written with references.csv; a test recomputes a few states
+  of every task against them, and their means against references.csv).
 - ``leaderboard/provenance.json``: per file, where its numbers come from: the commits, the
   package versions and the command.
 - ``leaderboard/*/scores.csv`` (other folders, e.g. ``baselines/``, ``optimum/``): more
@@ -31,6 +34,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1] / "leaderboard"
 LEARNED = "learned.csv"
 REFERENCES = "references.csv"
+#: the folder of the per-state reference costs (one CSV per task version)
+STATES = "states"
 PROVENANCE = "provenance.json"
 MARKDOWN = "LEADERBOARD.md"
 #: the seeds the committed rows report (the suite's fresh seeds)
@@ -127,36 +132,60 @@ def git_commit() -> str:
 
 
 # ---------------------------------------------------------------------------- references
-def compute_references(tasks: list[str] | None = None) -> dict[str, dict[str, float]]:
-    """task_id -> the lhs and oracle mean evaluation costs on the task's evaluation states,
-    computed now (each as one vector-env batch)."""
+def compute_references(tasks: list[str] | None = None, seeds: list[int] | None = None
+                       ) -> dict[str, dict[str, Any]]:
+    """task_id -> the lhs and oracle evaluation costs, computed now (each as one vector-env
+    batch): their means ("lhs", "oracle"), "eval_states", and "states": {seed: {"lhs": cost,
+    "oracle": cost}}. ``seeds``: these states instead of the task's evaluation states."""
     from agents import make_baseline  # noqa: PLC0415
     from experiments import evaluate as ev  # noqa: PLC0415
 
     table = ev.task_table()
     out = {}
     for t in tasks or list(table):
-        seeds = ev.eval_seeds(ev.EVAL_EPISODES)
-        cost = {m: ev.mean_cost(ev.evaluate(ev.make_env(t, m), make_baseline(m), seeds))
-                for m in ("lhs", "oracle")}
-        out[table[t].id] = {**cost, "eval_states": len(seeds)}
+        states = list(seeds) if seeds is not None else ev.eval_seeds(ev.EVAL_EPISODES)
+        per = {m: [r.metrics["cost"] for r in ev.evaluate(ev.make_env(t, m), make_baseline(m),
+                                                           states)]
+               for m in ("lhs", "oracle")}
+        out[table[t].id] = {**{m: float(np.mean(c)) for m, c in per.items()},
+                            "eval_states": len(states),
+                            "states": {s: {m: float(per[m][i]) for m in per}
+                                       for i, s in enumerate(states)}}
     return out
 
 
+def reference_states(task_id: str, root: Path = ROOT) -> dict[int, dict[str, float]]:
+    """The committed per-state lhs and oracle costs of ``task_id``: {seed: {"lhs", "oracle"}}."""
+    path = Path(root) / STATES / f"{task_id}.csv"
+    if not path.is_file():
+        raise ValueError(f"{task_id} has no per-state reference costs ({path}): run `dacph "
+                         f"leaderboard --references --write` and commit them")
+    return {int(r["seed"]): {"lhs": float(r["lhs_cost"]), "oracle": float(r["oracle_cost"])}
+            for r in _read_csv(path)}
+
+
 def write_references(root: Path = ROOT) -> Path:
-    """Recompute references.csv for every registered task and record its provenance."""
+    """Recompute references.csv and states/ for every registered task and record their
+    provenance."""
     from experiments.files import atomic_write_text  # noqa: PLC0415
 
     refs = compute_references()
+    for t, r in refs.items():
+        lines = ["seed,lhs_cost,oracle_cost"] + [
+            f"{s},{c['lhs']!r},{c['oracle']!r}" for s, c in r["states"].items()]
+        (Path(root) / STATES).mkdir(exist_ok=True)
+        atomic_write_text(Path(root) / STATES / f"{t}.csv", "\n".join(lines) + "\n")
     lines = ["task_id,eval_states,lhs_cost,oracle_cost"]
     lines += [f"{t},{r['eval_states']},{r['lhs']!r},{r['oracle']!r}" for t, r in refs.items()]
     atomic_write_text(Path(root) / REFERENCES, "\n".join(lines) + "\n")
     prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
-    prov[REFERENCES] = {
-        "command": "dacph leaderboard --references",
-        "commit": git_commit(), "package_versions": package_versions(),
-        "what": "lhs and oracle: mean evaluation cost on each task's evaluation states "
-                "(experiments.evaluate.eval_seeds), as one vector-env batch; deterministic"}
+    what = ("lhs and oracle: evaluation cost on each task's evaluation states "
+            "(experiments.evaluate.eval_seeds), as one vector-env batch; deterministic")
+    for key, form in ((REFERENCES, "the mean over the states"),
+                      (STATES + "/", "one file per task version, a row per state")):
+        prov[key] = {"command": "dacph leaderboard --references",
+                     "commit": git_commit(), "package_versions": package_versions(),
+                     "what": f"{what}; {form}"}
     atomic_write_text(Path(root) / PROVENANCE, json.dumps(prov, indent=1) + "\n")
     return Path(root) / REFERENCES
 

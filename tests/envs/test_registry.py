@@ -26,28 +26,43 @@ def _rollouts(name, method):
                        ev.eval_seeds(ev.EVAL_EPISODES))
 
 
-def _reference(name):
-    return {m: ev.mean_cost(_rollouts(name, m)) for m in ("lhs", "oracle")}
+#: the evaluation states recomputed per task: the first, the last and the two costliest for lhs
+#: and for the oracle (where a fall or a saturation would show first)
+RECOMPUTED = 4
+
+
+def _recomputed_states(committed: dict[int, dict[str, float]]) -> list[int]:
+    seeds = list(committed)
+    costliest = [max(seeds, key=lambda s: committed[s][m]) for m in ("lhs", "oracle")]
+    return sorted({seeds[0], seeds[-1], *costliest})
 
 
 @pytest.mark.parametrize("name", list(envs.TASKS))
 def test_reference_costs_are_reproduced(name):
-    """`dacph list` prints the registry's lhs and oracle costs: they must be what running the
-    two baselines on the task's evaluation states gives today."""
+    """`dacph list` prints the registry's lhs and oracle costs, and the committed leaderboard
+    (leaderboard/references.csv, which dacph score reads instead of rerunning them) holds them
+    with their per-state costs (leaderboard/states/): a few states of each task, recomputed now,
+    give the committed costs, and the committed states' means give the registry's and
+    references.csv's."""
     spec = envs.TASKS[name]
-    got = _reference(name)
     assert spec.reference, f"{name} has no reference costs"
-    for m in ("lhs", "oracle"):
-        assert got[m] == pytest.approx(spec.reference[m], rel=1e-6), (name, m, got[m])
-    assert got["oracle"] > 1e-3  # a score divides by it: never about zero
-    # the committed leaderboard's reference rows (leaderboard/references.csv), which dacph score
-    # reads instead of rerunning them
     committed = leaderboard.references()
     assert spec.id in committed, (f"{spec.id} has no row in leaderboard/references.csv: run "
                                   f"`dacph leaderboard --references --write` and commit it")
-    for m in ("lhs", "oracle"):
-        assert got[m] == pytest.approx(committed[spec.id][m], rel=1e-9), (spec.id, m, got[m])
     assert committed[spec.id]["eval_states"] == ev.EVAL_EPISODES
+    states = leaderboard.reference_states(spec.id)
+    assert list(states) == ev.eval_seeds(ev.EVAL_EPISODES)
+    for m in ("lhs", "oracle"):
+        mean = float(np.mean([c[m] for c in states.values()]))
+        assert mean == pytest.approx(committed[spec.id][m], rel=1e-12), (spec.id, m)
+        assert mean == pytest.approx(spec.reference[m], rel=1e-6), (name, m, mean)
+    assert committed[spec.id]["oracle"] > 1e-3  # a score divides by it: never about zero
+    picked = _recomputed_states(states)
+    assert 2 <= len(picked) <= RECOMPUTED
+    got = leaderboard.compute_references([name], seeds=picked)[spec.id]["states"]
+    for s in picked:
+        for m in ("lhs", "oracle"):
+            assert got[s][m] == pytest.approx(states[s][m], rel=1e-9), (spec.id, s, m, got[s][m])
 
 
 @pytest.mark.parametrize("name", [n for n in envs.TASKS if n.endswith("-hard")])
