@@ -17,6 +17,16 @@ second or third digit from one report to the next). Every rliable call here runs
 generator seeded from the call's seed and restored afterwards (``_seeded_global``). Every method
 of a call draws from that same seed, so the same scores get the same interval whatever else the
 call holds (a seed offset by the method's place gave one arm two intervals in one report).
+
+rliable's bootstrap is computed here as one array operation over every replication
+(:func:`_rliable_draws`, :func:`_iqm_rows`, :func:`_p_rows`), not by rliable's loop of one
+Python call per replication (about 1 s per interval at 2000 replications): the same draws
+(rliable's ``np.random.choice`` on the generator seeded with the call's seed, in its order),
+the same statistic on each resample and the same percentiles, so the same interval;
+``tests/experiments/test_stats.py`` checks it against ``rliable.library.get_interval_estimates``
+itself. A probability of improvement between two methods with different numbers of runs,
+both above one, interleaves draws of two ranges in a way no one array call reproduces: that
+case runs rliable's own loop.
 """
 from __future__ import annotations
 
@@ -24,7 +34,7 @@ import contextlib
 import math
 import warnings
 from dataclasses import dataclass
-from typing import Callable, Iterator, Mapping
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -102,6 +112,71 @@ class Estimate:
         return cls(nan(d["point"]), nan(d["lo"]), nan(d["hi"])).fmt(spec)
 
 
+def _rliable_draws(seed: int, n_runs: Sequence[int], n_tasks: int, reps: int
+                   ) -> list[np.ndarray] | None:
+    """The run indices rliable's stratified bootstrap draws for inputs of ``n_runs`` runs each
+    (over ``n_tasks`` tasks), every replication at once: one ``[reps, runs, tasks]`` array per
+    input, or None where one array call cannot reproduce them.
+
+    rliable draws, per replication and input in order, ``np.random.choice(runs, (runs, tasks))``
+    from numpy's legacy generator seeded with ``seed``: ``randint(0, runs)`` element by element,
+    each a masked rejection on MT19937's 32-bit output, which a single call of the same range
+    consumes in the same order. A range of one draws nothing (every index is 0). Inputs of two
+    different ranges, both above one, interleave two rejection rules: None."""
+    ranges = {n for n in n_runs if n > 1}
+    if len(ranges) > 1:
+        return None
+    rs = np.random.RandomState(seed)
+    drawn = [n for n in n_runs if n > 1]
+    block = (rs.randint(0, drawn[0], size=(reps, len(drawn), drawn[0], n_tasks))
+             if drawn else None)
+    out, k = [], 0
+    for n in n_runs:
+        if n > 1:
+            out.append(block[:, k])
+            k += 1
+        else:
+            out.append(np.zeros((reps, n, n_tasks), dtype=np.int64))
+    return out
+
+
+def _resampled(s: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``s`` [runs, tasks] resampled by ``idx`` [reps, runs, tasks]: [reps, runs, tasks]."""
+    return s[idx, np.arange(s.shape[1])[None, None, :]]
+
+
+def _iqm_rows(r: np.ndarray) -> np.ndarray:
+    """rliable's aggregate_iqm of each resample (scipy's trim_mean of every score pooled)."""
+    from scipy.stats import trim_mean  # noqa: PLC0415
+
+    return trim_mean(r.reshape(r.shape[0], -1), 0.25, axis=1)
+
+
+#: each aggregate of ``interval_estimates`` on every resample at once ([reps, runs, tasks]),
+#: as rliable.metrics computes it on one
+_ROWS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "iqm": _iqm_rows,
+    "mean": lambda r: np.mean(np.mean(r, axis=1), axis=1),
+    "median": lambda r: np.median(np.mean(r, axis=1), axis=1),
+}
+
+
+def _p_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """rliable's probability_of_improvement of each pair of resamples ([reps, runs, tasks]):
+    per task the Mann-Whitney U of x over y (ties half) over nx * ny, averaged over tasks."""
+    gt = (x[:, :, None, :] > y[:, None, :, :]).sum(axis=(1, 2))
+    eq = (x[:, :, None, :] == y[:, None, :, :]).sum(axis=(1, 2))
+    per_task = (gt + 0.5 * eq) / (x.shape[1] * y.shape[1])
+    return np.mean(per_task, axis=1)
+
+
+def _percentile_interval(draws: np.ndarray, ci: float) -> tuple[float, float]:
+    """arch's percentile interval (what rliable's ``method='percentile'`` returns)."""
+    alpha = (1.0 - ci) / 2
+    lo, hi = np.percentile(draws, [100 * alpha, 100 * (1.0 - alpha)])
+    return float(lo), float(hi)
+
+
 def iqm(scores: np.ndarray) -> float:
     """Interquartile mean of ``scores`` ([runs] or [runs, tasks]), rliable's aggregate_iqm."""
     s = _as_runs_tasks(scores)
@@ -156,17 +231,10 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], *, aggregate: str =
         if s.shape[0] == 1:
             out[name] = Estimate(point, point, point)
             continue
-        if rly is not None:
-            try:
-                with warnings.catch_warnings(), _seeded_global(seed):  # arch 7 warns:
-                    warnings.simplefilter("ignore", FutureWarning)  # "random_state is deprecated"
-                    _, ivals = rly.get_interval_estimates(
-                        {name: s}, lambda x: np.array([func(x)]), reps=reps,
-                        confidence_interval_size=ci, random_state=np.random.RandomState(seed))
-                lo, hi = (float(v) for v in np.asarray(ivals[name]).reshape(2))
-            except TypeError as err:  # rliable 1.2 against arch >= 8 (no random_state)
-                _disable_rliable(err)
-        if rly is None:
+        if rly is not None:  # rliable's bootstrap, every replication at once (module docstring)
+            (idx,) = _rliable_draws(seed, [s.shape[0]], s.shape[1], reps)
+            lo, hi = _percentile_interval(_ROWS[aggregate](_resampled(s, idx)), ci)
+        else:
             lo, hi = _numpy_bootstrap(s, lambda x: float(func(x)), reps, ci,
                                       np.random.default_rng(seed))
         out[name] = Estimate(point, lo, hi)
@@ -240,6 +308,12 @@ def probability_of_improvement(x, y, *, reps: int = REPS, ci: float = CI, seed: 
     _load_rliable()
     func = rl_metrics.probability_of_improvement
     point = float(func(sx, sy))
+    draws = (_rliable_draws(seed, [len(sx), len(sy)], sx.shape[1], reps)
+             if rly is not None and sx.shape[1] == sy.shape[1] else None)
+    if draws is not None:
+        ix, iy = draws
+        lo, hi = _percentile_interval(_p_rows(_resampled(sx, ix), _resampled(sy, iy)), ci)
+        return Estimate(point, lo, hi)
     if rly is not None:
         try:
             with warnings.catch_warnings(), _seeded_global(seed):

@@ -106,3 +106,51 @@ def test_the_probability_of_improvement_is_the_mann_whitney_statistic(nx, ny, ta
 def test_p_counts_ties_as_half():
     assert stats.probability_of_improvement([1.0, 2.0], [1.0, 2.0], reps=20).point == 0.5
     assert stats.probability_of_improvement([3.0, 3.0], [1.0, 3.0], reps=20).point == 0.75
+
+
+def _rliable_interval(data, func, *, reps: int, seed: int, ci: float = 0.95):
+    """rliable.library.get_interval_estimates itself, its draws seeded as the module seeds
+    them (numpy's global generator from ``seed``)."""
+    import warnings
+
+    from rliable import library
+
+    key = "k"
+    with warnings.catch_warnings(), stats._seeded_global(seed):
+        warnings.simplefilter("ignore", FutureWarning)
+        _, ivals = library.get_interval_estimates({key: data}, func, reps=reps,
+                                                  confidence_interval_size=ci,
+                                                  random_state=np.random.RandomState(seed))
+    return tuple(float(v) for v in np.asarray(ivals[key]).reshape(2))
+
+
+@pytest.mark.parametrize("shape, seed", [((5, 1), 0), ((5, 13), 1), ((2, 3), 2), ((9, 4), 3)])
+def test_the_intervals_are_rliables_own_to_the_last_bit(shape, seed):
+    """The intervals, computed as one array operation over every replication, are those of
+    rliable's loop over replications: its draws, its statistic, its percentiles."""
+    pytest.importorskip("arch")
+    from rliable import metrics
+
+    s = np.random.default_rng(seed).lognormal(0.0, 1.0, shape)
+    for aggregate, f in (("iqm", metrics.aggregate_iqm), ("mean", metrics.aggregate_mean),
+                         ("median", metrics.aggregate_median)):
+        est = stats.interval_estimates({"s": s}, aggregate=aggregate, reps=200, ci=0.9,
+                                       seed=seed)["s"]
+        assert (est.lo, est.hi) == _rliable_interval(s, lambda x: np.array([f(x)]), reps=200,
+                                                     seed=seed, ci=0.9), aggregate
+
+
+@pytest.mark.parametrize("nx, ny, tasks", [(1, 5, 4), (5, 1, 1), (5, 5, 3), (3, 3, 1)])
+def test_the_p_intervals_are_rliables_own_to_the_last_bit(nx, ny, tasks):
+    """One run against five (a controller against the references' seeds), five against one,
+    and equal numbers of runs: every replication at once, rliable's interval exactly."""
+    pytest.importorskip("arch")
+    from rliable import metrics
+
+    rng = np.random.default_rng(nx * 10 + ny)
+    x = np.round(rng.normal(0.3, 1.0, (nx, tasks)), 1)  # ties, counted half
+    y = np.round(rng.normal(0.0, 1.0, (ny, tasks)), 1)
+    p = stats.probability_of_improvement(x, y, reps=200, seed=4)
+    assert (p.lo, p.hi) == _rliable_interval(
+        [x, y], lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=200,
+        seed=4)
