@@ -75,8 +75,7 @@ class FrictionCompensation:
         fitted = np.isfinite(self.prev_qvel).all(axis=1)
         if "u" in info and fitted.any():
             u = np.atleast_2d(np.asarray(info["u"], float))
-            for i in np.flatnonzero(fitted):
-                self._update(i, self.prev_q[i], self.prev_qvel[i], q[i], qdot[i], u[i])
+            self._update(np.flatnonzero(fitted), q, qdot, u)
         # the command for the next period from the estimate at the current velocity
         v = qdot[:, self.act_dofs]
         k, b, c = (self.theta[..., j] for j in range(3))
@@ -87,19 +86,25 @@ class FrictionCompensation:
         self.prev_q, self.prev_qvel = q.copy(), qdot.copy()
         return a[0].astype(np.float32) if single else a.astype(np.float32)
 
-    def _update(self, i: int, q0, v0, q1, v1, u) -> None:
-        """One RLS step of row i from the period that took (q0, v0) to (q1, v1) under u."""
-        qm, vm = (q0 + q1) / 2, (v0 + v1) / 2
-        acc = (v1 - v0) / self.Ts
-        tau = pin.rnea(self.model, self.data, qm, vm, acc)[self.act_dofs]
-        va = vm[self.act_dofs]
-        for j in range(len(self.act_dofs)):
-            x = np.array([u[j], -va[j], -np.tanh(va[j] / V_COULOMB)])
-            P, th = self.P[i, j], self.theta[i, j]
-            g = P @ x / (FORGET + x @ P @ x)
-            th += g * (tau[j] - x @ th)
-            self.P[i, j] = (P - np.outer(g, x @ P)) / FORGET
-        self.seen[i] += 1
+    def _update(self, rows: np.ndarray, q1, v1, u) -> None:
+        """One RLS step of each of ``rows`` from the period that took (prev_q, prev_qvel) to
+        (q1, v1) under u: the inverse dynamics row by row (Pinocchio), the RLS update of every
+        row and actuated joint at once."""
+        q0, v0 = self.prev_q[rows], self.prev_qvel[rows]
+        qm, vm = (q0 + q1[rows]) / 2, (v0 + v1[rows]) / 2
+        acc = (v1[rows] - v0) / self.Ts
+        tau = np.array([pin.rnea(self.model, self.data, qm[k], vm[k], acc[k])[self.act_dofs]
+                        for k in range(len(rows))])
+        va = vm[:, self.act_dofs]
+        x = np.stack([u[rows], -va, -np.tanh(va / V_COULOMB)], axis=-1)  # [rows, m, 3]
+        P, th = self.P[rows], self.theta[rows]
+        Px = np.einsum("rmij,rmj->rmi", P, x)
+        g = Px / (FORGET + np.einsum("rmi,rmi->rm", x, Px))[..., None]
+        th = th + g * (tau - np.einsum("rmi,rmi->rm", x, th))[..., None]
+        xP = np.einsum("rmi,rmij->rmj", x, P)
+        self.P[rows] = (P - g[..., :, None] * xP[..., None, :]) / FORGET
+        self.theta[rows] = th
+        self.seen[rows] += 1
 
 
 def make(task) -> FrictionCompensation:

@@ -4,11 +4,12 @@
 
 - cost: a run's mean evaluation cost on the task's 50 evaluation states;
 - optimum: the mean of the committed optimum's per-state costs (``experiments.optimum``,
-  ``leaderboard/optimum/<task>-v1.csv``);
+  ``leaderboard/optimum/<task>-<version>.csv``, the task's current version in the registry;
+  read when asked, so a file added there counts from the next report on);
 - floor: the mean cost of ``lhs`` (u = B^+ Pi_c, the design with friction ignored), or of zero
   input where lhs **fails**, which here means: lhs costs more than doing nothing (its mean cost
   on the evaluation states is above zero input's). Both are in
-  ``leaderboard/baselines/<task>-v1.json``.
+  ``leaderboard/baselines/<task>-<version>.json``.
 
 A score of 1 matches the optimum, 0 the floor; below 0 is worse than the floor, and above 1
 cheaper than the optimum found (which is a local optimum, so that can happen). The
@@ -19,11 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
-__all__ = ["Anchors", "MIN_SPAN", "anchored_score", "anchors", "gap_to_optimum", "score_rows"]
+__all__ = ["Anchors", "MIN_SPAN", "anchored_score", "anchors", "anchors_or_why", "gap_to_optimum",
+           "score_rows"]
 
 #: the smallest (floor - optimum) / floor a task may have for its score to be defined
 MIN_SPAN = 0.01
@@ -69,10 +72,10 @@ def floor_of(baselines: dict[str, Any]) -> tuple[str, float]:
 def anchors(task: str) -> Anchors:
     """The committed anchors of ``task`` (FileNotFoundError where a file is missing)."""
     from experiments.optimum import load_optimum  # noqa: PLC0415
-    from experiments.references import load_baselines  # noqa: PLC0415
+    from experiments.references import load_baselines, task_version  # noqa: PLC0415
 
     base = load_baselines(task)
-    rows = load_optimum(task)
+    rows = load_optimum(task, task_version(task))
     seeds = base["evaluation"]["seeds"]
     if [r["seed"] for r in rows] != seeds:
         raise ValueError(f"the optimum of {task!r} is not on the baselines' evaluation states "
@@ -81,6 +84,26 @@ def anchors(task: str) -> Anchors:
     opt = float(np.mean([r["cost"] for r in rows]))
     anchored_score(floor, floor, opt)  # checks the span
     return Anchors(task, method, floor, opt, len(rows), float(base["evaluation"]["mean"]["oracle"]))
+
+
+def anchors_or_why(task: str) -> tuple[Anchors | None, str]:
+    """``(anchors(task), "")``, or ``(None, why not)``: the committed file that is missing, or
+    why the files give no score (a one-line reason for a table's row)."""
+    try:
+        return anchors(task), ""
+    except FileNotFoundError as e:
+        from experiments.optimum import optimum_path  # noqa: PLC0415
+        from experiments.references import baselines_path, task_version  # noqa: PLC0415
+
+        root = Path(__file__).resolve().parents[1]
+        for what, path in (("tuned references (the floor)", baselines_path(task)),
+                           ("optimum", optimum_path(task, task_version(task)))):
+            if not path.is_file():
+                shown = path.relative_to(root) if path.is_relative_to(root) else path
+                return None, f"no {what} committed ({shown})"
+        return None, str(e)
+    except ValueError as e:
+        return None, " ".join(str(e).split())
 
 
 def gap_to_optimum(cost: float, optimum: float) -> float:
@@ -151,14 +174,15 @@ def reference_table(tasks: Iterable[str]) -> str:
     and lqr their mean cost, anchored score and gap to the optimum; the states where the optimum
     is not within 2 % of (or below) the cheapest reference on that state."""
     from experiments.optimum import load_optimum  # noqa: PLC0415
-    from experiments.references import load_baselines  # noqa: PLC0415
+    from experiments.references import load_baselines, task_version  # noqa: PLC0415
 
     names = ("lhs", "oracle", "pd", "lqr")
     L = ["| task | floor | optimum | " + " | ".join(names) + " | states within 2 % |",
          "|---" * (len(names) + 4) + "|"]
     for t in tasks:
         try:
-            a, base, rows = anchors(t), load_baselines(t), load_optimum(t)
+            a, base = anchors(t), load_baselines(t)
+            rows = load_optimum(t, task_version(t))
         except (FileNotFoundError, ValueError):
             continue
         costs = base["evaluation"]["cost"]

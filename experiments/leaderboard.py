@@ -9,12 +9,21 @@ files in ``leaderboard/`` (read by ``dacph score``, which never retrains them).
   --references`` (and by a test).
 - ``leaderboard/provenance.json``: per file, where its numbers come from: the commits, the
   package versions and the command.
-- ``leaderboard/*/scores.csv`` (other folders, e.g. ``baselines/``, ``optimum/``): more
-  methods in the columns task_id, method, seed, cost_ratio (or score), read where present.
+- ``leaderboard/baselines/<task>-<version>.json``: the tuned classical references ``pd`` and
+  ``lqr`` (``experiments.references``): their per-state evaluation costs give their rows, and
+  with lhs's and zero input's the anchored score's floor.
+- ``leaderboard/optimum/<task>-<version>.csv``: the known-plant optimum's per-state costs, the
+  anchored score's 1 (``experiments.anchored``); read when the table is made, so a task's
+  file dropped there is in the next ``dacph leaderboard --write``.
+- ``leaderboard/*/scores.csv`` (other folders): more methods in the columns task_id, method,
+  seed, cost_ratio (or score), read where present.
 - ``leaderboard/LEADERBOARD.md``: the table generated from them (``dacph leaderboard --write``).
 
-The score of a run is the suite's normalized score, oracle cost / cost (1 = the oracle's cost,
-above 1 = cheaper); lhs and oracle, which take no seed, count once per reported seed.
+Each row has its cost (cost_ratio x the oracle's cost in references.csv), the suite's
+normalized score oracle cost / cost (1 = the oracle's cost, above 1 = cheaper), and where the
+task has committed anchors the anchored score (floor - cost) / (floor - optimum) and the gap to
+the optimum, cost / optimum - 1 (nan elsewhere). lhs, oracle, pd and lqr, which take no seed,
+count once per reported seed.
 """
 from __future__ import annotations
 
@@ -33,6 +42,9 @@ LEARNED = "learned.csv"
 REFERENCES = "references.csv"
 PROVENANCE = "provenance.json"
 MARKDOWN = "LEADERBOARD.md"
+#: the tuned classical references' folder, and the methods its files give rows of
+BASELINES = "baselines"
+TUNED = ("pd", "lqr")
 #: the seeds the committed rows report (the suite's fresh seeds)
 SEEDS = tuple(range(15, 20))
 BUILT_IN = ("dac", "e2e", "residual", "lhs", "oracle")
@@ -59,20 +71,36 @@ def references(root: Path = ROOT) -> dict[str, dict[str, float]]:
 def rows(root: Path = ROOT) -> list[dict[str, Any]]:
     """Every committed per-seed row: task_id, method, seed, cost_ratio, score, source (the file),
     the lhs and oracle rows made from references.csv (one per seed of ``SEEDS``)."""
+    from experiments.anchored import score_rows  # noqa: PLC0415
+
     root = Path(root)
     out: list[dict[str, Any]] = []
+    refs = references(root)
 
-    def add(task_id, method, seed, ratio, source):
+    def add(task_id, method, seed, ratio, source, cost=None):
+        oracle = refs.get(task_id, {}).get("oracle", math.nan)
         out.append({"task_id": task_id, "method": method, "seed": int(seed),
                     "cost_ratio": ratio, "score": 1.0 / ratio if ratio > 0 else math.nan,
+                    "cost": ratio * oracle if cost is None else cost, "oracle_cost": oracle,
                     "source": source})
 
     for r in _read_csv(root / LEARNED):
         add(r["task_id"], r["method"], r["seed"], float(r["cost_ratio"]), LEARNED)
-    for task_id, ref in references(root).items():
+    for task_id, ref in refs.items():
         for s in SEEDS:
-            add(task_id, "lhs", s, ref["lhs"] / ref["oracle"], REFERENCES)
-            add(task_id, "oracle", s, 1.0, REFERENCES)
+            add(task_id, "lhs", s, ref["lhs"] / ref["oracle"], REFERENCES, ref["lhs"])
+            add(task_id, "oracle", s, 1.0, REFERENCES, ref["oracle"])
+    for path in sorted((root / BASELINES).glob("*.json")):
+        base = json.loads(path.read_text())
+        task_id = path.stem
+        if task_id not in refs:
+            continue
+        for m in TUNED:
+            if m in base["evaluation"]["mean"]:
+                cost = float(base["evaluation"]["mean"][m])
+                for s in SEEDS:
+                    add(task_id, m, s, cost / refs[task_id]["oracle"],
+                        str(path.relative_to(root)), cost)
     for path in sorted(root.glob("*/scores.csv")):
         extra = _read_csv(path)
         if not extra or not {"task_id", "method", "seed"} <= set(extra[0]):
@@ -81,7 +109,17 @@ def rows(root: Path = ROOT) -> list[dict[str, Any]]:
             ratio = (float(r["cost_ratio"]) if r.get("cost_ratio") not in (None, "")
                      else 1.0 / float(r["score"]))
             add(r["task_id"], r["method"], r["seed"], ratio, str(path.relative_to(root)))
-    return out
+    current = _current_names()
+    return [{k: v for k, v in r.items() if k != "task"}
+            for r in score_rows([{**r, "task": current.get(r["task_id"], "")} for r in out],
+                                cost_key="cost")]
+
+
+def _current_names() -> dict[str, str]:
+    """Current task id -> registry name (a retired id has no anchors)."""
+    import envs  # noqa: PLC0415
+
+    return {spec.id: name for name, spec in envs.TASKS.items()}
 
 
 def methods_of(table: list[dict[str, Any]]) -> list[str]:
@@ -90,10 +128,11 @@ def methods_of(table: list[dict[str, Any]]) -> list[str]:
     return [m for m in BUILT_IN if m in seen] + [m for m in seen if m not in BUILT_IN]
 
 
-def score_matrix(table: list[dict[str, Any]], method: str, task_ids: list[str]) -> np.ndarray:
-    """[runs, tasks] normalized scores of ``method`` (rliable's layout), runs by seed order;
-    nan where a task has fewer runs."""
-    cols = [[r["score"] for r in sorted(table, key=lambda r: r["seed"])
+def score_matrix(table: list[dict[str, Any]], method: str, task_ids: list[str],
+                 key: str = "score") -> np.ndarray:
+    """[runs, tasks] normalized scores (or ``key``: ``anchored_score``, ``gap_to_optimum``) of
+    ``method`` (rliable's layout), runs by seed order; nan where a task has fewer runs."""
+    cols = [[r[key] for r in sorted(table, key=lambda r: r["seed"])
              if r["method"] == method and r["task_id"] == t] for t in task_ids]
     n = max((len(c) for c in cols), default=0)
     return np.array([[c[i] if i < len(c) else math.nan for c in cols] for i in range(n)])
@@ -196,9 +235,75 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
 
 
 # ---------------------------------------------------------------------------- the table
+def anchored_estimates(table: list[dict[str, Any]], task_ids: list[str], methods: list[str], *,
+                       reps: int = 2000) -> dict[str, dict[str, Any]]:
+    """Per task id: ``anchors`` (experiments.anchored.Anchors, or None and ``why`` not), and
+    per method the IQM [95 % CI] over its seeds of the anchored score (``score``) and of the
+    gap to the optimum (``gap``); over the tasks with anchors, ``aggregate``: {"tasks",
+    "score", "gap"} for the methods with a row on every one of them."""
+    from experiments import stats  # noqa: PLC0415
+    from experiments.anchored import anchors_or_why  # noqa: PLC0415
+
+    current = _current_names()
+    out: dict[str, dict[str, Any]] = {}
+    for t in task_ids:
+        a, why = anchors_or_why(current[t]) if t in current else (None, "a retired version")
+        out[t] = {"anchors": a, "why": why, "score": {}, "gap": {}}
+        if a is None:
+            continue
+        for key, name in (("anchored_score", "score"), ("gap_to_optimum", "gap")):
+            cols = {m: score_matrix(table, m, [t], key) for m in methods}
+            out[t][name] = stats.interval_estimates(
+                {m: c for m, c in cols.items() if c.size and np.isfinite(c).any()}, reps=reps)
+    done = [t for t in task_ids if out[t]["anchors"] is not None]
+    agg: dict[str, Any] = {"tasks": done, "score": {}, "gap": {}}
+    for key, name in (("anchored_score", "score"), ("gap_to_optimum", "gap")):
+        mats = {m: score_matrix(table, m, done, key) for m in methods} if done else {}
+        agg[name] = stats.interval_estimates(
+            {m: v for m, v in mats.items() if v.size and np.isfinite(v).all()}, reps=reps)
+    out["aggregate"] = agg
+    return out
+
+
+def anchored_lines(est: dict[str, dict[str, Any]], task_ids: list[str], methods: list[str],
+                   *, label=lambda t: t) -> list[str]:
+    """The anchored-score table of ``anchored_estimates``: per task the floor, the optimum and
+    per method ``score IQM [CI]<br>gap IQM [CI]``; a task without anchors says why in its
+    row."""
+    from experiments.report import md_row  # noqa: PLC0415
+
+    L = [md_row(["task", "floor", "optimum", *methods]), "|---" * (len(methods) + 3) + "|"]
+    for t in task_ids:
+        e = est[t]
+        a = e["anchors"]
+        if a is None:
+            L.append(md_row([label(t), f"no anchored score: {e['why']}", "-",
+                             *["-" for _ in methods]]))
+            continue
+        L.append(md_row([label(t), f"{a.floor_method} {a.floor:.4g}", f"{a.optimum:.4g}",
+                         *[f"{e['score'][m].fmt('.3g')}<br>gap {e['gap'][m].fmt('.3g')}"
+                           if m in e["score"] else "-" for m in methods]]))
+    agg = est["aggregate"]
+    if agg["tasks"]:
+        L.append(md_row([f"aggregate ({len(agg['tasks'])} tasks with an optimum)", "", "",
+                         *[f"{agg['score'][m].fmt('.3g')}<br>gap {agg['gap'][m].fmt('.3g')}"
+                           if m in agg["score"] else "-" for m in methods]]))
+    return L
+
+
+ANCHORED_TEXT = (
+    "Anchored score = (floor - cost) / (floor - optimum), on the task's own evaluation cost: 0 "
+    "at the floor (lhs, or zero input where lhs costs more), 1 at the known-plant optimum "
+    "(trajectory optimization on the true plant, `leaderboard/optimum/`; docs/references.md); "
+    "above 1 is cheaper than the optimum found. Cells: its IQM [95 % CI] over seeds, and "
+    "below it the gap to the optimum, cost / optimum - 1 (0 = at the optimum), IQM [95 % CI].")
+
+
 def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
-    """LEADERBOARD.md: per task version, each method's normalized score IQM [95 % CI] over its
-    seeds (and the seeds within 1.2x of the oracle's cost), and the aggregate over tasks."""
+    """LEADERBOARD.md: per task version and method, the anchored score and the gap to the
+    optimum (IQM [95 % CI] over seeds) where the task has committed anchors, the task's reason
+    where it has none; then the normalized score IQM [95 % CI] (and the seeds within 1.2x of
+    the oracle's cost), each with its aggregate over tasks."""
     from experiments import stats  # noqa: PLC0415
     from experiments.report import md_row  # noqa: PLC0415
 
@@ -207,15 +312,25 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
     task_ids = list(dict.fromkeys(r["task_id"] for r in table))
     methods = methods_of(table)
     mats = {m: score_matrix(table, m, task_ids) for m in methods}
+    est = anchored_estimates(table, task_ids, methods, reps=reps)
+    sources = sorted({r["source"] for r in table} - {LEARNED, REFERENCES})
+    baselines = [x for x in sources if x.startswith(BASELINES + "/")]
+    others = [x for x in sources if x not in baselines]
     L = ["# dacph reference leaderboard", "",
          "Generated by `dacph leaderboard --write` from the data files beside it "
-         f"({LEARNED}, {REFERENCES}{', ' if len(set(r['source'] for r in table)) > 2 else ''}"
-         + ", ".join(sorted({r['source'] for r in table} - {LEARNED, REFERENCES}))
-         + f"; their provenance in {PROVENANCE}). Cells: normalized score oracle cost / cost "
-         "(1 = the oracle's cost, above 1 = cheaper), IQM [95 % CI] over seeds 15-19 "
-         "(rliable, stratified bootstrap), and the seeds within "
-         f"{TARGET_RATIO}x of the oracle's cost. lhs and oracle take no seed. Score your own "
-         "method beside these rows with `dacph score` (docs/your-method.md).", "",
+         f"({LEARNED}, {REFERENCES}, {BASELINES}/<task>.json for pd and lqr, optimum/<task>.csv "
+         "for the optimum" + "".join(f", {x}" for x in others) + f"; their provenance in "
+         f"{PROVENANCE} and in each file). Seeds 15-19 (rliable's IQM and stratified "
+         "bootstrap); lhs, oracle, pd and lqr take no seed. Score your own method beside "
+         "these rows with `dacph score` (docs/your-method.md).", "",
+         "## Anchored score and gap to the optimum", "", ANCHORED_TEXT, "",
+         *anchored_lines(est, task_ids, methods), "",
+         "## Normalized score (oracle cost / cost)", "",
+         "How well the RHS map was learned rather than how well the task is done: 1 = the "
+         "oracle's cost, above 1 = cheaper. IQM [95 % CI], and the seeds within "
+         f"{TARGET_RATIO}x of the oracle's cost. RMS |u - u*| is not in these rows (learned.csv "
+         "holds each run's cost / oracle only); `dacph score` and `dacph suite` report it per "
+         "run.", "",
          md_row(["task", *methods]), "|---" * (len(methods) + 1) + "|"]
     for j, t in enumerate(task_ids):
         cells = []
@@ -240,7 +355,29 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
         if p.get("package_versions"):
             L.append("  packages: " + ", ".join(f"{k} {v}" for k, v in
                                                 p["package_versions"].items()))
+    commits = _anchor_commits(est, task_ids)
+    if commits:
+        L.append("- the anchors (`baselines/`, `optimum/`): " + "; ".join(
+            f"{t}: {c}" for t, c in commits.items()))
     return "\n".join(L) + "\n"
+
+
+def _anchor_commits(est: dict[str, dict[str, Any]], task_ids: list[str]) -> dict[str, str]:
+    """Per task with anchors, the commits its baselines and optimum files name."""
+    from experiments.optimum import load_optimum  # noqa: PLC0415
+    from experiments.references import load_baselines, task_version  # noqa: PLC0415
+
+    out = {}
+    for t in task_ids:
+        a = est[t]["anchors"]
+        if a is None:
+            continue
+        base = load_baselines(a.task)["provenance"].get("commit", "unknown")
+        first = load_optimum(a.task, task_version(a.task))[0].get("provenance") or ""
+        opt = next((p.split("=", 1)[1] for p in first.split("; ") if p.startswith("commit=")),
+                   "unknown")
+        out[t] = f"baselines {base[:12]}, optimum {opt[:12]}"
+    return out
 
 
 def main(write: bool = False, references_: bool = False, from_suite: Path | None = None) -> str:

@@ -1,5 +1,5 @@
 """The classical references' tuning and scores: ``dacph references`` writes
-``leaderboard/baselines/<task>-v1.json``.
+``leaderboard/baselines/<task>-<version>.json`` (the task's current version in the registry).
 
 Every reference (``agents.references``: ``pd`` and ``lqr``) has two gains and is tuned on every
 task by one procedure with one budget (``TUNING``):
@@ -29,14 +29,12 @@ import numpy as np
 from experiments import evaluate as ev
 from experiments.files import write_json
 
-__all__ = ["BOXES", "DATA_DIR", "TASK_VERSION", "TUNING", "TUNING_STATES", "baselines_path",
-           "load_baselines", "load_gains", "make_tuned", "regenerate", "tune"]
+__all__ = ["BOXES", "DATA_DIR", "TUNING", "TUNING_STATES", "baselines_path", "load_baselines",
+           "load_gains", "make_tuned", "regenerate", "task_version", "tune"]
 
 ROOT = Path(__file__).resolve().parents[1]
 #: where the committed references live
 DATA_DIR = ROOT / "leaderboard" / "baselines"
-#: the task version the committed numbers are of
-TASK_VERSION = "v1"
 #: validation states the gains are tuned on
 TUNING_STATES = 5
 #: the search: an initial grid of GRID x GRID points, then REFINE refinements of 3 x 3
@@ -58,8 +56,19 @@ TUNING = {
 }
 
 
+def task_version(task: str) -> str:
+    """The registry's current version of ``task`` (``"v1"``; envs/task_versions.json): the
+    version the committed files of the task are read and written under."""
+    import envs  # noqa: PLC0415
+
+    return f"v{envs.get_task(task).version}"
+
+
 def baselines_path(task: str) -> Path:
-    return DATA_DIR / f"{task}-{TASK_VERSION}.json"
+    """``leaderboard/baselines/<task>-<version>.json``, the task's current version."""
+    import envs  # noqa: PLC0415
+
+    return DATA_DIR / f"{envs.get_task(task).id}.json"
 
 
 def load_baselines(task: str) -> dict[str, Any]:
@@ -172,7 +181,7 @@ def provenance() -> dict[str, str]:
 
 def regenerate(tasks: tuple[str, ...], *, out: Path = DATA_DIR) -> list[Path]:
     """Tune pd and lqr on each task, score them with lhs and the oracle on the evaluation
-    states, and write ``out/<task>-v1.json`` (a task's file is written when it is done)."""
+    states, and write ``out/<task>-<version>.json`` (a task's file is written when it is done)."""
     from tqdm import tqdm  # noqa: PLC0415
 
     from agents import make_baseline  # noqa: PLC0415
@@ -196,7 +205,7 @@ def regenerate(tasks: tuple[str, ...], *, out: Path = DATA_DIR) -> list[Path]:
             per_state[name] = eval_falls(task, lambda vec, n=name, g=r["gains"]:
                                          make_reference(n, vec, g))
         data = {
-            "task": task, "version": TASK_VERSION,
+            "task": task, "version": task_version(task),
             "procedure": {**TUNING, "tuning_seeds": ev.validation_seeds(TUNING_STATES)},
             "references": refs,
             "evaluation": {
@@ -207,7 +216,7 @@ def regenerate(tasks: tuple[str, ...], *, out: Path = DATA_DIR) -> list[Path]:
             },
             "provenance": start,
         }
-        path = Path(out) / f"{task}-{TASK_VERSION}.json"
+        path = Path(out) / baselines_path(task).name
         write_json(path, data)
         paths.append(path)
     bar.close()

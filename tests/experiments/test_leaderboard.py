@@ -85,3 +85,80 @@ def test_make_full_rewrites_the_learned_rows_from_a_full_suite(tmp_path):
     lb.import_suite(suite, root)
     assert (root / lb.LEARNED).read_text() == "task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.5\n"
     assert lb.provenance(root)[lb.LEARNED]["seeds"] == [15]
+
+
+def _files_by_hand(task_id: str) -> tuple[dict[str, list[float]], float, float]:
+    """Per method its per-seed costs on ``task_id``, the floor and the optimum, read from the
+    committed files with csv and json alone (learned rows: cost / oracle x the oracle's cost)."""
+    import csv
+
+    root = lb.ROOT
+    with open(root / "references.csv") as f:
+        ref = next(r for r in csv.DictReader(f) if r["task_id"] == task_id)
+    oracle = float(ref["oracle_cost"])
+    costs: dict[str, list[float]] = {}
+    with open(root / "learned.csv") as f:
+        for r in csv.DictReader(f):
+            if r["task_id"] == task_id:
+                costs.setdefault(r["method"], []).append(float(r["cost_ratio"]) * oracle)
+    base = json.loads((root / "baselines" / f"{task_id}.json").read_text())
+    mean = {m: sum(c) / len(c) for m, c in base["evaluation"]["cost"].items()}
+    for m in ("lhs", "oracle", "pd", "lqr"):
+        costs[m] = [mean[m]] * 5
+    with open(root / "optimum" / f"{task_id}.csv") as f:
+        opt = [float(r["cost"]) for r in csv.DictReader(f)]
+    floor = mean["lhs"] if mean["lhs"] <= mean["zero"] else mean["zero"]
+    return costs, floor, sum(opt) / len(opt)
+
+
+@pytest.mark.parametrize("task_id", ["pendulum-v1", "cartpole-v1", "arm2-reach-v1",
+                                     "arm2-track-v1"])
+def test_the_anchored_cells_are_recomputed_from_the_files(task_id):
+    """Every method's anchored score and gap on a task with a committed optimum, recomputed
+    from the data files by hand: per seed (floor - cost) / (floor - optimum) and cost /
+    optimum - 1, then their IQM (the trimmed mean written out in reference_stats)."""
+    import reference_stats as ref
+
+    costs, floor, opt = _files_by_hand(task_id)
+    table = lb.rows()
+    est = lb.anchored_estimates(table, [task_id], lb.methods_of(table), reps=50)[task_id]
+    assert est["anchors"].floor == pytest.approx(floor, rel=1e-12)
+    assert est["anchors"].optimum == pytest.approx(opt, rel=1e-12)
+    assert set(est["score"]) == set(costs) == {"dac", "e2e", "residual", "lhs", "oracle", "pd",
+                                               "lqr"}
+    for m, c in costs.items():
+        score = ref.trimmed_mean([(floor - x) / (floor - opt) for x in c])
+        gap = ref.trimmed_mean([x / opt - 1 for x in c])
+        assert est["score"][m].point == pytest.approx(score, rel=1e-9, abs=1e-12), m
+        assert est["gap"][m].point == pytest.approx(gap, rel=1e-9, abs=1e-12), m
+        assert est["score"][m].lo <= est["score"][m].point <= est["score"][m].hi
+    assert est["score"]["lhs"].point == pytest.approx(0.0, abs=1e-12) or floor < costs["lhs"][0]
+
+
+def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monkeypatch):
+    """The table names the missing file in the task's row (no number), and an optimum file
+    dropped into the optimum folder is in the next table."""
+    from experiments import optimum
+
+    text = lb.markdown(reps=50)
+    row = next(x for x in text.splitlines() if x.startswith("| pendulum-hard-v1 |"))
+    assert "no optimum committed (leaderboard/optimum/pendulum-hard-v1.csv)" in row
+    swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-v1 |"))
+    assert "no tuned references (the floor) committed" in swing
+    folder = tmp_path / "optimum"
+    folder.mkdir()
+    for p in optimum.OPTIMUM_DIR.glob("*.csv"):
+        (folder / p.name).write_text(p.read_text())
+    # a stand-in optimum for pendulum-hard on its 50 states: the tuned PD's own costs
+    pd = json.loads((lb.ROOT / "baselines" / "pendulum-hard-v1.json").read_text())
+    seeds, cost = pd["evaluation"]["seeds"], pd["evaluation"]["cost"]["pd"]
+    (folder / "pendulum-hard-v1.csv").write_text("index,seed,cost\n" + "".join(
+        f"{i},{s},{c!r}\n" for i, (s, c) in enumerate(zip(seeds, cost))))
+    monkeypatch.setattr(optimum, "OPTIMUM_DIR", folder)
+    table = lb.rows()
+    est = lb.anchored_estimates(table, ["pendulum-hard-v1"], ["pd"], reps=50)
+    assert est["pendulum-hard-v1"]["score"]["pd"].point == pytest.approx(1.0)
+    assert est["aggregate"]["tasks"] == ["pendulum-hard-v1"]
+    row = next(x for x in lb.markdown(reps=50).splitlines()
+               if x.startswith("| pendulum-hard-v1 |"))
+    assert "no optimum" not in row and "| 1 [1, 1]<br>gap " in row
