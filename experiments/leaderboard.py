@@ -248,7 +248,7 @@ def anchored_estimates(table: list[dict[str, Any]], task_ids: list[str], methods
     out: dict[str, dict[str, Any]] = {}
     for t in task_ids:
         a, why = anchors_or_why(current[t]) if t in current else (None, "a retired version")
-        out[t] = {"anchors": a, "why": why, "score": {}, "gap": {}}
+        out[t] = {"anchors": a, "why": f"no anchored score: {why}", "score": {}, "gap": {}}
         if a is None:
             continue
         for key, name in (("anchored_score", "score"), ("gap_to_optimum", "gap")):
@@ -277,7 +277,7 @@ def anchored_lines(est: dict[str, dict[str, Any]], task_ids: list[str], methods:
         e = est[t]
         a = e["anchors"]
         if a is None:
-            L.append(md_row([label(t), f"no anchored score: {e['why']}", "-",
+            L.append(md_row([label(t), e["why"], "-",
                              *["-" for _ in methods]]))
             continue
         L.append(md_row([label(t), f"{a.floor_method} {a.floor:.4g}", f"{a.optimum:.4g}",

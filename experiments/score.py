@@ -39,6 +39,7 @@ from typing import Any, Literal
 import numpy as np
 
 from experiments import evaluate as ev
+from experiments import anchored as anchored_mod
 from experiments import leaderboard as lb
 from experiments import methods as mt
 from experiments import plots
@@ -468,6 +469,7 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
         col = {m: v for m, v in col.items() if v.size}
         per_task[t] = stats.interval_estimates({name: mine[t], **col}, reps=reps)
         p_better[t] = {m: _p_point(mine[t], v) for m, v in col.items()}
+    anchored = _anchored(name, tasks, scored, results, errors, ref_rows, ref_methods, reps)
     full = {m: v for m, v in refs.items() if v.size and np.isfinite(v).all()}
     agg = stats.interval_estimates({name: mat, **full}, reps=reps) if scored else {}
     p_agg = ({m: stats.probability_of_improvement(mat, v, reps=reps) for m, v in full.items()}
@@ -482,11 +484,13 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
         figs.append(plots.suite_scores_figure(
             per_task, agg, out / rd.FIGURES / "scores_by_task.png",
             title=f"{name} beside the reference leaderboard: normalized score, IQM and 95 % CI"))
-    score_rows = [{"task": t, "task_id": table[t].id, "method": name, "seed": r["seed"],
-                   "eval_cost": r["eval_cost_mean"], "oracle_cost": r["oracle_cost_mean"],
-                   "cost_ratio": r["cost_ratio"], "score": 1.0 / r["cost_ratio"],
-                   "select": r["select"], "selected_episode": r.get("selected_episode")}
-                  for t in scored for r in results[t]]
+    score_rows = anchored_mod.score_rows([
+        {"task": t, "task_id": table[t].id, "method": name, "seed": r["seed"],
+         "eval_cost": r["eval_cost_mean"], "oracle_cost": r["oracle_cost_mean"],
+         "cost_ratio": r["cost_ratio"], "score": 1.0 / r["cost_ratio"],
+         "rms_u_minus_oracle": r.get("eval_rms_u_minus_oracle_mean", math.nan),
+         "select": r["select"], "selected_episode": r.get("selected_episode")}
+        for t in scored for r in results[t]])
     write_csv(out / "scores.csv", score_rows)
     kinds = sorted({c.kind for c in runs})
     summary = {
@@ -495,6 +499,15 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
         "seeds": cfg.seeds, "first_seed": cfg.first_seed,
         "select": {t: sorted({r["select"] for r in results[t]}) for t in scored},
         "score": "oracle cost / cost (the task's evaluation cost, its 50 evaluation states)",
+        "anchored_score": "(floor - cost) / (floor - optimum); gap_to_optimum = cost / optimum "
+                          "- 1 (experiments/anchored.py)",
+        "anchors": {t: vars(e["anchors"]) if e["anchors"] else e["why"]
+                    for t, e in anchored.items() if t != "aggregate"},
+        "per_task_anchored": {t: {m: vars(x) for m, x in e["score"].items()}
+                              for t, e in anchored.items()},
+        "per_task_gap": {t: {m: vars(x) for m, x in e["gap"].items()}
+                         for t, e in anchored.items()},
+        "anchored_tasks": anchored["aggregate"]["tasks"],
         "per_task_iqm": {t: {m: vars(e) for m, e in v.items()} for t, v in per_task.items()},
         "p_better": {t: {m: vars(e) for m, e in v.items()} for t, v in p_better.items()},
         "aggregate_iqm": {m: vars(e) for m, e in agg.items()},
@@ -511,8 +524,64 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
     write_json(out / "summary.json", _plain(summary))
     path = out / "leaderboard.md"
     atomic_write_text(path, _leaderboard_md(cfg, name, summary, per_task, p_better, agg, p_agg,
-                                            ref_methods, results))
+                                            ref_methods, results, anchored))
+    if cfg.progress:
+        print("\n".join(_anchored_table(name, tasks, anchored, ref_methods)), flush=True)
     return path
+
+
+def _anchored(name: str, tasks, scored, results, errors, ref_rows, ref_methods, reps
+              ) -> dict[str, dict[str, Any]]:
+    """``leaderboard.anchored_estimates``'s layout by task name, with this method's runs
+    beside the committed rows: per task its anchors (or why none: no committed optimum or
+    floor, the method failed or did not run), the anchored score's and the gap's IQM [95 % CI]
+    of every method, and their aggregate over the scored tasks with anchors."""
+    table = ev.task_table()
+    out: dict[str, dict[str, Any]] = {}
+    cols: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    for t in tasks:
+        a, why = anchored_mod.anchors_or_why(t)
+        if t in errors:
+            a, why = None, f"failed: {errors[t]}"
+        elif t not in scored:
+            a, why = None, "not run"
+        elif a is None:
+            why = f"no anchored score: {why}"
+        out[t] = {"anchors": a, "why": why, "score": {}, "gap": {}}
+        if a is None:
+            continue
+        mine = anchored_mod.score_rows([{"task": t, "eval_cost": r["eval_cost_mean"],
+                                         "oracle_cost": r["oracle_cost_mean"]}
+                                        for r in results[t]])
+        cols[t] = {}
+        for key, what in (("anchored_score", "score"), ("gap_to_optimum", "gap")):
+            c = {name: np.array([r[key] for r in mine])}
+            for m in ref_methods:
+                v = lb.score_matrix(ref_rows, m, [table[t].id], key)
+                if v.size and np.isfinite(v).any():
+                    c[m] = v[:, 0]
+            cols[t][what] = c
+            out[t][what] = stats.interval_estimates(c, reps=reps)
+    done = [t for t in cols if np.isfinite(cols[t]["score"][name]).all()]
+    agg: dict[str, Any] = {"tasks": done, "score": {}, "gap": {}}
+    for what in ("score", "gap"):
+        mats = {}
+        for m in [name, *ref_methods]:
+            if done and all(m in cols[t][what] for t in done):
+                n = max(len(cols[t][what][m]) for t in done)
+                mat = np.array([[cols[t][what][m][i] if i < len(cols[t][what][m]) else math.nan
+                                 for t in done] for i in range(n)])
+                if np.isfinite(mat).all():
+                    mats[m] = mat
+        agg[what] = stats.interval_estimates(mats, reps=reps) if mats else {}
+    out["aggregate"] = agg
+    return out
+
+
+def _anchored_table(name: str, tasks, anchored, ref_methods) -> list[str]:
+    table = ev.task_table()
+    return lb.anchored_lines(anchored, list(tasks), [name, *ref_methods],
+                             label=lambda t: table[t].id)
 
 
 def _p_point(x: np.ndarray, y: np.ndarray) -> stats.Estimate:
@@ -609,15 +678,18 @@ def _rollout_figure(task: str, name: str, policy: Any, path: Path) -> Path:
                                                             f"(joint 1)")
 
 
-def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, results) -> str:
+def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, results,
+                    anchored) -> str:
     table = ev.task_table()
     L = [f"# dacph score: {name}", "",
          f"Method `{cfg.method}` ({', '.join(s['kind']) or 'not run'}) on "
          f"{len(s['tasks'])} task{'s' * (len(s['tasks']) > 1)}, under the suite's protocol: "
          "the task's training design and budget for a learner (seeds "
          f"{cfg.first_seed}..{cfg.first_seed + cfg.seeds - 1}), its {ev.EVAL_EPISODES} "
-         "evaluation states and its cost. Normalized score = oracle cost / cost (1 = the "
-         "oracle's, above 1 = cheaper). The reference rows are the committed leaderboard "
+         "evaluation states and its cost. First the anchored score (0 at the floor, 1 at the "
+         "known-plant optimum) and the gap to the optimum; then cost / oracle and RMS "
+         "|u - u*|, and the normalized score oracle cost / cost (1 = the oracle's, above 1 = "
+         "cheaper). The reference rows are the committed leaderboard "
          "(leaderboard/, never retrained; seeds 15-19, lhs and oracle take no seed); IQM "
          f"[95 % CI] and P({name} better) from rliable ({s['bootstrap']}). A controller takes "
          "no seed and counts as one run.", ""]
@@ -630,8 +702,20 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
                  + ".")
         L.append("")
     head = [name, *ref_methods]
-    L += ["## Normalized score, IQM [95 % CI]", "", md_row(["task", *head]),
-          "|---" * (len(head) + 1) + "|"]
+    L += ["## Anchored score and gap to the optimum", "", lb.ANCHORED_TEXT, "",
+          *_anchored_table(name, s["tasks"], anchored, ref_methods), ""]
+    L += [f"## {name}: cost / oracle and RMS |u - u*|", "",
+          "How well the RHS map was learned, a different question from how well the task is "
+          "done: the mean over runs of cost / oracle (below 1 = cheaper than the oracle) and of "
+          "the RMS distance of the inputs to the oracle's on the same states.", "",
+          md_row(["task", "cost / oracle", "RMS |u - u*|"]), "|---|---|---|"]
+    for t in s["scored"]:
+        rs = results[t]
+        L.append(md_row([table[t].id, f"{np.mean([r['cost_ratio'] for r in rs]):.4g}",
+                         f"{np.mean([r.get('eval_rms_u_minus_oracle_mean', math.nan) for r in rs]):.4g}"]))
+    L += ["", "## Normalized score, IQM [95 % CI]", "",
+          "oracle cost / cost (1 = the oracle's, above 1 = cheaper), beside the committed rows.",
+          "", md_row(["task", *head]), "|---" * (len(head) + 1) + "|"]
     for t in s["tasks"]:
         tid = table[t].id
         if t in s["errors"]:
@@ -648,7 +732,8 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
     L += ["", f"## P({name} better than the reference method)", "",
           "The chance that a run of this method scores above a run of the reference "
           "(Mann-Whitney over runs; over tasks, their average, with its 95 % stratified-"
-          "bootstrap CI); above 0.5 favours this method.", "", md_row(["task", *ref_methods]),
+          "bootstrap CI); above 0.5 favours this method. On a task it is the same for the "
+          "anchored and the normalized score (both order runs by cost).", "", md_row(["task", *ref_methods]),
           "|---" * (len(ref_methods) + 1) + "|"]
     for t in s["scored"]:
         L.append(md_row([table[t].id, *[f"{p_better[t][m].point:.2f}" if m in p_better[t]

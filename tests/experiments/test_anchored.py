@@ -54,3 +54,13 @@ def test_rows_on_other_states_or_designs_are_not_scored():
                                "oracle_cost": a.oracle * 1.01}])
     assert same["anchored_score"] == 0.0
     assert math.isnan(other["anchored_score"]) and math.isnan(other["gap_to_optimum"])
+
+
+def test_the_committed_files_go_by_the_registrys_version_of_each_task():
+    import envs
+    from experiments.references import baselines_path, task_version
+
+    for name, spec in envs.TASKS.items():
+        assert task_version(name) == f"v{spec.version}"
+        assert baselines_path(name).name == f"{spec.id}.json"
+    assert load_baselines("pendulum")["version"] == task_version("pendulum")

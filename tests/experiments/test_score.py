@@ -1,4 +1,5 @@
 """dacph score: outside methods on the suite's protocol, under the public contract."""
+import csv
 import dataclasses
 import json
 from pathlib import Path
@@ -134,3 +135,19 @@ def test_one_tasks_failure_leaves_the_others_and_exits_1(tmp_path, capsys):
     assert (out / "pendulum" / "report.md").is_file() and (out / "figures" /
                                                            "scores_by_task.png").is_file()
     assert s["p_better"]["pendulum"]["dac"]["point"] == 0.0  # lhs is below every learner
+    # the anchored score leads, recomputed from the committed files by hand
+    base = json.loads((lb.ROOT / "baselines" / "pendulum-v1.json").read_text())
+    mean = {m: float(np.mean(c)) for m, c in base["evaluation"]["cost"].items()}
+    floor = min(mean["lhs"], mean["zero"])
+    opt = float(np.mean([float(line.split(",")[2]) for line in
+                         (lb.ROOT / "optimum" / "pendulum-v1.csv").read_text().splitlines()[1:]]))
+    row = next(r for r in csv.DictReader(open(out / "scores.csv")) if r["task"] == "pendulum")
+    cost = float(row["eval_cost"])
+    assert float(row["anchored_score"]) == pytest.approx((floor - cost) / (floor - opt), abs=1e-12)
+    assert float(row["gap_to_optimum"]) == pytest.approx(cost / opt - 1, rel=1e-12)
+    assert float(row["rms_u_minus_oracle"]) > 0
+    assert board.index("## Anchored score") < board.index("## Normalized score")
+    lqr = (floor - mean["lqr"]) / (floor - opt)
+    assert s["per_task_anchored"]["pendulum"]["lqr"]["point"] == pytest.approx(lqr, rel=1e-9)
+    assert s["per_task_anchored"]["pendulum"][s["method"]]["point"] == pytest.approx(0, abs=1e-12)
+    assert "| cartpole-v1 | failed: method" in board.split("## Normalized")[0]
