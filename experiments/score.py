@@ -477,7 +477,7 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
 
     for t in tasks:  # the per-task folders
         _task_report(cfg, t, name, results.get(t, []), errors.get(t), per_task.get(t),
-                     p_better.get(t, {}))
+                     p_better.get(t, {}), anchored[t])
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     figs = []
     if scored:
@@ -606,7 +606,8 @@ def _plain(o: Any) -> Any:
 
 
 def _task_report(cfg: ScoreConfig, task: str, name: str, results: list[dict[str, Any]],
-                 error: str | None, est: dict | None, p_better: dict) -> None:
+                 error: str | None, est: dict | None, p_better: dict,
+                 anchored: dict[str, Any]) -> None:
     folder = Path(cfg.out) / task
     (folder / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     spec = ev.task_table()[task]
@@ -649,6 +650,16 @@ def _task_report(cfg: ScoreConfig, task: str, name: str, results: list[dict[str,
                              f"{r['eval_hard_violation_mean'] * r['eval_episodes']:.0f}",
                              f"{r['actions_clipped']['rows']} of {r['actions_clipped']['of']}",
                              r.get("selected_episode", "-")]))
+        a = anchored["anchors"]
+        if a is not None:
+            L += ["", f"Anchored score (0: the floor, {a.floor_method} {a.floor:.4g}; 1: the "
+                  f"known-plant optimum {a.optimum:.4g}) and gap to the optimum (cost / optimum "
+                  "- 1), IQM [95 % CI], beside the committed references:", "",
+                  md_row(["method", "anchored score", "gap to the optimum"]), "|---|---|---|"]
+            for m, e in anchored["score"].items():
+                L.append(md_row([m, e.fmt(".3g"), anchored["gap"][m].fmt(".3g")]))
+        elif not error:
+            L += ["", f"Anchored score: none ({anchored['why']})."]
         if est:
             L += ["", "Normalized score IQM [95 % CI] beside the committed references "
                   "(leaderboard/), and P(this method better):", "",

@@ -151,3 +151,6 @@ def test_one_tasks_failure_leaves_the_others_and_exits_1(tmp_path, capsys):
     assert s["per_task_anchored"]["pendulum"]["lqr"]["point"] == pytest.approx(lqr, rel=1e-9)
     assert s["per_task_anchored"]["pendulum"][s["method"]]["point"] == pytest.approx(0, abs=1e-12)
     assert "| cartpole-v1 | failed: method" in board.split("## Normalized")[0]
+    task_report = (out / "pendulum" / "report.md").read_text()
+    assert "Anchored score (0: the floor, lhs 66.85; 1: the known-plant optimum 24.12)" in task_report
+    assert "| lqr | 0.999 [0.999, 0.999] | 0.00132 [0.00132, 0.00132] |" in task_report
