@@ -19,6 +19,12 @@ written whole at its end: a learner's progress is not checkpointed); a run made 
 version of the method's file or of the suite is refused unless ``--reuse-stale``. Runs go to the
 process pool or to Ray (``--backend ray``), as compare's do.
 
+The leaderboard (printed, and in ``leaderboard.md``) leads with the anchored score (0 at the
+floor, 1 at the known-plant optimum; experiments/anchored.py) and the gap to the optimum of
+the method and of every committed reference, IQM [95 % CI], on the tasks with committed
+anchors (a task without says why in its row); the method's cost / oracle and RMS |u - u*|,
+and the normalized score oracle cost / cost beside the references', follow.
+
 An error of the method on one task (a factory or ``act`` that raises, an action of the wrong
 shape or not finite, a learner past its budget) is one line naming the method, the task and
 what was expected; that task's runs leave only config.json and failed.json, the other tasks
@@ -586,8 +592,7 @@ def _anchored_table(name: str, tasks, anchored, ref_methods) -> list[str]:
 
 def _p_point(x: np.ndarray, y: np.ndarray) -> stats.Estimate:
     """P(X > Y) on one task without its bootstrap interval (rliable's Mann-Whitney statistic):
-    at 1-5 runs a task's interval says little, and each costs about 2 s; the aggregate's has
-    one."""
+    at 1-5 runs a task's interval says little; the aggregate's has one."""
     stats._load_rliable()
     p = float(stats.rl_metrics.probability_of_improvement(
         np.asarray(x, float)[:, None], np.asarray(y, float)[:, None]))
