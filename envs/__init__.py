@@ -37,7 +37,10 @@ KEYWORDS = {
     "tolerance_sigmoid": "shape of the tolerance (dm_control's): gaussian | reciprocal | linear | ...",
     "friction": "dict with viscous, coulomb, armature, gear_error, actuator_lag, torque_limit",
     "friction_scale": "multiplier on viscous and Coulomb friction (default 1)",
-    "randomize": f"{{field: (low, high)}} per episode, fields {RANDOMIZABLE}",
+    "randomize": f"{{field: (low, high)}} per episode, fields {RANDOMIZABLE}: friction fields "
+                 "uniform; gain_speed the LHS design made s times as fast, s log-uniform; "
+                 "integrator a probability p in [0, 1] of the design's integrator on (info "
+                 "lhs_design)",
     "shield": "None | cbf: a CBF-QP safety filter (proxsuite) on the input, keeping |q| <= shield_limit",
     "shield_limit": "rad, a scalar or one per joint (default: the task's soft limit); shield='cbf' only",
     "shield_gains": "(a1, a2) of the high-order CBF, 1/s (default (2, 2)); shield='cbf' only",

@@ -108,6 +108,17 @@ def refuse_unless(on: bool, condition: str, **given) -> None:
                          f"{condition} only")
 
 
+def scaled_gains(system: str, lhs_law: str, gains, factor: float):
+    """The gains of an LHS design made ``factor`` times as fast: for the momentum law and
+    computed torque (K21, K22) -> (factor^2 K21, factor K22) (natural frequency x factor, same
+    damping ratio); for the cart-pole's LQR (Q, R) -> (Q, R / factor^4) (a cheaper input, a
+    faster loop). The energy-shaping law's balancing gains scale the same way."""
+    a, b = gains
+    if lhs_law == "lqr" or system == "cartpole":
+        return (np.asarray(a, float).tolist(), float(np.asarray(b, float)) / factor ** 4)
+    return ((np.asarray(a, float) * factor ** 2).tolist(), (np.asarray(b, float) * factor).tolist())
+
+
 def _target_range(value):
     """The arms' ``target_range``: r > 0 (targets uniform in [-r, r] per joint) or a pair
     (lo, hi), 0 <= lo < hi (|q_d| uniform in [lo, hi], random sign: targets outside training's)."""
@@ -294,6 +305,26 @@ class EnvConfig:
         else:
             K_I = None if off else np.asarray(integrator, float)
         return MomentumLHS(ph, *gains, K_I=K_I)
+
+    def design(self, speed: float, integrator: bool, *, ph: MechanicalPH | None = None):
+        """The LHS law of this configuration's design made ``speed`` times as fast
+        (:func:`scaled_gains`), with its integrator on or off. On: the design's own integrator,
+        or the paper's K_I where it has none (the cart-pole: its LQR with the integral of the
+        cart's position); the momentum law's K_I scaled with the speed as its gains are (the
+        z_q columns x speed^3, the z_p columns x speed^2), so that every eigenvalue of the
+        integrator-augmented loop scales by the speed. Not recorded as the configuration's."""
+        gains = scaled_gains(self.system, self.lhs_law, self.gains, speed)
+        if not integrator:
+            return self.make_law(gains, integrator=False, ph=ph, record=False)
+        own = self.integrator
+        if self.system == "cartpole" or self.lhs_kind != "momentum":
+            return self.make_law(gains, integrator=True, ph=ph, record=False)
+        n = self.n
+        K_I = (np.kron(PAPER_K_I, np.eye(n)) if own in (False, None, "off", True, "paper")
+               else np.asarray(own, float))
+        K_I = K_I[n:, :] if K_I.shape == (2 * n, 2 * n) else K_I
+        K_I = np.hstack([K_I[:, :n] * speed ** 3, K_I[:, n:] * speed ** 2])
+        return self.make_law(gains, integrator=K_I.tolist(), ph=ph, record=False)
 
     def _energy_law(self, ph: MechanicalPH, gains, off: bool) -> EnergyShapingLHS:
         """lhs='energy': energy pumping (``SWINGUP_DESIGN``) and the balancing law of

@@ -53,6 +53,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from envs.config import scaled_gains
 from envs.registry import merge_overrides
 from experiments import evaluate as ev
 from experiments import plots
@@ -125,14 +126,12 @@ def conditions(task: str, env_kwargs: dict[str, Any] | None = None) -> list[Cond
 
 
 def retuned_gains(env, factor: float):
-    """The env's LHS design made ``factor`` times as fast: for the momentum law and computed
-    torque (K21, K22) -> (factor^2 K21, factor K22) (natural frequency x factor, same damping
-    ratio); for the cart-pole's LQR (Q, R) -> (Q, R / factor^4) (a cheaper input, a faster loop).
-    The energy-shaping law (lhs='energy') retunes its balancing law's gains the same way."""
-    a, b = env.gains
-    if env.lhs_law == "lqr" or env.system == "cartpole":
-        return (np.asarray(a, float).tolist(), float(np.asarray(b, float)) / factor ** 4)
-    return ((np.asarray(a, float) * factor ** 2).tolist(), (np.asarray(b, float) * factor).tolist())
+    """The env's LHS design made ``factor`` times as fast (``envs.config.scaled_gains``): for
+    the momentum law and computed torque (K21, K22) -> (factor^2 K21, factor K22) (natural
+    frequency x factor, same damping ratio); for the cart-pole's LQR (Q, R) -> (Q, R / factor^4)
+    (a cheaper input, a faster loop). The energy-shaping law (lhs='energy') retunes its
+    balancing law's gains the same way."""
+    return scaled_gains(env.system, env.lhs_law, env.gains, factor)
 
 
 def _merged(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -35,7 +35,8 @@ def test_randomized_friction_is_drawn_in_each_range_and_leaves_the_rest():
 
 @pytest.mark.parametrize("randomize, match", [
     ({"mass": (0.5, 2.0)}, r"cannot randomize 'mass'; accepted: \('viscous', 'coulomb', "
-                           r"'armature', 'gear_error', 'actuator_lag', 'bias'\)"),
+                           r"'armature', 'gear_error', 'actuator_lag', 'bias', 'gain_speed', "
+                           r"'integrator'\)"),
     ({"viscous": (0.3, 0.1)}, r"randomize\['viscous'\] needs low <= high, got \(0.3, 0.1\)"),
 ])
 def test_bad_randomize_is_refused_with_the_field_named(randomize, match):

@@ -56,6 +56,12 @@ CONFIGS = [
                                       episode_seconds=0.4)),
     ("dacph/Pendulum-v1", dict(certificate=True, gain_schedule=[[-0.5, -1.5], [-2.0, -5.0]],
                                episode_seconds=0.6)),
+    # the LHS design drawn per episode, each row its own, with friction drawn before it
+    ("dacph/Pendulum-v1", dict(method="residual", certificate=True, episode_seconds=0.6,
+                               randomize={"coulomb": (0.0, 0.3), "gain_speed": (0.4, 2.5),
+                                          "integrator": 0.5})),
+    ("dacph/CartPole-v1", dict(randomize={"gain_speed": (0.5, 2.0), "integrator": 0.5},
+                               episode_seconds=0.4)),
 ]
 COMPARED = ("x", "x_d", "e_q", "pi", "u", "H", "constraint_violation", "diverged", "time",
             "next_pi_c", "next_u_lhs", "next_u_oracle", "pi_c", "u_oracle", "unattainable_e_pi",
@@ -106,8 +112,9 @@ def _run_pair(env_id, kwargs, steps, seed=5, options=None, action_noise=1.0):
             for k in COMPARED:
                 if k in inf:
                     _close(info_v[k][i], inf[k], f"info {k} at {where}")
-            for k, v in inf.get("energy", {}).items():
-                _close(info_v["energy"][k][i], v, f"info energy {k} at {where}")
+            for group in ("energy", "lhs_design"):
+                for k, v in inf.get(group, {}).items():
+                    _close(info_v[group][k][i], v, f"info {group} {k} at {where}")
             if inf["reward_terms"]:  # a step, not an autoreset: batched terms against the single env's
                 for k, v in info_v["reward_terms"].items():
                     assert v[i] == pytest.approx(inf["reward_terms"].get(k, 0.0), rel=1e-9, abs=1e-9), (where, k)
