@@ -40,6 +40,14 @@ The experiments (``--experiments``):
   pendulum's soft limit, 1 rad) against DAC without it, on the pendulum: the claim tested is
   a cost of shielding, "without the shield DAC costs less"; the shielded arm's hard
   violations are in its runs' eval.csv.
+- ``designs`` (H5): DAC trained over randomized LHS designs (``randomize`` of
+  ``DESIGN_DRAWS``: the design made s times as fast, s log-uniform in [0.4, 2.5], and the
+  integrator on in half the episodes) against DAC trained on the task's one design, both under
+  the port reward, on pendulum-hard and arm2-hard (``--design-tasks``): retuning fidelity (RMS
+  over time of q - q_oracle, the oracle the closed loop of the design in use, as ``dacph
+  generalize`` measures it) averaged over the designs neither arm trained on exactly, the
+  generalize grid's retuned ones (2x faster, 2x slower, the integrator switched), on the
+  task's evaluation states. Each run's evaluations are kept in ``OUT/evals/``.
 
 Seeds start at 10 (the suite's fresh seeds: 0-4 tuned the defaults). Runs go to ``OUT/runs``
 (one run directory per distinct setting and seed, shared between experiments and reused when
@@ -51,6 +59,7 @@ on this machine's processes or, with ``--backend ray [--address HOST:PORT]``, on
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 import time
@@ -76,13 +85,19 @@ from experiments.report import every, jsonable, md_row
 from experiments.workers import init_worker
 
 EXPERIMENTS = ("h1", "reward", "integrator", "gamma", "observer", "excitation", "adaptive",
-               "schedule", "shield")
+               "schedule", "shield", "designs")
 #: the excitation experiment's delta_u (pendulum-hard's input range is +-15 N.m)
 EXCITATION = 'excitation={"amplitude": 1.5, "band": [0.1, 2.0]}'
 #: the observer experiment's tasks
 OBSERVER_TASKS = ("pendulum", "pendulum-hard")
 GAMMAS = (0.9, 0.95, 0.98, 0.99)
 QUICK_SEEDS, FULL_SEEDS = 3, 5
+#: H5's tasks (``--design-tasks``) and its randomized arm's draws per training episode: the
+#: design's speed factor (log-uniform; the unseen designs' 0.5 and 2 lie inside) and the
+#: probability of the integrator on
+DESIGN_TASKS = ("pendulum-hard", "arm2-hard")
+DESIGN_DRAWS = {"gain_speed": [0.4, 2.5], "integrator": 0.5}
+RANDOMIZE_DESIGNS = "randomize=" + json.dumps(DESIGN_DRAWS)
 #: --quick: H1 on these tasks (every registered task otherwise)
 QUICK_H1_TASKS = ("pendulum", "pendulum-hard", "cartpole-hard")
 
@@ -117,8 +132,9 @@ H1_METRICS = {
                            "validation cost / oracle over the curve)"}
 
 
-def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Comparison]]:
-    """The arms and comparisons of one experiment."""
+def _design(experiment: str, tasks: tuple[str, ...], design_tasks: tuple[str, ...] = DESIGN_TASKS
+            ) -> tuple[list[Arm], list[Comparison]]:
+    """The arms and comparisons of one experiment (``tasks``: H1's; ``design_tasks``: H5's)."""
     if experiment == "h1":
         arms = [Arm(f"{m}@{t}", t, m) for t in tasks for m in ("dac", "e2e")]
         # episodes to 1.1x is censored at budget + 1 where neither gets there; the curve's
@@ -177,6 +193,14 @@ def _design(experiment: str, tasks: tuple[str, ...]) -> tuple[list[Arm], list[Co
                                                    env=("shield=cbf",))]
         return arms, [Comparison("training and running with the CBF shield costs DAC more",
                                  "no shield", "trained with the shield", "eval_cost")]
+    if experiment == "designs":
+        arms = [a for t in design_tasks for a in (
+            Arm(f"one design@{t}", t, env=("reward=port",)),
+            Arm(f"randomized designs@{t}", t, env=("reward=port", RANDOMIZE_DESIGNS)))]
+        return arms, [Comparison("DAC trained over randomized LHS designs follows unseen designs "
+                                 "more closely (retuning fidelity) than DAC trained on one design",
+                                 f"randomized designs@{t}", f"one design@{t}", "retuning_fidelity")
+                      for t in design_tasks]
     raise ValueError(f"unknown experiment {experiment!r}; accepted: {', '.join(EXPERIMENTS)}")
 
 
@@ -200,10 +224,12 @@ class HypothesesConfig:
     pendulum, pendulum-hard and cartpole-hard only (a smoke-level verdict)."""
     experiments: tuple[str, ...] = EXPERIMENTS
     """Which experiments: h1, reward, integrator, gamma, observer, excitation, adaptive,
-    schedule, shield."""
+    schedule, shield, designs."""
     tasks: tuple[str, ...] = ()
     """H1's tasks (default: every registered task; with --quick pendulum, pendulum-hard,
     cartpole-hard)."""
+    design_tasks: tuple[str, ...] = DESIGN_TASKS
+    """H5's (designs') tasks: pendulum-hard and arm2-hard."""
     seeds: int | None = None
     """Seeds per setting, first_seed.. (None: 5; 3 with --quick)."""
     first_seed: int = 10
@@ -259,9 +285,14 @@ class HypothesesConfig:
         if self.episodes is not None and self.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
         tasks = self.resolved_tasks() if "h1" in self.experiments else ()
+        if "designs" in self.experiments:
+            if not self.design_tasks:
+                raise ValueError("--design-tasks needs at least one task")
+            for t in self.design_tasks:
+                ev.check_task(t)
         sac0 = cmp.quick_sac(self.sac) if self.quick else self.sac
         proto = dict(cmp.QUICK_TRAIN if self.quick else cmp.FULL_TRAIN)
-        designs = {e: _design(e, tasks) for e in self.experiments}
+        designs = {e: _design(e, tasks, tuple(self.design_tasks)) for e in self.experiments}
         cfgs: dict[str, TrainConfig] = {}
         names: dict[tuple[str, int], str] = {}
         for arms, _ in designs.values():
@@ -313,6 +344,10 @@ def _report(cfg: HypothesesConfig, designs, cfgs, names, found, done, t0: float)
     # the run's own folder and name aside, a run found elsewhere has its planned config
     by_name = {c.name: cmp.run_result(d["run"], c) for c, d in zip(cfgs, done)}
     out = Path(cfg.out)
+    unseen = {}
+    if "designs" in designs:  # H5's metric: each run evaluated at the unseen designs
+        unseen = _design_fidelity(cfg, designs["designs"][0], names, by_name,
+                                  {c.name: c for c in cfgs}, out)
     (out / rd.FIGURES).mkdir(parents=True, exist_ok=True)
     seeds = cfg.seed_list()
     sections, rows, panels = {}, [], {}
@@ -323,7 +358,9 @@ def _report(cfg: HypothesesConfig, designs, cfgs, names, found, done, t0: float)
                       **{k: r[k] for k in ("seed", "eval_cost", "oracle_cost", "cost_ratio",
                                            "rms_u_minus_oracle", "steady_state_error",
                                            "episodes_to_threshold_censored",
-                                           "curve_geomean_ratio", "falls", "run")}}
+                                           "curve_geomean_ratio", "falls", "run")},
+                      **{k: v for k, v in r.items()
+                         if k == "retuning_fidelity" or k.startswith("fidelity_")}}
                      for r in res[a.label]]
         metric_keys = sorted({c.metric for c in comps} | {"cost_ratio"})
         iqm = {k: stats.interval_estimates({a.label: np.array([r[k] for r in res[a.label]], float)
@@ -355,6 +392,8 @@ def _report(cfg: HypothesesConfig, designs, cfgs, names, found, done, t0: float)
         main_metric = comps[0].metric if comps else "cost_ratio"
         panels[exp] = (LABELS.get(main_metric, main_metric), iqm[main_metric])
         sections[exp] = {"arms": [a.label for a in arms], "verdicts": verdicts,
+                         **({"unseen_designs": unseen, "design_draws": DESIGN_DRAWS}
+                            if exp == "designs" else {}),
                          "iqm": {k: {a: vars(e) for a, e in v.items()} for k, v in iqm.items()},
                          "_iqm": iqm}
     fig = plots.hypotheses_figure(panels, out / rd.FIGURES / "hypotheses.png",
@@ -378,6 +417,45 @@ def _report(cfg: HypothesesConfig, designs, cfgs, names, found, done, t0: float)
     report = out / rd.REPORT
     atomic_write_text(report, _markdown(cfg, designs, sections, summary, fig))
     return report
+
+
+def _design_fidelity(cfg: HypothesesConfig, arms: list[Arm], names, by_name, cfgs, out: Path
+                     ) -> dict[str, list[str]]:
+    """H5's metric into ``by_name``: each run's retuning fidelity (``dacph generalize``'s: RMS
+    over time of q - q_oracle, the oracle the closed loop of the design in use, from the same
+    evaluation states) at each of its task's unseen designs (``fidelity_CONDITION``) and its
+    mean over them (``retuning_fidelity``). The designs are the generalize grid's retuned ones
+    for the one-design arm's keywords; randomization is off at each (a condition is one
+    design). Returns task -> the designs' labels."""
+    from experiments.protocols import generalize as gen  # noqa: PLC0415
+    from experiments.checkpoints import latest_checkpoint  # noqa: PLC0415
+    from experiments.provenance import source_hash  # noqa: PLC0415
+
+    seeds, labels = cfg.seed_list(), {}
+    for task in _tasks(arms):
+        mine = [a for a in arms if a.task == task]
+        base_kw = gen._merged(cfgs[names[(mine[0].label, seeds[0])]].env_kwargs(), {})
+        grid = [c for c in gen.conditions(task, base_kw) if c.group == "retuned LHS"]
+        labels[task] = [c.label for c in grid]
+        jobs = []
+        for a in mine:
+            for s in seeds:
+                name = names[(a.label, s)]
+                run = Path(by_name[name]["run"])
+                latest = latest_checkpoint(run)
+                jobs.append({"run": str(run), "checkpoint": latest[0] if latest else None,
+                             "episodes": cfgs[name].eval_episodes, "threshold": gen.THRESHOLD,
+                             "source_hash": source_hash(), "task": task, "method": a.method,
+                             "label": a.label, "seed": s, "env_kwargs": cfgs[name].env_kwargs(),
+                             "grid": grid, "cache": str(out / "evals" / f"{run.name}.json")})
+        rows, _ = gen._pool(jobs, cfg, base_kw)
+        for job in jobs:
+            r = by_name[names[(job["label"], job["seed"])]]
+            fid = {c["condition"]: c["fidelity"] for c in rows
+                   if c["method"] == job["label"] and c["seed"] == job["seed"]}
+            r.update({f"fidelity_{k}": v for k, v in fid.items()})
+            r["retuning_fidelity"] = float(np.mean(list(fid.values())))
+    return labels
 
 
 def _tasks(arms: list[Arm]) -> list[str]:
@@ -412,7 +490,8 @@ LABELS = {"episodes_to_threshold_censored": "episodes to 1.1x oracle",
           "curve_geomean_ratio": "curve's cost / oracle (geometric mean)",
           "rms_u_minus_oracle": "RMS |u - u*|",
           "eval_cost": "evaluation cost",
-          "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle"}
+          "steady_state_error": "steady-state error", "cost_ratio": "cost / oracle",
+          "retuning_fidelity": "retuning fidelity at unseen designs (RMS q - q_oracle, rad)"}
 
 
 def _markdown(cfg, designs, sections, s, fig) -> str:
@@ -449,6 +528,11 @@ def _markdown(cfg, designs, sections, s, fig) -> str:
               "|---" * (len(keys) + 1) + "|"]
         for a in arms:
             L.append(md_row([a, *(stats.Estimate.fmt_stored(sec["iqm"][k][a]) for k in keys)]))
+        if exp == "designs":
+            L += ["", f"Randomized arm: randomize={sec['design_draws']} per training episode. "
+                  "Unseen designs (the retuning fidelity averaged over them; each in "
+                  "results.csv as fidelity_CONDITION): " + "; ".join(
+                      f"{t}: {', '.join(d)}" for t, d in sec["unseen_designs"].items()) + "."]
         if exp == "gamma":
             best = next((v["best"] for v in sec["verdicts"] if "best" in v), {})
             L += ["", "Best gamma (lowest IQM cost / oracle): " + ", ".join(

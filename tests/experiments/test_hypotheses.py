@@ -25,8 +25,10 @@ TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=5,
 @pytest.fixture(scope="module")
 def hyp(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("hyp")
-    run_hypotheses(HypothesesConfig(out=out, experiments=("h1", "reward", "integrator", "gamma", "adaptive"),
-                                    tasks=("pendulum",), seeds=2, episodes=1, sac=TINY_SAC,
+    run_hypotheses(HypothesesConfig(out=out, experiments=("h1", "reward", "integrator", "gamma", "adaptive",
+                                                          "designs"),
+                                    tasks=("pendulum",), design_tasks=("pendulum-hard",),
+                                    seeds=2, episodes=1, sac=TINY_SAC,
                                     quick=True,  # the quick evaluation: 5 final states, not 10
                                     workers=2, progress=False, bootstrap_reps=50))
     return out
@@ -35,7 +37,8 @@ def hyp(tmp_path_factory) -> Path:
 def test_every_claim_has_a_verdict_and_an_interval(hyp):
     s = json.loads((hyp / rd.SUMMARY).read_text())
     claims = [v for e in s["experiments"].values() for v in e["verdicts"]]
-    assert {e for e in s["experiments"]} == {"h1", "reward", "integrator", "gamma", "adaptive"}
+    assert {e for e in s["experiments"]} == {"h1", "reward", "integrator", "gamma", "adaptive",
+                                             "designs"}
     assert len(claims) >= 5
     for v in claims:
         assert v["verdict"].split()[0] in ("supported", "rejected", "inconclusive")
@@ -57,6 +60,7 @@ LOWER_IS_BETTER = {
     "curve_geomean_ratio": "the learning curve's cost / oracle, geometric mean",
     "rms_u_minus_oracle": "RMS distance of the input from the oracle's",
     "steady_state_error": "the state error left at the end",
+    "retuning_fidelity": "RMS distance of q from the oracle's under the design in use",
 }
 
 
@@ -110,6 +114,9 @@ def test_every_verdict_follows_from_its_rows_in_results_csv(hyp):
     (adaptive,) = s["experiments"]["adaptive"]["verdicts"]
     assert (adaptive["better"], adaptive["worse"]) == ("adaptive LHS, mass x1.5",
                                                        "fixed LHS, mass x1.5")
+    (designs,) = s["experiments"]["designs"]["verdicts"]
+    assert (designs["better"], designs["worse"]) == ("randomized designs@pendulum-hard",
+                                                     "one design@pendulum-hard")
 
 
 def test_the_best_gamma_is_the_lowest_iqm_cost_ratio_of_each_design(hyp):
@@ -168,8 +175,8 @@ def test_runs_are_shared_between_experiments(hyp):
     settings = {n.rsplit("__", 1)[0] for n in names}
     assert len(names) == 2 * len(settings)
     assert "pendulum__dac__default" in settings and "pendulum__dac__gamma-0.99" not in settings
-    # dac, e2e, port/both, integrator on, gammas, the two adaptive settings
-    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 2
+    # dac, e2e, port/both, integrator on, gammas, the two adaptive settings, H5's two
+    assert len(settings) == 1 + 1 + 2 + 1 + 3 + 4 + 2 + 2
     rows = read_csv(hyp / "results.csv")
     same = {r["run"] for r in rows if r["arm"] in ("dac@pendulum", "reward=state",
                                                    "gamma=0.99, paper gains")}
@@ -208,6 +215,7 @@ def test_the_verdict_follows_the_interval():
     (["--seeds", "1"], "--seeds must be >= 2"),
     (["--tasks", "pendulm"], "unknown task"),
     (["--episodes", "0"], "--episodes must be a whole number >= 1"),
+    (["--experiments", "designs", "--design-tasks", "pendulm"], "unknown task"),
 ])
 def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys, argv, match):
     out = tmp_path / "h"
@@ -278,3 +286,53 @@ def test_learning_stats_geometric_mean_skips_what_is_not_a_ratio():
     got = ev.learning_stats([(1, 100.0), (2, 1.0), (3, float("nan")), (4, 0.1)])
     assert got["curve_geomean_ratio"] == pytest.approx(10 ** (1 / 3))
     assert ev.learning_stats([])["curve_geomean_ratio"] is None
+
+
+def test_h5_retuning_fidelity_recomputed_from_rollouts_of_the_runs_policy(hyp):
+    """H5's metric of one run, recomputed here: its policy and the oracle rolled out one
+    episode after another on the single env at each unseen design (the paper gains made 2x
+    faster and 2x slower, the integrator on: written out, not taken from the protocol), RMS
+    over the steps both ran of q - q_oracle, mean over the evaluation states, then the mean
+    over the designs; the randomized arm trained with the design drawn per episode."""
+    import gymnasium as gym  # noqa: PLC0415
+
+    from agents import make_baseline  # noqa: PLC0415
+    from envs import TASKS  # noqa: PLC0415
+    from experiments import evaluate as ev  # noqa: PLC0415
+    from experiments.protocols.evaluate import load_run_policy  # noqa: PLC0415
+    from experiments.protocols.hypotheses import DESIGN_DRAWS  # noqa: PLC0415
+
+    rows = [r for r in read_csv(hyp / "results.csv") if r["experiment"] == "designs"]
+    assert len(rows) == 4
+    designs = {"gains_fast": {"gains": ([-2.0], [-3.0])}, "gains_slow": {"gains": ([-0.125], [-0.75])},
+               "integrator_on": {"integrator": True}}
+    for r in rows:
+        fid = [csv_float(r[f"fidelity_{k}"]) for k in designs]
+        assert csv_float(r["retuning_fidelity"]) == pytest.approx(np.mean(fid), rel=1e-12)
+        env = json.loads((Path(r["run"]) / rd.CONFIG).read_text())["env"]
+        randomized = r["arm"].startswith("randomized")
+        assert any(e.startswith("randomize=") and json.loads(e.split("=", 1)[1]) == DESIGN_DRAWS
+                   for e in env) == randomized
+    r = next(r for r in rows if r["arm"] == "randomized designs@pendulum-hard")
+    policy, _ = load_run_policy(Path(r["run"]))
+    oracle = make_baseline("oracle")
+    spec = TASKS["pendulum-hard"]
+    seeds = ev.eval_seeds(5)  # the quick protocol's final-evaluation states
+    for name, kw in designs.items():
+        kwargs = {**spec.kwargs, "reward": "port", **kw}
+        per_state = []
+        for seed in seeds:
+            qs = []
+            for pol, method in ((policy, "dac"), (oracle, "dac")):
+                e = gym.make(spec.env_id, method=method, **kwargs)
+                obs, info = e.reset(seed=seed)
+                q, done = [], False
+                while not done:
+                    obs, _, term, trunc, info = e.step(pol.act(obs, info))
+                    q.append(np.asarray(info["qpos"], float))
+                    done = term or trunc
+                qs.append(np.array(q))
+            T = min(len(qs[0]), len(qs[1]))
+            d = qs[0][:T] - qs[1][:T]
+            per_state.append(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        assert csv_float(r[f"fidelity_{name}"]) == pytest.approx(np.mean(per_state), rel=1e-6), name
