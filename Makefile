@@ -39,7 +39,8 @@ docs: install
 # command's first line says what is left and, where runs of the same task and method have
 # finished, how long it should take). FULL: the parent folder; FLAGS: added to every command
 # (FLAGS=--reuse-stale takes runs that older code made); HYP: the hypotheses experiments (the
-# H2-H4 ones, observer excitation adaptive schedule shield, add 40 pendulum runs, about 3 h).
+# H2-H4 ones, observer excitation adaptive schedule shield, add 40 pendulum runs, about 3 h;
+# designs, H5, adds 20 runs on pendulum-hard and arm2-hard).
 FULL ?= runs
 FLAGS ?=
 HYP ?= h1 reward integrator gamma

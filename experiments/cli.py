@@ -9,6 +9,8 @@
     dacph suite [--quick] [--tasks ...]            every task x method x seed: the leaderboard
     dacph generalize --runs DIR | --quick          trained policies over a grid of unseen conditions
     dacph hypotheses [--quick]                     the paper's claims, one experiment and verdict each
+    dacph attraction --task T [--runs RUN ...]     each policy's share of a grid of initial states
+                                                   from which it reaches the target
     dacph score --method FILE.py:make --out DIR    your own controller or learner on the suite's
                                                    protocol, beside the reference leaderboard
     dacph leaderboard [--write] [--references]     the committed reference leaderboard (leaderboard/)
@@ -374,18 +376,19 @@ from experiments.protocols.hypotheses import HypothesesConfig, run_hypotheses  #
 from experiments.protocols.paper import PaperConfig, run_paper  # noqa: E402
 from experiments.protocols.suite import SuiteConfig, run_suite  # noqa: E402
 from experiments.score import ScoreConfig, run_score  # noqa: E402
+from experiments.attraction import AttractionConfig, run_attraction  # noqa: E402
 
 #: verbs; a config dataclass (paper, compare) is parsed by tyro and then run in main()
 VERBS: dict[str, Callable[..., object]] = {
     "list": cmd_list, "train": cmd_train, "eval": cmd_eval, "paper": PaperConfig,
     "compare": CompareConfig, "suite": SuiteConfig, "generalize": GeneralizeConfig,
-    "hypotheses": HypothesesConfig, "score": ScoreConfig, "leaderboard": cmd_leaderboard,
-    "view": cmd_view, "demo": cmd_demo, "references": cmd_references,
+    "hypotheses": HypothesesConfig, "score": ScoreConfig, "attraction": AttractionConfig,
+    "leaderboard": cmd_leaderboard, "view": cmd_view, "demo": cmd_demo, "references": cmd_references,
     "bench-core": cmd_bench_core, "bench-profile": cmd_bench_profile, "bench-sac": cmd_bench_sac, "bench-shield": cmd_bench_shield,
 }
 _RUNNERS = {PaperConfig: run_paper, CompareConfig: run_compare, SuiteConfig: run_suite,
             GeneralizeConfig: run_generalize, HypothesesConfig: run_hypotheses,
-            ScoreConfig: run_score}
+            ScoreConfig: run_score, AttractionConfig: run_attraction}
 
 
 def merge_repeated(argv: list[str], flag: str = "--env") -> list[str]:
