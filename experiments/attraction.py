@@ -166,7 +166,9 @@ def run_attraction(cfg: AttractionConfig) -> Path:
         results[-1]["_map"] = ok.reshape(len(angles), len(vels))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    fig = attraction_figure(cfg.task, angles, vels, results, out / rd.FIGURES / "attraction.png")
+    start = getattr(ev.make_env(cfg.task, "oracle").unwrapped.task, "hanging_offset", None)
+    fig = attraction_figure(cfg.task, angles, vels, results, out / rd.FIGURES / "attraction.png",
+                            start=start)
     table = [{k: v for k, v in r.items() if k != "_map"} for r in results]
     write_csv(out / "attraction.csv", table)
     write_csv(out / "grid.csv", grid_rows)
@@ -183,8 +185,11 @@ def run_attraction(cfg: AttractionConfig) -> Path:
     return out / "attraction.csv"
 
 
-def attraction_figure(task: str, angles, vels, results, path: Path) -> Path:
-    """One panel per policy: the grid's states, green where the episode reached the target."""
+def attraction_figure(task: str, angles, vels, results, path: Path, *,
+                      start: float | None = None) -> Path:
+    """One panel per policy: the grid's states, green where the episode reached the target;
+    the target (a star) and, with ``start`` (the swing-up's hanging offset, rad), the task's
+    own starting states (black bars at velocity 0 around hanging)."""
     from matplotlib.colors import ListedColormap  # noqa: PLC0415
 
     from experiments.plots import _pyplot, _save  # noqa: PLC0415
@@ -197,11 +202,17 @@ def attraction_figure(task: str, angles, vels, results, path: Path) -> Path:
         ax.imshow(r["_map"].T.astype(float), origin="lower", cmap=cmap, vmin=0, vmax=1,
                   aspect="auto", interpolation="nearest",
                   extent=(angles[0] - da, angles[-1] + da, vels[0] - dv, vels[-1] + dv))
+        ax.plot([0.0], [0.0], marker="*", color="white", mec="black", ms=9, ls="none")
+        if start is not None:  # the task's own starting states (hanging, at rest)
+            for a, b in ((-np.pi, -np.pi + start), (np.pi - start, np.pi)):
+                ax.plot([a, b], [0.0, 0.0], color="black", lw=3, solid_capstyle="butt")
         ax.set_title(f"{r['policy']}: {100 * r['share']:.0f} % reach", fontsize=9)
         ax.set_xlabel("pole angle (rad, upright 0)", fontsize=8)
         ax.tick_params(labelsize=7)
     axes[0][0].set_ylabel("pole velocity (rad/s)", fontsize=8)
     fig.suptitle(f"{task}: region of attraction (green: within {UPRIGHT_BAND:g} rad of upright "
-                 f"over the last {HOLD_S:g} s)", fontsize=9)
+                 f"over the last {HOLD_S:g} s; star: the target"
+                 + ("; black: the task's starting states" if start is not None else "") + ")",
+                 fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
