@@ -174,6 +174,8 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
                                    for k in infos[0]["energy"]}))
     if infos and "lyapunov_change" in infos[0]:  # certificate=True
         out.update(certificate_metrics(np.array([i["lyapunov_change"] for i in infos], float)))
+    if infos and "lhs_design" in infos[0]:  # randomize's design fields: the episode's draw
+        out.update({f"lhs_design_{k}": float(v) for k, v in infos[0]["lhs_design"].items()})
     return out
 
 
@@ -374,6 +376,7 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
         keys += ("lyapunov_change",)
     trace: dict[str, list[np.ndarray]] = {k: [] for k in ("reward", *keys)}
     trace.update({f"energy.{k}": [] for k in (info["energy"] if ledger else ())})
+    design = {k: np.array(v, float) for k, v in info.get("lhs_design", {}).items()}
     while live.any():
         action = act_batch(policy, obs, info, rows=np.flatnonzero(live), fill=fill)
         obs, reward, term, trunc, info = vec.step(action)
@@ -406,6 +409,7 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
         if ledger:
             metrics.update(energy_metrics({k.split(".", 1)[1]: v.astype(float)
                                            for k, v in row.items() if k.startswith("energy.")}))
+        metrics.update({f"lhs_design_{k}": float(v[i]) for k, v in design.items()})
         rolls.append(Rollout(int(seed), metrics, e_q=flat(row["e_q"])))
     return rolls
 

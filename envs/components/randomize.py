@@ -11,7 +11,9 @@ sorted order from the row's generator. The design (``DESIGN_FIELDS``), drawn aft
 
 The drawn design reaches the policy only as it reaches it otherwise: through Pi_c (and the
 lhs and oracle references follow it, as they follow the design in use). Info ``lhs_design``:
-the episode's ``gain_speed`` and ``integrator`` (1.0 on, 0.0 off), the fields drawn. The
+the episode's ``gain_speed`` (when drawn) and ``integrator`` (1.0 on, 0.0 off); the
+evaluation's episode metrics carry them as ``lhs_design_gain_speed`` and
+``lhs_design_integrator`` (eval.csv). The
 design is drawn on the momentum, computed-torque and cart-pole LQR laws, for the methods that
 run on the LHS (dac, residual), and not with the gain schedule or the adaptive LHS (each picks
 the law of a row itself).

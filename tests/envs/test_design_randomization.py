@@ -125,3 +125,21 @@ def test_bad_design_draws_are_refused_with_the_value_named(kwargs, match):
 def test_the_swingup_law_refuses_design_draws():
     with pytest.raises(ValueError, match="not the energy-shaping swing-up law"):
         gym.make("dacph/PendulumSwingup-v1", randomize={"gain_speed": (0.5, 2.0)})
+
+
+def test_evaluation_records_each_episodes_design_batched_or_not():
+    """eval.csv's lhs_design_* columns: the episode's draw, the same whether the episodes ran as
+    one batch on the vector env or one after another."""
+    from agents import make_baseline  # noqa: PLC0415
+    from experiments import evaluate as ev  # noqa: PLC0415
+
+    env = gym.make("dacph/Pendulum-v1", randomize=DESIGN, episode_seconds=0.3)
+    seeds = ev.eval_seeds(4)
+    batched = ev.evaluate(env, make_baseline("lhs"), seeds)
+    one_by_one = ev.evaluate(env, make_baseline("lhs"), seeds, batched=False)
+    want = [_draws(env.unwrapped, [s])[0] for s in seeds]
+    for rolls in (batched, one_by_one):
+        got = [{k[len("lhs_design_"):]: v for k, v in r.metrics.items()
+                if k.startswith("lhs_design_")} for r in rolls]
+        assert got == want
+    assert len({d["gain_speed"] for d in want}) == 4
