@@ -82,7 +82,7 @@ class MechanicalPH:
         self.joint_names = tuple(model.names[i] for i in range(1, model.njoints))
         self._pool = None  # pinocchio.ModelPools of the batch methods, made on first use
         self._zero_rows: dict[int, np.ndarray] = {}
-        self._one_row: dict[int, tuple] = {}  # a pool's model and a data of its own, for N = 1
+        self._one_row = None  # each pool's model with a data of its own, for N = 1
         self._weightless = self._weightless_data = None  # the model without gravity (momentum)
         self._nominal_inertias = None  # the loaded bodies' inertias, kept by set_body_scales
         self._zero = np.zeros(self.n)
@@ -155,8 +155,7 @@ class MechanicalPH:
             self.model.inertias[b] = pin.Inertia(inertia.mass * s, inertia.lever,
                                                  inertia.inertia * s)
         self._weightless = self._weightless_data = None  # rebuilt from the scaled model
-        self._pool = None
-        self._one_row.clear()  # they hold the old pools
+        self._pool = self._one_row = None  # they hold the old models
 
     def _weightless_model(self) -> pin.Model:
         """A copy of the model without gravity, made once: its RNEA at (q, 0, qdot) is M qdot."""
@@ -214,7 +213,7 @@ class MechanicalPH:
 
         One ``pinocchio.rneaInParallel`` call on one thread (the vector env's hot path).
         """
-        return self._rnea_pool(self._pools()[0], Q, V, A)
+        return self._rnea_pool(0, Q, V, A)
 
     def _pools(self):
         """ModelPools of the batch methods: the model, and a copy without gravity (for M qdot)."""
@@ -224,16 +223,19 @@ class MechanicalPH:
             # per-row one (tests/dacph check it)
         return self._pool
 
-    def _rnea_pool(self, pool, Q, V, A) -> np.ndarray:
+    def _rnea_pool(self, k: int, Q, V, A) -> np.ndarray:
+        """RNEA of every row on pool k's model (0: the model, 1: without gravity)."""
         Q = np.asarray(Q, float)
         if len(Q) == 1:  # one row: the pool's model by itself, bitwise the same and cheaper
-            one = self._one_row.get(id(pool))
-            if one is None or one[0] is not pool:
-                model = pool.getModel(0)
-                one = self._one_row[id(pool)] = (pool, model, model.createData())
-            return pin.rnea(one[1], one[2], Q[0], np.asarray(V[0], float),
-                            np.asarray(A[0], float))[None].copy()
-        out = pin.rneaInParallel(1, pool, Q.T, np.asarray(V, float).T, np.asarray(A, float).T)
+            one = self._one_row
+            if one is None:
+                one = self._one_row = [(m, m.createData()) for m in
+                                       (pool.getModel(0) for pool in self._pools())]
+            model, data = one[k]
+            return np.array(pin.rnea(model, data, Q[0], np.asarray(V[0], float),
+                                     np.asarray(A[0], float)), ndmin=2)
+        out = pin.rneaInParallel(1, self._pools()[k], Q.T, np.asarray(V, float).T,
+                                 np.asarray(A, float).T)
         return out.reshape(self.n, len(Q)).T
 
     def _zeros(self, N: int) -> np.ndarray:
@@ -252,7 +254,7 @@ class MechanicalPH:
     def momentum_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
         """p = M(q) qdot of every row: one RNEA pass of the model without gravity at
         (q, 0, qdot); equal to :meth:`momentum` to rounding (about 1e-15), without forming M."""
-        return self._rnea_pool(self._pools()[1], Q, self._zeros(len(Q)), V)
+        return self._rnea_pool(1, Q, self._zeros(len(Q)), V)
 
     def potential_batch(self, Q: np.ndarray) -> np.ndarray:
         """V(q) of every row (N,) in J."""

@@ -17,6 +17,7 @@ Everything a step carries is :class:`State`; components keep their per-row state
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -25,7 +26,6 @@ from dacph import OracleBatch, Reference, lhs_input
 from .components import COMPONENTS, HOOKS
 from .config import EnvConfig
 from .plant import PlantBatch
-from .tasks import squares_batch
 
 #: the per-period quantities (rows of (N, ...) arrays), kept from the last finite state on a
 #: diverged row
@@ -33,7 +33,7 @@ _PERIOD = ("q", "qdot", "p", "qm", "qdotm", "pm", "p_d", "e_q", "e_p", "e_qm", "
            "u_lhs", "u_star")
 
 
-@dataclass
+@dataclass(slots=True)
 class Period:
     """The quantities of the current control period: the true state, what the controller
     measures (m), the reference and the errors, the design's Pi_c and the inputs at it."""
@@ -104,6 +104,10 @@ class ControlLoop:
         self.shared_law = True  # every row runs state.laws[0] (a component may say otherwise)
         self.lhs_models = [cfg.ph] * N  # the model each row's LHS law runs on
         self._wants_u_known = any(c.wants_u_known for c in self.components)
+        self._residual = cfg.method == "residual"
+        #: a component acts on the command (else the policy's command goes to the plants as is)
+        self._shaping = self._wants_u_known or any(
+            self._hooks[h] for h in ("action", "command", "filter", "disturb"))
         self.unactuated = np.setdiff1d(np.arange(n), cfg.actuated)
         self._wrapped = self.task.wrapped
         self._all = np.arange(N)
@@ -178,19 +182,14 @@ class ControlLoop:
         state; their outputs are not meaningful (the vector env overwrites them)."""
         S, cfg, hooks = self.state, self.cfg, self._hooks
         prev, idx = S.now, self._all if rows is None else rows
-        for hook in hooks["action"]:
-            a = hook(self, a)
-        u_cmd = (prev.u_lhs + np.minimum(np.maximum(a, cfg.a_low), cfg.a_high)
-                 if cfg.method == "residual" else a)
-        for stage in ("command", "filter"):
-            for hook in hooks[stage]:
-                u_cmd = hook(self, u_cmd, idx)
-        if self._wants_u_known:
-            u_known = np.minimum(np.maximum(u_cmd, self.plants.u_low), self.plants.u_high)
-            S.u_known[idx] = u_known[idx]
-        for hook in hooks["disturb"]:
-            u_cmd = hook(self, u_cmd, idx)
-        u, qacc, ok = self.plants.step(u_cmd, rows)
+        if self._shaping:
+            u_cmd = self._command(prev, a, idx)
+        elif self._residual:
+            u_cmd = prev.u_lhs + np.minimum(np.maximum(a, cfg.a_low), cfg.a_high)
+        else:
+            u_cmd = a
+        plants = self.plants
+        u, qacc, ok = plants.step(u_cmd, rows)
         pi = self.ph.rnea_batch(prev.q, prev.qdot, qacc)
         for hook in hooks["after_plant"]:
             hook(self, qacc, idx)
@@ -206,53 +205,79 @@ class ControlLoop:
             S.steps += 1
         else:
             S.steps[rows] += 1
+        if plants.all_ok:
+            S.now = now = self._period(idx, design=True)
+            return self._outcome(prev, now, u, pi, e_pi, ok, True)
         diverged = ~ok
         S.now = now = self._period(idx[ok[idx]], design=True)
-        if diverged.any():  # keep the last finite state of a diverged row
-            for key in _PERIOD:
-                setattr(now, key, np.where(diverged[:, None], getattr(prev, key), getattr(now, key)))
-            now.ref = Reference(*(np.where(diverged[:, None], r0, r) for r, r0 in zip(
-                (now.ref.q, now.ref.qdot, now.ref.qddot), (prev.ref.q, prev.ref.qdot, prev.ref.qddot))))
-        return self._outcome(prev, now, u, pi, e_pi, ok)
+        for key in _PERIOD:  # keep the last finite state of a diverged row
+            setattr(now, key, np.where(diverged[:, None], getattr(prev, key), getattr(now, key)))
+        now.ref = Reference(*(np.where(diverged[:, None], r0, r) for r, r0 in zip(
+            (now.ref.q, now.ref.qdot, now.ref.qddot), (prev.ref.q, prev.ref.qdot, prev.ref.qddot))))
+        return self._outcome(prev, now, u, pi, e_pi, ok, False)
 
-    def _outcome(self, prev: Period, now: Period, u, pi, e_pi, ok):
-        """Reward, cost, ends, observation and info of a step (:meth:`step`)."""
+    def _command(self, prev: Period, a: np.ndarray, idx) -> np.ndarray:
+        """The command to the plants: the components' action, input shaping, filter and
+        disturbance stages around the policy's command (skipped when no component has one)."""
+        S, cfg, hooks = self.state, self.cfg, self._hooks
+        for hook in hooks["action"]:
+            a = hook(self, a)
+        u_cmd = (prev.u_lhs + np.minimum(np.maximum(a, cfg.a_low), cfg.a_high)
+                 if self._residual else a)
+        for stage in ("command", "filter"):
+            for hook in hooks[stage]:
+                u_cmd = hook(self, u_cmd, idx)
+        if self._wants_u_known:
+            u_known = np.minimum(np.maximum(u_cmd, self.plants.u_low), self.plants.u_high)
+            S.u_known[idx] = u_known[idx]
+        for hook in hooks["disturb"]:
+            u_cmd = hook(self, u_cmd, idx)
+        return u_cmd
+
+    def _outcome(self, prev: Period, now: Period, u, pi, e_pi, ok, all_ok: bool):
+        """Reward, cost, ends, observation and info of a step (:meth:`step`); ``all_ok``: no
+        row diverged."""
         task, S, N = self.task, self.state, self.N
-        violation, fallen = task.assess_batch(now.q)
-        fallen &= ok
-        diverged = ~ok
-        sq = squares_batch(now.e_q, now.e_p, u)
-        terms = task.reward_terms_batch(e_q=now.e_q, e_p=now.e_p, u=u, e_pi=e_pi,
-                                        constraint=violation, squares=sq)
-        for hook in self._hooks["reward"]:
-            hook(self, terms)
-        cost = task.step_cost_batch(e_q=now.e_q, e_p=now.e_p, u=u, constraint=violation, squares=sq)
-        any_fallen, any_diverged = fallen.any(), diverged.any()
-        if any_diverged:  # a diverged row pays only its "diverged" term
-            for term in terms.values():
-                term[diverged] = 0.0
-        if any_fallen or any_diverged:
-            remaining = self.cfg.max_steps - S.steps
-        if any_fallen:
-            terms["fall"] = np.where(fallen, -self.charge * remaining, 0.0)
-            cost = np.where(fallen, cost + self.boundary * remaining, cost)
+        terms, reward, cost, violation, fallen = task.score_batch(now.q, e_q=now.e_q, e_p=now.e_p,
+                                                                  u=u, e_pi=e_pi)
+        if self._hooks["reward"]:
+            k = len(terms)
+            for hook in self._hooks["reward"]:
+                hook(self, terms)
+            reward = _sum([reward, *list(terms.values())[k:]])
+        if all_ok and not np.logical_or.reduce(fallen):  # no row ended early: fall, diverged 0
+            terms["fall"], terms["diverged"] = np.zeros(N), np.zeros(N)
+            terminated, diverged = fallen, np.zeros(N, bool)
+            truncated = S.steps >= self.cfg.max_steps
+            obs = self._observation(now)
         else:
-            terms["fall"] = np.zeros(N)
-        if any_diverged:
-            terms["diverged"] = np.where(diverged, -self.charge * (remaining + 1), 0.0)
-            cost = np.where(diverged, self.boundary * (remaining + 1), cost)
-        else:
-            terms["diverged"] = np.zeros(N)
-        reward = sum(terms.values())
-        terminated = fallen | diverged
-        truncated = (S.steps >= self.cfg.max_steps) & ~terminated
-        obs = self._observation(now)
-        if any_diverged:
+            terminated, truncated, reward, cost, diverged = self._ends(terms, cost, fallen, ok)
+            obs = self._observation(now)
             obs[diverged] = S.obs[diverged]
         S.obs = obs
         info = self._info(now, u=u, pi=pi, e_pi=e_pi, terms=terms, violation=violation,
                           cost=cost, diverged=diverged, pi_c=prev.pi_c, u_star=prev.u_star)
         return obs.copy(), reward, terminated, truncated, info
+
+    def _ends(self, terms: dict, cost, fallen, ok):
+        """A step where some row fell or diverged: a fall charges the remaining steps, a
+        diverged row pays only its "diverged" term. (terminated, truncated, reward, cost,
+        diverged)."""
+        S = self.state
+        fallen &= ok
+        diverged = ~ok
+        if diverged.any():
+            for term in terms.values():
+                term[diverged] = 0.0
+        remaining = self.cfg.max_steps - S.steps
+        terms["fall"] = np.where(fallen, -self.charge * remaining, 0.0)
+        cost = np.where(fallen, cost + self.boundary * remaining, cost)
+        terms["diverged"] = np.where(diverged, -self.charge * (remaining + 1), 0.0)
+        cost = np.where(diverged, self.boundary * (remaining + 1), cost)
+        reward = _sum(terms.values())
+        terminated = fallen | diverged
+        truncated = (S.steps >= self.cfg.max_steps) & ~terminated
+        return terminated, truncated, reward, cost, diverged
 
     # --- measurement and design ---------------------------------------------------------------
     def _period(self, fresh: np.ndarray, *, design: bool = False) -> Period:
@@ -279,16 +304,16 @@ class ControlLoop:
         if design:
             for hook in self._hooks["design"]:
                 hook(self, fresh)
-        m.pi_c = self._pi_c(m)
+        m.pi_c = (S.laws[0].pi_c_batch(m.qm, m.pm, m.ref, m.qdotm, S.z) if self.shared_law
+                  else self._pi_c(m))
         m.u_lhs = lhs_input(m.pi_c, ph.actuation)
         m.u_star = self.oracle(m.pi_c, m.qdotm)
         return m
 
     def _pi_c(self, m: Period) -> np.ndarray:
-        """Pi_c of every row from its own law (one batched call per law in use)."""
+        """Pi_c of every row from its own law (one batched call per law in use), when the rows'
+        laws differ."""
         laws, z = self.state.laws, self.state.z
-        if self.shared_law:
-            return laws[0].pi_c_batch(m.qm, m.pm, m.ref, m.qdotm, z)
         out = np.empty_like(m.qm)
         groups: dict[int, list] = {}
         for i, law in enumerate(laws):
@@ -309,7 +334,8 @@ class ControlLoop:
         else:
             pi_c = m.pi_c if cfg.all_actuated else m.pi_c[:, cfg.actuated]
             parts = ((m.qm, m.pm, m.ref.q, m.p_d, pi_c) if cfg.obs_target else (m.qm, m.pm, pi_c))
-        parts += tuple(hook(self) for hook in self._hooks["obs"])
+        if self._hooks["obs"]:
+            parts += tuple(hook(self) for hook in self._hooks["obs"])
         return np.concatenate(parts, axis=1, dtype=np.float32)
 
     def as_action(self, u: np.ndarray, m: Period | None = None) -> np.ndarray:
@@ -340,6 +366,15 @@ class ControlLoop:
         return info
 
 
+def _sum(arrays):
+    """The sum of (N,) arrays, in order (the first one not added to a zero)."""
+    it = iter(arrays)
+    total = next(it)
+    for x in it:
+        total = total + x
+    return total
+
+
 def _masked(mask: np.ndarray, v):
     """``v`` (N, ...) with the rows outside ``mask`` zeroed; a dict of such arrays entry by
     entry (an info group such as ``energy``)."""
@@ -353,21 +388,19 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
     (``cost`` a numpy float64), array rows as arrays, and only the reward terms that apply;
     ``kind``: reset | step | diverged (a reset and a diverged step carry no ``step_info``);
     ``fell``: the step ended in a fall (its ``fall`` term applies)."""
+    skip = _skipped(kind, frozenset(step_info))
     out = {}
-    skip = set(step_info) if kind != "step" else set()
-    if kind == "reset":
-        skip |= {"e_pi", "stale_state"}
-    elif kind == "step":
-        skip.add("stale_state")
     for k, v in info.items():
         if k in skip:
             continue
         if k == "reward_terms":
             if kind == "diverged":
-                out[k] = {"diverged": float(v["diverged"][i])}
+                out[k] = {"diverged": v["diverged"].item(i)}
             else:
-                out[k] = {t: float(x[i]) for t, x in v.items()
-                          if t not in ("fall", "diverged") or (t == "fall" and fell)}
+                out[k] = terms = {t: x.item(i) for t, x in v.items()}
+                terms.pop("diverged", None)
+                if not fell:
+                    terms.pop("fall", None)
         elif k == "cost":
             out[k] = v[i]
         elif isinstance(v, dict):  # an info group of per-row scalars (``energy``)
@@ -380,3 +413,9 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
         out["unattainable_e_pi"] = 0.0
     return out
 
+
+@lru_cache(maxsize=64)
+def _skipped(kind: str, step_info: frozenset) -> frozenset:
+    """The info keys that :func:`row_info` leaves out of a ``kind`` row."""
+    skip = {"reset": step_info | {"e_pi", "stale_state"}, "step": {"stale_state"}}
+    return frozenset(skip.get(kind, step_info))

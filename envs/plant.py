@@ -260,6 +260,7 @@ class PlantBatch:
         self._A = np.zeros((N, p0.nv))  # qacc at the start of the period, rows written in place
         self._A_rows = list(self._A)
         self._ledgers = [p.ledger for p in plants]
+        self.all_ok = True  # no row diverged in the last step
         for i in range(N):
             self.sync_row(i)
 
@@ -285,21 +286,23 @@ class PlantBatch:
         """:meth:`step` of a batch of one: the plant's own apply and advance (the same MuJoCo
         calls; a single env's step spends less Python this way)."""
         p = self.plants[0]
-        p._warnings0 = int(self._warnings0[0])
+        p._warnings0 = self._warnings0[0]
         u = p.apply(u_cmd[0])
-        self._A[0] = p.qacc_view
-        ok = p.advance()
+        A = self._A
+        A[0] = p.qacc_view
+        self.all_ok = ok = p.advance()
         self._warnings0[0] = p._warnings0
-        self.U = u[None]
-        self.Q, self.QD = p.qpos_view[None].copy(), p.qvel_view[None].copy()
-        return self.U, self._A, np.array([ok])
+        self.U = u = u.reshape(1, -1)
+        self.Q, self.QD = np.array(p.qpos_view, ndmin=2), np.array(p.qvel_view, ndmin=2)
+        return u, A, np.array((ok,))
 
     def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of the given rows (all by default).
 
         Returns (u applied (N, nu), qacc at the start of the period (N, nv; a buffer that the
         next call overwrites, zeros in rows not stepped), ok (N,) bool); rows not stepped keep
-        their state and input and report ok. ``Q``, ``QD`` are then the new state.
+        their state and input and report ok. ``Q``, ``QD`` are then the new state, and
+        ``all_ok`` whether every row is ok.
         """
         if rows is None and len(self.plants) == 1:
             return self._step_one(u_cmd)
@@ -347,4 +350,5 @@ class PlantBatch:
         Q, QD = self.Q, self.QD
         ok &= np.vecdot(QD, QD) < MAX_SPEED ** 2  # NaN compares False, no warning
         ok &= np.vecdot(Q, Q) < MAX_QPOS ** 2
+        self.all_ok = bool(ok.all())
         return u, A, ok

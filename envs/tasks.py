@@ -133,6 +133,13 @@ class Task(ABC):
         if not np.all(self.fall_limit > 0):  # also refuses nan
             raise ValueError(f"fall_limit must be > 0, got {fall_limit!r}")
         self._all_dofs = np.array_equal(self.dofs, np.arange(n))
+        #: score_batch: its reward's terms that are weighted squares, whether e_pi is one of
+        #: them, and its matrix per row width
+        self._linear_terms = {"tolerance": (), "tolerance_effort": ("effort",),
+                              "port": ("port",), "both": _STATE_TERMS + ("port",)
+                              }.get(reward, _STATE_TERMS)
+        self._port = reward in ("port", "both")
+        self._scores: dict[int, np.ndarray] = {}
         self.set_target(np.zeros(n))
         self.tracking = False
 
@@ -288,6 +295,57 @@ class Task(ABC):
             terms["port"] = -w.port * rowdot(e_pi)
         return terms
 
+    def score_batch(self, Q, *, e_q, e_p, u, e_pi) -> tuple[dict, np.ndarray, np.ndarray,
+                                                              np.ndarray, np.ndarray]:
+        """One step of every row scored from one product of its squares: (reward terms, their
+        sum, the evaluation cost, f(q), fallen). Equal to :meth:`reward_terms_batch`,
+        :meth:`step_cost_batch` and :meth:`assess_batch` to rounding; the terms, cost and f
+        are columns of one new array."""
+        a = np.abs(Q if self._all_dofs else Q[:, self.dofs])
+        fallen = (np.logical_or.reduce(a > self.fall_limit, axis=1) if self.fall in ENDS_AT_FALL
+                  else np.zeros(len(Q), bool))
+        excess = np.maximum(a - self.soft_limit, 0.0)
+        X = np.concatenate((e_q, e_p, u, excess, e_pi) if self._port else (e_q, e_p, u, excess),
+                           axis=1)
+        G = self._scores.get(X.shape[1])
+        if G is None:
+            G = self._scores[X.shape[1]] = self._score_matrix(e_q.shape[1], u.shape[1],
+                                                              excess.shape[1])
+        M = (X * X) @ G  # columns: the terms (linear modes), cost, f, reward or tolerance cost
+        names, k = self._linear_terms, len(self._linear_terms)
+        terms = {name: M[:, j] for j, name in enumerate(names)}
+        cost, f, last = M[:, k], M[:, k + 1], M[:, k + 2]
+        if self.reward_mode in ("tolerance", "tolerance_effort"):
+            tolerance = self._tolerance(last)
+            reward = tolerance + terms["effort"] if terms else tolerance
+            return {"tolerance": tolerance, **terms}, reward, cost, f, fallen
+        if self.reward_mode == "alive":
+            terms = {"alive": np.ones(len(Q)), **terms}
+            last = last + 1.0
+        return terms, last, cost, f, fallen
+
+    def _score_matrix(self, n: int, nu: int, d: int) -> np.ndarray:
+        """:meth:`score_batch`'s weights on the squares of (e_q, e_p, u, the excess over the
+        soft limit[, e_pi]): one column per linear reward term, then the cost, f(q), and the
+        reward (linear modes) or the state cost that the tolerance bounds."""
+        w, W, cols = self.w, self.W, []
+        blocks = (n, n, nu, d) + ((n,) if self._port else ())
+
+        def column(*weights):
+            return np.concatenate([np.full(size, float(c)) for size, c in zip(blocks, weights)])
+        for name in self._linear_terms:
+            c = {"position": (-w.q, 0, 0, 0, 0), "momentum": (0, -w.p, 0, 0, 0),
+                 "effort": (0, 0, -w.u, 0, 0), "constraint": (0, 0, 0, -w.constraint, 0),
+                 "port": (0, 0, 0, 0, -w.port)}[name]
+            cols.append(column(*c))
+        cols += [column(W.q, W.p, W.u, W.constraint, 0), column(0, 0, 0, 1, 0)]
+        if self.reward_mode in ("tolerance", "tolerance_effort"):
+            ws = self.w if self.reward_mode == "tolerance" else self._w_state
+            cols.append(column(ws.q, ws.p, ws.u, ws.constraint, 0))
+        else:
+            cols.append(np.sum(cols[:len(self._linear_terms)], axis=0))
+        return np.stack(cols, axis=1)
+
     def _tolerance(self, cost):
         """dm_control's tolerance of sqrt(cost) with margin sqrt(tolerance_margin) and the
         task's sigmoid: 1 at zero cost, 0.1 at the margin. The gaussian is quadratic in the
@@ -296,6 +354,9 @@ class Task(ABC):
         return dm_rewards.tolerance(np.sqrt(cost), bounds=(0.0, 0.0),
                                     margin=np.sqrt(self.tolerance_margin),
                                     sigmoid=self.tolerance_sigmoid, value_at_margin=0.1)
+
+
+_STATE_TERMS = ("position", "momentum", "effort", "constraint")
 
 
 def _rowdot(x: np.ndarray) -> np.ndarray:
