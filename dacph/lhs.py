@@ -104,6 +104,7 @@ class MomentumLHS:
         self.K_s = np.block([[np.zeros((n, n)), Minv], [self.K21, self.K22]])
         self.eigenvalues = _require_hurwitz(self.K_s, f"K_s = [[0, M^-1], [K21, K22]] at q = {q_check}")
         self.K_Ip = None
+        self._gains = None  # [K21 K22 (K_I,p)]^T, pi_c_batch's one product
         if K_I is not None:
             K_I = np.asarray(K_I, float)
             if K_I.shape == (2 * n, 2 * n):
@@ -156,11 +157,16 @@ class MomentumLHS:
             E_p = P - self.model.momentum_batch(ref.q, ref.qdot)
         else:
             E_p = P
-        out = self.model.dH_dq_batch(Q, QD) + (Q - ref.q) @ self.K21.T + E_p @ self.K22.T
+        # the gains as one product: (e_q, e_p[, z]) @ [K21 K22[ K_I,p]]^T
+        if self.K_Ip is None:
+            X, K = np.concatenate((Q - ref.q, E_p), axis=1), (self.K21, self.K22)
+        else:
+            X, K = np.concatenate((Q - ref.q, E_p, Z), axis=1), (self.K21, self.K22, self.K_Ip)
+        if self._gains is None or len(self._gains) != X.shape[1]:  # made once (the gains are fixed)
+            self._gains = np.hstack(K).T
+        out = self.model.dH_dq_batch(Q, QD) + X.dot(self._gains)
         if ref.moving:
             out = out + np.array([self.pdot_d(Reference(*r)) for r in zip(ref.q, ref.qdot, ref.qddot)])
-        if self.K_Ip is not None:
-            out = out + Z @ self.K_Ip.T
         return out
 
     def lyapunov_batch(self, Q, P, ref: Reference, QD) -> np.ndarray:
@@ -203,9 +209,9 @@ class ComputedTorqueLHS:
     def pi_c_batch(self, Q, P, ref: Reference, QD, Z=None) -> np.ndarray:
         """:meth:`pi_c` of every row (N, n), one batched RNEA; ``ref`` holds (N, n) arrays."""
         if ref.moving:
-            qddot = ref.qddot + (Q - ref.q) @ self.Kp.T + (QD - ref.qdot) @ self.Kd.T
+            qddot = ref.qddot + (Q - ref.q).dot(self.Kp.T) + (QD - ref.qdot).dot(self.Kd.T)
         else:  # set points: the same sum without the zero feed-forward terms
-            qddot = (Q - ref.q) @ self.Kp.T + QD @ self.Kd.T
+            qddot = (Q - ref.q).dot(self.Kp.T) + QD.dot(self.Kd.T)
         return self.model.rnea_batch(Q, QD, qddot)
 
     def lyapunov_batch(self, Q, P, ref: Reference, QD) -> np.ndarray:

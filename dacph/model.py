@@ -267,7 +267,7 @@ class MechanicalPH:
     def dH_dq_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
         """dH/dq = g(q) - C(q, qdot)^T qdot of every row (C per row; g batched)."""
         m, d = self.model, self.data
-        CTv = np.array([pin.computeCoriolisMatrix(m, d, q, v).T @ v
+        CTv = np.array([pin.computeCoriolisMatrix(m, d, q, v).T.dot(v)
                         for q, v in zip(np.asarray(Q, float), np.asarray(V, float))])
         return self.gravity_batch(Q) - CTv
 

@@ -173,7 +173,7 @@ class OracleBatch:
             rhs -= self._bias
         if self._coulomb:
             rhs += self._fc * np.sign(qdot)
-        u = rhs @ self._Bt
+        u = rhs.dot(self._Bt)
         if self._geared:
             u /= self._gain
         return np.minimum(np.maximum(u, self._lo), self._hi)
@@ -189,5 +189,5 @@ def lhs_input(pi_c: np.ndarray, actuation: Actuation) -> np.ndarray:
     """u = B^+ Pi_c, clipped: the model-based law with the friction ignored. ``pi_c`` is one
     port force (nv,) or a batch of them as rows (N, nv)."""
     pi_c = np.asarray(pi_c, float)
-    u = actuation.B_pinv @ pi_c if pi_c.ndim == 1 else pi_c @ actuation.B_pinv.T
+    u = actuation.B_pinv.dot(pi_c) if pi_c.ndim == 1 else pi_c.dot(actuation.B_pinv.T)
     return np.minimum(np.maximum(u, actuation.u_low), actuation.u_high)

@@ -75,7 +75,7 @@ class DACEnv(gym.Env):
             raise ValueError(f"action must hold {self._n_a} number(s) (the input{parts}), got "
                              f"shape {a.shape}; accepted: a float array in [{space.low}, "
                              f"{space.high}]")
-        if not math.isfinite(a @ a if a.ndim == 1 else a.sum()) and not np.isfinite(a).all():
+        if not math.isfinite(a.dot(a) if a.ndim == 1 else a.sum()) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{space.low}, {space.high}]")
         obs, reward, term, trunc, info = self.loop.step(a.reshape(1, self._n_a))

@@ -13,6 +13,11 @@ the port, the momentum, the oracle, the reward and the info are computed once fo
 (batched Pinocchio RNEA, numpy on (N, n) arrays); the physics runs plant by plant.
 Everything a step carries is :class:`State`; components keep their per-row state in
 ``state.features[name]``.
+
+The step is numpy on small arrays (one row in the single env), so its cost is the count of
+numpy calls: stages that no component has are skipped, the score of a step is one product
+(``Task.score_batch``), and products use ``ndarray.dot`` (on arrays this small the ``@``
+operator costs about twice as much; docs/performance.md).
 """
 from __future__ import annotations
 
@@ -105,6 +110,7 @@ class ControlLoop:
         self.lhs_models = [cfg.ph] * N  # the model each row's LHS law runs on
         self._wants_u_known = any(c.wants_u_known for c in self.components)
         self._residual = cfg.method == "residual"
+        self._plain_actions, self._nu = cfg.action_is_ctrlrange and not self._residual, nu
         #: a component acts on the command (else the policy's command goes to the plants as is)
         self._shaping = self._wants_u_known or any(
             self._hooks[h] for h in ("action", "command", "filter", "disturb"))
@@ -348,15 +354,21 @@ class ControlLoop:
         return np.minimum(np.maximum(u, cfg.a_low), cfg.a_high).astype(np.float32)
 
     def _info(self, m: Period, *, u, pi, e_pi, terms, violation, cost, diverged, pi_c, u_star):
-        N = self.N
+        N, n = self.N, self.cfg.n
+        X = np.concatenate((m.q, m.p, m.ref.q, m.p_d), axis=1)  # x and x_d: views of one array
+        if self._plain_actions:  # the inputs are the actions: float32 views of one array
+            U = np.concatenate((m.u_lhs, m.u_star), axis=1, dtype=np.float32)
+            u_lhs, u_oracle = U[:, :self._nu], U[:, self._nu:]
+        else:
+            u_lhs, u_oracle = self.as_action(m.u_lhs, m), self.as_action(m.u_star, m)
         info = {
-            "x": np.concatenate((m.q, m.p), axis=1), "x_d": np.concatenate((m.ref.q, m.p_d), axis=1),
+            "x": X[:, :2 * n], "x_d": X[:, 2 * n:],
             "e_q": m.e_q, "pi": pi, "u": u, "reward_terms": terms,
             "H": 0.5 * np.vecdot(m.qdot, m.p) + self.ph.potential_batch(m.q),
             "constraint_violation": violation, "soft_violation": violation > 0,
             "diverged": diverged, "qpos": m.q, "qvel": m.qdot,
             "time": self.state.steps * self.Ts, "next_pi_c": m.pi_c.copy(),
-            "next_u_lhs": self.as_action(m.u_lhs, m), "next_u_oracle": self.as_action(m.u_star, m),
+            "next_u_lhs": u_lhs, "next_u_oracle": u_oracle,
             "unattainable_e_pi": (np.where(diverged, 0.0, np.linalg.norm(e_pi[:, self.unactuated], axis=1))
                                   if self.unactuated.size else np.zeros(N)),
             "pi_c": pi_c, "e_pi": e_pi, "u_oracle": u_star, "stale_state": diverged, "cost": cost,

@@ -195,7 +195,7 @@ class MujocoPlant:
         v, q = self.qvel_view, self.qpos_view
         warnings = self._warning_count()  # counted since apply (or the last period)
         fresh, self._warnings0 = warnings == self._warnings0, warnings
-        return bool(fresh and v @ v < MAX_SPEED ** 2 and q @ q < MAX_QPOS ** 2)  # NaN fails too
+        return bool(fresh and v.dot(v) < MAX_SPEED ** 2 and q.dot(q) < MAX_QPOS ** 2)  # NaN fails too
 
     def _warning_count(self) -> int:
         a, b, c = self._bad_state

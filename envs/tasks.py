@@ -311,7 +311,7 @@ class Task(ABC):
         if G is None:
             G = self._scores[X.shape[1]] = self._score_matrix(e_q.shape[1], u.shape[1],
                                                               excess.shape[1])
-        M = (X * X) @ G  # columns: the terms (linear modes), cost, f, reward or tolerance cost
+        M = (X * X).dot(G)  # columns: the terms (linear modes), cost, f, reward or tolerance cost
         names, k = self._linear_terms, len(self._linear_terms)
         terms = {name: M[:, j] for j, name in enumerate(names)}
         cost, f, last = M[:, k], M[:, k + 1], M[:, k + 2]
