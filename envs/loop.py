@@ -110,13 +110,14 @@ class ControlLoop:
         self.lhs_models = [cfg.ph] * N  # the model each row's LHS law runs on
         self._wants_u_known = any(c.wants_u_known for c in self.components)
         self._residual = cfg.method == "residual"
-        self._plain_actions, self._nu = cfg.action_is_ctrlrange and not self._residual, nu
+        self._plain_actions = cfg.action_is_ctrlrange and not self._residual
         #: a component acts on the command (else the policy's command goes to the plants as is)
         self._shaping = self._wants_u_known or any(
             self._hooks[h] for h in ("action", "command", "filter", "disturb"))
         self.unactuated = np.setdiff1d(np.arange(n), cfg.actuated)
         self._wrapped = self.task.wrapped
-        self._all = np.arange(N)
+        self._all, self._ones = np.arange(N), np.ones(N, np.int64)
+        self._halves = np.full(n, 0.5)  # the kinetic energy qdot . p / 2 as one product
         self.q_target, self.phase = np.zeros((N, n)), np.zeros((N, n))
         self.boundary, self.charge = np.zeros(N), np.zeros(N)  # per-step cost and charge of a fall
         self._zeros = np.zeros((N, n))
@@ -208,7 +209,7 @@ class ControlLoop:
         for hook in hooks["after_period"]:
             hook(self, idx)
         if rows is None:
-            S.steps += 1
+            S.steps = S.steps + self._ones  # a new array: cheaper than numpy's in-place add
         else:
             S.steps[rows] += 1
         if plants.all_ok:
@@ -354,17 +355,15 @@ class ControlLoop:
         return np.minimum(np.maximum(u, cfg.a_low), cfg.a_high).astype(np.float32)
 
     def _info(self, m: Period, *, u, pi, e_pi, terms, violation, cost, diverged, pi_c, u_star):
-        N, n = self.N, self.cfg.n
-        X = np.concatenate((m.q, m.p, m.ref.q, m.p_d), axis=1)  # x and x_d: views of one array
-        if self._plain_actions:  # the inputs are the actions: float32 views of one array
-            U = np.concatenate((m.u_lhs, m.u_star), axis=1, dtype=np.float32)
-            u_lhs, u_oracle = U[:, :self._nu], U[:, self._nu:]
+        N = self.N
+        if self._plain_actions:  # the inputs are the actions
+            u_lhs, u_oracle = m.u_lhs.astype(np.float32), m.u_star.astype(np.float32)
         else:
             u_lhs, u_oracle = self.as_action(m.u_lhs, m), self.as_action(m.u_star, m)
         info = {
-            "x": X[:, :2 * n], "x_d": X[:, 2 * n:],
+            "x": np.concatenate((m.q, m.p), axis=1), "x_d": np.concatenate((m.ref.q, m.p_d), axis=1),
             "e_q": m.e_q, "pi": pi, "u": u, "reward_terms": terms,
-            "H": 0.5 * np.vecdot(m.qdot, m.p) + self.ph.potential_batch(m.q),
+            "H": (m.qdot * m.p).dot(self._halves) + self.ph.potential_batch(m.q),
             "constraint_violation": violation, "soft_violation": violation > 0,
             "diverged": diverged, "qpos": m.q, "qvel": m.qdot,
             "time": self.state.steps * self.Ts, "next_pi_c": m.pi_c.copy(),
