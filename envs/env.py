@@ -79,8 +79,7 @@ class DACEnv(gym.Env):
             raise ValueError(f"action must be finite, got {a}; accepted: a float array in "
                              f"[{space.low}, {space.high}]")
         obs, reward, term, trunc, info = self.loop.step(a.reshape(1, self._n_a))
-        diverged = bool(info["diverged"][0])
-        kind = "diverged" if diverged else "step"
-        return (obs[0], float(reward[0]), bool(term[0]), bool(trunc[0]),
-                row_info(info, 0, kind=kind, fell=bool(term[0]) and not diverged,
-                         step_info=self.loop.step_info))
+        diverged, term = info["diverged"].item(0), term.item(0)
+        return (obs[0], reward.item(0), term, trunc.item(0),
+                row_info(info, 0, kind="diverged" if diverged else "step",
+                         fell=term and not diverged, step_info=self.loop.step_info))
