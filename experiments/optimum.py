@@ -32,8 +32,8 @@ from mujoco import rollout as mj_rollout
 
 from experiments import evaluate as ev
 
-__all__ = ["OPTIMUM_DIR", "SolverSettings", "load_optimum", "optimize_state", "optimum_path",
-           "regenerate", "replay_cost"]
+__all__ = ["OPTIMUM_DIR", "SolverSettings", "every_start", "load_optimum", "optimize_state",
+           "optimum_path", "regenerate", "replay_cost"]
 
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMUM_DIR = ROOT / "leaderboard" / "optimum"
@@ -339,6 +339,25 @@ def optimize_state(task: str, index: int, settings: SolverSettings = SolverSetti
             "warm_start_cost": base[start][0], "iterations": iterations,
             "wall_s": round(time.perf_counter() - t0, 2),
             "cpu_s": round(time.process_time() - c0, 2)}
+
+
+def every_start(task: str, index: int, settings: SolverSettings = SolverSettings()
+                ) -> dict[str, dict[str, float]]:
+    """iLQR from each of lhs, oracle, pd and lqr on evaluation state ``index`` of ``task``:
+    per start its own cost and the replayed cost iLQR reaches from it (a check of how far the
+    committed optimum, which starts from the cheapest of them only, is from the other local
+    optima iLQR finds)."""
+    seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
+    base = _baseline_inputs(task, seed)
+    prob = _Problem(task, seed)
+    out = {}
+    for name, (c0, U0) in base.items():
+        if len(U0) < prob.T:
+            U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
+        U, _, iterations, _ = ilqr(prob, U0, settings)
+        out[name] = {"start_cost": c0, "cost": min(replay_cost(task, seed, U), c0),
+                     "iterations": iterations}
+    return out
 
 
 def load_optimum(task: str, version: str = "v1") -> list[dict[str, Any]]:
