@@ -32,11 +32,13 @@ from mujoco import rollout as mj_rollout
 
 from experiments import evaluate as ev
 
-__all__ = ["OPTIMUM_DIR", "SolverSettings", "every_start", "load_optimum", "optimize_state",
-           "optimum_path", "regenerate", "replay_cost"]
+__all__ = ["OPTIMUM_DIR", "STARTS", "SolverSettings", "every_start", "load_optimum",
+           "optimize_state", "optimum_path", "regenerate", "replay_cost"]
 
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMUM_DIR = ROOT / "leaderboard" / "optimum"
+#: the references iLQR may start from (the committed optimum starts from the cheapest)
+STARTS = ("lhs", "oracle", "pd", "lqr")
 
 
 @dataclass(frozen=True)
@@ -311,7 +313,7 @@ def _baseline_inputs(task: str, seed: int) -> dict[str, tuple[float, np.ndarray]
     from experiments.references import make_tuned  # noqa: PLC0415
 
     out = {}
-    for name in ("lhs", "oracle", "pd", "lqr"):
+    for name in STARTS:
         env = ev.make_env(task, "oracle")
         policy = make_baseline(name) if name in ("lhs", "oracle") else make_tuned(task, name, env)
         roll = ev.run_episode(env, policy, seed=seed, keep_trace=True)
@@ -341,17 +343,21 @@ def optimize_state(task: str, index: int, settings: SolverSettings = SolverSetti
             "cpu_s": round(time.process_time() - c0, 2)}
 
 
-def every_start(task: str, index: int, settings: SolverSettings = SolverSettings()
-                ) -> dict[str, dict[str, float]]:
-    """iLQR from each of lhs, oracle, pd and lqr on evaluation state ``index`` of ``task``:
-    per start its own cost and the replayed cost iLQR reaches from it (a check of how far the
-    committed optimum, which starts from the cheapest of them only, is from the other local
-    optima iLQR finds)."""
+def every_start(task: str, index: int, starts: tuple[str, ...] = STARTS,
+                settings: SolverSettings = SolverSettings()) -> dict[str, dict[str, float]]:
+    """iLQR from each of ``starts`` (of lhs, oracle, pd and lqr) on evaluation state ``index``
+    of ``task``: per start its own cost and the replayed cost iLQR reaches from it (a check of
+    how far the committed optimum, which starts from the cheapest of them only, is from the
+    local optima iLQR finds from the others)."""
+    bad = [s for s in starts if s not in STARTS]
+    if bad or not starts:
+        raise ValueError(f"starts must be some of {STARTS}, got {starts!r}")
     seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
     base = _baseline_inputs(task, seed)
     prob = _Problem(task, seed)
     out = {}
-    for name, (c0, U0) in base.items():
+    for name in starts:
+        c0, U0 = base[name]
         if len(U0) < prob.T:
             U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
         U, _, iterations, _ = ilqr(prob, U0, settings)

@@ -55,3 +55,17 @@ def test_optimum_is_at_most_every_reference_on_every_state(task):
     for name in ("lhs", "oracle", "pd", "lqr"):
         assert all(r["cost"] <= c for r, c in zip(rows, base["evaluation"]["cost"][name]))
     assert "commit=" in rows[0]["provenance"] and "solver.max_iterations" in rows[0]["provenance"]
+
+
+def test_the_cartpole_optimum_is_reached_from_the_lhs_too():
+    """The committed cartpole optimum starts from pd; from lhs's inputs (cost 1.5x higher) iLQR
+    reaches the same cost, so it is not an artefact of the warm start."""
+    row = next(r for r in op.load_optimum("cartpole") if r["index"] == 1)
+    got = op.every_start("cartpole", 1, starts=("lhs",))["lhs"]
+    assert got["start_cost"] > 1.4 * row["cost"]
+    assert got["cost"] == pytest.approx(row["cost"], rel=1e-6)
+
+
+def test_every_start_refuses_an_unknown_start():
+    with pytest.raises(ValueError, match="starts must be some of"):
+        op.every_start("cartpole", 1, starts=("sac",))
