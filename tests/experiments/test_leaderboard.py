@@ -141,24 +141,24 @@ def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monk
     from experiments import optimum
 
     text = lb.markdown(reps=50)
-    row = next(x for x in text.splitlines() if x.startswith("| pendulum-hard-v1 |"))
-    assert "no optimum committed (leaderboard/optimum/pendulum-hard-v1.csv)" in row
+    row = next(x for x in text.splitlines() if x.startswith("| cartpole-hard-v1 |"))
+    assert "no optimum committed (leaderboard/optimum/cartpole-hard-v1.csv)" in row
     swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-v1 |"))
     assert "no tuned references (the floor) committed" in swing
     folder = tmp_path / "optimum"
     folder.mkdir()
     for p in optimum.OPTIMUM_DIR.glob("*.csv"):
         (folder / p.name).write_text(p.read_text())
-    # a stand-in optimum for pendulum-hard on its 50 states: the tuned PD's own costs
-    pd = json.loads((lb.ROOT / "baselines" / "pendulum-hard-v1.json").read_text())
+    # a stand-in optimum for cartpole-hard on its 50 states: the tuned PD's own costs
+    pd = json.loads((lb.ROOT / "baselines" / "cartpole-hard-v1.json").read_text())
     seeds, cost = pd["evaluation"]["seeds"], pd["evaluation"]["cost"]["pd"]
-    (folder / "pendulum-hard-v1.csv").write_text("index,seed,cost\n" + "".join(
+    (folder / "cartpole-hard-v1.csv").write_text("index,seed,cost\n" + "".join(
         f"{i},{s},{c!r}\n" for i, (s, c) in enumerate(zip(seeds, cost))))
     monkeypatch.setattr(optimum, "OPTIMUM_DIR", folder)
     table = lb.rows()
-    est = lb.anchored_estimates(table, ["pendulum-hard-v1"], ["pd"], reps=50)
-    assert est["pendulum-hard-v1"]["score"]["pd"].point == pytest.approx(1.0)
-    assert est["aggregate"]["tasks"] == ["pendulum-hard-v1"]
+    est = lb.anchored_estimates(table, ["cartpole-hard-v1"], ["pd"], reps=50)
+    assert est["cartpole-hard-v1"]["score"]["pd"].point == pytest.approx(1.0)
+    assert est["aggregate"]["tasks"] == ["cartpole-hard-v1"]
     row = next(x for x in lb.markdown(reps=50).splitlines()
-               if x.startswith("| pendulum-hard-v1 |"))
+               if x.startswith("| cartpole-hard-v1 |"))
     assert "no optimum" not in row and "| 1 [1, 1]<br>gap " in row
