@@ -96,9 +96,12 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
             # address="local": a new Ray, never a cluster that `ray start` left on this
             # machine. Ray's note that a local cluster gets token authentication is for people
             # who start clusters; this one lives and dies with this process.
+            # Its workers run at this process's niceness, as the process pool's do: Ray's
+            # default of 15 starves the runs whenever anything else wants the cores.
             with _quiet("ray._private.authentication.authentication_token_setup"):
                 ray.init(address="local", num_cpus=workers or os.cpu_count() or 1,
-                         include_dashboard=False, logging_level=logging.WARNING)
+                         include_dashboard=False, logging_level=logging.WARNING,
+                         _system_config={"worker_niceness": os.nice(0)})
     except Exception as e:  # noqa: BLE001 - ConnectionError, RuntimeError (auth), ...
         ray.shutdown()
         where = f"join the Ray cluster at --address {address}" if address else "start a local Ray"

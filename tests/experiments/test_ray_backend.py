@@ -129,6 +129,17 @@ def test_generalize_on_ray_gives_the_process_pools_grids(tmp_path):
         "dac", RANDOMIZED, "lhs", "oracle"}
 
 
+def test_a_local_rays_workers_run_at_the_drivers_niceness():
+    """Ray's workers default to niceness 15, which starves a run beside any other work; the
+    local Ray the backend starts runs them at the driver's own, as the process pool does."""
+    from experiments.ray_backend import connected
+
+    with connected(None, 1) as ray_:
+        niceness = ray_.remote(lambda: os.nice(0))  # a lambda travels by value
+        assert ray_.get(niceness.remote()) == os.nice(0)
+    assert not ray.is_initialized()
+
+
 # ---------------------------------------------------------------------------- kill and retry
 def _ray_task_pids(name: str) -> list[int]:
     """Pids of the Ray workers running the task named ``name`` (title ``ray::NAME``)."""
