@@ -13,16 +13,18 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 
 
-#: the longest test files, longest first (summed test time alone on 2 workers:
-#: registry 138 s, Ray backend 99 s, suite 59 s, hypotheses 48 s, train 46 s, paper and compare
-#: 32 s, batched eval 29 s, generalize 26 s, of 541 s). ``--dist loadfile`` hands files to the
+#: the longest test files, longest first (summed test time on 2 workers, the machine otherwise
+#: quiet, of 769 s: Ray backend 196 s (its workers at Ray's default niceness of 15), score 109 s,
+#: hypotheses 65 s, train 50 s, suite 41 s, batched eval 37 s, generalize 36 s, seed batch 30 s,
+#: paper and compare 27 s, registry 26 s, optimum 23 s). ``--dist loadfile`` hands files to the
 #: workers in collection order, and with these last in the alphabet one worker ran on alone at
-#: the end: given first, the short files fill
-#: the gaps (longest first scheduling).
-LONGEST_FIRST = ("envs/test_registry.py", "experiments/test_ray_backend.py",
-                 "experiments/test_suite.py", "experiments/test_hypotheses.py",
-                 "experiments/test_train.py", "experiments/test_paper_compare.py",
-                 "experiments/test_batched_eval.py", "experiments/test_generalize.py")
+#: the end: given first, the short files fill the gaps (longest first scheduling).
+LONGEST_FIRST = ("experiments/test_ray_backend.py", "experiments/test_score.py",
+                 "experiments/test_hypotheses.py", "experiments/test_train.py",
+                 "experiments/test_suite.py", "experiments/test_batched_eval.py",
+                 "experiments/test_generalize.py", "experiments/test_seed_batch.py",
+                 "experiments/test_paper_compare.py", "envs/test_registry.py",
+                 "experiments/test_optimum.py")
 
 
 def pytest_collection_modifyitems(items):
