@@ -72,10 +72,10 @@ def floor_of(baselines: dict[str, Any]) -> tuple[str, float]:
 def anchors(task: str) -> Anchors:
     """The committed anchors of ``task`` (FileNotFoundError where a file is missing)."""
     from experiments.optimum import load_optimum  # noqa: PLC0415
-    from experiments.references import load_baselines, task_version  # noqa: PLC0415
+    from experiments.references import load_baselines  # noqa: PLC0415
 
     base = load_baselines(task)
-    rows = load_optimum(task, task_version(task))
+    rows = load_optimum(task)
     seeds = base["evaluation"]["seeds"]
     if [r["seed"] for r in rows] != seeds:
         raise ValueError(f"the optimum of {task!r} is not on the baselines' evaluation states "
@@ -93,11 +93,11 @@ def anchors_or_why(task: str) -> tuple[Anchors | None, str]:
         return anchors(task), ""
     except FileNotFoundError as e:
         from experiments.optimum import optimum_path  # noqa: PLC0415
-        from experiments.references import baselines_path, task_version  # noqa: PLC0415
+        from experiments.references import baselines_path  # noqa: PLC0415
 
         root = Path(__file__).resolve().parents[1]
         for what, path in (("tuned references (the floor)", baselines_path(task)),
-                           ("optimum", optimum_path(task, task_version(task)))):
+                           ("optimum", optimum_path(task))):
             if not path.is_file():
                 shown = path.relative_to(root) if path.is_relative_to(root) else path
                 return None, f"no {what} committed ({shown})"
@@ -174,15 +174,14 @@ def reference_table(tasks: Iterable[str]) -> str:
     and lqr their mean cost, anchored score and gap to the optimum; the states where the optimum
     is not within 2 % of (or below) the cheapest reference on that state."""
     from experiments.optimum import load_optimum  # noqa: PLC0415
-    from experiments.references import load_baselines, task_version  # noqa: PLC0415
+    from experiments.references import load_baselines  # noqa: PLC0415
 
     names = ("lhs", "oracle", "pd", "lqr")
     L = ["| task | floor | optimum | " + " | ".join(names) + " | states within 2 % |",
          "|---" * (len(names) + 4) + "|"]
     for t in tasks:
         try:
-            a, base = anchors(t), load_baselines(t)
-            rows = load_optimum(t, task_version(t))
+            a, base, rows = anchors(t), load_baselines(t), load_optimum(t)
         except (FileNotFoundError, ValueError):
             continue
         costs = base["evaluation"]["cost"]

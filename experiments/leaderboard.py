@@ -209,10 +209,10 @@ def write_references(root: Path = ROOT) -> Path:
     from experiments.files import atomic_write_text  # noqa: PLC0415
 
     refs = compute_references()
+    (Path(root) / STATES).mkdir(exist_ok=True)
     for t, r in refs.items():
         lines = ["seed,lhs_cost,oracle_cost"] + [
             f"{s},{c['lhs']!r},{c['oracle']!r}" for s, c in r["states"].items()]
-        (Path(root) / STATES).mkdir(exist_ok=True)
         atomic_write_text(Path(root) / STATES / f"{t}.csv", "\n".join(lines) + "\n")
     lines = ["task_id,eval_states,lhs_cost,oracle_cost"]
     lines += [f"{t},{r['eval_states']},{r['lhs']!r},{r['oracle']!r}" for t, r in refs.items()]
@@ -394,7 +394,7 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
 def _anchor_commits(est: dict[str, dict[str, Any]], task_ids: list[str]) -> dict[str, str]:
     """Per task with anchors, the commits its baselines and optimum files name."""
     from experiments.optimum import load_optimum  # noqa: PLC0415
-    from experiments.references import load_baselines, task_version  # noqa: PLC0415
+    from experiments.references import load_baselines  # noqa: PLC0415
 
     out = {}
     for t in task_ids:
@@ -402,7 +402,7 @@ def _anchor_commits(est: dict[str, dict[str, Any]], task_ids: list[str]) -> dict
         if a is None:
             continue
         base = load_baselines(a.task)["provenance"].get("commit", "unknown")
-        first = load_optimum(a.task, task_version(a.task))[0].get("provenance") or ""
+        first = load_optimum(a.task)[0].get("provenance") or ""
         opt = next((p.split("=", 1)[1] for p in first.split("; ") if p.startswith("commit=")),
                    "unknown")
         out[t] = f"baselines {base[:12]}, optimum {opt[:12]}"

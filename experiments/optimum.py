@@ -1,8 +1,8 @@
 """The known-plant optimum: trajectory optimization on the true plant from each evaluation state.
 
-``dacph references --optimum`` writes ``leaderboard/optimum/<task>-v1.csv``: for each of the
-task's 50 evaluation states, the lowest evaluation cost (``info["cost"]``, the episode's sum)
-found by iLQR on the plant MuJoCo simulates, with the friction the learner never sees.
+``dacph references --optimum`` writes ``leaderboard/optimum/<task>-<version>.csv`` (the
+registry's version of the task): for each of the task's 50 evaluation states, the lowest
+evaluation cost (``info["cost"]``, the episode's sum) found by iLQR on the plant MuJoCo simulates, with the friction the learner never sees.
 
 - **Problem**: the episode from the evaluation state, its full length (the plant is
   deterministic and the horizon finite, so the receding horizon is the whole episode), one
@@ -58,7 +58,12 @@ class SolverSettings:
     line_search: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01)
 
 
-def optimum_path(task: str, version: str = "v1") -> Path:
+def optimum_path(task: str, version: str | None = None) -> Path:
+    """The optimum file of ``task`` at ``version`` (None: the registry's current version)."""
+    if version is None:
+        from experiments.references import task_version  # noqa: PLC0415
+
+        version = task_version(task)
     return OPTIMUM_DIR / f"{task}-{version}.csv"
 
 
@@ -366,8 +371,9 @@ def every_start(task: str, index: int, starts: tuple[str, ...] = STARTS,
     return out
 
 
-def load_optimum(task: str, version: str = "v1") -> list[dict[str, Any]]:
-    """The committed optimum rows of ``task`` (index, seed, cost, ...)."""
+def load_optimum(task: str, version: str | None = None) -> list[dict[str, Any]]:
+    """The committed optimum rows of ``task`` (index, seed, cost, ...) at ``version`` (None:
+    the registry's current version)."""
     from experiments.files import read_csv  # noqa: PLC0415
 
     path = optimum_path(task, version)
@@ -386,7 +392,7 @@ def _worker(args):
 
 def regenerate(tasks: tuple[str, ...], *, states=None, workers: int = 2) -> list[Path]:
     """Compute the optimum on every evaluation state of each task (``states``: only these
-    indices, written to ``<task>-v1.partial.csv``), ``workers`` processes. Each state's row is
+    indices, written to ``<task>-<version>.partial.csv``), ``workers`` processes. Each state's row is
     kept as it ends (``<file>.inprogress``), so a call stopped part way resumes from the states
     it had, under the same solver settings."""
     import multiprocessing as mp  # noqa: PLC0415
