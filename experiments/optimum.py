@@ -52,6 +52,13 @@ class SolverSettings:
     patience: int = 3
     #: forward-difference step on qpos, qvel and u
     fd_eps: float = 1e-6
+    #: on a plant with Coulomb friction (MuJoCo's ``frictionloss``), the step and the iteration
+    #: cap instead: a step of 1e-6 sees only the stuck (or sliding) regime at the nominal, and
+    #: iLQR accepts no step there; 1e-2 differences across the stick-slip (docs/references.md).
+    #: The cap keeps a task's 50 states near the 15 min target on 2 cores (about 2 s of CPU an
+    #: iteration there).
+    coulomb_fd_eps: float = 1e-2
+    coulomb_max_iterations: int = 15
     #: initial Levenberg-Marquardt regularization of Q_uu, and its bounds
     mu0: float = 1e-6
     mu_max: float = 1e6
@@ -224,16 +231,20 @@ def _box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, x0: np
 
 
 def ilqr(prob: _Problem, U0: np.ndarray, settings: SolverSettings = SolverSettings()):
-    """iLQR from the input sequence U0; returns (U, cost, iterations, history)."""
+    """iLQR from the input sequence U0; returns (U, cost, iterations, history). On a plant with
+    Coulomb friction it takes ``coulomb_fd_eps`` and ``coulomb_max_iterations``."""
     W, T = prob.W, prob.T
+    coulomb = bool((prob.model.dof_frictionloss > 0).any())
+    eps = settings.coulomb_fd_eps if coulomb else settings.fd_eps
+    max_iterations = settings.coulomb_max_iterations if coulomb else settings.max_iterations
     Q, V, U = prob.simulate(U0)
     cost = float(prob.stage_costs(Q, V, U).sum())
     mu, history, it, small = settings.mu0, [cost], 0, 0
     nx = prob.nq + prob.nv
-    for it in range(1, settings.max_iterations + 1):
+    for it in range(1, max_iterations + 1):
         X = np.hstack([np.vstack([prob.q0, Q[:-1]]), np.vstack([prob.v0, V[:-1]])])
-        A, B = prob.derivatives(X, U, settings.fd_eps)
-        r, J = prob.residual_jacobian(Q, V, settings.fd_eps)
+        A, B = prob.derivatives(X, U, eps)
+        r, J = prob.residual_jacobian(Q, V, eps)
         lx = 2 * np.einsum("tm,tmx->tx", r, J)   # cost of x_{k+1}
         lxx = 2 * np.einsum("tmx,tmy->txy", J, J)
         while True:

@@ -69,3 +69,21 @@ def test_the_cartpole_optimum_is_reached_from_the_lhs_too():
 def test_every_start_refuses_an_unknown_start():
     with pytest.raises(ValueError, match="starts must be some of"):
         op.every_start("cartpole", 1, starts=("sac",))
+
+
+def test_coulomb_friction_takes_the_wider_difference_step():
+    """On cartpole-hard (frictionloss on the cart), from the oracle's inputs on evaluation state
+    1, three iterations with the Coulomb step (1e-2) lower the cost; with the smooth plants'
+    1e-6 they barely move it (its differences see only the regime at the nominal)."""
+    task, seed = "cartpole-hard", ev.eval_seeds(2)[1]
+    prob = op._Problem(task, seed)
+    assert (prob.model.dof_frictionloss > 0).any()
+    env = ev.make_env(task, "oracle")
+    roll = ev.run_episode(env, make_baseline("oracle"), seed=seed, keep_trace=True)
+    U0 = np.array([np.asarray(i["u"], float) for i in roll.infos])
+    _, cost, iterations, history = op.ilqr(prob, U0, op.SolverSettings(coulomb_max_iterations=3))
+    assert history[0] == pytest.approx(roll.metrics["cost"], rel=1e-12)
+    assert iterations == 3 and cost < 0.98 * history[0]
+    smooth = op.SolverSettings(coulomb_max_iterations=3, coulomb_fd_eps=1e-6)
+    _, cost_smooth, _, _ = op.ilqr(prob, U0, smooth)
+    assert cost_smooth > 0.995 * history[0]
