@@ -232,8 +232,8 @@ class MechanicalPH:
                 one = self._one_row = [(m, m.createData()) for m in
                                        (pool.getModel(0) for pool in self._pools())]
             model, data = one[k]
-            return np.array(pin.rnea(model, data, Q[0], np.asarray(V[0], float),
-                                     np.asarray(A[0], float)), ndmin=2)
+            # pin.rnea returns a new array of its own: a view of it as the row is safe
+            return pin.rnea(model, data, Q[0], np.asarray(V[0], float), np.asarray(A[0], float))[None]
         out = pin.rneaInParallel(1, self._pools()[k], Q.T, np.asarray(V, float).T,
                                  np.asarray(A, float).T)
         return out.reshape(self.n, len(Q)).T

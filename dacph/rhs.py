@@ -185,9 +185,12 @@ def oracle_input(pi_c: np.ndarray, qdot: np.ndarray, actuation: Actuation, frict
     return OracleMap(actuation, friction)(pi_c, qdot)
 
 
-def lhs_input(pi_c: np.ndarray, actuation: Actuation) -> np.ndarray:
+def lhs_input(pi_c: np.ndarray, actuation: Actuation, *, bounds=None) -> np.ndarray:
     """u = B^+ Pi_c, clipped: the model-based law with the friction ignored. ``pi_c`` is one
-    port force (nv,) or a batch of them as rows (N, nv)."""
+    port force (nv,) or a batch of them as rows (N, nv); ``bounds``: the input range as
+    (low, high) arrays of u's shape (a control loop's, made once: numpy broadcasts the (nu,)
+    range at about the cost of the clip itself)."""
     pi_c = np.asarray(pi_c, float)
     u = actuation.B_pinv.dot(pi_c) if pi_c.ndim == 1 else pi_c.dot(actuation.B_pinv.T)
-    return np.minimum(np.maximum(u, actuation.u_low), actuation.u_high)
+    low, high = (actuation.u_low, actuation.u_high) if bounds is None else bounds
+    return np.minimum(np.maximum(u, low), high)

@@ -22,8 +22,6 @@ operator costs about twice as much; docs/performance.md).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
-
 import numpy as np
 
 from dacph import OracleBatch, Reference, lhs_input
@@ -102,7 +100,7 @@ class ControlLoop:
         N, n, nu = num_rows, cfg.n, plants[0].nu
         self.oracle = OracleBatch(cfg.ph.actuation, [cfg.base_friction] * N)
         self.obs_dim = cfg.obs_dim + sum(c.obs_dims for c in self.components)
-        self.step_info = {k for c in self.components for k in c.STEP_INFO}
+        self.step_info = frozenset(k for c in self.components for k in c.STEP_INFO)
         self.state = State(None, np.zeros((N, 2 * n)), np.zeros(N, np.int64), [None] * N,
                            [cfg.base_friction] * N, [cfg.lhs] * N, np.zeros((N, nu)),
                            np.zeros((N, self.obs_dim), np.float32))
@@ -118,6 +116,13 @@ class ControlLoop:
         self._wrapped = self.task.wrapped
         self._all, self._ones = np.arange(N), np.ones(N, np.int64)
         self._halves = np.full(n, 0.5)  # the kinetic energy qdot . p / 2 as one product
+        # the per-row constants of a step as (N,) / (N, nu) arrays: numpy compares an array
+        # with a Python number, or broadcasts a (nu,) range, at about twice the cost
+        self._max_steps, self._Ts_rows = np.full(N, cfg.max_steps), np.full(N, self.Ts)
+        self._no_rows = np.zeros(N)
+        act = cfg.ph.actuation
+        self._u_range = (np.tile(act.u_low, (N, 1)).astype(float),
+                         np.tile(act.u_high, (N, 1)).astype(float))
         self.q_target, self.phase = np.zeros((N, n)), np.zeros((N, n))
         self.boundary, self.charge = np.zeros(N), np.zeros(N)  # per-step cost and charge of a fall
         self._zeros = np.zeros((N, n))
@@ -252,10 +257,10 @@ class ControlLoop:
             for hook in self._hooks["reward"]:
                 hook(self, terms)
             reward = _sum([reward, *list(terms.values())[k:]])
-        if all_ok and not np.logical_or.reduce(fallen):  # no row ended early: fall, diverged 0
+        if all_ok and not np.count_nonzero(fallen):  # no row ended early: fall, diverged 0
             terms["fall"], terms["diverged"] = np.zeros(N), np.zeros(N)
             terminated, diverged = fallen, np.zeros(N, bool)
-            truncated = S.steps >= self.cfg.max_steps
+            truncated = S.steps >= self._max_steps
             obs = self._observation(now)
         else:
             terminated, truncated, reward, cost, diverged = self._ends(terms, cost, fallen, ok)
@@ -313,7 +318,7 @@ class ControlLoop:
                 hook(self, fresh)
         m.pi_c = (S.laws[0].pi_c_batch(m.qm, m.pm, m.ref, m.qdotm, S.z) if self.shared_law
                   else self._pi_c(m))
-        m.u_lhs = lhs_input(m.pi_c, ph.actuation)
+        m.u_lhs = lhs_input(m.pi_c, ph.actuation, bounds=self._u_range)
         m.u_star = self.oracle(m.pi_c, m.qdotm)
         return m
 
@@ -364,9 +369,9 @@ class ControlLoop:
             "x": np.concatenate((m.q, m.p), axis=1), "x_d": np.concatenate((m.ref.q, m.p_d), axis=1),
             "e_q": m.e_q, "pi": pi, "u": u, "reward_terms": terms,
             "H": (m.qdot * m.p).dot(self._halves) + self.ph.potential_batch(m.q),
-            "constraint_violation": violation, "soft_violation": violation > 0,
+            "constraint_violation": violation, "soft_violation": violation > self._no_rows,
             "diverged": diverged, "qpos": m.q, "qvel": m.qdot,
-            "time": self.state.steps * self.Ts, "next_pi_c": m.pi_c.copy(),
+            "time": self.state.steps * self._Ts_rows, "next_pi_c": m.pi_c.copy(),
             "next_u_lhs": u_lhs, "next_u_oracle": u_oracle,
             "unattainable_e_pi": (np.where(diverged, 0.0, np.linalg.norm(e_pi[:, self.unactuated], axis=1))
                                   if self.unactuated.size else np.zeros(N)),
@@ -399,12 +404,20 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
     (``cost`` a numpy float64), array rows as arrays, and only the reward terms that apply;
     ``kind``: reset | step | diverged (a reset and a diverged step carry no ``step_info``);
     ``fell``: the step ended in a fall (its ``fall`` term applies)."""
-    skip = _skipped(kind, frozenset(step_info))
+    key = (kind, step_info, tuple(info))
+    plan = _PLANS.get(key)
+    if plan is None:
+        if len(_PLANS) > 1024:
+            _PLANS.clear()
+        plan = _PLANS[key] = _plan(info, kind, frozenset(step_info))
     out = {}
-    for k, v in info.items():
-        if k in skip:
-            continue
-        if k == "reward_terms":
+    for k, how in plan:
+        v = info[k]
+        if how is _ROW:
+            out[k] = v[i]
+        elif how is _ITEM:
+            out[k] = v.item(i)
+        elif how is _TERMS:
             if kind == "diverged":
                 out[k] = {"diverged": v["diverged"].item(i)}
             else:
@@ -412,21 +425,34 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
                 terms.pop("diverged", None)
                 if not fell:
                     terms.pop("fall", None)
-        elif k == "cost":
-            out[k] = v[i]
-        elif isinstance(v, dict):  # an info group of per-row scalars (``energy``)
+        else:  # an info group of per-row scalars (``energy``)
             out[k] = {t: x.item(i) for t, x in v.items()}
-        elif v.ndim == 1:
-            out[k] = v.item(i)
-        else:
-            out[k] = v[i]
     if kind == "diverged":
         out["unattainable_e_pi"] = 0.0
     return out
 
 
-@lru_cache(maxsize=64)
-def _skipped(kind: str, step_info: frozenset) -> frozenset:
-    """The info keys that :func:`row_info` leaves out of a ``kind`` row."""
-    skip = {"reset": step_info | {"e_pi", "stale_state"}, "step": {"stale_state"}}
-    return frozenset(skip.get(kind, step_info))
+_ROW, _ITEM, _TERMS, _GROUP = "row", "item", "terms", "group"
+#: row_info's plans by (kind, step_info, the info's keys): an info's layout is fixed by its
+#: keys (each key is always the same kind of entry)
+_PLANS: dict = {}
+
+
+def _plan(info: dict, kind: str, step_info: frozenset) -> tuple:
+    """How :func:`row_info` takes each entry of a ``kind`` row, in the info's order: (key,
+    how), the keys a ``kind`` row leaves out skipped."""
+    skip = {"reset": step_info | {"e_pi", "stale_state"}, "step": {"stale_state"}}.get(kind, step_info)
+    plan = []
+    for k, v in info.items():
+        if k in skip:
+            continue
+        if k == "reward_terms":
+            how = _TERMS
+        elif isinstance(v, dict):
+            how = _GROUP
+        elif v.ndim == 1 and k != "cost":  # cost stays a numpy float64
+            how = _ITEM
+        else:
+            how = _ROW
+        plan.append((k, how))
+    return tuple(plan)

@@ -286,13 +286,13 @@ class PlantBatch:
         """:meth:`step` of a batch of one: the plant's own apply and advance (the same MuJoCo
         calls; a single env's step spends less Python this way)."""
         p = self.plants[0]
-        p._warnings0 = self._warnings0[0]
+        p._warnings0 = self._warnings0.item(0)  # a Python int: advance compares it with one
         u = p.apply(u_cmd[0])
         A = self._A
         A[0] = p.qacc_view
         self.all_ok = ok = p.advance()
         self._warnings0[0] = p._warnings0
-        self.U = u = u.reshape(1, -1)
+        self.U = u = u[None]
         self.Q, self.QD = np.array(p.qpos_view, ndmin=2), np.array(p.qvel_view, ndmin=2)
         return u, A, np.array((ok,))
 

@@ -140,6 +140,7 @@ class Task(ABC):
                               }.get(reward, _STATE_TERMS)
         self._port = reward in ("port", "both")
         self._scores: dict[int, np.ndarray] = {}
+        self._row_limits: dict[tuple, tuple] = {}  # score_batch's limits by batch shape
         self.set_target(np.zeros(n))
         self.tracking = False
 
@@ -302,9 +303,14 @@ class Task(ABC):
         :meth:`step_cost_batch` and :meth:`assess_batch` to rounding; the terms, cost and f
         are columns of one new array."""
         a = np.abs(Q if self._all_dofs else Q[:, self.dofs])
-        fallen = (np.logical_or.reduce(a > self.fall_limit, axis=1) if self.fall in ENDS_AT_FALL
+        limits = self._row_limits.get(a.shape)
+        if limits is None:  # the limits as arrays of a's shape: a broadcast costs a clip's time
+            limits = self._row_limits[a.shape] = tuple(
+                np.broadcast_to(x, a.shape).copy() for x in (self.fall_limit, self.soft_limit, 0.0))
+        fall_limit, soft_limit, zero = limits
+        fallen = (np.logical_or.reduce(a > fall_limit, axis=1) if self.fall in ENDS_AT_FALL
                   else np.zeros(len(Q), bool))
-        excess = np.maximum(a - self.soft_limit, 0.0)
+        excess = np.maximum(a - soft_limit, zero)
         X = np.concatenate((e_q, e_p, u, excess, e_pi) if self._port else (e_q, e_p, u, excess),
                            axis=1)
         G = self._scores.get(X.shape[1])
@@ -313,8 +319,9 @@ class Task(ABC):
                                                               excess.shape[1])
         M = (X * X).dot(G)  # columns: the terms (linear modes), cost, f, reward or tolerance cost
         names, k = self._linear_terms, len(self._linear_terms)
-        terms = {name: M[:, j] for j, name in enumerate(names)}
-        cost, f, last = M[:, k], M[:, k + 1], M[:, k + 2]
+        columns = M.T
+        terms = dict(zip(names, columns))
+        cost, f, last = columns[k], columns[k + 1], columns[k + 2]
         if self.reward_mode in ("tolerance", "tolerance_effort"):
             tolerance = self._tolerance(last)
             reward = tolerance + terms["effort"] if terms else tolerance
