@@ -8,7 +8,8 @@ returns either
 - a **controller**: a Policy (``act(obs, info) -> action``, ``agents.policy``; with a true
   ``batched`` attribute it is called once per step on the 50 evaluation states at once), used
   as it is: no training; or
-- a **learner**: an object with ``learn(make_env, budget, seed)``. ``make_env()`` builds the
+- a **learner**: an object with ``learn(make_env, budget, seed)`` (and, if it checkpoints,
+  a ``checkpoints`` keyword: :class:`Checkpoints`). ``make_env()`` builds the
   task's *training* environment (its training-only keywords, its training reset stream for
   ``seed``), any number of times, all of them counting against one ``budget``
   (:class:`Budget`: episodes and env steps); a step past either raises
@@ -321,22 +322,111 @@ class _Budgeted(gym.Wrapper):
         self.env.close()
 
 
-def training_env_factory(task: str, seed: int, budget: Budget, *, method: str,
-                         counter: dict[str, int]) -> Callable[[], gym.Env]:
+class TrainingEnvs:
     """``make_env`` for a learner: each call a new public training env of ``task`` (the ``dac``
     semantics with the task's training keywords), its resets without a seed drawn from the
     suite's training stream for ``seed`` (the first env's from the stream itself, the k-th's
     from its k-th child), counted against ``budget`` in ``counter``."""
-    from experiments import evaluate as ev  # noqa: PLC0415
-    from experiments.protocols.train import TRAIN_RESET_STREAM, SeededResets  # noqa: PLC0415
 
-    made = [0]
+    def __init__(self, task: str, seed: int, budget: Budget, *, method: str,
+                 counter: dict[str, Any]) -> None:
+        self.task, self.seed, self.budget, self.method = task, seed, budget, method
+        self.counter = counter
+        self.made: list[tuple[Any, _Budgeted]] = []  # (the reset stream, the counting wrapper)
+        self._restored: list[dict[str, Any]] = []  # streams to put back, one per env made
 
-    def make_env() -> gym.Env:
-        raw = ev.make_env(task, "dac", training=True)
-        key = [seed, TRAIN_RESET_STREAM] + ([made[0]] if made[0] else [])
-        made[0] += 1
-        seeded = SeededResets(raw, np.random.default_rng(key))
-        return PublicEnv(_Budgeted(seeded, counter, budget, method=method, task=task))
+    def __call__(self) -> gym.Env:
+        from experiments import evaluate as ev  # noqa: PLC0415
+        from experiments.protocols.train import TRAIN_RESET_STREAM, SeededResets  # noqa: PLC0415
 
-    return make_env
+        k = len(self.made)
+        raw = ev.make_env(self.task, "dac", training=True)
+        seeded = SeededResets(raw, np.random.default_rng(
+            [self.seed, TRAIN_RESET_STREAM] + ([k] if k else [])))
+        if k < len(self._restored):
+            seeded.restore(self._restored[k])
+        counted = _Budgeted(seeded, self.counter, self.budget, method=self.method, task=self.task)
+        self.made.append((seeded, counted))
+        return PublicEnv(counted)
+
+    def state(self) -> list[dict[str, Any]]:
+        """Every env's reset stream, to go on from after a restart; raises MethodError while an
+        episode is in progress (a checkpoint is taken between episodes)."""
+        out = []
+        for seeded, counted in self.made:
+            if counted._ep is not None:
+                raise MethodError(
+                    f"method {self.method} on task {self.task}: checkpoints.save was called "
+                    f"during an episode (after {counted._ep['length']} steps); expected it "
+                    f"between episodes (after one ends, before or just after the next reset)")
+            # just after a reset the next reset repeats its seed (the episode it began)
+            out.append({"rng": seeded.rng.bit_generator.state,
+                        "last_seed": seeded.last_seed if counted._fresh else None})
+        return out
+
+    def restore(self, streams: list[dict[str, Any]]) -> None:
+        """The envs made from now on continue the saved streams, in the order they were made."""
+        self.made, self._restored = [], list(streams)
+
+
+def training_env_factory(task: str, seed: int, budget: Budget, *, method: str,
+                         counter: dict[str, Any]) -> TrainingEnvs:
+    """``make_env`` for a learner (:class:`TrainingEnvs`)."""
+    return TrainingEnvs(task, seed, budget, method=method, counter=counter)
+
+
+class Checkpoints:
+    """A learner's checkpoints, given to ``learn`` as ``checkpoints=`` when its signature takes
+    that keyword.
+
+    ``save(state)`` (between episodes) keeps ``state`` (anything that pickles: the learner's
+    networks, optimizer and replay buffer, its own counters) with what the suite counts: the
+    budget used so far and the position of every training env's reset stream. In a run started
+    again after an interruption (the same command), ``load()`` gives the last saved state back
+    and puts the budget and the streams back where they were, so the run goes on as the
+    uninterrupted one would; it returns None when there is no checkpoint, or when the one there
+    was made by another version of the method's file or of the suite. The suite removes the
+    checkpoint when the run has finished."""
+
+    def __init__(self, path: Path, envs: TrainingEnvs, provenance: dict[str, Any]) -> None:
+        self.path, self.envs, self.provenance = Path(path), envs, provenance
+        self.saves = 0
+        self.resumed_from: dict[str, int] | None = None
+
+    def save(self, state: Any) -> None:
+        import pickle  # noqa: PLC0415
+
+        c = self.envs.counter
+        payload = {"state": state, "streams": self.envs.state(), "provenance": self.provenance,
+                   "counter": {"episodes": c["episodes"], "env_steps": c["env_steps"],
+                               "rows": [dict(r) for r in c["rows"]]}}
+        try:
+            blob = pickle.dumps(payload)
+        except Exception as e:  # noqa: BLE001 - the method's state, named
+            raise MethodError(f"method {self.envs.method} on task {self.envs.task}: "
+                              f"checkpoints.save got a state that does not pickle "
+                              f"({type(e).__name__}: {_one(e)})") from None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_bytes(blob)
+        tmp.replace(self.path)  # whole or not at all
+        self.saves += 1
+
+    def load(self) -> Any:
+        import pickle  # noqa: PLC0415
+
+        if self.envs.made:
+            raise MethodError(f"method {self.envs.method} on task {self.envs.task}: "
+                              f"checkpoints.load was called after make_env; expected it before "
+                              f"the first env is made (the envs continue the saved streams)")
+        if not self.path.is_file():
+            return None
+        payload = pickle.loads(self.path.read_bytes())
+        if payload.get("provenance") != self.provenance:
+            return None
+        c = self.envs.counter
+        c.update(episodes=payload["counter"]["episodes"], env_steps=payload["counter"]["env_steps"])
+        c["rows"][:] = payload["counter"]["rows"]
+        self.envs.restore(payload["streams"])
+        self.resumed_from = {"episodes": c["episodes"], "env_steps": c["env_steps"]}
+        return payload["state"]

@@ -15,7 +15,8 @@ provenance.json, eval.csv, summary.json, report.md, metrics.csv and figures/ for
 ``TASK/report.md``, ``TASK/summary.json``, ``TASK/results.csv`` and ``TASK/figures/``, and at the
 top ``leaderboard.md``, ``summary.json``, ``scores.csv`` and ``figures/``. A finished run is
 reused and an unfinished one is run again when the same command is started again (a run is
-written whole at its end: a learner's progress is not checkpointed); a run made by another
+written whole at its end; a learner whose ``learn`` takes ``checkpoints`` resumes from its last
+checkpoint, experiments.methods.Checkpoints, and any other starts over); a run made by another
 version of the method's file or of the suite is refused unless ``--reuse-stale``. Runs go to the
 process pool or to Ray (``--backend ray``), as compare's do.
 
@@ -181,6 +182,8 @@ def score_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
     t0 = time.perf_counter()
     run = Path(cfg.out) / cfg.name
     with rd.run_lock(run):
+        if (run / rd.FAILED).is_file():  # a failed run runs again (from its checkpoint, if any)
+            shutil.rmtree(run)
         state = run_state(cfg, provenance(cfg))
         if state == "finished":
             return str(run), True, time.perf_counter() - t0
@@ -204,7 +207,24 @@ def score_job(cfg_dict: dict[str, Any]) -> tuple[str, bool, float]:
             else:
                 path.write_text(content)
         tmp.replace(run)
+        checkpoint_path(cfg).unlink(missing_ok=True)  # the run is whole: its checkpoint is done
     return str(run), False, time.perf_counter() - t0
+
+
+def checkpoint_path(cfg: ScoreRun) -> Path:
+    """Where a learner's :class:`~experiments.methods.Checkpoints` keeps its last checkpoint:
+    beside the run directory (which an unfinished run's restart removes), until the run ends."""
+    return Path(cfg.out) / f".checkpoint_{cfg.name}.pkl"
+
+
+def _takes_keyword(fn: Any, name: str) -> bool:
+    import inspect  # noqa: PLC0415
+
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return name in params  # by name: a **kwargs may pass keywords on to other code
 
 
 def _evaluate(cfg: ScoreRun, policy: mt.CheckedPolicy, seeds: list[int]) -> list[ev.Rollout]:
@@ -237,8 +257,12 @@ def _run(cfg: ScoreRun) -> dict[str, Any]:
         budget = mt.Budget(cfg.episodes, cfg.env_steps)
         make_env = mt.training_env_factory(cfg.task, cfg.seed, budget, method=cfg.method,
                                            counter=counter)
+        kwargs = {}
+        if _takes_keyword(obj.learn, "checkpoints"):
+            kwargs["checkpoints"] = checkpoints = mt.Checkpoints(
+                checkpoint_path(cfg), make_env, provenance(cfg))
         try:
-            result = obj.learn(make_env, budget, cfg.seed)
+            result = obj.learn(make_env, budget, cfg.seed, **kwargs)
         except mt.MethodError:
             raise
         except Exception as e:  # noqa: BLE001 - the method's own error, named
@@ -272,6 +296,9 @@ def _run(cfg: ScoreRun) -> dict[str, Any]:
                          "selected_validation_cost": best[1], "candidates": len(cands)}
         else:
             selection = {"select": "last", "selected_episode": counter["episodes"]}
+        if kwargs:
+            selection["checkpoints"] = {"saved": checkpoints.saves,
+                                        "resumed_from": checkpoints.resumed_from}
     train_s = time.perf_counter() - t0
     checked = check(policy)
     t1 = time.perf_counter()

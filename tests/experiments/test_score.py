@@ -154,3 +154,33 @@ def test_one_tasks_failure_leaves_the_others_and_exits_1(tmp_path, capsys):
     task_report = (out / "pendulum" / "report.md").read_text()
     assert "Anchored score (0: the floor, lhs 66.85; 1: the known-plant optimum 24.12)" in task_report
     assert "| lqr | 0.999 [0.999, 0.999] | 0.00132 [0.00132, 0.00132] |" in task_report
+
+
+def test_a_checkpointing_learner_resumes_where_it_was_interrupted(tmp_path, monkeypatch):
+    """A learner stopped after its second of three episodes, started again, goes on from its
+    checkpoint: the same episodes (reset seeds, costs, env steps) as the run never stopped."""
+    steps = mt.task_info("pendulum").episode_steps
+    changes = {"episodes": 3, "env_steps": 3 * steps}
+    _, whole = _one("resumable", "pendulum", tmp_path / "whole", **changes)
+    stop = tmp_path / "stop"
+    stop.write_text("2")
+    monkeypatch.setenv("DACPH_TEST_INTERRUPT", str(stop))
+    cfg, run = _one("resumable", "pendulum", tmp_path / "cut", **changes)
+    assert "learn raised RuntimeError: interrupted" in rd.read_json(run / rd.FAILED)["error"]
+    from experiments.score import checkpoint_path
+    assert checkpoint_path(cfg).is_file()
+    stop.unlink()
+    _, run = _one("resumable", "pendulum", tmp_path / "cut", **changes)
+    s, w = rd.read_json(run / rd.SUMMARY), rd.read_json(whole / rd.SUMMARY)
+    assert s["checkpoints"]["resumed_from"]["episodes"] == 2 and s["checkpoints"]["saved"] == 1
+    assert w["checkpoints"] == {"saved": 3, "resumed_from": None}
+    assert (s["episodes"], s["env_steps"]) == (w["episodes"], w["env_steps"]) == (3, 3 * steps)
+    assert (run / rd.METRICS).read_text() == (whole / rd.METRICS).read_text()
+    assert not checkpoint_path(cfg).exists()  # removed once the run is whole
+
+
+def test_a_checkpoint_during_an_episode_is_refused(tmp_path):
+    _, run = _one("saves_mid_episode", "pendulum", tmp_path, episodes=1,
+                  env_steps=mt.task_info("pendulum").episode_steps)
+    assert "checkpoints.save was called during an episode (after 1 steps)" in rd.read_json(
+        run / rd.FAILED)["error"]

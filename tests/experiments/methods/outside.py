@@ -93,3 +93,55 @@ class Offers:
 
 def offers(task):
     return Offers(task)
+
+
+class Resumable:
+    """A learner that checkpoints after every episode: its "policy" is a constant input, the
+    mean of the costs it saw; with the file named by DACPH_TEST_INTERRUPT present it stops
+    (raises) after the episode given in that file, as a killed run would."""
+
+    def __init__(self, task):
+        self.task = task
+
+    def learn(self, make_env, budget, seed, checkpoints):
+        import os
+        from pathlib import Path
+
+        state = checkpoints.load() or {"episodes": 0, "costs": [],
+                                       "rng": np.random.default_rng(seed)}
+        stop = Path(os.environ.get("DACPH_TEST_INTERRUPT", "/nonexistent"))
+        env = make_env()
+        rng = state["rng"]
+        while state["episodes"] < budget.episodes:
+            obs, info = env.reset()
+            done, cost = False, 0.0
+            while not done:
+                u = np.asarray(info["next_u_lhs"]) + rng.normal(0.0, 0.1, self.task.n_inputs)
+                obs, r, term, trunc, info = env.step(u)
+                cost += info["cost"]
+                done = term or trunc
+            state["episodes"] += 1
+            state["costs"].append(cost)
+            checkpoints.save(state)
+            if stop.is_file() and state["episodes"] == int(stop.read_text()):
+                raise RuntimeError("interrupted")
+        self.state = state
+        return Constant(0.0, (self.task.n_inputs,))
+
+
+def resumable(task):
+    return Resumable(task)
+
+
+class SavesMidEpisode(Resumable):
+    """Checkpoints in the middle of its first episode."""
+
+    def learn(self, make_env, budget, seed, checkpoints):
+        env = make_env()
+        obs, info = env.reset()
+        env.step(np.asarray(info["next_u_lhs"]))
+        checkpoints.save({})
+
+
+def saves_mid_episode(task):
+    return SavesMidEpisode(task)
