@@ -74,7 +74,8 @@ def seed_groups(cfgs: Sequence[TrainConfig], workers: int, *, max_size: int | No
     Runs that can share a batch (``batchable``, equal ``batch_key``) are cut into batches of
     S seeds, S = ceil(learned runs / ``workers``) capped at ``max_size``: so many batches that
     every worker has one (a batch of S seeds is faster than its seeds one after another, not
-    than S workers side by side). Everything else is a group of one."""
+    than S workers side by side); then some are cut in two where that shortens the longest
+    worker's share (:func:`_balanced`). Everything else is a group of one."""
     learned = [i for i, c in enumerate(cfgs) if batchable(c)]
     size = max(1, math.ceil(len(learned) / max(int(workers), 1)))
     if max_size is not None:
@@ -82,16 +83,46 @@ def seed_groups(cfgs: Sequence[TrainConfig], workers: int, *, max_size: int | No
     by_key: dict[str, list[int]] = {}
     for i in learned:
         by_key.setdefault(batch_key(cfgs[i]), []).append(i)
-    groups: dict[int, list[int]] = {}
+    batches = []
     for members in by_key.values():
         n_batches = math.ceil(len(members) / size)
-        for b in range(n_batches):  # as even as they go: 5 seeds in 2 batches are 3 + 2
-            part = members[b::n_batches]
-            groups[part[0]] = part
+        # as even as they go: 5 seeds in 2 batches are 3 + 2
+        batches += [members[b::n_batches] for b in range(n_batches)]
+    groups = {part[0]: part for part in _balanced(batches, max(int(workers), 1))}
     for i, c in enumerate(cfgs):
         if i not in learned:
             groups[i] = [i]
     return [groups[i] for i in sorted(groups)]
+
+
+def _makespan(batches: list[list[int]], workers: int) -> float:
+    """The longest worker's share when ``batches`` go to ``workers`` longest first, a batch of
+    S seeds costing 1 + S (its fixed part, validation and process start, about one seed's
+    share: on the quick compare a batch of 3 pendulum seeds took 2.0x one seed alone)."""
+    loads = [0.0] * workers
+    for cost in sorted((1.0 + len(b) for b in batches), reverse=True):
+        loads[loads.index(min(loads))] += cost
+    return max(loads)
+
+
+def _balanced(batches: list[list[int]], workers: int) -> list[list[int]]:
+    """``batches`` with some cut in two (as even as they go) while that shortens the longest
+    worker's share (:func:`_makespan`): 3 methods of 3 seeds on 2 workers are batches of
+    3, 3, 2 and 1 (a share of 3 + 2 seeds) rather than 3, 3 and 3 (3 + 3)."""
+    batches = [list(b) for b in batches]
+    best = _makespan(batches, workers)
+    while True:
+        trials = []
+        for j, b in enumerate(batches):
+            if len(b) > 1:
+                cut = batches[:j] + [b[0::2], b[1::2]] + batches[j + 1:]
+                trials.append((_makespan(cut, workers), j, cut))
+        if not trials:
+            return batches
+        span, _, cut = min(trials, key=lambda t: (t[0], t[1]))
+        if span >= best - 1e-9:
+            return batches
+        best, batches = span, cut
 
 
 def protocol_groups(cfgs: Sequence[TrainConfig], *, sequential: bool, backend: str,

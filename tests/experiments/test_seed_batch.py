@@ -108,12 +108,13 @@ def test_a_batch_refuses_runs_it_cannot_train_together(tmp_path):
 
 def test_seed_groups_give_every_worker_a_batch():
     """Batches of S = ceil(learned runs / workers) seeds of one method at most, as even as
-    they go; every config in one group; a baseline (one run per task) alone."""
+    they go, some cut in two where that shortens the longest worker's share (a batch of S
+    seeds costing 1 + S); every config in one group; a baseline (one run per task) alone."""
     cfgs = CompareConfig(task="pendulum", quick=True, seeds=5).train_configs()
     methods = [c.method for c in cfgs]
     fixed = ("lhs", "oracle", "pd", "lqr")  # deterministic: one run per task
     assert [methods.count(m) for m in fixed] == [1, 1, 1, 1]
-    for workers, sizes in ((1, [5, 5, 5]), (2, [5, 5, 5]), (4, [3, 3, 3, 2, 2, 2]),
+    for workers, sizes in ((1, [5, 5, 5]), (2, [5, 5, 3, 2]), (4, [3, 3, 2, 2, 2, 2, 1]),
                            (8, [2] * 6 + [1] * 3), (15, [1] * 15)):
         groups = seed_groups(cfgs, workers)
         assert sorted(i for g in groups for i in g) == list(range(len(cfgs)))
@@ -121,6 +122,16 @@ def test_seed_groups_give_every_worker_a_batch():
         learned = [g for g in groups if cfgs[g[0]].method not in fixed]
         assert sorted((len(g) for g in learned), reverse=True) == sizes, workers
         assert len(groups) - len(learned) == len(fixed)
+
+
+def test_three_methods_of_three_seeds_on_two_workers_share_them_evenly():
+    """The quick compare's 9 learned runs on 2 cores: batches of 3, 3, 2 and 1 seeds (shares of
+    3 + 2 and 3 + 1 seeds, with a batch's fixed part), not 3, 3 and 3 (one worker 3 + 3, the
+    other 3 and then idle)."""
+    cfgs = CompareConfig(task="pendulum", quick=True).train_configs()
+    learned = [g for g in seed_groups(cfgs, 2) if cfgs[g[0]].method in ("dac", "e2e", "residual")]
+    assert sorted(len(g) for g in learned) == [1, 2, 3, 3]
+    assert sorted(cfgs[i].seed for g in learned if cfgs[g[0]].method == "dac" for i in g) == [0, 1, 2]
 
 
 def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tmp_path):
