@@ -62,7 +62,7 @@ full: install
 # running only its own tests; writes runs/mutate/report.md. Not part of `make test` (hours on
 # 2 cores; a second call re-runs only what changed). GROUPS: some of stats fast components
 # dacph tasks evaluate; SAMPLE=K: K mutants of each module, a seeded draw.
-GROUPS ?= stats fast components dacph tasks evaluate
+GROUPS ?= stats fast components dacph tasks evaluate score
 SAMPLE ?=
 mutate: install
 	$(BIN)/python -c "import mutmut" 2>/dev/null || $(BIN)/pip install -q -e ".[test,mutate]"

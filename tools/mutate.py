@@ -61,6 +61,10 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
               ["tests/envs/test_task_costs.py", "tests/envs/test_golden.py"]),
     "evaluate": (["experiments/evaluate.py"],
                  ["tests/experiments/test_batched_eval.py"]),
+    # the scoring of outside methods: loading, the public contract, checks, budget, checkpoints,
+    # and the anchored score
+    "score": (["experiments/methods.py", "envs/public.py", "experiments/anchored.py"],
+              ["tests/experiments/test_score.py", "tests/experiments/test_anchored.py"]),
 }
 
 #: mutmut's exit codes (mutmut.stats.status_by_exit_code), in the words of the report
@@ -75,7 +79,7 @@ class Args:
     """Mutation testing of the core (docs/mutation.md)."""
 
     groups: list[str] = field(default_factory=lambda: list(GROUPS))
-    """the groups to run, of: stats fast components dacph tasks evaluate"""
+    """the groups to run, of: stats fast components dacph tasks evaluate score"""
     max_children: int = 2
     """mutants tested at once"""
     sample: int | None = None
