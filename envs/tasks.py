@@ -272,36 +272,12 @@ class Task(ABC):
             terms["port"] = -w.port * float(e_pi @ e_pi)
         return terms
 
-    def reward_terms_batch(self, *, e_q, e_p, u, e_pi, constraint, squares=None
-                           ) -> dict[str, np.ndarray]:
-        """:meth:`reward_terms` of every row: (N, ...) arrays in, a dict of (N,) arrays out;
-        ``constraint`` is f(q) of every row, ``squares`` as in :meth:`step_cost_batch`."""
-        w, terms, rowdot = self.w, {}, _rowdot
-        sq_q, sq_p, sq_u = squares_batch(e_q, e_p, u) if squares is None else squares
-        if self.reward_mode == "tolerance":
-            return {"tolerance": self._tolerance(_state_cost_batch(w, e_q, e_p, u, constraint,
-                                                                   squares))}
-        if self.reward_mode == "tolerance_effort":
-            return {"tolerance": self._tolerance(_state_cost_batch(self._w_state, e_q, e_p, u,
-                                                                   constraint, squares)),
-                    "effort": -w.u * sq_u}
-        if self.reward_mode == "alive":
-            terms["alive"] = np.ones(len(e_q))
-        if self.reward_mode != "port":
-            terms["position"] = -w.q * sq_q
-            terms["momentum"] = -w.p * sq_p
-            terms["effort"] = -w.u * sq_u
-            terms["constraint"] = -w.constraint * constraint
-        if self.reward_mode in ("port", "both"):
-            terms["port"] = -w.port * rowdot(e_pi)
-        return terms
-
     def score_batch(self, Q, *, e_q, e_p, u, e_pi) -> tuple[dict, np.ndarray, np.ndarray,
                                                               np.ndarray, np.ndarray]:
         """One step of every row scored from one product of its squares: (reward terms, their
-        sum, the evaluation cost, f(q), fallen). Equal to :meth:`reward_terms_batch`,
-        :meth:`step_cost_batch` and :meth:`assess_batch` to rounding; the terms, cost and f
-        are columns of one new array."""
+        sum, the evaluation cost, f(q), fallen). Row by row :meth:`reward_terms`,
+        :meth:`step_cost` and :meth:`assess` to rounding (tests/envs/test_task_costs.py); the
+        terms, cost and f are columns of one new array."""
         a = np.abs(Q if self._all_dofs else Q[:, self.dofs])
         limits = self._row_limits.get(a.shape)
         if limits is None:  # the limits as arrays of a's shape: a broadcast costs a clip's time

@@ -202,3 +202,31 @@ def test_a_tolerance_with_a_slope_at_zero_charges_a_small_offset_more(sigmoid):
     assert tol(other, edge) == pytest.approx(0.1) and tol(gauss, edge) == pytest.approx(0.1)
     with pytest.raises(ValueError, match="unknown tolerance_sigmoid 'box'; accepted"):
         envs.make("cartpole", reward="tolerance", tolerance_sigmoid="box")
+
+
+@pytest.mark.parametrize("reward", ["state", "port", "both", "tolerance", "tolerance_effort", "alive"])
+@pytest.mark.parametrize("name", ["pendulum-hard", "cartpole", "arm2-track", "chain3-reach"])
+def test_the_step_score_is_the_per_row_reward_cost_and_limits(name, reward):
+    """Task.score_batch (the control loop's one product of squares) against the per-row
+    formulas (reward_terms, step_cost, assess), on rows inside, on and beyond the limits."""
+    env = envs.make(name, reward=reward).unwrapped
+    task, nu = env.task, env.action_space.shape[0]
+    rng = np.random.default_rng(7)
+    N, n = 64, task.n
+    lim = np.ones(n)
+    lim[task.dofs] = task.fall_limit
+    Q = rng.uniform(-1.3, 1.3, size=(N, n)) * lim
+    e_q, e_p, e_pi = (rng.normal(size=(N, n)) for _ in range(3))
+    u = rng.normal(size=(N, nu))
+    terms, reward_sum, cost, f, fallen = task.score_batch(Q, e_q=e_q, e_p=e_p, u=u, e_pi=e_pi)
+    assert (f > 0).any() and (f == 0).any()  # rows beyond the soft limit and inside it
+    for i in range(N):
+        f_i, fallen_i = task.assess(Q[i])
+        want = task.reward_terms(e_q=e_q[i], e_p=e_p[i], u=u[i], q=Q[i], e_pi=e_pi[i])
+        assert set(terms) == set(want)
+        for k, v in want.items():
+            assert terms[k][i] == pytest.approx(v, rel=1e-12, abs=1e-12), k
+        assert reward_sum[i] == pytest.approx(sum(want.values()), rel=1e-12, abs=1e-12)
+        assert f[i] == pytest.approx(f_i, rel=1e-12, abs=1e-15) and fallen[i] == fallen_i
+        assert cost[i] == pytest.approx(task.step_cost(e_q=e_q[i], e_p=e_p[i], u=u[i],
+                                                       constraint=f_i), rel=1e-12)
