@@ -11,14 +11,37 @@ import envs
 from experiments import leaderboard as lb
 from experiments import methods as mt
 from experiments import rundirs as rd
+from experiments import evaluate as ev
 from experiments.cli import main
+from experiments.files import read_csv
 from experiments.score import ScoreConfig, plan, score_job
 
 OUTSIDE = Path(__file__).parent / "methods" / "outside.py"
 
 
+#: evaluation states of the runs below that check a run's numbers, not the 50-state default
+#: (test_one_tasks_failure_leaves_the_others_and_exits_1 scores on all 50 through the command
+#: line); their costs are checked state by state against leaderboard/states/
+EVAL = 4
+
+
 def spec(factory: str) -> str:
     return f"{OUTSIDE}:{factory}"
+
+
+def _committed(task_id: str, method: str, n: int = EVAL) -> list[float]:
+    """The committed per-state costs of ``method`` (lhs or oracle) on the first ``n``
+    evaluation states of ``task_id``."""
+    states = lb.reference_states(task_id)
+    seeds = list(states)[:n]
+    assert seeds == ev.eval_seeds(n)
+    return [states[s][method] for s in seeds]
+
+
+def _costs(cfg, run: Path) -> tuple[list[float], list[float]]:
+    """The per-state costs of a run's eval.csv: (the method's, the oracle reference's)."""
+    own, oracle = ev.split_eval_rows(cfg.method, read_csv(run / rd.EVAL))
+    return [float(r["cost"]) for r in own], [float(r["cost"]) for r in oracle]
 
 
 def _one(factory: str, task: str, out: Path, **changes):
@@ -31,14 +54,17 @@ def _one(factory: str, task: str, out: Path, **changes):
 
 
 def test_a_controller_that_follows_the_lhs_law_scores_as_lhs(tmp_path):
-    """Its rows are the committed lhs reference's, and `dacph eval` of its run gives them
-    again."""
-    cfg, run = _one("make", "pendulum-hard", tmp_path)
+    """Its rows are the committed lhs reference's, state by state (on the first evaluation
+    states), and `dacph eval` of its run gives them again."""
+    cfg, run = _one("make", "pendulum-hard", tmp_path, eval_episodes=EVAL)
     s = rd.read_json(run / rd.SUMMARY)
-    ref = lb.references()["pendulum-hard-v1"]
     assert s["kind"] == "controller" and s["select"] == "controller"
-    assert s["eval_cost_mean"] == pytest.approx(ref["lhs"], rel=1e-12)
-    assert s["oracle_cost_mean"] == pytest.approx(ref["oracle"], rel=1e-12)
+    assert s["eval_seeds"] == ev.eval_seeds(EVAL)
+    lhs, oracle = _committed("pendulum-hard-v1", "lhs"), _committed("pendulum-hard-v1", "oracle")
+    own, ref = _costs(cfg, run)
+    assert own == pytest.approx(lhs, rel=1e-9) and ref == pytest.approx(oracle, rel=1e-9)
+    assert s["eval_cost_mean"] == pytest.approx(np.mean(lhs), rel=1e-9)
+    assert s["oracle_cost_mean"] == pytest.approx(np.mean(oracle), rel=1e-9)
     assert s["actions_clipped"]["rows"] == 0
     assert main(["eval", str(run)]) == 0
     again = rd.read_json(run / "evals" / "default" / rd.SUMMARY)
@@ -69,7 +95,7 @@ def test_bad_actions_and_budgets_are_refused_with_method_and_task(tmp_path, fact
 
 
 def test_actions_outside_the_space_are_clipped_and_counted(tmp_path):
-    _, run = _one("too_large", "pendulum", tmp_path)
+    _, run = _one("too_large", "pendulum", tmp_path, eval_episodes=EVAL)
     s = rd.read_json(run / rd.SUMMARY)
     assert s["actions_clipped"]["rows"] == s["actions_clipped"]["of"] > 0
     # clipped to the motor's limit: the input applied is the action space's bound
@@ -78,13 +104,15 @@ def test_actions_outside_the_space_are_clipped_and_counted(tmp_path):
 
 def test_a_learner_trains_on_the_training_design_and_is_selected_on_validation(tmp_path):
     cfg, run = _one("offers", "arm2-reach", tmp_path, episodes=2,
-                    env_steps=2 * mt.task_info("arm2-reach").episode_steps)
+                    env_steps=2 * mt.task_info("arm2-reach").episode_steps, eval_episodes=EVAL)
     s = rd.read_json(run / rd.SUMMARY)
     # the one episode ran its full length: the arms' training episodes do not end at a fall
     assert s["episodes"] == 1 and s["env_steps"] == envs.make("arm2-reach").unwrapped.max_steps
     assert s["select"] == "best" and s["candidates"] == 3 and s["selected_episode"] == 1
-    assert s["cost_ratio"] == pytest.approx(
-        lb.references()["arm2-reach-v1"]["lhs"] / lb.references()["arm2-reach-v1"]["oracle"])
+    # the selected policy is the lhs law: its costs are the committed lhs costs of these states
+    assert _costs(cfg, run)[0] == pytest.approx(_committed("arm2-reach-v1", "lhs"), rel=1e-9)
+    assert s["cost_ratio"] == pytest.approx(np.sum(_committed("arm2-reach-v1", "lhs")) / np.sum(
+        _committed("arm2-reach-v1", "oracle")), rel=1e-9)
     assert s["last_policy"]["cost_ratio"] > 5  # the zero input falls
     metrics = (run / rd.METRICS).read_text().splitlines()
     assert metrics[0].startswith("episode,env_steps,return,cost,length")
