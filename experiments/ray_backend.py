@@ -97,11 +97,13 @@ def connected(address: str | None, workers: int | None) -> Iterator[Any]:
             # machine. Ray's note that a local cluster gets token authentication is for people
             # who start clusters; this one lives and dies with this process.
             # Its workers run at this process's niceness, as the process pool's do: Ray's
-            # default of 15 starves the runs whenever anything else wants the cores.
+            # default of 15 starves the runs whenever anything else wants the cores. Ray adds
+            # worker_niceness to the niceness its processes inherit from this one, so 0 keeps
+            # this process's own.
             with _quiet("ray._private.authentication.authentication_token_setup"):
                 ray.init(address="local", num_cpus=workers or os.cpu_count() or 1,
                          include_dashboard=False, logging_level=logging.WARNING,
-                         _system_config={"worker_niceness": os.nice(0)})
+                         _system_config={"worker_niceness": 0})
     except Exception as e:  # noqa: BLE001 - ConnectionError, RuntimeError (auth), ...
         ray.shutdown()
         where = f"join the Ray cluster at --address {address}" if address else "start a local Ray"

@@ -129,15 +129,26 @@ def test_generalize_on_ray_gives_the_process_pools_grids(tmp_path):
         "dac", RANDOMIZED, "lhs", "oracle"}
 
 
+#: a driver, 3 steps nicer than pytest: it prints its niceness and its local Ray worker's
+NICE_DRIVER = """
+import json, os
+from experiments.ray_backend import connected
+with connected(None, 1) as ray:
+    worker = ray.get(ray.remote(lambda: os.nice(0)).remote())  # a lambda travels by value
+print(json.dumps([os.nice(0), worker, ray.is_initialized()]))
+"""
+
+
 def test_a_local_rays_workers_run_at_the_drivers_niceness():
     """Ray's workers default to niceness 15, which starves a run beside any other work; the
-    local Ray the backend starts runs them at the driver's own, as the process pool does."""
-    from experiments.ray_backend import connected
-
-    with connected(None, 1) as ray_:
-        niceness = ray_.remote(lambda: os.nice(0))  # a lambda travels by value
-        assert ray_.get(niceness.remote()) == os.nice(0)
-    assert not ray.is_initialized()
+    local Ray the backend starts runs them at the driver's own, as the process pool does. The
+    driver is a child made nicer than this process, so that a setting Ray adds to the niceness
+    it inherits shows as well as Ray's default."""
+    done = subprocess.run([sys.executable, "-c", NICE_DRIVER], preexec_fn=lambda: os.nice(3),
+                          capture_output=True, text=True, timeout=300, check=True)
+    driver, worker, initialized = json.loads(done.stdout.splitlines()[-1])
+    assert driver == min(os.nice(0) + 3, 19)
+    assert worker == driver and not initialized
 
 
 # ---------------------------------------------------------------------------- kill and retry
