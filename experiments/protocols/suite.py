@@ -36,7 +36,7 @@ from experiments import stats
 from experiments.checks import check_fields
 from experiments.files import atomic_write_text, csv_float, read_csv, write_csv, write_json
 from experiments.launch import launch
-from experiments.pool import backend_description
+from experiments.pool import backend_description, check_backend
 from experiments.protocols import compare as cmp
 from experiments.protocols.batch import protocol_groups, train_group_job
 from experiments.protocols.train import provenance, train_job
@@ -142,6 +142,13 @@ def run_suite(cfg: SuiteConfig) -> Path:
     t0 = time.perf_counter()
     check_fields(cfg, {"workers": 1, "record": 0, "bootstrap_reps": 20, "seeds": 1,
                        "first_seed": 0, "episodes": 1})
+    # a bad --backend or --address is refused now, not after every task's runs were validated
+    # (each builds its environments: seconds over the registry's tasks)
+    check_backend(cfg.backend, cfg.address)
+    if cfg.address is not None:
+        from experiments.ray_backend import check_reachable  # noqa: PLC0415
+
+        check_reachable(cfg.address)
     tasks = cfg.resolved_tasks()
     for m in cfg.methods:
         ev.check_method(m)
