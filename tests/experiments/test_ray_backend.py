@@ -97,11 +97,19 @@ def test_with_an_address_it_joins_a_running_cluster_and_leaves_it_running(tmp_pa
 
 
 # ---------------------------------------------------------------------------- local Ray
-def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path):
-    by = {}
-    for backend in ("process", "ray"):
-        run_compare(_compare(tmp_path / backend, backend))
-        by[backend] = json.loads((tmp_path / backend / "summary.json").read_text())
+@pytest.fixture(scope="module")
+def process_compare(tmp_path_factory) -> Path:
+    """The tiny compare on the process pool: what the Ray backend's compare must equal, and the
+    runs generalize evaluates (only read there: generalize writes to its own folder)."""
+    out = tmp_path_factory.mktemp("compare") / "process"
+    run_compare(_compare(out, "process"))
+    return out
+
+
+def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path, process_compare):
+    run_compare(_compare(tmp_path / "ray", "ray"))
+    by = {b: json.loads((folder / "summary.json").read_text())
+          for b, folder in (("process", process_compare), ("ray", tmp_path / "ray"))}
     assert not ray.is_initialized()  # the local Ray it started is shut down
     assert by["ray"]["ran_on"] == "a local Ray, 2 CPUs"
     assert by["process"]["ran_on"] == "2 worker processes"
@@ -109,24 +117,9 @@ def test_same_seeds_give_the_same_summary_on_either_backend(tmp_path):
     assert len(a) > 50 and "/iqm/cost_ratio/dac/point" in a
     assert a == b  # bit for bit: every IQM, CI bound, count and protocol field
     rows = {k: [{c: v for c, v in r.items() if c not in WALL_CLOCK}
-                for r in read_csv(tmp_path / k / "results.csv")] for k in by}
+                for r in read_csv(folder / "results.csv")]
+            for k, folder in (("process", process_compare), ("ray", tmp_path / "ray"))}
     assert rows["process"] == rows["ray"] and len(rows["ray"]) == 4
-
-
-def test_generalize_on_ray_gives_the_process_pools_grids(tmp_path):
-    """generalize trains its randomized runs and evaluates its grids on Ray with --backend ray
-    (one task per grid): the same rows as on the process pool, from the same runs."""
-    run_compare(_compare(tmp_path / "cmp", "process"))
-    rows = {}
-    for backend in ("process", "ray"):
-        run_generalize(GeneralizeConfig(runs=tmp_path / "cmp", out=tmp_path / f"gen-{backend}",
-                                        conditions=("gains_fast", "delay_1"), workers=2,
-                                        backend=backend, progress=False, bootstrap_reps=50))
-        rows[backend] = read_csv(tmp_path / f"gen-{backend}" / "results.csv")
-        assert len(list((tmp_path / f"gen-{backend}" / "evals").glob("*.json"))) == 6
-    assert not ray.is_initialized()
-    assert rows["process"] == rows["ray"] and {r["method"] for r in rows["ray"]} == {
-        "dac", RANDOMIZED, "lhs", "oracle"}
 
 
 #: a driver, 3 steps nicer than pytest: it prints its niceness and its local Ray worker's
@@ -173,53 +166,86 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the_end(tmp_path):
-    """SIGKILL the worker of one run after its first checkpoint; Ray runs the task again, the
-    job resumes the run directory, and the run ends with the rows of an uninterrupted twin. A
-    third run that raises (its place holds a stray file) is reported after the others ended."""
-    base = dict(task="pendulum", method="dac", seed=3, episodes=3, out=tmp_path, sac=TINY_SAC,
-                checkpoint_every=1, keep_checkpoints=10, curve_eval_episodes=2, eval_episodes=2,
-                record_episodes=0, progress=False)
-    victim, twin = TrainConfig(name="victim", **base), TrainConfig(name="twin", **base)
-    broken = TrainConfig(name="broken", **(base | dict(method="lhs")))
-    (tmp_path / "broken").mkdir()
-    (tmp_path / "broken" / "notes.txt").write_text("not a run")
-    run = tmp_path / "victim"
-    first = checkpoint_path(run, 1)
-    seen: dict = {}
+# ---------------------------------------------------------------------------- one local Ray
+@pytest.fixture(scope="class")
+def local_ray():
+    """The backend's own local Ray of 2 CPUs (``connected(None, 2)``), running in this process
+    for the tests of one class."""
+    from experiments.ray_backend import connected  # noqa: PLC0415
 
-    def kill_after_first_checkpoint():
-        deadline = time.monotonic() + 600  # a loaded machine starts Ray slowly
-        while time.monotonic() < deadline and not first.exists():
-            time.sleep(0.005)
-        pids = _ray_task_pids("victim")
-        seen.update(pids=pids, ckpt=first.stat(), finished=rd.is_finished(run),
-                    rows=len(read_csv(run / rd.METRICS)))
-        for pid in pids:
-            os.kill(pid, signal.SIGKILL)
+    with connected(None, 2) as ray_:
+        yield ray_
+    assert not ray.is_initialized()
 
-    killer = threading.Thread(target=kill_after_first_checkpoint, daemon=True)
-    killer.start()
-    with pytest.raises(RuntimeError) as failed:
-        run_all([victim, twin, broken], train_job, workers=2, progress=False, backend="ray")
-    killer.join(timeout=5)
-    msg = str(failed.value)
-    assert msg.startswith("1 of 3 runs failed") and "broken: RunDirError" in msg
-    assert "victim" not in msg and "twin" not in msg
 
-    assert len(seen["pids"]) == 1, "the victim's Ray worker was not found"
-    assert not _alive(seen["pids"][0])
-    assert not seen["finished"] and seen["rows"] < 3  # killed mid-run
-    assert rd.is_finished(run) and rd.is_finished(tmp_path / "twin")  # kept on disk
-    # resumed, not restarted: episode 1's checkpoint is the killed worker's file, untouched
-    after = first.stat()
-    assert (after.st_ino, after.st_mtime_ns) == (seen["ckpt"].st_ino, seen["ckpt"].st_mtime_ns)
-    # and the resumed run equals its uninterrupted twin (wall-clock columns aside)
-    rows = {n: [{k: v for k, v in r.items() if k not in WALL_CLOCK}
-                for r in read_csv(tmp_path / n / rd.METRICS)] for n in ("victim", "twin")}
-    assert rows["victim"] == rows["twin"] and len(rows["victim"]) == 3
-    summary = {n: _results(rd.read_json(tmp_path / n / rd.SUMMARY)) for n in ("victim", "twin")}
-    assert summary["victim"] == summary["twin"]
+class TestOnOneLocalRay:
+    """Tests whose runs go to a Ray already running in this process (``local_ray``, started
+    once for the class): ``--backend ray`` uses it as it is, its workers warm from one test to
+    the next. Starting and stopping a local Ray is the business of the tests above."""
+
+    def test_generalize_on_ray_gives_the_process_pools_grids(self, tmp_path, process_compare,
+                                                               local_ray):
+        """generalize trains its randomized runs and evaluates its grids on Ray with --backend
+        ray (one task per grid): the same rows as on the process pool, from the same runs."""
+        rows = {}
+        for backend in ("process", "ray"):
+            run_generalize(GeneralizeConfig(runs=process_compare, out=tmp_path / f"gen-{backend}",
+                                            conditions=("gains_fast", "delay_1"), workers=2,
+                                            backend=backend, progress=False, bootstrap_reps=50))
+            rows[backend] = read_csv(tmp_path / f"gen-{backend}" / "results.csv")
+            assert len(list((tmp_path / f"gen-{backend}" / "evals").glob("*.json"))) == 6
+        assert ray.is_initialized()  # the Ray it found running is left as it was
+        assert rows["process"] == rows["ray"] and {r["method"] for r in rows["ray"]} == {
+            "dac", RANDOMIZED, "lhs", "oracle"}
+
+    def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the_end(
+            self, tmp_path, local_ray):
+        """SIGKILL the worker of one run after its first checkpoint; Ray runs the task again, the
+        job resumes the run directory, and the run ends with the rows of an uninterrupted twin. A
+        third run that raises (its place holds a stray file) is reported after the others ended."""
+        base = dict(task="pendulum", method="dac", seed=3, episodes=3, out=tmp_path, sac=TINY_SAC,
+                    checkpoint_every=1, keep_checkpoints=10, curve_eval_episodes=2, eval_episodes=2,
+                    record_episodes=0, progress=False)
+        victim, twin = TrainConfig(name="victim", **base), TrainConfig(name="twin", **base)
+        broken = TrainConfig(name="broken", **(base | dict(method="lhs")))
+        (tmp_path / "broken").mkdir()
+        (tmp_path / "broken" / "notes.txt").write_text("not a run")
+        run = tmp_path / "victim"
+        first = checkpoint_path(run, 1)
+        seen: dict = {}
+
+        def kill_after_first_checkpoint():
+            deadline = time.monotonic() + 600  # a loaded machine starts Ray slowly
+            while time.monotonic() < deadline and not first.exists():
+                time.sleep(0.005)
+            pids = _ray_task_pids("victim")
+            seen.update(pids=pids, ckpt=first.stat(), finished=rd.is_finished(run),
+                        rows=len(read_csv(run / rd.METRICS)))
+            for pid in pids:
+                os.kill(pid, signal.SIGKILL)
+
+        killer = threading.Thread(target=kill_after_first_checkpoint, daemon=True)
+        killer.start()
+        with pytest.raises(RuntimeError) as failed:
+            run_all([victim, twin, broken], train_job, workers=2, progress=False, backend="ray")
+        killer.join(timeout=5)
+        msg = str(failed.value)
+        assert msg.startswith("1 of 3 runs failed") and "broken: RunDirError" in msg
+        assert "victim" not in msg and "twin" not in msg
+
+        assert len(seen["pids"]) == 1, "the victim's Ray worker was not found"
+        assert not _alive(seen["pids"][0])
+        assert not seen["finished"] and seen["rows"] < 3  # killed mid-run
+        assert rd.is_finished(run) and rd.is_finished(tmp_path / "twin")  # kept on disk
+        # resumed, not restarted: episode 1's checkpoint is the killed worker's file, untouched
+        after = first.stat()
+        assert (after.st_ino, after.st_mtime_ns) == (seen["ckpt"].st_ino, seen["ckpt"].st_mtime_ns)
+        # and the resumed run equals its uninterrupted twin (wall-clock columns aside)
+        rows = {n: [{k: v for k, v in r.items() if k not in WALL_CLOCK}
+                    for r in read_csv(tmp_path / n / rd.METRICS)] for n in ("victim", "twin")}
+        assert rows["victim"] == rows["twin"] and len(rows["victim"]) == 3
+        summary = {n: _results(rd.read_json(tmp_path / n / rd.SUMMARY)) for n in ("victim", "twin")}
+        assert summary["victim"] == summary["twin"]
 
 
 # ---------------------------------------------------------------------------- bad input
