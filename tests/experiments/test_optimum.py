@@ -21,7 +21,9 @@ def test_box_qp_is_the_brute_force_minimum():
         x, _ = op._box_qp(H, g, lo, hi, np.zeros(3))
         f = lambda z: 0.5 * z @ H @ z + g @ z  # noqa: E731
         grid = np.linspace(0, 1, 41)
-        best = min(f(lo + (hi - lo) * np.array(p)) for p in itertools.product(grid, repeat=3))
+        # every point of the 41^3 grid over the box, one a row, and f at each, as one array
+        Z = lo + (hi - lo) * np.array(list(itertools.product(grid, repeat=3)))
+        best = (0.5 * np.einsum("ni,ij,nj->n", Z, H, Z) + Z @ g).min()
         assert f(x) <= best + 1e-9
         assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
 
