@@ -234,7 +234,7 @@ def test_runs_from_reads_a_compares_runs_of_the_same_configuration(tmp_path):
 
     cmp_out, out = tmp_path / "cmp", tmp_path / "hyp"
     run_compare(CompareConfig(task="pendulum", out=cmp_out, quick=True, first_seed=11, seeds=1,
-                              methods=("dac", "e2e", "oracle"), episodes=1, sac=TINY_SAC,
+                              methods=("dac", "e2e"), episodes=1, sac=TINY_SAC,
                               record=0, workers=2, progress=False, bootstrap_reps=50))
     run_hypotheses(HypothesesConfig(out=out, experiments=("h1",), tasks=("pendulum",),
                                     first_seed=11, seeds=2, episodes=1, sac=TINY_SAC, quick=True,
