@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import envs
+from experiments import evaluate as ev
 from experiments import leaderboard as lb
 from experiments import methods as mt
 from experiments import rundirs as rd
-from experiments import evaluate as ev
 from experiments.cli import main
 from experiments.files import read_csv
 from experiments.score import ScoreConfig, plan, score_job
