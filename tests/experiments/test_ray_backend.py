@@ -67,11 +67,13 @@ def test_with_an_address_it_joins_a_running_cluster_and_leaves_it_running(tmp_pa
     port = _free_port()
     # the head without token authentication: a driver given an address sends Ray's token only
     # when RAY_AUTH_MODE=token was set before it imported Ray (README), which a test cannot
-    # arrange for the process it runs in
+    # arrange for the process it runs in; its workers at this process's niceness (ray start's
+    # default of 15 left the run waiting on the other xdist worker for over a minute)
     head = subprocess.Popen([str(Path(sys.executable).parent / "ray"), "start", "--head",
                              f"--port={port}", "--num-cpus=1", "--include-dashboard=false",
                              "--disable-usage-stats", "--block"],
-                            env=os.environ | {"RAY_AUTH_MODE": "disabled"},
+                            env=os.environ | {"RAY_AUTH_MODE": "disabled",
+                                              "RAY_worker_niceness": "0"},
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
