@@ -13,17 +13,18 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 
 
-#: the longest test files, longest first (summed test time on 2 workers, the machine otherwise
-#: quiet, of 769 s: Ray backend 196 s (its workers at Ray's default niceness of 15), score 109 s,
-#: hypotheses 65 s, train 50 s, suite 41 s, batched eval 37 s, generalize 36 s, seed batch 30 s,
-#: paper and compare 27 s, registry 26 s, optimum 23 s). ``--dist loadfile`` hands files to the
-#: workers in collection order, and with these last in the alphabet one worker ran on alone at
-#: the end: given first, the short files fill the gaps (longest first scheduling).
-LONGEST_FIRST = ("experiments/test_ray_backend.py", "experiments/test_score.py",
-                 "experiments/test_hypotheses.py", "experiments/test_train.py",
-                 "experiments/test_suite.py", "experiments/test_batched_eval.py",
-                 "experiments/test_generalize.py", "experiments/test_seed_batch.py",
-                 "experiments/test_paper_compare.py", "envs/test_registry.py",
+#: the longest test files, longest first (summed test time of one run of make test's pytest on
+#: 2 workers, 1,241 s in all and 657 s wall, beside other work that kept the 2 cores' load at
+#: about 5: Ray backend 267 s (102 s of it the cluster test, 11 s alone), hypotheses 175 s,
+#: suite 111 s, score 102 s, train 96 s, paper and compare 56 s, seed batch 53 s, registry
+#: 52 s, generalize 38 s, batched eval 38 s, optimum 26 s). ``--dist loadfile`` hands files to
+#: the workers in collection order, and with these last in the alphabet one worker ran on alone
+#: at the end: given first, the short files fill the gaps (longest first scheduling).
+LONGEST_FIRST = ("experiments/test_ray_backend.py", "experiments/test_hypotheses.py",
+                 "experiments/test_suite.py", "experiments/test_score.py",
+                 "experiments/test_train.py", "experiments/test_paper_compare.py",
+                 "experiments/test_seed_batch.py", "envs/test_registry.py",
+                 "experiments/test_generalize.py", "experiments/test_batched_eval.py",
                  "experiments/test_optimum.py")
 
 
