@@ -37,7 +37,8 @@ import tyro
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "runs" / "mutate"
 EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
-PACKAGES = ("dacph", "envs", "agents", "experiments", "assets")
+#: the folders mutmut copies for the tests to import (and the leaderboard data they read)
+PACKAGES = ("dacph", "envs", "agents", "experiments", "assets", "leaderboard")
 
 #: group -> (the files it mutates, the pytest arguments that select its tests)
 GROUPS: dict[str, tuple[list[str], list[str]]] = {
@@ -58,7 +59,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "dacph": (["dacph/*"],
               ["tests/dacph/", "tests/envs/test_golden.py"]),  # with test_dacph_mutants.py
     "tasks": (["envs/tasks.py", "envs/registry.py"],
-              ["tests/envs/test_task_costs.py", "tests/envs/test_golden.py"]),
+              ["tests/envs/test_task_costs.py", "tests/envs/test_golden.py",
+               "tests/envs/test_registry.py"]),
     "evaluate": (["experiments/evaluate.py"],
                  ["tests/experiments/test_batched_eval.py"]),
     # the scoring of outside methods: loading, the public contract, checks, budget, checkpoints,

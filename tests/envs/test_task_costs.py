@@ -1,4 +1,6 @@
 """The task's evaluation cost, the boundary cost and the bounded reward, on every registered task."""
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -216,6 +218,7 @@ def test_the_step_score_is_the_per_row_reward_cost_and_limits(name, reward):
     lim = np.ones(n)
     lim[task.dofs] = task.fall_limit
     Q = rng.uniform(-1.3, 1.3, size=(N, n)) * lim
+    Q[0, task.dofs] = task.fall_limit  # exactly at the limit: not fallen (|q| > limit falls)
     e_q, e_p, e_pi = (rng.normal(size=(N, n)) for _ in range(3))
     u = rng.normal(size=(N, nu))
     terms, reward_sum, cost, f, fallen = task.score_batch(Q, e_q=e_q, e_p=e_p, u=u, e_pi=e_pi)
@@ -230,3 +233,49 @@ def test_the_step_score_is_the_per_row_reward_cost_and_limits(name, reward):
         assert f[i] == pytest.approx(f_i, rel=1e-12, abs=1e-15) and fallen[i] == fallen_i
         assert cost[i] == pytest.approx(task.step_cost(e_q=e_q[i], e_p=e_p[i], u=u[i],
                                                        constraint=f_i), rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["pendulum", "cartpole", "arm2-reach", "chain3-reach"])
+def test_box_states_span_the_hard_limit_box(name):
+    """The rest states the holding effort is taken over: inside the box, with every corner of
+    the limited dofs and each of them alone at +-pi/2 and at +-its limit."""
+    task = envs.make(name).unwrapped.task
+    Q = task.box_states(np.random.default_rng(0), k=64)
+    lim = np.zeros(task.n)
+    lim[task.dofs] = task.fall_limit
+    assert Q.shape[1] == task.n and len(Q) > 64
+    assert np.all(np.abs(Q) <= lim + 1e-12)  # unlimited dofs at 0
+    rows = {tuple(np.round(q, 12)) for q in Q}
+    for signs in itertools.product((-1.0, 1.0), repeat=len(task.dofs)):
+        corner = np.zeros(task.n)
+        corner[task.dofs] = np.array(signs) * task.fall_limit
+        assert tuple(np.round(corner, 12)) in rows
+    for i in task.dofs:
+        for v in (min(np.pi / 2, lim[i]), lim[i]):
+            for sgn in (-1.0, 1.0):
+                q = np.zeros(task.n)
+                q[i] = sgn * v
+                assert tuple(np.round(q, 12)) in rows
+
+
+def test_overrides_merge_a_friction_dict_field_by_field_and_replace_the_rest():
+    from envs.registry import merge_overrides
+
+    base = {"friction": {"viscous": 0.1, "coulomb": 0.5}, "randomize": {"viscous": [0, 1]},
+            "gains": [1.0, 2.0]}
+    got = merge_overrides(base, {"friction": {"coulomb": 0.2}, "randomize": {"lag": [0, 1]},
+                                 "gains": [3.0, 4.0]})
+    assert got == {"friction": {"viscous": 0.1, "coulomb": 0.2}, "randomize": {"lag": [0, 1]},
+                   "gains": [3.0, 4.0]}
+    assert base["friction"] == {"viscous": 0.1, "coulomb": 0.5}  # the base is not changed
+    assert merge_overrides({"friction": "none"}, {"friction": {"coulomb": 0.2}}) == {
+        "friction": {"coulomb": 0.2}}
+    assert merge_overrides(base, None) == base
+
+
+def test_the_target_is_read_only():
+    """The loop holds the target without copies: writing into it in place is refused."""
+    task = envs.make("arm2-reach").unwrapped.task
+    task.set_target(np.array([0.3, -0.2]))
+    with pytest.raises(ValueError, match="read-only"):
+        task.q_d[0] = 1.0
