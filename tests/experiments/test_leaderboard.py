@@ -140,21 +140,22 @@ def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monk
     dropped into the optimum folder is in the next table."""
     from experiments import optimum
 
-    text = lb.markdown(reps=50)
-    row = next(x for x in text.splitlines() if x.startswith("| cartpole-hard-v1 |"))
-    assert "no optimum committed (leaderboard/optimum/cartpole-hard-v1.csv)" in row
-    swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-v1 |"))
-    assert "no tuned references (the floor) committed" in swing
-    folder = tmp_path / "optimum"
+    folder = tmp_path / "optimum"  # the committed optima but cartpole-hard's
     folder.mkdir()
     for p in optimum.OPTIMUM_DIR.glob("*.csv"):
-        (folder / p.name).write_text(p.read_text())
+        if p.name != "cartpole-hard-v1.csv":
+            (folder / p.name).write_text(p.read_text())
+    monkeypatch.setattr(optimum, "OPTIMUM_DIR", folder)
+    text = lb.markdown(reps=50)
+    row = next(x for x in text.splitlines() if x.startswith("| cartpole-hard-v1 |"))
+    assert f"no optimum committed ({folder / 'cartpole-hard-v1.csv'})" in row
+    swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-v1 |"))
+    assert "no tuned references (the floor) committed" in swing
     # a stand-in optimum for cartpole-hard on its 50 states: the tuned PD's own costs
     pd = json.loads((lb.ROOT / "baselines" / "cartpole-hard-v1.json").read_text())
     seeds, cost = pd["evaluation"]["seeds"], pd["evaluation"]["cost"]["pd"]
     (folder / "cartpole-hard-v1.csv").write_text("index,seed,cost\n" + "".join(
         f"{i},{s},{c!r}\n" for i, (s, c) in enumerate(zip(seeds, cost))))
-    monkeypatch.setattr(optimum, "OPTIMUM_DIR", folder)
     table = lb.rows()
     est = lb.anchored_estimates(table, ["cartpole-hard-v1"], ["pd"], reps=50)
     assert est["cartpole-hard-v1"]["score"]["pd"].point == pytest.approx(1.0)
