@@ -200,6 +200,22 @@ class TestOnOneLocalRay:
         assert rows["process"] == rows["ray"] and {r["method"] for r in rows["ray"]} == {
             "dac", RANDOMIZED, "lhs", "oracle"}
 
+    def test_score_on_ray_gives_the_process_pools_runs(self, tmp_path, local_ray):
+        """dacph score --backend ray: the same runs (eval.csv byte for byte) and the same
+        scores.csv as on the process pool, one Ray task a run."""
+        from experiments.score import ScoreConfig, run_score  # noqa: PLC0415
+
+        method = f"{Path(__file__).parent / 'methods' / 'outside.py'}:make"
+        out = {}
+        for backend in ("process", "ray"):
+            out[backend] = tmp_path / backend
+            run_score(ScoreConfig(method=method, tasks=("pendulum",), out=out[backend],
+                                  backend=backend, workers=2, progress=False, bootstrap_reps=50))
+        name = f"pendulum/runs/pendulum__outside/{rd.EVAL}"
+        assert (out["ray"] / name).read_bytes() == (out["process"] / name).read_bytes()
+        assert read_csv(out["ray"] / "scores.csv") == read_csv(out["process"] / "scores.csv")
+        assert ray.is_initialized()
+
     def test_a_killed_worker_is_retried_and_resumes_and_failures_are_reported_at_the_end(
             self, tmp_path, local_ray):
         """SIGKILL the worker of one run after its first checkpoint; Ray runs the task again, the
