@@ -162,7 +162,7 @@ def episode_metrics(rewards: list[float], infos: list[dict[str, Any]], *, termin
         rewards=np.asarray(rewards, float), costs=np.array([float(i["cost"]) for i in infos]),
         e_q=col("e_q"), e_pi=col("e_pi"), u=col("u"), u_oracle=col("u_oracle"),
         soft=np.array([bool(i["soft_violation"]) for i in infos]), terminated=terminated,
-        diverged=bool(infos[-1].get("diverged", False)) if infos else False,
+        diverged=bool(infos[-1].get("diverged", False)),  # an episode has at least one step
         control_period=control_period)
     if infos and "shield_intervened" in infos[0]:  # shield='cbf'
         out.update(shield_metrics(*(np.array([i[k] for i in infos]) for k in SHIELD_KEYS)))

@@ -62,7 +62,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
               ["tests/envs/test_task_costs.py", "tests/envs/test_golden.py",
                "tests/envs/test_registry.py"]),
     "evaluate": (["experiments/evaluate.py"],
-                 ["tests/experiments/test_batched_eval.py"]),
+                 ["tests/experiments/test_batched_eval.py", "tests/experiments/test_evaluate.py"]),
     # the scoring of outside methods: loading, the public contract, checks, budget, checkpoints,
     # and the anchored score
     "score": (["experiments/methods.py", "envs/public.py", "experiments/anchored.py"],
