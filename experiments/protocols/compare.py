@@ -136,11 +136,12 @@ class CompareConfig:
     """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
     other code or under another task design (their provenance.json differs); by default such a
     run is refused with the difference named."""
-    seed_batch: bool = False
-    """Train the seeds of a learned method in lockstep in one process, as many batches as there
-    are workers (experiments/protocols/batch.py; the same runs to float rounding over the first
-    episodes, parting later), instead of every seed in a process of its own (the default and
-    the reference path: on the quick compare batching measured no faster, docs/performance.md)."""
+    seed_batch: bool = True
+    """Train the seeds of a learned method in lockstep in one process, in batches balanced over
+    the workers (experiments/protocols/batch.py; the same runs to float rounding over the first
+    episodes, parting later; on the quick compare 0.57x the time of training every seed alone,
+    docs/performance.md). --no-seed-batch: every seed in a process of its own, the reference
+    path."""
 
     def resolved_seeds(self) -> int:
         return self.seeds if self.seeds is not None else (3 if self.quick else 10)

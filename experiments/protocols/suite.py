@@ -104,9 +104,9 @@ class SuiteConfig:
     """Reuse finished runs (and resume interrupted ones) in --out even when they were made by
     other code or under another task design (their provenance.json differs); by default such a
     run is refused with the difference named."""
-    seed_batch: bool = False
-    """Train the seeds of a learned method in lockstep as seed batches instead of every seed in a
-    process of its own (``dacph compare --seed-batch``)."""
+    seed_batch: bool = True
+    """Train the seeds of a learned method in lockstep as seed batches (``dacph compare``'s
+    default); --no-seed-batch: every seed in a process of its own, the reference path."""
 
     def resolved_tasks(self) -> tuple[str, ...]:
         known = ev.task_table()

@@ -135,15 +135,16 @@ def test_three_methods_of_three_seeds_on_two_workers_share_them_evenly():
 
 
 def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tmp_path):
-    """A tiny compare, batched (``seed_batch``) and sequential (the default): the same result table, row for
-    row, to float rounding; the baselines are one run each, standing for every seed."""
+    """A tiny compare, batched (``seed_batch``, the default) and sequential: the same result
+    table, row for row, to float rounding; the baselines are one run each, standing for every
+    seed."""
     base = CompareConfig(task="pendulum", quick=True, seeds=2, episodes=2, methods=("dac", "lhs"),
                          sac=replace(TINY_SAC), eval_episodes=2, record=0, bootstrap_reps=20,
                          workers=1, progress=False)
     from experiments.protocols.compare import run_compare  # noqa: PLC0415
 
     batched = run_compare(replace(base, out=tmp_path / "b", seed_batch=True))
-    sequential = run_compare(replace(base, out=tmp_path / "s"))
+    sequential = run_compare(replace(base, out=tmp_path / "s", seed_batch=False))
     rows = [read_csv(p.parent / "results.csv") for p in (batched, sequential)]
     assert [(r["method"], r["seed"]) for r in rows[0]] == [
         ("dac", "0"), ("dac", "1"), ("lhs", "0"), ("lhs", "1")]
@@ -154,3 +155,4 @@ def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tm
                   if p.is_dir() and not p.name.startswith(".")) == [
         "pendulum__dac__0", "pendulum__dac__1", "pendulum__lhs"]
     assert rd.read_json(tmp_path / "b" / "summary.json")["seed_batches"] is True
+    assert rd.read_json(tmp_path / "s" / "summary.json")["seed_batches"] is False
