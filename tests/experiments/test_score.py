@@ -188,7 +188,7 @@ def test_a_checkpointing_learner_resumes_where_it_was_interrupted(tmp_path, monk
     """A learner stopped after its second of three episodes, started again, goes on from its
     checkpoint: the same episodes (reset seeds, costs, env steps) as the run never stopped."""
     steps = mt.task_info("pendulum").episode_steps
-    changes = {"episodes": 3, "env_steps": 3 * steps}
+    changes = {"episodes": 3, "env_steps": 3 * steps, "eval_episodes": EVAL}
     _, whole = _one("resumable", "pendulum", tmp_path / "whole", **changes)
     stop = tmp_path / "stop"
     stop.write_text("2")
@@ -209,6 +209,6 @@ def test_a_checkpointing_learner_resumes_where_it_was_interrupted(tmp_path, monk
 
 def test_a_checkpoint_during_an_episode_is_refused(tmp_path):
     _, run = _one("saves_mid_episode", "pendulum", tmp_path, episodes=1,
-                  env_steps=mt.task_info("pendulum").episode_steps)
+                  env_steps=mt.task_info("pendulum").episode_steps, eval_episodes=EVAL)
     assert "checkpoints.save was called during an episode (after 1 steps)" in rd.read_json(
         run / rd.FAILED)["error"]
