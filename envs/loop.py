@@ -22,6 +22,7 @@ operator costs about twice as much; docs/performance.md).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from dacph import OracleBatch, Reference, lhs_input
