@@ -50,3 +50,18 @@ def test_learning_table_has_a_row_a_run_and_counts_the_settled():
     assert lines[3].split() == ["pendulum", "e2e", "15", "-", "-", "-", "-", "2.50", "88", "330"]
     assert lines[4].startswith("1/2 runs settled within 1.1x of the oracle's evaluation cost by "
                                "episode 15") and "on 50 states" in lines[4]
+
+
+def test_evaluate_runs_every_state_alone_when_each_keeps_its_trace():
+    """keep_traces = every seed: each episode runs on the env itself with its trajectory, and
+    no vector env is built (none would have a row left)."""
+    env = ev.make_env("pendulum", "oracle")
+    from agents import make_baseline  # noqa: PLC0415
+
+    seeds = ev.eval_seeds(2)
+    rolls = ev.evaluate(env, make_baseline("oracle"), seeds, keep_traces=2)
+    assert [r.seed for r in rolls] == seeds and all(r.qpos is not None for r in rolls)
+    batched = ev.evaluate(env, make_baseline("oracle"), seeds)
+    assert [r.metrics["cost"] for r in batched] == pytest.approx([r.metrics["cost"] for r in rolls],
+                                                                 rel=1e-12)
+    assert all(r.qpos is None for r in batched)
