@@ -66,7 +66,8 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     # the scoring of outside methods: loading, the public contract, checks, budget, checkpoints,
     # and the anchored score
     "score": (["experiments/methods.py", "envs/public.py", "experiments/anchored.py"],
-              ["tests/experiments/test_score.py", "tests/experiments/test_anchored.py"]),
+              ["tests/experiments/test_score.py", "tests/experiments/test_anchored.py",
+               "tests/envs/test_public.py", "tests/experiments/test_suite.py"]),
 }
 
 #: mutmut's exit codes (mutmut.stats.status_by_exit_code), in the words of the report
