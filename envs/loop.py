@@ -163,9 +163,9 @@ class ControlLoop:
         obs = self._observation(now)
         S.obs[rows] = obs[rows]
         N, mask = self.N, np.isin(self._all, rows)
-        violation, _ = task.assess_batch(now.q)
-        info = self._info(now, u=np.zeros(S.u_known.shape), pi=np.zeros((N, cfg.n)),
-                          e_pi=np.zeros((N, cfg.n)), terms={}, violation=violation,
+        u, zero = np.zeros(S.u_known.shape), np.zeros((N, cfg.n))
+        _, _, _, violation, _ = task.score_batch(now.q, e_q=now.e_q, e_p=now.e_p, u=u, e_pi=zero)
+        info = self._info(now, u=u, pi=zero, e_pi=zero.copy(), terms={}, violation=violation,
                           cost=np.zeros(N), diverged=np.zeros(N, bool), pi_c=now.pi_c.copy(),
                           u_star=now.u_star.copy())
         if not mask.all():

@@ -176,14 +176,6 @@ class Task(ABC):
         fallen = self.fall in ENDS_AT_FALL and bool((a > self.fall_limit).any())
         return float(excess @ excess), fallen
 
-    def assess_batch(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`assess` of every row of Q (N, n): f(q) (N,) and fallen (N,) bool."""
-        a = np.abs(Q if self._all_dofs else Q[:, self.dofs])
-        excess = np.maximum(a - self.soft_limit, 0.0)
-        fallen = ((a > self.fall_limit).any(axis=1) if self.fall in ENDS_AT_FALL
-                  else np.zeros(len(Q), bool))
-        return np.vecdot(excess, excess), fallen
-
     def set_holding_effort(self, u_sq: float) -> None:
         """The largest |u|^2 that holds the system at rest inside the hard limit (the
         environment computes it from the model's gravity; the boundary cost charges it)."""
@@ -244,11 +236,6 @@ class Task(ABC):
     def step_cost(self, *, e_q, e_p, u, constraint: float) -> float:
         """The task's evaluation cost of one step (the W-weighted state cost)."""
         return _state_cost(self.W, e_q, e_p, u, constraint)
-
-    def step_cost_batch(self, *, e_q, e_p, u, constraint, squares=None) -> np.ndarray:
-        """:meth:`step_cost` of every row: (N, ...) arrays in, (N,) out; ``squares``: the
-        rows' (|e_q|^2, |e_p|^2, |u|^2) if known (:func:`squares_batch`)."""
-        return _state_cost_batch(self.W, e_q, e_p, u, constraint, squares)
 
     # --- reward ----------------------------------------------------------------------------
     def reward_terms(self, *, e_q, e_p, u, q, e_pi, constraint: float | None = None
@@ -342,26 +329,11 @@ class Task(ABC):
 _STATE_TERMS = ("position", "momentum", "effort", "constraint")
 
 
-def _rowdot(x: np.ndarray) -> np.ndarray:
-    return np.vecdot(x, x)
-
-
 def _state_cost(w: RewardWeights, e_q, e_p, u, constraint: float) -> float:
     """w_q |e_q|^2 + w_p |e_p|^2 + w_u |u|^2 + w_c f(q): the evaluation cost on W, and the
     state cost the tolerance reward bounds on the training weights w."""
     return (w.q * float(e_q @ e_q) + w.p * float(e_p @ e_p) + w.u * float(u @ u)
             + w.constraint * constraint)
-
-
-def squares_batch(e_q, e_p, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(|e_q|^2, |e_p|^2, |u|^2) of every row: the squares that the cost and the reward share."""
-    return _rowdot(e_q), _rowdot(e_p), _rowdot(u)
-
-
-def _state_cost_batch(w: RewardWeights, e_q, e_p, u, constraint, squares=None) -> np.ndarray:
-    """:func:`_state_cost` of every row: (N, ...) arrays in, (N,) out."""
-    sq_q, sq_p, sq_u = squares_batch(e_q, e_p, u) if squares is None else squares
-    return w.q * sq_q + w.p * sq_p + w.u * sq_u + w.constraint * constraint
 
 
 class PendulumTask(Task):

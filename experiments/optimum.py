@@ -130,8 +130,8 @@ class _Problem:
         U the applied inputs (T, nu); a fall ends the episode with the boundary charge."""
         P = self.ph.momentum_batch(Q, V)
         e_q, e_p = Q - self.q_ref[:len(Q)], P - self.p_ref[:len(Q)]
-        violation, fallen = self.task.assess_batch(Q)
-        c = self.task.step_cost_batch(e_q=e_q, e_p=e_p, u=U, constraint=violation)
+        _, _, c, _, fallen = self.task.score_batch(Q, e_q=e_q, e_p=e_p, u=U,
+                                                   e_pi=np.zeros_like(e_q))  # the env's own cost
         if fallen.any():
             k = int(np.argmax(fallen))
             c = c.copy()
