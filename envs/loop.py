@@ -198,7 +198,7 @@ class ControlLoop:
         if self._shaping:
             u_cmd = self._command(prev, a, idx)
         elif self._residual:
-            u_cmd = prev.u_lhs + np.minimum(np.maximum(a, cfg.a_low), cfg.a_high)
+            u_cmd = self._residual_command(prev, a)
         else:
             u_cmd = a
         plants = self.plants
@@ -229,14 +229,18 @@ class ControlLoop:
             (now.ref.q, now.ref.qdot, now.ref.qddot), (prev.ref.q, prev.ref.qdot, prev.ref.qddot))))
         return self._outcome(prev, now, u, pi, e_pi, ok, False)
 
+    def _residual_command(self, prev: Period, a: np.ndarray) -> np.ndarray:
+        """The residual method's command: the LHS input plus the action, clipped to its range."""
+        cfg = self.cfg
+        return prev.u_lhs + np.minimum(np.maximum(a, cfg.a_low), cfg.a_high)
+
     def _command(self, prev: Period, a: np.ndarray, idx) -> np.ndarray:
         """The command to the plants: the components' action, input shaping, filter and
         disturbance stages around the policy's command (skipped when no component has one)."""
-        S, cfg, hooks = self.state, self.cfg, self._hooks
+        S, hooks = self.state, self._hooks
         for hook in hooks["action"]:
             a = hook(self, a)
-        u_cmd = (prev.u_lhs + np.minimum(np.maximum(a, cfg.a_low), cfg.a_high)
-                 if self._residual else a)
+        u_cmd = self._residual_command(prev, a) if self._residual else a
         for stage in ("command", "filter"):
             for hook in hooks[stage]:
                 u_cmd = hook(self, u_cmd, idx)
