@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import importlib.util
+import pickle
 import re
 import sys
 from dataclasses import dataclass, field
@@ -394,8 +395,6 @@ class Checkpoints:
         self.resumed_from: dict[str, int] | None = None
 
     def save(self, state: Any) -> None:
-        import pickle  # noqa: PLC0415
-
         c = self.envs.counter
         payload = {"state": state, "streams": self.envs.state(), "provenance": self.provenance,
                    "counter": {"episodes": c["episodes"], "env_steps": c["env_steps"],
@@ -413,8 +412,6 @@ class Checkpoints:
         self.saves += 1
 
     def load(self) -> Any:
-        import pickle  # noqa: PLC0415
-
         if self.envs.made:
             raise MethodError(f"method {self.envs.method} on task {self.envs.task}: "
                               f"checkpoints.load was called after make_env; expected it before "
