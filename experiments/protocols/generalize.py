@@ -65,6 +65,7 @@ from experiments.files import atomic_write_text, write_csv, write_json
 from experiments.launch import launch
 from experiments.pool import check_backend, executor
 from experiments.protocols import compare as cmp
+from experiments.protocols.batch import protocol_groups, train_group_job
 from experiments.protocols.train import TrainConfig, provenance, train_job
 from experiments.provenance import finished_runs, source_hash
 from experiments.report import jsonable, md_row
@@ -186,6 +187,10 @@ class GeneralizeConfig:
     reuse_stale: bool = False
     """Reuse the randomized runs (and, with --quick, the compare's) in --out even when other
     code or another task design made them (see dacph compare --reuse-stale)."""
+    seed_batch: bool = True
+    """Train the seeds of the randomized runs (and, with --quick, the compare's) in lockstep as
+    seed batches (``dacph compare``'s default); --no-seed-batch: every seed in a process of its
+    own, the reference path."""
 
     def validate(self) -> None:
         if self.runs is not None and self.quick:
@@ -346,7 +351,8 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
         cmp.run_compare(cmp.CompareConfig(task=task, out=source, quick=True,
                                           workers=cfg.workers, backend=cfg.backend,
                                           address=cfg.address, record=1,
-                                          reuse_stale=cfg.reuse_stale, progress=cfg.progress))
+                                          reuse_stale=cfg.reuse_stale,
+                                          seed_batch=cfg.seed_batch, progress=cfg.progress))
     found = find_runs(source, task, cfg.only)
     if not found:
         hint = ("--only matches the run folders' names (TASK__METHOD__...__SEED)" if cfg.only
@@ -371,10 +377,12 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
                                         grid, base_kw, out)
         return _write(cfg, sections, out, t_train=t_train, t0=t0)
 
-    return launch("generalize", out, rcfgs, train_job, provenance=provenance,
-                  backend=cfg.backend, address=cfg.address, workers=cfg.workers,
-                  progress=cfg.progress, desc="randomized dac", what="randomized dac runs",
-                  report=evaluate)
+    groups = protocol_groups(rcfgs, sequential=not cfg.seed_batch, backend=cfg.backend,
+                             address=cfg.address, workers=cfg.workers)
+    return launch("generalize", out, rcfgs, train_group_job if groups else train_job,
+                  provenance=provenance, backend=cfg.backend, address=cfg.address,
+                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  desc="randomized dac", what="randomized dac runs", report=evaluate)
 
 
 def _grid(cfg: GeneralizeConfig, task: str, runs: list[tuple[TrainConfig, Path]]

@@ -79,6 +79,7 @@ from experiments.checks import check_fields
 from experiments.files import atomic_write_text, write_csv, write_json
 from experiments.launch import launch
 from experiments.protocols import compare as cmp
+from experiments.protocols.batch import protocol_groups, train_group_job
 from experiments.protocols.train import TrainConfig, provenance, train_job
 from experiments.provenance import same_runs
 from experiments.report import every, jsonable, md_row
@@ -254,6 +255,9 @@ class HypothesesConfig:
     reuse_stale: bool = False
     """Reuse finished runs in --out even when other code or another task design made them
     (their provenance.json differs); by default such a run is refused with the difference."""
+    seed_batch: bool = True
+    """Train the seeds of one arm in lockstep as seed batches (``dacph compare``'s default);
+    --no-seed-batch: every seed in a process of its own, the reference path."""
     runs_from: tuple[Path, ...] = ()
     """Folders (a suite's, a compare's, another hypotheses') whose finished runs are used, in
     place of training, wherever one has exactly a planned run's configuration (task, method,
@@ -331,9 +335,12 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     # a run found elsewhere is read (and its provenance checked) where it is
     actual = [replace(c, out=found[c.name].parent, name=found[c.name].name)
               if c.name in found else c for c in cfgs]
-    return launch("hypotheses", cfg.out, actual, train_job, provenance=provenance,
-                  backend=cfg.backend, address=cfg.address, workers=cfg.workers,
-                  progress=cfg.progress, report=lambda done: _report(
+    groups = protocol_groups(actual, sequential=not cfg.seed_batch, backend=cfg.backend,
+                             address=cfg.address, workers=cfg.workers)
+    return launch("hypotheses", cfg.out, actual, train_group_job if groups else train_job,
+                  provenance=provenance, backend=cfg.backend, address=cfg.address,
+                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  report=lambda done: _report(
                       cfg, designs, cfgs, names, found, done, t0))
 
 
