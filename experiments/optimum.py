@@ -125,9 +125,20 @@ class _Problem:
         return s
 
     # --- cost ---------------------------------------------------------------------------
+    def measured(self, Q: np.ndarray) -> np.ndarray:
+        """Q as the environment measures it: the swing-up tasks' pole angle wrapped to
+        [-pi, pi) (``Task.wrapped``), so that the cost is on the upright from either side."""
+        w = self.task.wrapped
+        if w is None:
+            return Q
+        Q = np.array(Q, float)
+        Q[:, w] = np.mod(Q[:, w] + np.pi, 2.0 * np.pi) - np.pi
+        return Q
+
     def stage_costs(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray) -> np.ndarray:
         """The evaluation cost of every period: Q, V the states at the periods' ends (T, n),
         U the applied inputs (T, nu); a fall ends the episode with the boundary charge."""
+        Q = self.measured(Q)
         P = self.ph.momentum_batch(Q, V)
         e_q, e_p = Q - self.q_ref[:len(Q)], P - self.p_ref[:len(Q)]
         _, _, c, _, fallen = self.task.score_batch(Q, e_q=e_q, e_p=e_p, u=U,
@@ -140,8 +151,10 @@ class _Problem:
         return c
 
     def residuals(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """sqrt-weighted residuals of the state cost at each period's end: (T, 2n + n)."""
+        """sqrt-weighted residuals of the state cost at each period's end: (T, 2n + n), of Q
+        as measured (:meth:`measured`)."""
         W = self.W
+        Q = self.measured(Q)
         P = self.ph.momentum_batch(Q, V)
         e_q, e_p = Q - self.q_ref[:len(Q)], P - self.p_ref[:len(Q)]
         a = np.abs(Q if self.task._all_dofs else Q[:, self.task.dofs])
@@ -195,12 +208,16 @@ class _Problem:
     def residual_jacobian(self, Q: np.ndarray, V: np.ndarray, eps: float):
         """(r (T, m), J (T, m, 2n)) of the residuals at the periods' ends (forward differences)."""
         T, n = Q.shape
+        Q = self.measured(Q)
         r0 = self.residuals(Q, V)
         J = np.empty((T, r0.shape[1], 2 * n))
         for j in range(2 * n):
             Qp, Vp = Q.copy(), V.copy()
-            (Qp if j < n else Vp)[:, j % n] += eps
-            J[:, :, j] = (self.residuals(Qp, Vp) - r0) / eps
+            h = np.full(T, eps)
+            if j < n and self.task.wrapped is not None and j in self.task.wrapped:
+                h[Q[:, j] + eps >= np.pi] = -eps  # a backward step where a forward one wraps
+            (Qp if j < n else Vp)[:, j % n] += h
+            J[:, :, j] = (self.residuals(Qp, Vp) - r0) / h[:, None]
         return r0, J
 
 

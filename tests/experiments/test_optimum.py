@@ -28,16 +28,19 @@ def test_box_qp_is_the_brute_force_minimum():
         assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
 
 
-@pytest.mark.parametrize("task", ["pendulum-hard", "arm2-track"])
+@pytest.mark.parametrize("task", ["pendulum-hard", "arm2-track", "pendulum-swingup",
+                                  "cartpole-swingup-hard"])
 def test_the_model_is_the_env(task):
-    """The optimizer's plant, reference and cost reproduce the env's episode of the oracle."""
+    """The optimizer's plant, reference and cost reproduce the env's episode of the oracle
+    (on the swing-up tasks, the cost of the wrapped pole angle)."""
     seed = ev.eval_seeds(2)[1]
     env = ev.make_env(task, "oracle")
     roll = ev.run_episode(env, make_baseline("oracle"), seed=seed, keep_trace=True)
     U = np.array([np.asarray(i["u"], float) for i in roll.infos])
     prob = op._Problem(task, seed)
     Q, V, Ua = prob.simulate(U)
-    np.testing.assert_array_equal(Q[:len(U)], np.array([i["qpos"] for i in roll.infos]))
+    measured = np.array([i["qpos"] for i in roll.infos])
+    np.testing.assert_array_equal(prob.measured(Q)[:len(U)], measured)
     assert prob.stage_costs(Q, V, Ua).sum() == pytest.approx(roll.metrics["cost"], rel=1e-12)
     assert op.replay_cost(task, seed, U) == pytest.approx(roll.metrics["cost"], rel=1e-12)
 
