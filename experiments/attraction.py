@@ -72,27 +72,19 @@ def reached(env_id: str, env_kwargs: dict[str, Any], policy, qpos: np.ndarray,
             qvel: np.ndarray, *, pole: int) -> np.ndarray:
     """Whether each episode from (qpos[k], qvel[k]) reaches the target (module docstring): one
     batch on a vector env of ``env_id`` with ``env_kwargs``."""
-    from agents.policy import act_batch  # noqa: PLC0415
-
     K = len(qpos)
     vec = gym.make_vec(env_id, num_envs=K, **env_kwargs,
                        autoreset_mode=gym.vector.AutoresetMode.DISABLED).unwrapped
-    space = vec.single_action_space
-    fill = ((space.low + space.high) / 2).astype(np.float32)
     obs, info = vec.reset(seed=ev.eval_seeds(K), options={"qpos": qpos, "qvel": qvel})
-    live, length = np.ones(K, bool), np.zeros(K, np.int64)
-    ended = np.zeros(K, bool)
+    length, ended = np.zeros(K, np.int64), np.zeros(K, bool)
     hold = max(1, int(round(HOLD_S / vec.Ts)))
     recent = np.zeros((hold, K))  # |pole error| of the last `hold` steps of each row
-    while live.any():
-        obs, _, term, trunc, info = vec.step(act_batch(policy, obs, info,
-                                                       rows=np.flatnonzero(live), fill=fill))
+    for _, term, _, info, live in ev.live_steps(vec, policy, obs, info):
         err = np.abs(np.asarray(info["e_q"], float)[:, pole])
         rows = np.flatnonzero(live)
         recent[length[rows] % hold, rows] = err[rows]
         length += live
         ended |= live & term
-        live &= ~(term | trunc)
     vec.close()
     full = (length == vec.max_steps) & ~ended
     return full & (recent < UPRIGHT_BAND).all(axis=0)

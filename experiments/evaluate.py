@@ -358,12 +358,25 @@ def evaluate_batch(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
     return out
 
 
-def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[Rollout]:
-    N = vec.num_envs
+def live_steps(vec, policy: Policy, obs, info):
+    """Step every row of the vector env ``vec`` (autoreset off) from ``obs``/``info`` until each
+    has ended once, ``policy`` acting for the rows still running (the finished ones get the
+    middle of the action space, which they ignore); yields ``(reward, terminated, truncated,
+    info, live)`` after each step, ``live`` the rows that were running before it."""
     space = vec.single_action_space
     fill = ((space.low + space.high) / 2).astype(np.float32)  # actions of finished rows
+    live = np.ones(vec.num_envs, bool)
+    while live.any():
+        before = live.copy()
+        obs, reward, term, trunc, info = vec.step(
+            act_batch(policy, obs, info, rows=np.flatnonzero(live), fill=fill))
+        live &= ~(term | trunc)
+        yield reward, term, trunc, info, before
+
+
+def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[Rollout]:
+    N = vec.num_envs
     obs, info = vec.reset(seed=seeds)
-    live = np.ones(N, bool)
     length = np.zeros(N, np.int64)
     terminated = np.zeros(N, bool)
     keys = ("cost", "e_q", "e_pi", "u", "u_oracle", "soft_violation", "diverged")
@@ -377,9 +390,7 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
     trace: dict[str, list[np.ndarray]] = {k: [] for k in ("reward", *keys)}
     trace.update({f"energy.{k}": [] for k in (info["energy"] if ledger else ())})
     design = {k: np.array(v, float) for k, v in info.get("lhs_design", {}).items()}
-    while live.any():
-        action = act_batch(policy, obs, info, rows=np.flatnonzero(live), fill=fill)
-        obs, reward, term, trunc, info = vec.step(action)
+    for reward, term, _, info, live in live_steps(vec, policy, obs, info):
         trace["reward"].append(np.array(reward, float))
         for k in keys:
             trace[k].append(np.array(info[k]))
@@ -387,7 +398,6 @@ def _batch_rollout(vec: DACVectorEnv, policy: Policy, seeds: list[int]) -> list[
             trace[f"energy.{k}"].append(np.array(v))
         length += live
         terminated |= live & term
-        live &= ~(term | trunc)
     arr = {k: np.stack(v) for k, v in trace.items()}  # [T, N, ...]
     Ts = float(vec.Ts)
     rolls = []
