@@ -71,7 +71,7 @@ def test_bad_gains_and_envs_are_refused():
         LQRPolicy(object(), {"q_scale": 1.0, "p_scale": 1.0})
 
 
-@pytest.mark.parametrize("task", ["pendulum", "arm2-reach"])
+@pytest.mark.parametrize("task", ["pendulum", "arm2-reach", "pendulum-swingup"])
 def test_committed_gains_reproduce_their_evaluation_costs(task):
     data = load_baselines(task)
     assert data["procedure"]["budget"] == len(data["references"]["pd"]["evaluations"])
