@@ -565,49 +565,29 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
 
 def _anchored(name: str, tasks, scored, results, errors, ref_rows, ref_methods, reps
               ) -> dict[str, dict[str, Any]]:
-    """``leaderboard.anchored_estimates``'s layout by task name, with this method's runs
-    beside the committed rows: per task its anchors (or why none: no committed optimum or
-    floor, the method failed or did not run), the anchored score's and the gap's IQM [95 % CI]
-    of every method, and their aggregate over the scored tasks with anchors."""
+    """``leaderboard.anchored_estimates`` of this method's runs beside the committed rows, by
+    task name: per task its anchors (or why none: no committed optimum or floor, the method
+    failed or did not run), the anchored score's and the gap's IQM [95 % CI] of every method,
+    and their aggregate over the scored tasks with anchors."""
     table = ev.task_table()
-    out: dict[str, dict[str, Any]] = {}
-    cols: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-    for t in tasks:
-        a, why = anchored_mod.anchors_or_why(t)
-        if t in errors:
-            a, why = None, f"failed: {errors[t]}"
-        elif t not in scored:
-            a, why = None, "not run"
-        elif a is None:
-            why = f"no anchored score: {why}"
-        out[t] = {"anchors": a, "why": why, "score": {}, "gap": {}}
-        if a is None:
-            continue
-        mine = anchored_mod.score_rows([{"task": t, "eval_cost": r["eval_cost_mean"],
+    mine = []
+    for t in scored:
+        rows = anchored_mod.score_rows([{"task": t, "eval_cost": r["eval_cost_mean"],
                                          "oracle_cost": r["oracle_cost_mean"]}
                                         for r in results[t]])
-        cols[t] = {}
-        for key, what in (("anchored_score", "score"), ("gap_to_optimum", "gap")):
-            c = {name: np.array([r[key] for r in mine])}
-            for m in ref_methods:
-                v = lb.score_matrix(ref_rows, m, [table[t].id], key)
-                if v.size and np.isfinite(v).any():
-                    c[m] = v[:, 0]
-            cols[t][what] = c
-            out[t][what] = stats.interval_estimates(c, reps=reps)
-    done = [t for t in cols if np.isfinite(cols[t]["score"][name]).all()]
-    agg: dict[str, Any] = {"tasks": done, "score": {}, "gap": {}}
-    for what in ("score", "gap"):
-        mats = {}
-        for m in [name, *ref_methods]:
-            if done and all(m in cols[t][what] for t in done):
-                n = max(len(cols[t][what][m]) for t in done)
-                mat = np.array([[cols[t][what][m][i] if i < len(cols[t][what][m]) else math.nan
-                                 for t in done] for i in range(n)])
-                if np.isfinite(mat).all():
-                    mats[m] = mat
-        agg[what] = stats.interval_estimates(mats, reps=reps) if mats else {}
-    out["aggregate"] = agg
+        # the run's place stands for its seed (a controller has none); ``resolved_name``
+        # keeps the name apart from every committed method's
+        mine += [{"task_id": table[t].id, "method": name, "seed": i,
+                  "anchored_score": r["anchored_score"], "gap_to_optimum": r["gap_to_optimum"]}
+                 for i, r in enumerate(rows)]
+    est = lb.anchored_estimates(ref_rows + mine, [table[t].id for t in scored],
+                                [name, *ref_methods], reps=reps)
+    out: dict[str, dict[str, Any]] = {}
+    for t in tasks:
+        why = f"failed: {errors[t]}" if t in errors else "not run" if t not in scored else None
+        out[t] = est[table[t].id] if why is None else {"anchors": None, "why": why,
+                                                        "score": {}, "gap": {}}
+    out["aggregate"] = est["aggregate"]
     return out
 
 
