@@ -42,6 +42,7 @@ class EnergyLedger:
 
     def __init__(self):
         self.reset()
+        self._buffers: tuple[np.ndarray, ...] | None = None
 
     def reset(self) -> None:
         self.supplied = self.external = self.dissipated = 0.0
@@ -50,30 +51,31 @@ class EnergyLedger:
 
     def substeps(self, m, d, n: int, integrate, forwarded: bool) -> None:
         """Run ``n`` substeps of mj_step (bitwise its trajectory), accumulating the ledger;
-        ``forwarded``: the first substep's forward pass has run (MujocoPlant.apply)."""
-        h, b = m.opt.timestep, m.dof_damping
+        ``forwarded``: the first substep's forward pass has run (MujocoPlant.apply). Each
+        substep's state and forces go into buffers of n rows, the sums are taken once."""
+        nv = m.nv
+        if self._buffers is None or self._buffers[0].shape != (n, nv):
+            self._buffers = tuple(np.empty((n, nv)) for _ in range(7))
+        q0, v0, q1, v1, fa, fp, fc = self._buffers
         qpos, qvel = d.qpos, d.qvel
-        supplied = external = dissipated = 0.0
+        f_act, f_app, f_con = d.qfrc_actuator, d.qfrc_applied, d.qfrc_constraint  # views
+        check_pos, check_vel, forward, check_acc = (mujoco.mj_checkPos, mujoco.mj_checkVel,
+                                                    mujoco.mj_forward, mujoco.mj_checkAcc)
+        step = mujoco.mj_step if integrate is None else integrate  # mj_step: no step of its own
         for k in range(n):
             if k or not forwarded:
-                mujoco.mj_checkPos(m, d)
-                mujoco.mj_checkVel(m, d)
-                mujoco.mj_forward(m, d)
-                mujoco.mj_checkAcc(m, d)
-            q0, v0 = qpos.copy(), qvel.copy()
-            f_act, f_app = d.qfrc_actuator.copy(), d.qfrc_applied.copy()
-            f_con = d.qfrc_constraint.copy()
-            if integrate is None:  # an integrator without a step of its own: mj_step's
-                mujoco.mj_step(m, d)
-            else:
-                integrate(m, d)
-            dq = qpos - q0
-            supplied += f_act @ dq
-            external += f_app @ dq
-            dissipated += 0.5 * h * float(b @ (v0 * v0 + qvel * qvel)) - f_con @ dq
-        self.supplied += float(supplied)
-        self.external += float(external)
-        self.dissipated += float(dissipated)
+                check_pos(m, d)
+                check_vel(m, d)
+                forward(m, d)
+                check_acc(m, d)
+            q0[k], v0[k], fa[k], fp[k], fc[k] = qpos, qvel, f_act, f_app, f_con
+            step(m, d)
+            q1[k], v1[k] = qpos, qvel
+        dq = q1 - q0
+        viscous = ((v0 * v0 + v1 * v1) @ m.dof_damping).sum()
+        self.supplied += float(np.vdot(fa, dq))
+        self.external += float(np.vdot(fp, dq))
+        self.dissipated += float(0.5 * m.opt.timestep * viscous - np.vdot(fc, dq))
 
 
 class MujocoPlant:

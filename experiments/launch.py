@@ -68,8 +68,11 @@ def launch(verb: str, out: Path, cfgs: Sequence[Any],
                 units = len(groups) if groups is not None else len(cfgs)
                 line = plan_line(states, what, cfgs=cfgs, workers=plan_workers(
                     backend, address, workers, units))
-                if groups is not None and units < len(cfgs):
-                    line += (f"; {len(cfgs)} runs in {units} jobs (seeds of one task and "
+                # the jobs that still train: a batch of finished runs is only read
+                todo = [g for g in groups or () if any(states[i] != "finished" for i in g)]
+                left = sum(len(g) for g in todo)
+                if len(todo) < left:
+                    line += (f"; {left} runs in {len(todo)} jobs (seeds of one task and "
                              "method train as one batch)")
                 print(line, flush=True)
             done = run_all(cfgs, job, workers=workers, progress=progress, desc=desc or verb,

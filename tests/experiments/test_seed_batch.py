@@ -134,16 +134,22 @@ def test_three_methods_of_three_seeds_on_two_workers_share_them_evenly():
     assert sorted(cfgs[i].seed for g in learned if cfgs[g[0]].method == "dac" for i in g) == [0, 1, 2]
 
 
-def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tmp_path):
+def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tmp_path, capsys):
     """A tiny compare, batched (``seed_batch``, the default) and sequential: the same result
     table, row for row, to float rounding; the baselines are one run each, standing for every
-    seed."""
+    seed. The plan's line counts the batches that train, none when every run is finished."""
     base = CompareConfig(task="pendulum", quick=True, seeds=2, episodes=2, methods=("dac", "lhs"),
                          sac=replace(TINY_SAC), eval_episodes=2, record=0, bootstrap_reps=20,
                          workers=1, progress=False)
     from experiments.protocols.compare import run_compare  # noqa: PLC0415
 
-    batched = run_compare(replace(base, out=tmp_path / "b", seed_batch=True))
+    capsys.readouterr()
+    batched = run_compare(replace(base, out=tmp_path / "b", seed_batch=True, progress=True))
+    assert "3 runs: 3 to train; 3 runs in 2 jobs (seeds of one task and method train as one " \
+        "batch)" in capsys.readouterr().out
+    run_compare(replace(base, out=tmp_path / "b", seed_batch=True, progress=True))
+    out = capsys.readouterr().out
+    assert "3 runs: 3 finished (read, not trained again)" in out and "jobs" not in out
     sequential = run_compare(replace(base, out=tmp_path / "s", seed_batch=False))
     rows = [read_csv(p.parent / "results.csv") for p in (batched, sequential)]
     assert [(r["method"], r["seed"]) for r in rows[0]] == [
