@@ -264,6 +264,20 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
 
 
 # ---------------------------------------------------------------------------- the table
+def common_tasks(table: list[dict[str, Any]], task_ids: list[str], methods: list[str],
+                 key: str = "score") -> list[str]:
+    """The tasks of ``task_ids`` an aggregate over ``methods`` goes over: those on which every
+    method has a finite ``key`` in ``table`` (so that every method is aggregated over the same
+    tasks), or all of ``task_ids`` where there is no such task (a method without a row on
+    every one is then left out of the aggregate)."""
+    def has(m: str, t: str) -> bool:
+        v = score_matrix(table, m, [t], key)
+        return bool(v.size) and bool(np.isfinite(v).all())
+
+    both = [t for t in task_ids if all(has(m, t) for m in methods)]
+    return both or list(task_ids)
+
+
 def anchored_estimates(table: list[dict[str, Any]], task_ids: list[str], methods: list[str], *,
                        reps: int = 2000) -> dict[str, dict[str, Any]]:
     """Per task id: ``anchors`` (experiments.anchored.Anchors, or None and ``why`` not), and
@@ -284,7 +298,8 @@ def anchored_estimates(table: list[dict[str, Any]], task_ids: list[str], methods
             cols = {m: score_matrix(table, m, [t], key) for m in methods}
             out[t][name] = stats.interval_estimates(
                 {m: c for m, c in cols.items() if c.size and np.isfinite(c).any()}, reps=reps)
-    done = [t for t in task_ids if out[t]["anchors"] is not None]
+    done = common_tasks(table, [t for t in task_ids if out[t]["anchors"] is not None], methods,
+                        "anchored_score")
     agg: dict[str, Any] = {"tasks": done, "score": {}, "gap": {}}
     for key, name in (("anchored_score", "score"), ("gap_to_optimum", "gap")):
         mats = {m: score_matrix(table, m, done, key) for m in methods} if done else {}
@@ -314,10 +329,21 @@ def anchored_lines(est: dict[str, dict[str, Any]], task_ids: list[str], methods:
                            if m in e["score"] else "-" for m in methods]]))
     agg = est["aggregate"]
     if agg["tasks"]:
-        L.append(md_row([f"aggregate ({len(agg['tasks'])} tasks with an optimum)", "", "",
+        with_optimum = [t for t in task_ids if est[t]["anchors"] is not None]
+        L.append(md_row([f"aggregate ({_over(agg['tasks'], with_optimum, 'with an optimum')})",
+                         "", "",
                          *[f"{agg['score'][m].fmt('.3g')}<br>gap {agg['gap'][m].fmt('.3g')}"
                            if m in agg["score"] else "-" for m in methods]]))
     return L
+
+
+def _over(on: list[str], of: list[str], what: str = "") -> str:
+    """An aggregate's label: "9 tasks" (with ``what``) when it goes over all of ``of``, else
+    "9 of 13 tasks ..., those with a row of every method"."""
+    tasks = f"tasks {what}".strip()
+    if len(on) == len(of):
+        return f"{len(on)} {tasks}"
+    return f"{len(on)} of {len(of)} {tasks}: those with a row of every method"
 
 
 ANCHORED_TEXT = (
@@ -373,9 +399,11 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
             k = int(np.sum(1.0 / col <= TARGET_RATIO))
             cells.append(f"{e.fmt('.3g')} ({k}/{col.size})")
         L.append(md_row([t, *cells]))
-    full = [m for m in methods if mats[m].size and np.isfinite(mats[m]).all()]
-    agg = stats.interval_estimates({m: mats[m] for m in full}, reps=reps)
-    L.append(md_row([f"aggregate ({len(task_ids)} tasks)",
+    on = common_tasks(table, task_ids, methods)
+    cols = [task_ids.index(t) for t in on]
+    full = [m for m in methods if mats[m].size and np.isfinite(mats[m][:, cols]).all()]
+    agg = stats.interval_estimates({m: mats[m][:, cols] for m in full}, reps=reps)
+    L.append(md_row([f"aggregate ({_over(on, task_ids)})",
                      *[agg[m].fmt(".3g") if m in agg else "-" for m in methods]]))
     L += ["", "## Provenance", ""]
     for name, p in prov.items():

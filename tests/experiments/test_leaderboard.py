@@ -39,6 +39,24 @@ def test_the_transcribed_rows_give_the_published_iqms():
             assert stats.iqm(s) == pytest.approx(published, rel=0.012, abs=1e-4), (task_id, m)
 
 
+def test_an_aggregate_goes_over_the_tasks_every_method_has():
+    """The learned methods have no committed rows on the swing-up tasks: the aggregates go over
+    the 9 tasks where every method has rows (the references' rows on the other 4 are left out
+    of them), the learned methods' IQM the README's over all 9 tasks; without a task every
+    method has, over every task, leaving out the methods short of one."""
+    rows = lb.rows()
+    ids = list(dict.fromkeys(r["task_id"] for r in rows))
+    common = lb.common_tasks(rows, ids, lb.methods_of(rows))
+    assert len(ids) == 13 and len(common) == 9 and not any("swingup" in t for t in common)
+    est = lb.anchored_estimates(rows, ids, ["dac", "pd"], reps=50)
+    assert est["aggregate"]["tasks"] == common and {"dac", "pd"} <= set(est["aggregate"]["score"])
+    assert stats.iqm(lb.score_matrix(rows, "dac", common).ravel()) == pytest.approx(0.211, abs=1e-3)
+    swing = [t for t in ids if "swingup" in t]
+    assert lb.common_tasks(rows, swing, ["dac", "pd"]) == swing
+    only = lb.anchored_estimates(rows, swing, ["dac", "pd"], reps=50)["aggregate"]
+    assert only["tasks"] == swing and set(only["score"]) == {"pd"}
+
+
 def test_every_file_names_its_provenance():
     prov = lb.provenance()
     assert "transcribed from README.md" in prov["learned.csv"]["source"]
@@ -138,7 +156,7 @@ def test_the_anchored_cells_are_recomputed_from_the_files(task_id):
 def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monkeypatch):
     """The table names the missing file in the task's row (no number), and an optimum file
     dropped into the optimum folder is in the next table."""
-    from experiments import optimum
+    from experiments import optimum, references
 
     folder = tmp_path / "optimum"  # the committed optima but cartpole-hard's
     folder.mkdir()
@@ -146,11 +164,18 @@ def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monk
         if p.name != "cartpole-hard-v1.csv":
             (folder / p.name).write_text(p.read_text())
     monkeypatch.setattr(optimum, "OPTIMUM_DIR", folder)
+    base = tmp_path / "baselines"  # the committed references but pendulum-swingup's
+    base.mkdir()
+    for p in references.DATA_DIR.glob("*.json"):
+        if p.name != "pendulum-swingup-v1.json":
+            (base / p.name).write_text(p.read_text())
+    monkeypatch.setattr(references, "DATA_DIR", base)
     text = lb.markdown(reps=50)
     row = next(x for x in text.splitlines() if x.startswith("| cartpole-hard-v1 |"))
     assert f"no optimum committed ({folder / 'cartpole-hard-v1.csv'})" in row
     swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-v1 |"))
-    assert "no tuned references (the floor) committed" in swing
+    assert f"no tuned references (the floor) committed ({base / 'pendulum-swingup-v1.json'})" \
+        in swing
     # a stand-in optimum for cartpole-hard on its 50 states: the tuned PD's own costs
     pd = json.loads((lb.ROOT / "baselines" / "cartpole-hard-v1.json").read_text())
     seeds, cost = pd["evaluation"]["seeds"], pd["evaluation"]["cost"]["pd"]
