@@ -340,7 +340,7 @@ def anchored_lines(est: dict[str, dict[str, Any]], task_ids: list[str], methods:
 def _over(on: list[str], of: list[str], what: str = "") -> str:
     """An aggregate's label: "9 tasks" (with ``what``) when it goes over all of ``of``, else
     "9 of 13 tasks ..., those with a row of every method"."""
-    tasks = f"tasks {what}".strip()
+    tasks = f"task{'s' * (len(of) != 1)} {what}".strip()
     if len(on) == len(of):
         return f"{len(on)} {tasks}"
     return f"{len(on)} of {len(of)} {tasks}: those with a row of every method"

@@ -750,7 +750,7 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
         L.append(md_row([tid, *[per_task[t][m].fmt(".3g") if m in per_task[t] else "-"
                                 for m in head]]))
     if agg:
-        L.append(md_row([f"aggregate ({len(s['scored'])} tasks)",
+        L.append(md_row([f"aggregate ({len(s['scored'])} task{'s' * (len(s['scored']) != 1)})",
                          *[agg[m].fmt(".3g") if m in agg else "-" for m in head]]))
     L += ["", f"## P({name} better than the reference method)", "",
           "The chance that a run of this method scores above a run of the reference "
@@ -762,7 +762,7 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
         L.append(md_row([table[t].id, *[f"{p_better[t][m].point:.2f}" if m in p_better[t]
                                         else "-" for m in ref_methods]]))
     if p_agg:
-        L.append(md_row([f"aggregate ({len(s['scored'])} tasks)",
+        L.append(md_row([f"aggregate ({len(s['scored'])} task{'s' * (len(s['scored']) != 1)})",
                          *[p_agg[m].fmt(".2f") if m in p_agg else "-" for m in ref_methods]]))
     if s["references"]["tasks_without_references"]:
         L += ["", "Tasks without committed reference rows (their reference cells are empty): "
