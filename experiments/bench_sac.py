@@ -210,7 +210,7 @@ def main(steps: int = 2000, sizes: tuple[int, ...] = (64, 256), compile: bool = 
                                 f"{many / one:.2f}x")
         console.print(batch_table)
     for n in dict.fromkeys(notes):
-        console.print(n)
+        console.print(n, markup=False)  # a note may hold brackets: .[bench]
     console.print("limit steps/s = mm GFLOP/s / update GFLOP: the update's matmuls alone at the "
                   "measured matmul speed (no env step, no elementwise work).")
 
