@@ -110,15 +110,19 @@ def _config(files: list[str], tests: list[str]) -> str:
 
 def _refresh_copies(work: Path, files: list[str]) -> None:
     """mutmut copies a file into mutants/ once; refresh the copies of the files it does not
-    mutate (it re-creates the mutated ones itself when their source changes)."""
+    mutate, and copy the files added since (it re-creates the mutated ones itself when their
+    source changes)."""
     mutants = work / "mutants"
-    for pkg in PACKAGES:
+    if not mutants.is_dir():  # the first pass: mutmut copies everything itself
+        return
+    for pkg in (*PACKAGES, "tests"):  # the tests too: mutmut copies them with the packages
         for src in (ROOT / pkg).rglob("*"):
             rel = src.relative_to(ROOT).as_posix()
             if not src.is_file() or "__pycache__" in rel or any(fnmatch.fnmatch(rel, f) for f in files):
                 continue
             dst = mutants / rel
-            if dst.exists() and dst.read_bytes() != src.read_bytes():
+            if not dst.exists() or dst.read_bytes() != src.read_bytes():
+                dst.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(src, dst)
 
 
