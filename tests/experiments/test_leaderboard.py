@@ -1,6 +1,7 @@
 """The committed reference leaderboard (leaderboard/): complete, consistent, and its table in
 sync with its data. The lhs and oracle rows are recomputed in tests/envs/test_registry.py."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -158,18 +159,19 @@ def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monk
     dropped into the optimum folder is in the next table."""
     from experiments import optimum, references
 
-    folder = tmp_path / "optimum"  # the committed optima but cartpole-hard's
-    folder.mkdir()
-    for p in optimum.OPTIMUM_DIR.glob("*.csv"):
-        if p.name != "cartpole-hard-v1.csv":
-            (folder / p.name).write_text(p.read_text())
-    monkeypatch.setattr(optimum, "OPTIMUM_DIR", folder)
-    base = tmp_path / "baselines"  # the committed references but pendulum-swingup's
-    base.mkdir()
-    for p in references.DATA_DIR.glob("*.json"):
-        if p.name != "pendulum-swingup-v1.json":
-            (base / p.name).write_text(p.read_text())
-    monkeypatch.setattr(references, "DATA_DIR", base)
+    def copy_but(module, attr: str, pattern: str, leave_out: str) -> Path:
+        """The committed files ``pattern`` of folder ``module.attr`` but ``leave_out``, copied
+        to a folder put in its place."""
+        folder = tmp_path / getattr(module, attr).name
+        folder.mkdir()
+        for p in getattr(module, attr).glob(pattern):
+            if p.name != leave_out:
+                (folder / p.name).write_text(p.read_text())
+        monkeypatch.setattr(module, attr, folder)
+        return folder
+
+    folder = copy_but(optimum, "OPTIMUM_DIR", "*.csv", "cartpole-hard-v1.csv")
+    base = copy_but(references, "DATA_DIR", "*.json", "pendulum-swingup-v1.json")
     text = lb.markdown(reps=50)
     row = next(x for x in text.splitlines() if x.startswith("| cartpole-hard-v1 |"))
     assert f"no optimum committed ({folder / 'cartpole-hard-v1.csv'})" in row
