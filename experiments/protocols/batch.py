@@ -141,6 +141,16 @@ def protocol_groups(cfgs: Sequence[TrainConfig], *, sequential: bool, backend: s
     return groups if any(len(g) > 1 for g in groups) else None
 
 
+def training_jobs(cfgs: Sequence[TrainConfig], *, seed_batch: bool, backend: str,
+                  address: str | None, workers: int | None) -> dict[str, Any]:
+    """``launch``'s ``job`` and ``groups`` for a protocol's runs: its seed batches
+    (:func:`protocol_groups`) with :func:`train_group_job` when ``seed_batch`` and a batch has
+    two seeds or more, else one ``train.train_job`` a run."""
+    groups = protocol_groups(cfgs, sequential=not seed_batch, backend=backend, address=address,
+                             workers=workers)
+    return {"job": train_group_job if groups else train_job, "groups": groups}
+
+
 def train_group_job(cfg_dicts: list[dict[str, Any]]) -> list[tuple[str, bool, float]]:
     """The worker pool's job of one group (``seed_groups``): (run directory, reused?, wall
     seconds) of each of its TrainConfigs (given as dicts), trained as one batch, or alone

@@ -45,8 +45,8 @@ from experiments.files import atomic_write_text, csv_float, read_csv, write_csv,
 from experiments.launch import launch
 from experiments.pool import backend_description
 from experiments.protocols.evaluate import load_run_policy
-from experiments.protocols.batch import protocol_groups, train_group_job
-from experiments.protocols.train import TrainConfig, parse_env_kwargs, provenance, train_job
+from experiments.protocols.batch import training_jobs
+from experiments.protocols.train import TrainConfig, parse_env_kwargs, provenance
 from experiments.report import (env_description, every, fall_text, fmt_range, jsonable, md_row,
                                 sac_changes)
 from experiments.workers import init_worker, worker_count
@@ -291,11 +291,11 @@ def run_compare(cfg: CompareConfig) -> Path:
     init_worker()  # this process loads policies too: one torch thread, quiet TorchRL
     t0 = time.perf_counter()
     cfgs = cfg.train_configs()
-    groups = protocol_groups(cfgs, sequential=not cfg.seed_batch, backend=cfg.backend,
-                             address=cfg.address, workers=cfg.workers)
-    return launch("compare", cfg.out, cfgs, train_group_job if groups else train_job,
+    jobs = training_jobs(cfgs, seed_batch=cfg.seed_batch, backend=cfg.backend,
+                         address=cfg.address, workers=cfg.workers)
+    return launch("compare", cfg.out, cfgs,
                   provenance=provenance, backend=cfg.backend, address=cfg.address,
-                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  workers=cfg.workers, progress=cfg.progress, **jobs,
                   report=lambda done: report_compare(cfg, cfgs, done,
                                                      t_runs=time.perf_counter() - t0, t0=t0))
 

@@ -65,8 +65,8 @@ from experiments.files import atomic_write_text, write_csv, write_json
 from experiments.launch import launch
 from experiments.pool import check_backend, executor
 from experiments.protocols import compare as cmp
-from experiments.protocols.batch import protocol_groups, train_group_job
-from experiments.protocols.train import TrainConfig, provenance, train_job
+from experiments.protocols.batch import training_jobs
+from experiments.protocols.train import TrainConfig, provenance
 from experiments.provenance import finished_runs, source_hash
 from experiments.report import jsonable, md_row
 from experiments.workers import init_worker, worker_count
@@ -377,11 +377,11 @@ def run_generalize(cfg: GeneralizeConfig) -> Path:
                                         grid, base_kw, out)
         return _write(cfg, sections, out, t_train=t_train, t0=t0)
 
-    groups = protocol_groups(rcfgs, sequential=not cfg.seed_batch, backend=cfg.backend,
-                             address=cfg.address, workers=cfg.workers)
-    return launch("generalize", out, rcfgs, train_group_job if groups else train_job,
+    jobs = training_jobs(rcfgs, seed_batch=cfg.seed_batch, backend=cfg.backend,
+                         address=cfg.address, workers=cfg.workers)
+    return launch("generalize", out, rcfgs,
                   provenance=provenance, backend=cfg.backend, address=cfg.address,
-                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  workers=cfg.workers, progress=cfg.progress, **jobs,
                   desc="randomized dac", what="randomized dac runs", report=evaluate)
 
 

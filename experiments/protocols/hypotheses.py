@@ -79,8 +79,8 @@ from experiments.checks import check_fields
 from experiments.files import atomic_write_text, write_csv, write_json
 from experiments.launch import launch
 from experiments.protocols import compare as cmp
-from experiments.protocols.batch import protocol_groups, train_group_job
-from experiments.protocols.train import TrainConfig, provenance, train_job
+from experiments.protocols.batch import training_jobs
+from experiments.protocols.train import TrainConfig, provenance
 from experiments.provenance import same_runs
 from experiments.report import every, jsonable, md_row
 from experiments.workers import init_worker
@@ -335,11 +335,11 @@ def run_hypotheses(cfg: HypothesesConfig) -> Path:
     # a run found elsewhere is read (and its provenance checked) where it is
     actual = [replace(c, out=found[c.name].parent, name=found[c.name].name)
               if c.name in found else c for c in cfgs]
-    groups = protocol_groups(actual, sequential=not cfg.seed_batch, backend=cfg.backend,
-                             address=cfg.address, workers=cfg.workers)
-    return launch("hypotheses", cfg.out, actual, train_group_job if groups else train_job,
+    jobs = training_jobs(actual, seed_batch=cfg.seed_batch, backend=cfg.backend,
+                         address=cfg.address, workers=cfg.workers)
+    return launch("hypotheses", cfg.out, actual,
                   provenance=provenance, backend=cfg.backend, address=cfg.address,
-                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  workers=cfg.workers, progress=cfg.progress, **jobs,
                   report=lambda done: _report(
                       cfg, designs, cfgs, names, found, done, t0))
 

@@ -38,8 +38,8 @@ from experiments.files import atomic_write_text, csv_float, read_csv, write_csv,
 from experiments.launch import launch
 from experiments.pool import backend_description, check_backend
 from experiments.protocols import compare as cmp
-from experiments.protocols.batch import protocol_groups, train_group_job
-from experiments.protocols.train import provenance, train_job
+from experiments.protocols.batch import training_jobs
+from experiments.protocols.train import provenance
 from experiments.report import jsonable, md_row
 from experiments.workers import init_worker
 
@@ -194,12 +194,12 @@ def run_suite(cfg: SuiteConfig) -> Path:
                 report(t)
         return _leaderboard(cfg, tasks, compares, reports, t_runs=t_runs, t0=t0)
 
-    groups = protocol_groups(flat, sequential=not cfg.seed_batch, backend=cfg.backend,
-                             address=cfg.address, workers=cfg.workers)
+    jobs = training_jobs(flat, seed_batch=cfg.seed_batch, backend=cfg.backend,
+                         address=cfg.address, workers=cfg.workers)
     # one suite a folder: a second is refused at its start
-    return launch("suite", cfg.out, flat, train_group_job if groups else train_job,
+    return launch("suite", cfg.out, flat,
                   provenance=provenance, backend=cfg.backend, address=cfg.address,
-                  workers=cfg.workers, progress=cfg.progress, groups=groups,
+                  workers=cfg.workers, progress=cfg.progress, **jobs,
                   what=f"runs in {len(tasks)} task{'s' * (len(tasks) > 1)}", on_done=on_done,
                   report=leaderboard)
 
