@@ -233,8 +233,9 @@ def cmd_leaderboard(write: bool = False, references: bool = False,
         write: write it to leaderboard/LEADERBOARD.md.
         references: first recompute leaderboard/references.csv (lhs and oracle on every task's
             evaluation states, deterministic) and record its commit and package versions.
-        from_suite: first rewrite leaderboard/learned.csv from this finished full ``dacph
-            suite`` folder (``make full`` does, after a version bump).
+        from_suite: first rewrite leaderboard/learned.csv's rows of the tasks this finished
+            ``dacph suite`` folder ran (``make full`` does, after a version bump); the other
+            tasks' rows stay.
     """
     from experiments.leaderboard import ROOT, MARKDOWN, main as board  # noqa: PLC0415
 

@@ -230,9 +230,14 @@ def write_references(root: Path = ROOT) -> Path:
 
 
 def import_suite(folder: Path, root: Path = ROOT) -> Path:
-    """learned.csv from a finished ``dacph suite`` (its scores.csv: the learned methods' rows of
-    every task, by their versioned ids), with its provenance: this commit and package
-    versions, and the suite's protocol (``make full`` runs it after the suite)."""
+    """learned.csv's rows of the tasks a finished ``dacph suite`` ran (its scores.csv: the
+    learned methods' rows, by their versioned ids), with their provenance: this commit and
+    package versions, and the suite's protocol (``make full`` runs it after the suite).
+
+    The suite's tasks replace their rows; the other tasks' rows stay, with their provenance.
+    Every ``learned.csv`` entry of provenance.json names the task ids it covers (``tasks``):
+    a full suite's import leaves one entry, ``learned.csv``; a partial one adds
+    ``learned.csv (ids)`` and takes its tasks out of the entries that had them."""
     from experiments import evaluate as ev  # noqa: PLC0415
     from experiments.files import atomic_write_text  # noqa: PLC0415
 
@@ -248,17 +253,30 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
                          f"(pending {s.get('pending_tasks')}, quick {s.get('quick')}); the "
                          f"leaderboard takes the full protocol only")
     table = ev.task_table()
-    lines = ["task_id,method,seed,cost_ratio"]
-    for r in _read_csv(src):
-        if r["method"] in ev.LEARNED_METHODS:
-            lines.append(f"{table[r['task']].id},{r['method']},{r['seed']},"
-                         f"{float(r['cost_ratio'])!r}")
-    atomic_write_text(Path(root) / LEARNED, "\n".join(lines) + "\n")
+    new = [f"{table[r['task']].id},{r['method']},{r['seed']},{float(r['cost_ratio'])!r}"
+           for r in _read_csv(src) if r["method"] in ev.LEARNED_METHODS]
+    ids = list(dict.fromkeys(line.split(",", 1)[0] for line in new))
+    if not ids:
+        raise ValueError(f"--from-suite {folder}: its scores.csv has no rows of "
+                         f"{', '.join(ev.LEARNED_METHODS)}")
+    old = _read_csv(Path(root) / LEARNED) if (Path(root) / LEARNED).is_file() else []
+    kept_rows = [r for r in old if r["task_id"] not in ids]
+    kept = [f"{r['task_id']},{r['method']},{r['seed']},{r['cost_ratio']}" for r in kept_rows]
+    kept_ids = {r["task_id"] for r in kept_rows}
     prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
-    prov[LEARNED] = {"source": f"dacph suite's scores.csv ({folder})",
-                     "command": "dacph leaderboard --from-suite DIR (make full)",
-                     "commit": git_commit(), "package_versions": package_versions(),
-                     "seeds": s.get("seed_list"), "select": s.get("select")}
+    entry = {"source": f"dacph suite's scores.csv ({folder})",
+             "command": "dacph leaderboard --from-suite DIR (make full)", "tasks": ids,
+             "commit": git_commit(), "package_versions": package_versions(),
+             "seeds": s.get("seed_list"), "select": s.get("select")}
+    for key in [k for k in prov if k == LEARNED or k.startswith(LEARNED + " (")]:
+        rest = [t for t in prov[key].get("tasks", []) if t in kept_ids]
+        if rest:
+            prov[key]["tasks"] = rest
+        else:
+            del prov[key]
+    prov[LEARNED if not kept else f"{LEARNED} ({', '.join(ids)})"] = entry
+    atomic_write_text(Path(root) / LEARNED,
+                      "\n".join(["task_id,method,seed,cost_ratio", *kept, *new]) + "\n")
     atomic_write_text(Path(root) / PROVENANCE, json.dumps(prov, indent=1) + "\n")
     return Path(root) / LEARNED
 
@@ -407,8 +425,9 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
                      *[agg[m].fmt(".3g") if m in agg else "-" for m in methods]]))
     L += ["", "## Provenance", ""]
     for name, p in prov.items():
-        L.append(f"- `{name}`: " + "; ".join(f"{k}: {v}" for k, v in p.items()
-                                              if k not in ("package_versions", "check_iqm")))
+        L.append(f"- `{name}`: " + "; ".join(
+            f"{k}: {', '.join(map(str, v)) if isinstance(v, list) else v}" for k, v in p.items()
+            if k not in ("package_versions", "check_iqm")))
         if p.get("package_versions"):
             L.append("  packages: " + ", ".join(f"{k} {v}" for k, v in
                                                 p["package_versions"].items()))

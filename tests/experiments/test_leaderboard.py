@@ -104,6 +104,45 @@ def test_make_full_rewrites_the_learned_rows_from_a_full_suite(tmp_path):
     lb.import_suite(suite, root)
     assert (root / lb.LEARNED).read_text() == "task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.5\n"
     assert lb.provenance(root)[lb.LEARNED]["seeds"] == [15]
+    assert lb.provenance(root)[lb.LEARNED]["tasks"] == ["pendulum-v1"]
+
+
+def test_a_partial_suite_replaces_its_tasks_rows_and_keeps_the_others(tmp_path):
+    """A suite of some tasks (the swing-ups after the others were committed) replaces those
+    tasks' rows and provenance only; a later full suite leaves one entry again."""
+    root, suite = tmp_path / "lb", tmp_path / "suite"
+    root.mkdir()
+    suite.mkdir()
+    (root / lb.LEARNED).write_text("task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.4\n"
+                                   "cartpole-v1,e2e,15,0.9\npendulum-swingup-v1,dac,15,9.0\n")
+    (root / lb.PROVENANCE).write_text(json.dumps({lb.LEARNED: {
+        "source": "by hand", "tasks": ["pendulum-v1", "cartpole-v1", "pendulum-swingup-v1"]},
+        lb.REFERENCES: {"source": "elsewhere"}}))
+    (suite / "summary.json").write_text(json.dumps({"pending_tasks": [], "quick": False,
+                                                    "seed_list": [15, 16], "select": "best"}))
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum-swingup,dac,15,0.7\n"
+                                      "pendulum-swingup,dac,16,0.8\npendulum-swingup,lhs,15,1.0\n"
+                                      "cartpole,residual,15,0.6\n")
+    lb.import_suite(suite, root)
+    assert (root / lb.LEARNED).read_text() == (
+        "task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.4\npendulum-swingup-v1,dac,15,0.7\n"
+        "pendulum-swingup-v1,dac,16,0.8\ncartpole-v1,residual,15,0.6\n")
+    prov = lb.provenance(root)
+    part = f"{lb.LEARNED} (pendulum-swingup-v1, cartpole-v1)"
+    assert sorted(prov) == sorted([lb.LEARNED, part, lb.REFERENCES])
+    assert prov[lb.LEARNED] == {"source": "by hand", "tasks": ["pendulum-v1"]}
+    assert prov[part]["tasks"] == ["pendulum-swingup-v1", "cartpole-v1"]
+    assert prov[part]["seeds"] == [15, 16]
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum,e2e,15,0.3\n"
+                                      "pendulum-swingup,dac,15,0.6\ncartpole,dac,15,0.5\n")
+    lb.import_suite(suite, root)
+    prov = lb.provenance(root)
+    assert sorted(prov) == sorted([lb.LEARNED, lb.REFERENCES])
+    assert prov[lb.LEARNED]["tasks"] == ["pendulum-v1", "pendulum-swingup-v1", "cartpole-v1"]
+    assert prov[lb.REFERENCES] == {"source": "elsewhere"}
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum,lhs,15,1.0\n")
+    with pytest.raises(ValueError, match="no rows of dac, e2e, residual"):
+        lb.import_suite(suite, root)
 
 
 def _files_by_hand(task_id: str) -> tuple[dict[str, list[float]], float, float]:
