@@ -38,33 +38,74 @@ class SB3Policy:
 class SB3SAC:
     """SB3 SAC within a Budget: the callback stops training when the budget's episodes are
     done (an episode that ends early at a fall still counts one), or before its env steps
-    would run out."""
+    would run out.
+
+    It checkpoints after every episode (``checkpoints``: the model with its optimizers, the
+    replay buffer, the random-number states and the snapshots so far), at the start of the
+    next step, once SB3 has stored the episode's last transition and trained on it. A run
+    started again loads it and goes on as the uninterrupted run would: SB3 resets the env
+    again, and the suite's reset stream repeats the seed of the episode the checkpoint began."""
 
     def __init__(self, task, **sac_kwargs) -> None:
         self.task, self.kwargs = task, sac_kwargs
 
-    def learn(self, make_env, budget, seed):
+    def learn(self, make_env, budget, seed, checkpoints):
+        import io  # noqa: PLC0415
+        import random  # noqa: PLC0415
+
         import torch  # noqa: PLC0415
         from stable_baselines3 import SAC  # noqa: PLC0415
         from stable_baselines3.common.callbacks import BaseCallback  # noqa: PLC0415
 
         torch.set_num_threads(1)
-        model = SAC("MlpPolicy", make_env(), seed=seed, device="cpu", verbose=0, **self.kwargs)
-        snapshots: list[tuple[int, SB3Policy]] = []
+        saved = checkpoints.load()
+        if saved is None:
+            model = SAC("MlpPolicy", make_env(), seed=seed, device="cpu", verbose=0,
+                        **self.kwargs)
+            episodes, snapshots = 0, []
+        else:  # load reseeds SB3's generators: their saved states go back after it. The env
+            # joins after load, which would seed its next reset: the suite replays that one
+            model = SAC.load(io.BytesIO(saved["model"]), device="cpu")
+            model.set_env(make_env())
+            model.load_replay_buffer(io.BytesIO(saved["buffer"]))
+            torch.set_rng_state(saved["rng"]["torch"])
+            np.random.set_state(saved["rng"]["numpy"])
+            random.setstate(saved["rng"]["random"])
+            model.action_space.np_random.bit_generator.state = saved["rng"]["space"]
+            episodes, snapshots = saved["episodes"], saved["snapshots"]
+
+        def save() -> None:
+            last, model._last_obs = model._last_obs, None  # so that a resumed learn resets
+            blob, buffer = io.BytesIO(), io.BytesIO()
+            model.save(blob)
+            model._last_obs = last
+            model.save_replay_buffer(buffer)
+            checkpoints.save({"model": blob.getvalue(), "buffer": buffer.getvalue(),
+                              "episodes": episodes, "snapshots": snapshots,
+                              "rng": {"torch": torch.get_rng_state(),
+                                      "numpy": np.random.get_state(),
+                                      "random": random.getstate(),
+                                      "space": model.action_space.np_random.bit_generator.state}})
 
         class Episodes(BaseCallback):
-            def __init__(self):
-                super().__init__()
-                self.episodes = 0
+            ended = False
+
+            def _on_rollout_start(self) -> None:
+                if self.ended:  # the episode's last transition is stored and trained on
+                    self.ended = False
+                    save()
 
             def _on_step(self) -> bool:
+                nonlocal episodes
                 if bool(self.locals["dones"][0]):
-                    self.episodes += 1
-                    snapshots.append((self.episodes, SB3Policy(copy.deepcopy(model.policy))))
-                    return self.episodes < budget.episodes
+                    episodes += 1
+                    snapshots.append((episodes, SB3Policy(copy.deepcopy(model.policy))))
+                    self.ended = True
+                    return episodes < budget.episodes
                 return self.num_timesteps < budget.env_steps
 
-        model.learn(total_timesteps=budget.env_steps, callback=Episodes())
+        model.learn(total_timesteps=budget.env_steps - model.num_timesteps, callback=Episodes(),
+                    reset_num_timesteps=saved is None)
         return Learned(SB3Policy(model.policy), intermediate=snapshots[:-1])
 
 

@@ -27,3 +27,36 @@ def test_sb3_sac_trains_within_its_budget_and_is_selected_on_validation(tmp_path
     assert s["select"] == "best" and s["candidates"] == 3
     assert s["eval_episodes"] == 50 and s["cost_ratio"] > 0
     assert (path / "policy.pkl").is_file()  # `dacph eval` can load it again
+
+
+def test_sb3_sac_interrupted_goes_on_from_its_checkpoint_as_the_whole_run(tmp_path, monkeypatch):
+    """Stopped right after its second checkpoint (as a killed run would be) and started again,
+    the SB3 run trains the same episodes as the run that never stopped: metrics.csv and the
+    final evaluation are equal."""
+    steps = mt.task_info("pendulum").episode_steps
+
+    def one(out: Path):
+        runs, _ = plan(ScoreConfig(method=f"{EXAMPLE}:make", tasks=("pendulum",), out=out,
+                                   seeds=1))
+        run = dataclasses.replace(runs[0], episodes=4, env_steps=4 * steps, eval_episodes=3)
+        return run, Path(score_job(run.to_dict())[0])
+
+    _, whole = one(tmp_path / "whole")
+    save = mt.Checkpoints.save
+
+    def save_then_stop(self, state):
+        save(self, state)
+        if self.saves == 2:
+            raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(mt.Checkpoints, "save", save_then_stop)
+    _, cut = one(tmp_path / "cut")
+    assert "interrupted" in rd.read_json(cut / rd.FAILED)["error"]
+    monkeypatch.setattr(mt.Checkpoints, "save", save)
+    _, cut = one(tmp_path / "cut")
+    s, w = rd.read_json(cut / rd.SUMMARY), rd.read_json(whole / rd.SUMMARY)
+    assert s["checkpoints"]["resumed_from"]["episodes"] == 2
+    assert (cut / rd.METRICS).read_text() == (whole / rd.METRICS).read_text()
+    assert (s["episodes"], s["env_steps"]) == (w["episodes"], w["env_steps"])
+    assert s["episodes"] == 4
+    assert s["eval_cost_mean"] == w["eval_cost_mean"]
