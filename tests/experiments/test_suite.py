@@ -123,7 +123,12 @@ def test_each_task_has_its_compare_report_and_a_side_by_side_recording(suite_out
             assert any(k.startswith(f"signals/{m}/") for k in counts), (t, m)
 
 
-def test_suite_is_resumable_and_reuses_finished_runs(suite_out):
+def test_suite_is_resumable_and_reuses_finished_runs(suite_out, tmp_path):
+    """A second suite over one of the tasks, in a copy of the module's suite folder (which the
+    other tests read, in whatever order they run), trains nothing."""
+    import shutil  # noqa: PLC0415
+
+    suite_out = Path(shutil.copytree(suite_out, tmp_path / "suite"))
     s0 = json.loads((suite_out / "summary.json").read_text())
     run_suite(SuiteConfig(tasks=TASKS[:1], out=suite_out, seeds=1, episodes=2, sac=TINY_SAC,
                           env=("episode_seconds=0.3",), eval_episodes=EVAL, workers=1,
