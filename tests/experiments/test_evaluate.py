@@ -65,3 +65,50 @@ def test_evaluate_runs_every_state_alone_when_each_keeps_its_trace():
     assert [r.metrics["cost"] for r in batched] == pytest.approx([r.metrics["cost"] for r in rolls],
                                                                  rel=1e-12)
     assert all(r.qpos is None for r in batched)
+
+
+def test_an_episodes_metrics_are_its_infos_own_summaries():
+    """One swing-up episode with the energy ledger, kept whole (run_episode): the dm_control
+    score, the ledger's final values and the largest residual, recomputed from its infos."""
+    from agents import make_baseline  # noqa: PLC0415
+
+    env = ev.make_env("pendulum-swingup", "oracle", {"energy": True, "episode_seconds": 1.0})
+    roll = ev.run_episode(env, make_baseline("oracle"), seed=ev.eval_seeds(1)[0], keep_trace=True)
+    m, infos = roll.metrics, roll.infos
+    assert len(infos) == m["length"] == 20
+    assert m["dmc_score"] == pytest.approx(1000 * np.mean([i["dmc_reward"] for i in infos]),
+                                           rel=1e-12)
+    last = infos[-1]["energy"]
+    for key in ("supplied", "dissipated", "external", "residual"):
+        assert m[f"energy_{key}"] == last[key], key
+    assert m["energy_supplied"] != infos[-2]["energy"]["supplied"]  # it accumulates
+    assert m["energy_dissipated"] != infos[-2]["energy"]["dissipated"]
+    res = max(abs(i["energy"]["residual"]) for i in infos)
+    assert m["energy_residual_max"] == res
+    assert m["energy_H_max"] == max(abs(i["energy"]["H"]) for i in infos)
+    assert m["diverged"] is False and m["terminated"] is False
+
+
+def test_a_diverged_episode_is_reported_diverged_not_fallen():
+    """The step that diverges ends the episode: its metrics say diverged, and no fall."""
+    from experiments.evaluate import episode_metrics  # noqa: PLC0415
+
+    env = ev.make_env("arm2-reach", "dac")
+    env.reset(seed=0, options={"qpos": [0.0, 0.0], "qvel": [5e3, -5e3]})
+    infos, rewards = [], []
+    obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+    infos.append(info)
+    rewards.append(r)
+    assert term and info["diverged"]
+    m = episode_metrics(rewards, infos, terminated=term, control_period=0.01)
+    assert m["diverged"] is True and m["terminated"] is True and m["hard_violation"] is False
+    # a step before it that did not diverge does not hide the last one's flag
+    calm = {**info, "diverged": False}
+    m2 = episode_metrics([0.0, r], [calm, info], terminated=True, control_period=0.01)
+    assert m2["diverged"] is True
+
+
+def test_an_unknown_task_is_refused_naming_the_known_ones():
+    with pytest.raises(ValueError, match=r"unknown task 'hopper'; known tasks: pendulum, "
+                                         r"pendulum-hard, .*chain5-reach"):
+        ev.check_task("hopper")
