@@ -230,7 +230,7 @@ class CheckedPolicy:
     def __init__(self, policy: Any, *, method: str, task: str, action_space: gym.spaces.Box
                  ) -> None:
         self.policy, self.method, self.task = policy, method, task
-        self.name = getattr(policy, "name", method)
+        self.name = method  # the name in the tables (--name), whatever the policy calls itself
         self.batched = takes_batch(policy)
         self.low = np.asarray(action_space.low, np.float32)
         self.high = np.asarray(action_space.high, np.float32)
