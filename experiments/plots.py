@@ -331,17 +331,19 @@ def performance_profile_figure(taus: np.ndarray, profiles: Mapping[str, np.ndarr
 
 
 def suite_scores_figure(per_task: Mapping[str, Mapping[str, Any]], aggregate: Mapping[str, Any],
-                        path: Path, *, title: str) -> Path:
-    """Per-task and aggregate normalized scores: IQM points with 95 % CI bars per method."""
-    tasks = list(per_task) + ["aggregate"]
-    methods = list(aggregate)
+                        path: Path, *, title: str, aggregate_label: str = "aggregate") -> Path:
+    """Per-task and aggregate normalized scores: IQM points with 95 % CI bars per method (the
+    methods of the aggregate and of any task; a method without a row on a task has no point
+    there)."""
+    tasks = list(per_task) + [aggregate_label]
+    methods = list(dict.fromkeys([*aggregate, *(m for v in per_task.values() for m in v)]))
     fig, ax = _pyplot().subplots(figsize=(max(6.4, 0.9 * len(tasks) + 2), 4.2))
     width = 0.8 / max(len(methods), 1)
     for k, m in enumerate(methods):
         xs, ys, lo, hi = [], [], [], []
         for j, t in enumerate(tasks):
-            e = aggregate[m] if t == "aggregate" else per_task[t][m]
-            if not np.isfinite(e.point):
+            e = aggregate.get(m) if j == len(tasks) - 1 else per_task[t].get(m)
+            if e is None or not np.isfinite(e.point):
                 continue
             xs.append(j - 0.4 + width * (k + 0.5))
             ys.append(e.point)

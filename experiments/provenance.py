@@ -89,7 +89,8 @@ def run_state(cfg, provenance: dict[str, Any] | None = None) -> str:
             raise RunDirError(f"{run} exists but is not a run directory (no {CONFIG}); "
                               "move it away or choose another --out")
         return "new"  # only empty folders: a run killed before it wrote its config
-    diff = config_diff(result_config(read_config(run)), result_config(cfg.to_dict()))
+    diff = config_diff(result_config(read_config(run)), result_config(cfg.to_dict()),
+                       labels=("the run there", "this command"))
     if diff and (run / FAILED).is_file():  # a failed run never blocks a corrected rerun
         set_aside_failed(run)
         return "new"

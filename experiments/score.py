@@ -503,10 +503,12 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
         per_task[t] = stats.interval_estimates({name: mine[t], **col}, reps=reps)
         p_better[t] = {m: _p_point(mine[t], v) for m, v in col.items()}
     anchored = _anchored(name, tasks, scored, results, errors, ref_rows, ref_methods, reps)
-    full = {m: v for m, v in refs.items() if v.size and np.isfinite(v).all()}
-    agg = stats.interval_estimates({name: mat, **full}, reps=reps) if scored else {}
-    p_agg = ({m: stats.probability_of_improvement(mat, v, reps=reps) for m, v in full.items()}
-             if scored and np.isfinite(mat).all() else {})
+    cols = aggregate_columns(mat, refs)
+    agg_tasks = [scored[j] for j in cols]
+    full = {m: v[:, cols] for m, v in refs.items() if v.size and np.isfinite(v[:, cols]).all()}
+    agg = stats.interval_estimates({name: mat[:, cols], **full}, reps=reps) if scored else {}
+    p_agg = ({m: stats.probability_of_improvement(mat[:, cols], v, reps=reps)
+              for m, v in full.items()} if scored and np.isfinite(mat[:, cols]).all() else {})
 
     for t in tasks:  # the per-task folders
         _task_report(cfg, t, name, results.get(t, []), errors.get(t), per_task.get(t),
@@ -516,7 +518,9 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
     if scored:
         figs.append(plots.suite_scores_figure(
             per_task, agg, out / rd.FIGURES / "scores_by_task.png",
-            title=f"{name} beside the reference leaderboard: normalized score, IQM and 95 % CI"))
+            title=f"{name} beside the reference leaderboard: normalized score, IQM and 95 % CI",
+            aggregate_label=(f"aggregate ({len(agg_tasks)} of {len(scored)})"
+                             if len(agg_tasks) < len(scored) else "aggregate")))
     score_rows = anchored_mod.score_rows([
         {"task": t, "task_id": table[t].id, "method": name, "seed": r["seed"],
          "eval_cost": r["eval_cost_mean"], "oracle_cost": r["oracle_cost_mean"],
@@ -543,6 +547,7 @@ def report(cfg: ScoreConfig, runs: list[ScoreRun], done: list[dict[str, Any]],
         "anchored_tasks": anchored["aggregate"]["tasks"],
         "per_task_iqm": {t: {m: vars(e) for m, e in v.items()} for t, v in per_task.items()},
         "p_better": {t: {m: vars(e) for m, e in v.items()} for t, v in p_better.items()},
+        "aggregate_tasks": agg_tasks,
         "aggregate_iqm": {m: vars(e) for m, e in agg.items()},
         "aggregate_p_better": {m: vars(e) for m, e in p_agg.items()},
         "references": {"methods": ref_methods, "provenance": lb.provenance(),
@@ -701,6 +706,25 @@ def _rollout_figure(task: str, name: str, policy: Any, path: Path) -> Path:
                                                             f"(joint 1)")
 
 
+def aggregate_columns(mine: np.ndarray, refs: dict[str, np.ndarray]) -> list[int]:
+    """The task columns the normalized aggregate goes over: those where the method (``mine``,
+    runs x tasks) and every committed method of ``refs`` with rows (each runs x tasks, nan
+    where it has none) have a finite score on every run, so that every method is aggregated
+    over the same tasks; every column where there is no such one."""
+    n = mine.shape[1] if mine.ndim == 2 else 0
+    on = [j for j in range(n) if np.isfinite(mine[:, j]).all()
+          and all(np.isfinite(v[:, j]).all() for v in refs.values() if v.size)]
+    return on or list(range(n))
+
+
+def _over(s: dict[str, Any]) -> str:
+    """What the normalized aggregate goes over: every scored task, or those with a row of
+    every method."""
+    k, n = len(s["aggregate_tasks"]), len(s["scored"])
+    return (f"{n} task{'s' * (n != 1)}" if k == n else
+            f"{k} of {n} tasks: those with a row of every method")
+
+
 def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, results,
                     anchored) -> str:
     table = ev.task_table()
@@ -750,7 +774,7 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
         L.append(md_row([tid, *[per_task[t][m].fmt(".3g") if m in per_task[t] else "-"
                                 for m in head]]))
     if agg:
-        L.append(md_row([f"aggregate ({len(s['scored'])} task{'s' * (len(s['scored']) != 1)})",
+        L.append(md_row([f"aggregate ({_over(s)})",
                          *[agg[m].fmt(".3g") if m in agg else "-" for m in head]]))
     L += ["", f"## P({name} better than the reference method)", "",
           "The chance that a run of this method scores above a run of the reference "
@@ -762,7 +786,7 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
         L.append(md_row([table[t].id, *[f"{p_better[t][m].point:.2f}" if m in p_better[t]
                                         else "-" for m in ref_methods]]))
     if p_agg:
-        L.append(md_row([f"aggregate ({len(s['scored'])} task{'s' * (len(s['scored']) != 1)})",
+        L.append(md_row([f"aggregate ({_over(s)})",
                          *[p_agg[m].fmt(".2f") if m in p_agg else "-" for m in ref_methods]]))
     if s["references"]["tasks_without_references"]:
         L += ["", "Tasks without committed reference rows (their reference cells are empty): "

@@ -2,6 +2,7 @@
 import csv
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -212,3 +213,29 @@ def test_a_checkpoint_during_an_episode_is_refused(tmp_path):
                   env_steps=mt.task_info("pendulum").episode_steps, eval_episodes=EVAL)
     assert "checkpoints.save was called during an episode (after 1 steps)" in rd.read_json(
         run / rd.FAILED)["error"]
+
+
+def test_the_aggregate_goes_over_the_tasks_every_method_has_and_the_figure_shows_every_method(
+        tmp_path):
+    """The committed learned rows miss some tasks: the aggregate leaves those tasks out for
+    every method (rather than leaving the learned methods out), and the figure still shows the
+    learned methods' points on the tasks they have."""
+    from experiments import plots, stats  # noqa: PLC0415
+    from experiments.score import aggregate_columns  # noqa: PLC0415
+
+    nan = math.nan
+    mine = np.array([[1.0, 2.0, 3.0], [1.1, 2.1, 3.1]])
+    refs = {"dac": np.array([[2.0, nan, 4.0], [2.2, nan, 4.4]]),
+            "lhs": np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]]), "none": np.zeros((0, 3))}
+    assert aggregate_columns(mine, refs) == [0, 2]
+    assert aggregate_columns(mine, {"dac": np.full((2, 3), nan)}) == [0, 1, 2]  # none in common
+    assert aggregate_columns(np.array([[1.0, nan, 2.0]]), {}) == [0, 2]  # a failed task
+    per_task = {t: stats.interval_estimates({m: v[:, j] for m, v in {"mine": mine, **refs}.items()
+                                             if v.size and np.isfinite(v[:, j]).all()}, reps=20)
+                for j, t in enumerate(("a", "b", "c"))}
+    assert "dac" not in per_task["b"]
+    agg = stats.interval_estimates({"mine": mine[:, [0, 2]], "dac": refs["dac"][:, [0, 2]]},
+                                   reps=20)
+    path = plots.suite_scores_figure(per_task, agg, tmp_path / "f.png", title="t",
+                                     aggregate_label="aggregate (2 of 3)")
+    assert path.is_file() and path.stat().st_size > 1000
