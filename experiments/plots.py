@@ -398,6 +398,11 @@ def degradation_figure(grid: Sequence[Any], table: Mapping[str, Mapping[str, Any
     return _save(fig, path)
 
 
+#: a hypotheses panel whose positive values span more than this factor gets a log axis (H5's
+#: fidelities, 0.11 rad on pendulum-hard beside 1.2 rad on arm2-hard, span 11)
+LOG_SPAN = 8.0
+
+
 def hypotheses_figure(panels: Mapping[str, tuple[str, Mapping[str, Any]]], path: Path, *,
                       title: str) -> Path:
     """One panel per experiment: ``panels[experiment] = (metric label, {setting: Estimate})``,
@@ -418,7 +423,7 @@ def hypotheses_figure(panels: Mapping[str, tuple[str, Mapping[str, Any]]], path:
         ax.set_title(exp, fontsize=9)
         vals = [v for e in table.values() if e is not None for v in (e.lo, e.hi)
                 if np.isfinite(v)]
-        log = bool(vals) and min(vals) > 0 and max(vals) / min(vals) > 20
+        log = bool(vals) and min(vals) > 0 and max(vals) / min(vals) > LOG_SPAN
         if log:  # a wide positive range (cost ratios from 0.4 to 40): a log axis
             ax.set_xscale("log")
         ax.use_sticky_edges = False  # intervals at the axis limits stay in view
