@@ -264,9 +264,14 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
     kept = [f"{r['task_id']},{r['method']},{r['seed']},{r['cost_ratio']}" for r in kept_rows]
     kept_ids = {r["task_id"] for r in kept_rows}
     prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
+    # the code that made the runs, by the source hash each run recorded (the commit is the
+    # checkout that imports them, which may be a later one)
+    hashes = sorted({json.loads(p.read_text()).get("source_hash", "unknown")
+                     for p in folder.glob("*/runs/*/provenance.json")})
     entry = {"source": f"dacph suite's scores.csv ({folder})",
              "command": "dacph leaderboard --from-suite DIR (make full)", "tasks": ids,
-             "commit": git_commit(), "package_versions": package_versions(),
+             "commit": git_commit(), "runs_source_hash": hashes,
+             "package_versions": package_versions(),
              "seeds": s.get("seed_list"), "select": s.get("select")}
     for key in [k for k in prov if k == LEARNED or k.startswith(LEARNED + " (")]:
         rest = [t for t in prov[key].get("tasks", []) if t in kept_ids]
@@ -275,8 +280,9 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
         else:
             del prov[key]
     prov[LEARNED if not kept else f"{LEARNED} ({', '.join(ids)})"] = entry
+    # CSV's own line ends (RFC 4180, the csv module's), as the committed file has them
     atomic_write_text(Path(root) / LEARNED,
-                      "\n".join(["task_id,method,seed,cost_ratio", *kept, *new]) + "\n")
+                      "\r\n".join(["task_id,method,seed,cost_ratio", *kept, *new]) + "\r\n")
     atomic_write_text(Path(root) / PROVENANCE, json.dumps(prov, indent=1) + "\n")
     return Path(root) / LEARNED
 
