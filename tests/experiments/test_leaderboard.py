@@ -41,21 +41,25 @@ def test_the_transcribed_rows_give_the_published_iqms():
 
 
 def test_an_aggregate_goes_over_the_tasks_every_method_has():
-    """The learned methods have no committed rows on the swing-up tasks: the aggregates go over
-    the 9 tasks where every method has rows (the references' rows on the other 4 are left out
-    of them), the learned methods' IQM the README's over all 9 tasks; without a task every
-    method has, over every task, leaving out the methods short of one."""
+    """The learned methods have no committed rows on the cart-pole swing-ups: the aggregates go
+    over the 11 tasks where every method has rows (the references' rows on the other 2 are left
+    out of them), and over the 9 regulation tasks the learned methods' IQM is the README's;
+    without a task every method has, over every task, leaving out the methods short of one."""
     rows = lb.rows()
     ids = list(dict.fromkeys(r["task_id"] for r in rows))
     common = lb.common_tasks(rows, ids, lb.methods_of(rows))
-    assert len(ids) == 13 and len(common) == 9 and not any("swingup" in t for t in common)
+    cart_swing = [t for t in ids if t.startswith("cartpole-swingup")]
+    assert len(ids) == 13 and len(common) == 11 and len(cart_swing) == 2
+    assert not set(cart_swing) & set(common)
     est = lb.anchored_estimates(rows, ids, ["dac", "pd"], reps=50)
     assert est["aggregate"]["tasks"] == common and {"dac", "pd"} <= set(est["aggregate"]["score"])
-    assert stats.iqm(lb.score_matrix(rows, "dac", common).ravel()) == pytest.approx(0.211, abs=1e-3)
-    swing = [t for t in ids if "swingup" in t]
-    assert lb.common_tasks(rows, swing, ["dac", "pd"]) == swing
-    only = lb.anchored_estimates(rows, swing, ["dac", "pd"], reps=50)["aggregate"]
-    assert only["tasks"] == swing and set(only["score"]) == {"pd"}
+    regulation = [t for t in common if "swingup" not in t]
+    assert len(regulation) == 9
+    assert stats.iqm(lb.score_matrix(rows, "dac", regulation).ravel()) == pytest.approx(0.211,
+                                                                                     abs=1e-3)
+    assert lb.common_tasks(rows, cart_swing, ["dac", "pd"]) == cart_swing
+    only = lb.anchored_estimates(rows, cart_swing, ["dac", "pd"], reps=50)["aggregate"]
+    assert only["tasks"] == cart_swing and set(only["score"]) == {"pd"}
 
 
 def test_every_file_names_its_provenance():
