@@ -202,16 +202,17 @@ class TestOnOneLocalRay:
 
     def test_score_on_ray_gives_the_process_pools_runs(self, tmp_path, local_ray):
         """dacph score --backend ray: the same runs (eval.csv byte for byte) and the same
-        scores.csv as on the process pool, one Ray task a run."""
+        scores.csv as on the process pool, one Ray task a run (on arm2-reach, whose 50
+        evaluation episodes with the energy ledger cost 0.6x the pendulum's)."""
         from experiments.score import ScoreConfig, run_score  # noqa: PLC0415
 
         method = f"{Path(__file__).parent / 'methods' / 'outside.py'}:make"
         out = {}
         for backend in ("process", "ray"):
             out[backend] = tmp_path / backend
-            run_score(ScoreConfig(method=method, tasks=("pendulum",), out=out[backend],
+            run_score(ScoreConfig(method=method, tasks=("arm2-reach",), out=out[backend],
                                   backend=backend, workers=2, progress=False, bootstrap_reps=50))
-        name = f"pendulum/runs/pendulum__outside/{rd.EVAL}"
+        name = f"arm2-reach/runs/arm2-reach__outside/{rd.EVAL}"
         assert (out["ray"] / name).read_bytes() == (out["process"] / name).read_bytes()
         assert read_csv(out["ray"] / "scores.csv") == read_csv(out["process"] / "scores.csv")
         assert ray.is_initialized()
