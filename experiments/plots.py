@@ -133,13 +133,24 @@ def learning_curve_figure(rows: Sequence[Mapping[str, Any]], path: Path, *, titl
 
 
 # ---------------------------------------------------------------------------- paper figures
+def _unwrapped_lines(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, q) with a gap (nan) wherever q jumps by more than pi between two samples: a wrapped
+    angle (the swing-up tasks' pole, in [-pi, pi)) passing +-pi, drawn without a vertical line
+    across the panel. Unchanged where there is no such jump."""
+    t, q = np.asarray(t, float), np.asarray(q, float)
+    jumps = np.flatnonzero(np.abs(np.diff(q)) > np.pi) + 1
+    if not jumps.size:
+        return t, q
+    return np.insert(t, jumps, np.nan), np.insert(q, jumps, np.nan)
+
+
 def rollouts_figure(traces: Sequence[Trace], path: Path, *, title: str) -> Path:
     """Paper Fig. 10 sims: x1, x2 and (tau, tau*) of every rollout over time."""
     fig, axes = _pyplot().subplots(3, 1, figsize=(7, 7.5), sharex=True)
     cmap = _pyplot().get_cmap("viridis")
     for k, tr in enumerate(traces):
         c = cmap(k / max(len(traces) - 1, 1))
-        axes[0].plot(tr.t, tr.q, color=c, lw=1.2)
+        axes[0].plot(*_unwrapped_lines(tr.t, tr.q), color=c, lw=1.2)
         axes[1].plot(tr.t, tr.p, color=c, lw=1.2)
         _held(axes[2], tr.t, tr.tau, color=c, lw=1.2)
         _held(axes[2], tr.t, tr.tau_star, color=c, lw=0.9, ls="--", alpha=0.8)
@@ -299,7 +310,7 @@ def methods_rollout_figure(traces: Mapping[str, Trace], path: Path, *, title: st
     for m, tr in traces.items():
         color = METHOD_COLORS.get(m)
         ls = "--" if m == "oracle" else "-"
-        axes[0].plot(tr.t, tr.q, color=color, ls=ls, lw=1.4, label=m)
+        axes[0].plot(*_unwrapped_lines(tr.t, tr.q), color=color, ls=ls, lw=1.4, label=m)
         axes[1].plot(tr.t, tr.p, color=color, ls=ls, lw=1.4)
         _held(axes[2], tr.t, tr.tau, color=color, ls=ls, lw=1.2)
     _soft_band(axes[0])

@@ -239,3 +239,18 @@ def test_the_aggregate_goes_over_the_tasks_every_method_has_and_the_figure_shows
     path = plots.suite_scores_figure(per_task, agg, tmp_path / "f.png", title="t",
                                      aggregate_label="aggregate (2 of 3)")
     assert path.is_file() and path.stat().st_size > 1000
+
+
+def test_a_wrapped_pole_angle_is_drawn_with_a_gap_at_plus_minus_pi():
+    """The swing-up tasks' pole angle wraps in [-pi, pi): the rollout figures break its line
+    where it passes +-pi instead of drawing a vertical line across the panel; an angle that
+    does not wrap is drawn as it is."""
+    from experiments.plots import _unwrapped_lines  # noqa: PLC0415
+
+    t = np.arange(5.0)
+    q = np.array([3.0, 3.1, -3.1, -3.0, -2.9])  # passes +pi between samples 1 and 2
+    tt, qq = _unwrapped_lines(t, q)
+    assert np.isnan(qq[2]) and np.isnan(tt[2]) and len(qq) == 6
+    assert np.array_equal(qq[~np.isnan(qq)], q) and np.array_equal(tt[~np.isnan(tt)], t)
+    calm = np.array([0.5, 0.2, -0.3, -3.0, 3.0 - 2.5])  # steps below pi: no gap
+    assert np.array_equal(_unwrapped_lines(t, calm)[1], calm)
