@@ -252,5 +252,5 @@ def test_a_wrapped_pole_angle_is_drawn_with_a_gap_at_plus_minus_pi():
     tt, qq = _unwrapped_lines(t, q)
     assert np.isnan(qq[2]) and np.isnan(tt[2]) and len(qq) == 6
     assert np.array_equal(qq[~np.isnan(qq)], q) and np.array_equal(tt[~np.isnan(tt)], t)
-    calm = np.array([0.5, 0.2, -0.3, -3.0, 3.0 - 2.5])  # steps below pi: no gap
+    calm = np.array([0.5, 0.2, -0.3, -2.0, 1.0])  # steps below pi: no gap
     assert np.array_equal(_unwrapped_lines(t, calm)[1], calm)
