@@ -354,14 +354,14 @@ def anchored_lines(est: dict[str, dict[str, Any]], task_ids: list[str], methods:
     agg = est["aggregate"]
     if agg["tasks"]:
         with_optimum = [t for t in task_ids if est[t]["anchors"] is not None]
-        L.append(md_row([f"aggregate ({_over(agg['tasks'], with_optimum, 'with an optimum')})",
-                         "", "",
+        over = aggregate_over(agg["tasks"], with_optimum, "with an optimum")
+        L.append(md_row([f"aggregate ({over})", "", "",
                          *[f"{agg['score'][m].fmt('.3g')}<br>gap {agg['gap'][m].fmt('.3g')}"
                            if m in agg["score"] else "-" for m in methods]]))
     return L
 
 
-def _over(on: list[str], of: list[str], what: str = "") -> str:
+def aggregate_over(on: list[str], of: list[str], what: str = "") -> str:
     """An aggregate's label: "9 tasks" (with ``what``) when it goes over all of ``of``, else
     "9 of 13 tasks ..., those with a row of every method"."""
     tasks = f"task{'s' * (len(of) != 1)} {what}".strip()
@@ -427,7 +427,7 @@ def markdown(root: Path = ROOT, *, reps: int = 2000) -> str:
     cols = [task_ids.index(t) for t in on]
     full = [m for m in methods if mats[m].size and np.isfinite(mats[m][:, cols]).all()]
     agg = stats.interval_estimates({m: mats[m][:, cols] for m in full}, reps=reps)
-    L.append(md_row([f"aggregate ({_over(on, task_ids)})",
+    L.append(md_row([f"aggregate ({aggregate_over(on, task_ids)})",
                      *[agg[m].fmt(".3g") if m in agg else "-" for m in methods]]))
     L += ["", "## Provenance", ""]
     for name, p in prov.items():

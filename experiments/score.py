@@ -717,17 +717,10 @@ def aggregate_columns(mine: np.ndarray, refs: dict[str, np.ndarray]) -> list[int
     return on or list(range(n))
 
 
-def _over(s: dict[str, Any]) -> str:
-    """What the normalized aggregate goes over: every scored task, or those with a row of
-    every method."""
-    k, n = len(s["aggregate_tasks"]), len(s["scored"])
-    return (f"{n} task{'s' * (n != 1)}" if k == n else
-            f"{k} of {n} tasks: those with a row of every method")
-
-
 def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, results,
                     anchored) -> str:
     table = ev.task_table()
+    over = lb.aggregate_over(s["aggregate_tasks"], s["scored"])  # the aggregate rows' label
     L = [f"# dacph score: {name}", "",
          f"Method `{cfg.method}` ({', '.join(s['kind']) or 'not run'}) on "
          f"{len(s['tasks'])} task{'s' * (len(s['tasks']) > 1)}, under the suite's protocol: "
@@ -774,7 +767,7 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
         L.append(md_row([tid, *[per_task[t][m].fmt(".3g") if m in per_task[t] else "-"
                                 for m in head]]))
     if agg:
-        L.append(md_row([f"aggregate ({_over(s)})",
+        L.append(md_row([f"aggregate ({over})",
                          *[agg[m].fmt(".3g") if m in agg else "-" for m in head]]))
     L += ["", f"## P({name} better than the reference method)", "",
           "The chance that a run of this method scores above a run of the reference "
@@ -786,7 +779,7 @@ def _leaderboard_md(cfg, name, s, per_task, p_better, agg, p_agg, ref_methods, r
         L.append(md_row([table[t].id, *[f"{p_better[t][m].point:.2f}" if m in p_better[t]
                                         else "-" for m in ref_methods]]))
     if p_agg:
-        L.append(md_row([f"aggregate ({_over(s)})",
+        L.append(md_row([f"aggregate ({over})",
                          *[p_agg[m].fmt(".2f") if m in p_agg else "-" for m in ref_methods]]))
     if s["references"]["tasks_without_references"]:
         L += ["", "Tasks without committed reference rows (their reference cells are empty): "
