@@ -267,8 +267,11 @@ class MechanicalPH:
     def dH_dq_batch(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
         """dH/dq = g(q) - C(q, qdot)^T qdot of every row (C per row; g batched)."""
         m, d = self.model, self.data
-        CTv = np.array([pin.computeCoriolisMatrix(m, d, q, v).T.dot(v)
-                        for q, v in zip(np.asarray(Q, float), np.asarray(V, float))])
+        Q, V = np.asarray(Q, float), np.asarray(V, float)
+        if len(Q) == 1:  # one row: its product as the batch's row, no list to convert
+            q, v = Q[0], V[0]
+            return self.gravity_batch(Q) - pin.computeCoriolisMatrix(m, d, q, v).T.dot(v)[None]
+        CTv = np.array([pin.computeCoriolisMatrix(m, d, q, v).T.dot(v) for q, v in zip(Q, V)])
         return self.gravity_batch(Q) - CTv
 
     def measured_port(self, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray) -> np.ndarray:

@@ -30,17 +30,19 @@ from dacph import OracleBatch, Reference, lhs_input
 from .components import COMPONENTS, HOOKS
 from .config import EnvConfig
 from .plant import PlantBatch
+from .tasks import ENDS_AT_FALL
 
 #: the per-period quantities (rows of (N, ...) arrays), kept from the last finite state on a
 #: diverged row
-_PERIOD = ("q", "qdot", "p", "qm", "qdotm", "pm", "p_d", "e_q", "e_p", "e_qm", "e_pm", "pi_c",
-           "u_lhs", "u_star")
+_PERIOD = ("q", "qdot", "p", "qm", "qdotm", "pm", "p_d", "x_d", "e_q", "e_p", "e_qm", "e_pm",
+           "pi_c", "u_lhs", "u_star")
 
 
 @dataclass(slots=True)
 class Period:
     """The quantities of the current control period: the true state, what the controller
-    measures (m), the reference and the errors, the design's Pi_c and the inputs at it."""
+    measures (m), the reference (``x_d`` = (q_d, p_d), a fresh array) and the errors, the
+    design's Pi_c and the inputs at it."""
 
     q: np.ndarray
     qdot: np.ndarray
@@ -50,6 +52,7 @@ class Period:
     pm: np.ndarray
     ref: Reference = None
     p_d: np.ndarray = None
+    x_d: np.ndarray = None
     e_q: np.ndarray = None
     e_p: np.ndarray = None
     e_qm: np.ndarray = None
@@ -115,6 +118,7 @@ class ControlLoop:
             self._hooks[h] for h in ("action", "command", "filter", "disturb"))
         self.unactuated = np.setdiff1d(np.arange(n), cfg.actuated)
         self._wrapped = self.task.wrapped
+        self._falls = self.task.fall in ENDS_AT_FALL  # else score_batch's fallen is all False
         self._all, self._ones = np.arange(N), np.ones(N, np.int64)
         self._halves = np.full(n, 0.5)  # the kinetic energy qdot . p / 2 as one product
         # the per-row constants of a step as (N,) / (N, nu) arrays: numpy compares an array
@@ -124,7 +128,9 @@ class ControlLoop:
         act = cfg.ph.actuation
         self._u_range = (np.tile(act.u_low, (N, 1)).astype(float),
                          np.tile(act.u_high, (N, 1)).astype(float))
-        self.q_target, self.phase = np.zeros((N, n)), np.zeros((N, n))
+        # the set points' x_d = (q_target, 0), made once: q_target is a view of its first columns
+        self._x_d_hold = np.zeros((N, 2 * n))
+        self.q_target, self.phase = self._x_d_hold[:, :n], np.zeros((N, n))
         self.boundary, self.charge = np.zeros(N), np.zeros(N)  # per-step cost and charge of a fall
         self._zeros = np.zeros((N, n))
         self._zeros.setflags(write=False)
@@ -262,7 +268,7 @@ class ControlLoop:
             for hook in self._hooks["reward"]:
                 hook(self, terms)
             reward = _sum([reward, *list(terms.values())[k:]])
-        if all_ok and not np.count_nonzero(fallen):  # no row ended early: fall, diverged 0
+        if all_ok and not (self._falls and np.count_nonzero(fallen)):  # no row ended early
             terms["fall"], terms["diverged"] = np.zeros(N), np.zeros(N)
             terminated, diverged = fallen, np.zeros(N, bool)
             truncated = S.steps >= self._max_steps
@@ -314,8 +320,10 @@ class ControlLoop:
                                                   (S.steps * self.Ts)[:, None]))
             m.p_d = ph.momentum_batch(m.ref.q, m.ref.qdot)
             m.e_p, m.e_pm = P - m.p_d, m.pm - m.p_d
+            m.x_d = np.concatenate((m.ref.q, m.p_d), axis=1)
         else:  # set points: one Reference over q_target (its rows change at resets)
             m.ref, m.p_d, m.e_p, m.e_pm = self._hold, self._zeros, P, m.pm
+            m.x_d = self._x_d_hold.copy()
         m.e_q = Q - m.ref.q
         m.e_qm = m.e_q if m.qm is Q else m.qm - m.ref.q
         if design:
@@ -345,12 +353,12 @@ class ControlLoop:
     def _observation(self, m: Period) -> np.ndarray:
         cfg = self.cfg
         if cfg.method == "e2e":
-            parts = (m.qm, m.pm, m.ref.q, m.p_d)
+            parts = (m.qm, m.pm, m.x_d)
             if self.task.tracking:
                 parts += (m.ref.qdot, m.ref.qddot)
         else:
             pi_c = m.pi_c if cfg.all_actuated else m.pi_c[:, cfg.actuated]
-            parts = ((m.qm, m.pm, m.ref.q, m.p_d, pi_c) if cfg.obs_target else (m.qm, m.pm, pi_c))
+            parts = (m.qm, m.pm, m.x_d, pi_c) if cfg.obs_target else (m.qm, m.pm, pi_c)
         if self._hooks["obs"]:
             parts += tuple(hook(self) for hook in self._hooks["obs"])
         return np.concatenate(parts, axis=1, dtype=np.float32)
@@ -371,7 +379,7 @@ class ControlLoop:
         else:
             u_lhs, u_oracle = self.as_action(m.u_lhs, m), self.as_action(m.u_star, m)
         info = {
-            "x": np.concatenate((m.q, m.p), axis=1), "x_d": np.concatenate((m.ref.q, m.p_d), axis=1),
+            "x": np.concatenate((m.q, m.p), axis=1), "x_d": m.x_d,
             "e_q": m.e_q, "pi": pi, "u": u, "reward_terms": terms,
             "H": (m.qdot * m.p).dot(self._halves) + self.ph.potential_batch(m.q),
             "constraint_violation": violation, "soft_violation": violation > self._no_rows,
@@ -415,49 +423,46 @@ def row_info(info: dict, i: int, *, kind: str, fell: bool = False, step_info=())
         if len(_PLANS) > 1024:
             _PLANS.clear()
         plan = _PLANS[key] = _plan(info, kind, frozenset(step_info))
+    rows, items, terms, groups = plan
     out = {}
-    for k, how in plan:
-        v = info[k]
-        if how is _ROW:
-            out[k] = v[i]
-        elif how is _ITEM:
-            out[k] = v.item(i)
-        elif how is _TERMS:
-            if kind == "diverged":
-                out[k] = {"diverged": v["diverged"].item(i)}
-            else:
-                out[k] = terms = {t: x.item(i) for t, x in v.items()}
-                terms.pop("diverged", None)
-                if not fell:
-                    terms.pop("fall", None)
-        else:  # an info group of per-row scalars (``energy``)
-            out[k] = {t: x.item(i) for t, x in v.items()}
+    for k in rows:
+        out[k] = info[k][i]
+    for k in items:
+        out[k] = info[k].item(i)
+    if terms:
+        v = info["reward_terms"]
+        if kind == "diverged":
+            out["reward_terms"] = {"diverged": v["diverged"].item(i)}
+        else:
+            out["reward_terms"] = row_terms = {t: x.item(i) for t, x in v.items()}
+            row_terms.pop("diverged", None)
+            if not fell:
+                row_terms.pop("fall", None)
+    for k in groups:  # info groups of per-row scalars (``energy``)
+        out[k] = {t: x.item(i) for t, x in info[k].items()}
     if kind == "diverged":
         out["unattainable_e_pi"] = 0.0
     return out
 
 
-_ROW, _ITEM, _TERMS, _GROUP = "row", "item", "terms", "group"
 #: row_info's plans by (kind, step_info, the info's keys): an info's layout is fixed by its
 #: keys (each key is always the same kind of entry)
 _PLANS: dict = {}
 
 
 def _plan(info: dict, kind: str, step_info: frozenset) -> tuple:
-    """How :func:`row_info` takes each entry of a ``kind`` row, in the info's order: (key,
-    how), the keys a ``kind`` row leaves out skipped."""
+    """How :func:`row_info` takes a ``kind`` row: (the keys whose row is an array, the keys
+    whose row is a number, whether the reward terms are there, the keys of info groups), the
+    keys a ``kind`` row leaves out skipped."""
     skip = {"reset": step_info | {"e_pi", "stale_state"}, "step": {"stale_state"}}.get(kind, step_info)
-    plan = []
+    rows, items, groups = [], [], []
     for k, v in info.items():
-        if k in skip:
+        if k in skip or k == "reward_terms":
             continue
-        if k == "reward_terms":
-            how = _TERMS
-        elif isinstance(v, dict):
-            how = _GROUP
+        if isinstance(v, dict):
+            groups.append(k)
         elif v.ndim == 1 and k != "cost":  # cost stays a numpy float64
-            how = _ITEM
+            items.append(k)
         else:
-            how = _ROW
-        plan.append((k, how))
-    return tuple(plan)
+            rows.append(k)
+    return tuple(rows), tuple(items), "reward_terms" in info, tuple(groups)
