@@ -197,8 +197,9 @@ class ControlLoop:
     # --- one control period ------------------------------------------------------------------
     def step(self, a: np.ndarray, rows=None):
         """One period of ``rows`` (all by default) under actions ``a`` (N, the action's size):
-        (obs, reward, terminated, truncated, info) of every row. Rows left out keep their
-        state; their outputs are not meaningful (the vector env overwrites them)."""
+        (obs, reward, terminated, truncated, info) of every row; info["reward_terms"] has the
+        "fall" and "diverged" terms only when some row fell or diverged. Rows left out keep
+        their state; their outputs are not meaningful (the vector env overwrites them)."""
         S, cfg, hooks = self.state, self.cfg, self._hooks
         prev, idx = S.now, self._all if rows is None else rows
         if self._shaping:
@@ -269,7 +270,7 @@ class ControlLoop:
                 hook(self, terms)
             reward = _sum([reward, *list(terms.values())[k:]])
         if all_ok and not (self._falls and np.count_nonzero(fallen)):  # no row ended early
-            terms["fall"], terms["diverged"] = np.zeros(N), np.zeros(N)
+            # no "fall" and "diverged" terms: the vector env adds zeros, a single env's row has none
             terminated, diverged = fallen, np.zeros(N, bool)
             truncated = S.steps >= self._max_steps
             obs = self._observation(now)

@@ -262,6 +262,8 @@ class PlantBatch:
         self._A = np.zeros((N, p0.nv))  # qacc at the start of the period, rows written in place
         self._A_rows = list(self._A)
         self._ledgers = [p.ledger for p in plants]
+        # a batch of one (_step_one): its plant's qpos, qvel and qacc as (1, n) views, made once
+        self._row0 = tuple(x[None] for x in (p0.qpos_view, p0.qvel_view, p0.qacc_view))
         self.all_ok = True  # no row diverged in the last step
         for i in range(N):
             self.sync_row(i)
@@ -287,23 +289,22 @@ class PlantBatch:
     def _step_one(self, u_cmd: np.ndarray):
         """:meth:`step` of a batch of one: the plant's own apply and advance (the same MuJoCo
         calls; a single env's step spends less Python this way)."""
-        p = self.plants[0]
+        p, (qpos, qvel, qacc) = self.plants[0], self._row0
         p._warnings0 = self._warnings0.item(0)  # a Python int: advance compares it with one
         u = p.apply(u_cmd[0])
-        A = self._A
-        A[0] = p.qacc_view
+        A = qacc.copy()
         self.all_ok = ok = p.advance()
         self._warnings0[0] = p._warnings0
         self.U = u = u[None]
-        self.Q, self.QD = np.array(p.qpos_view, ndmin=2), np.array(p.qvel_view, ndmin=2)
+        self.Q, self.QD = qpos.copy(), qvel.copy()
         return u, A, np.array((ok,))
 
     def step(self, u_cmd: np.ndarray, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period of the given rows (all by default).
 
-        Returns (u applied (N, nu), qacc at the start of the period (N, nv; a buffer that the
-        next call overwrites, zeros in rows not stepped), ok (N,) bool); rows not stepped keep
-        their state and input and report ok. ``Q``, ``QD`` are then the new state, and
+        Returns (u applied (N, nu), qacc at the start of the period (N, nv; possibly a buffer
+        that the next call overwrites, zeros in rows not stepped), ok (N,) bool); rows not
+        stepped keep their state and input and report ok. ``Q``, ``QD`` are then the new state, and
         ``all_ok`` whether every row is ok.
         """
         if rows is None and len(self.plants) == 1:

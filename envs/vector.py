@@ -126,6 +126,9 @@ class DACVectorEnv(VectorEnv):
         skipped = self._needs_reset | self._ended
         rows = np.flatnonzero(~skipped) if skipped.any() else None
         obs, reward, terminated, truncated, info = self.loop.step(a, rows)
+        terms = info["reward_terms"]
+        if "fall" not in terms:  # a step where no row fell or diverged
+            terms["fall"], terms["diverged"] = np.zeros(self.num_envs), np.zeros(self.num_envs)
         if reset_info is not None:  # rows reset at this step
             for key, value in info.items():
                 if key == "reward_terms":
