@@ -127,7 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     if argv not in ([], ["--write"]):
         print(f"usage: python -m experiments.versions [--write]; got {argv}", file=sys.stderr)
         return 2
-    table = current_table()
+    from envs.versions import RETIRED  # noqa: PLC0415
+
+    # a retired version keeps the fingerprint committed for it; the registered ones are now's
+    table = {**{k: v for k, v in committed_table().items() if k in RETIRED}, **current_table()}
     text = json.dumps(table, indent=1, sort_keys=True) + "\n"
     if argv == ["--write"]:
         from experiments.files import atomic_write_text  # noqa: PLC0415

@@ -33,6 +33,21 @@ def test_the_table_lists_exactly_the_registered_versions():
     assert json.loads(versions.TABLE.read_text())  # committed and readable
 
 
+def test_writing_the_table_keeps_the_retired_versions_fingerprints(tmp_path, monkeypatch, capsys):
+    """``python -m experiments.versions --write`` records every registered version's
+    fingerprint now and keeps the committed entry of every retired version as it was."""
+    table = tmp_path / "task_versions.json"
+    committed = versions.committed_table()
+    stale = {**committed, "pendulum-v1": {"fingerprint": "0" * 16, "parts": {}}}
+    table.write_text(json.dumps(stale))
+    monkeypatch.setattr(versions, "TABLE", table)
+    assert versions.main(["--write"]) == 0
+    written = json.loads(table.read_text())
+    assert written == committed  # pendulum-v1's stale entry replaced by its fingerprint now
+    assert set(RETIRED) and set(RETIRED) <= set(written)
+    assert "task versions" in capsys.readouterr().out
+
+
 def test_ids_are_versioned_and_the_bare_name_is_the_latest():
     for name, spec in envs.TASKS.items():
         assert spec.id == f"{name}-v{spec.version}"
