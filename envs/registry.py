@@ -194,7 +194,7 @@ _SPECS = [
              "rad to the end) within 4.2 s from every one of the 50 evaluation states; no fall, "
              "the pole may turn over; 45 episodes (DAC seed 0: 0.77x the oracle on the "
              "validation states after 8)",
-             tags=("swingup", "pendulum")),
+             tags=("swingup", "pendulum"), version=2),
     TaskSpec("pendulum-swingup-hard", "dacph/PendulumSwingup-v1",
              {**_SWINGUP, **_PENDULUM_SWINGUP_HARD}, 45,
              "pendulum-swingup with Coulomb friction 0.5 N.m, a -20 % gear error and a 5 N.m "

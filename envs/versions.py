@@ -17,8 +17,14 @@ import re
 from typing import Any, Mapping
 
 #: retired task versions: ``"name-vN"`` -> the commit (40 hex digits) that last produced its
-#: results and a line on why it was replaced. None is retired yet.
-RETIRED: dict[str, dict[str, str]] = {}
+#: results and a line on why it was replaced.
+RETIRED: dict[str, dict[str, str]] = {
+    "pendulum-swingup-v1": {
+        "commit": "cd9c3ce3b8789d18aec30cc05012adc17409bbb6",
+        "reason": "the known-plant optimum also starts iLQR from pd and lqr aimed at the far "
+                  "copy of the upright, which lowers it on every state (the anchored scores "
+                  "move; the task's definition is unchanged)"},
+}
 
 _VERSIONED = re.compile(r"^(?P<name>.+)-v(?P<version>\d+)$")
 

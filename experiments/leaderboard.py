@@ -234,10 +234,14 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
     learned methods' rows, by their versioned ids), with their provenance: this commit and
     package versions, and the suite's protocol (``make full`` runs it after the suite).
 
-    The suite's tasks replace their rows; the other tasks' rows stay, with their provenance.
+    The suite's tasks replace their rows, and the rows of their retired versions (a task's
+    numbers are the current version's; a retired version's stay reproducible at the commit
+    ``envs.versions.RETIRED`` names); the other tasks' rows stay, with their provenance.
     Every ``learned.csv`` entry of provenance.json names the task ids it covers (``tasks``):
     a full suite's import leaves one entry, ``learned.csv``; a partial one adds
-    ``learned.csv (ids)`` and takes its tasks out of the entries that had them."""
+    ``learned.csv (ids)`` and takes its tasks out of the entries that had them (an entry
+    ``learned.csv (ids)`` that keeps some is named by those)."""
+    from envs.versions import split  # noqa: PLC0415
     from experiments import evaluate as ev  # noqa: PLC0415
     from experiments.files import atomic_write_text  # noqa: PLC0415
 
@@ -260,7 +264,8 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
         raise ValueError(f"--from-suite {folder}: its scores.csv has no rows of "
                          f"{', '.join(ev.LEARNED_METHODS)}")
     old = _read_csv(Path(root) / LEARNED) if (Path(root) / LEARNED).is_file() else []
-    kept_rows = [r for r in old if r["task_id"] not in ids]
+    names = {split(t)[0] for t in ids}
+    kept_rows = [r for r in old if split(r["task_id"])[0] not in names]
     kept = [f"{r['task_id']},{r['method']},{r['seed']},{r['cost_ratio']}" for r in kept_rows]
     kept_ids = {r["task_id"] for r in kept_rows}
     prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
@@ -274,11 +279,11 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
              "package_versions": package_versions(),
              "seeds": s.get("seed_list"), "select": s.get("select")}
     for key in [k for k in prov if k == LEARNED or k.startswith(LEARNED + " (")]:
-        rest = [t for t in prov[key].get("tasks", []) if t in kept_ids]
+        entry_of = prov.pop(key)
+        rest = [t for t in entry_of.get("tasks", []) if t in kept_ids]
         if rest:
-            prov[key]["tasks"] = rest
-        else:
-            del prov[key]
+            prov[key if key == LEARNED else f"{LEARNED} ({', '.join(rest)})"] = {
+                **entry_of, "tasks": rest}
     prov[LEARNED if not kept else f"{LEARNED} ({', '.join(ids)})"] = entry
     # CSV's own line ends (RFC 4180, the csv module's), as the committed file has them
     atomic_write_text(Path(root) / LEARNED,

@@ -13,7 +13,12 @@ evaluation cost (``info["cost"]``, the episode's sum) found by iLQR on the plant
   a box QP for the input limits, a backtracking line search) on the period map's derivatives by
   forward finite differences of batched ``mujoco.rollout`` calls (every period's perturbations
   of one iteration in one call), started from the cheapest of the lhs, oracle, pd and lqr
-  input sequences on that state.
+  input sequences on that state. On a swing-up task (a pole angle wrapped to [-pi, pi)) where
+  that start is pd or lqr, iLQR also starts from the cheaper of pd and lqr aimed at the far
+  copy of the upright (the pole swung up the other way round, ``FAR_STARTS``), and the cheaper
+  result is kept: iLQR refines a swing and keeps its direction, so one start finds one side's
+  optimum only. (Where the energy-shaping lhs or oracle is the cheapest start, pd and lqr do
+  not swing up the far way either; docs/references.md.)
 - **Score**: the optimized input sequence replayed open loop through the task's own
   environment (``dac`` method); its cost is the committed number. The rollout that gave the
   warm start is replayed too, so the committed cost is never above the best baseline's.
@@ -32,13 +37,15 @@ from mujoco import rollout as mj_rollout
 
 from experiments import evaluate as ev
 
-__all__ = ["OPTIMUM_DIR", "STARTS", "SolverSettings", "every_start", "load_optimum",
+__all__ = ["FAR_STARTS", "OPTIMUM_DIR", "STARTS", "SolverSettings", "every_start", "load_optimum",
            "optimize_state", "optimum_path", "regenerate", "replay_cost"]
 
 ROOT = Path(__file__).resolve().parents[1]
 OPTIMUM_DIR = ROOT / "leaderboard" / "optimum"
 #: the references iLQR may start from (the committed optimum starts from the cheapest)
 STARTS = ("lhs", "oracle", "pd", "lqr")
+#: on a task with a wrapped pole angle: pd and lqr aimed at the far copy of the upright
+FAR_STARTS = ("pd-far", "lqr-far")
 
 
 @dataclass(frozen=True)
@@ -63,6 +70,9 @@ class SolverSettings:
     mu0: float = 1e-6
     mu_max: float = 1e6
     line_search: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1, 0.03, 0.01)
+    #: on a task with a wrapped pole angle whose cheapest start is pd or lqr, also run iLQR from
+    #: the cheaper of ``FAR_STARTS`` and keep the cheaper result
+    far_side: bool = True
 
 
 def optimum_path(task: str, version: str | None = None) -> Path:
@@ -340,15 +350,52 @@ def replay_cost(task: str, seed: int, U: np.ndarray) -> float:
     return float(ev.run_episode(env, _OpenLoop(U), seed=seed).metrics["cost"])
 
 
-def _baseline_inputs(task: str, seed: int) -> dict[str, tuple[float, np.ndarray]]:
-    """(cost, applied inputs) of lhs, oracle, pd and lqr from one evaluation state."""
+class _FarSide:
+    """A tuned reference aimed at the far copy of the upright: the wrapped pole angle is
+    unwrapped along the episode and shifted by 2 pi against its first error, so the reference
+    swings the pole up the other way round (from q = 2.97 to 2 pi, not to 0)."""
+
+    def __init__(self, inner, wrapped: np.ndarray):
+        self.inner, self.wrapped = inner, wrapped
+        self.name = f"{inner.name}-far"
+        self.prev = self.angle = self.shift = None
+
+    def act(self, obs, info):
+        x = np.array(info["x"], float)
+        q = x[self.wrapped]
+        if self.prev is None or float(info["time"]) == 0.0:
+            self.angle = q.copy()
+            self.shift = -2.0 * np.pi * np.sign(q - np.asarray(info["x_d"], float)[self.wrapped])
+        else:
+            self.angle = self.angle + np.mod(q - self.prev + np.pi, 2.0 * np.pi) - np.pi
+        self.prev = q
+        x[self.wrapped] = self.angle + self.shift
+        return self.inner.act(obs, {**info, "x": x})
+
+
+def _starts(task: str) -> tuple[str, ...]:
+    """The warm starts of ``task``: STARTS, and FAR_STARTS where a pole angle is wrapped."""
+    wrapped = ev.make_env(task, "oracle").unwrapped.loop.task.wrapped is not None
+    return STARTS + FAR_STARTS if wrapped else STARTS
+
+
+def _baseline_inputs(task: str, seed: int, starts: tuple[str, ...] | None = None
+                     ) -> dict[str, tuple[float, np.ndarray]]:
+    """(cost, applied inputs) of each start (lhs, oracle, pd, lqr and, on a task with a wrapped
+    pole angle, pd-far and lqr-far) from one evaluation state."""
     from agents import make_baseline  # noqa: PLC0415
     from experiments.references import make_tuned  # noqa: PLC0415
 
     out = {}
-    for name in STARTS:
+    for name in _starts(task) if starts is None else starts:
         env = ev.make_env(task, "oracle")
-        policy = make_baseline(name) if name in ("lhs", "oracle") else make_tuned(task, name, env)
+        if name in ("lhs", "oracle"):
+            policy = make_baseline(name)
+        elif name in FAR_STARTS:
+            policy = _FarSide(make_tuned(task, name[:-len("-far")], env),
+                              env.unwrapped.loop.task.wrapped)
+        else:
+            policy = make_tuned(task, name, env)
         roll = ev.run_episode(env, policy, seed=seed, keep_trace=True)
         U = np.array([np.asarray(i["u"], float) for i in roll.infos])
         out[name] = (float(roll.metrics["cost"]), U)
@@ -360,33 +407,47 @@ def optimize_state(task: str, index: int, settings: SolverSettings = SolverSetti
     """The optimum's row of evaluation state ``index`` (0-49) of ``task``."""
     seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
     t0, c0 = time.perf_counter(), time.process_time()
-    base = _baseline_inputs(task, seed)
-    start = min(base, key=lambda k: base[k][0])
+    base = _baseline_inputs(task, seed, STARTS)
     prob = _Problem(task, seed)
-    U0 = base[start][1]
-    if len(U0) < prob.T:  # the warm start fell: hold its last input for the rest
-        U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
-    U, model_cost, iterations, _ = ilqr(prob, U0, settings)
-    cost = replay_cost(task, seed, U)
-    if not cost <= base[start][0]:
-        cost, U = base[start][0], U0
-    return {"index": index, "seed": seed, "cost": cost, "warm_start": start,
-            "warm_start_cost": base[start][0], "iterations": iterations,
+
+    def refined(side: tuple[str, ...]) -> dict[str, Any]:
+        """iLQR from the cheapest start of ``side``; never above that start's cost."""
+        start = min(side, key=lambda k: base[k][0])
+        U0 = base[start][1]
+        if len(U0) < prob.T:  # the warm start fell: hold its last input for the rest
+            U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
+        U, _, iterations, _ = ilqr(prob, U0, settings)
+        cost = replay_cost(task, seed, U)
+        if not cost <= base[start][0]:  # no better than its warm start (or not finite)
+            cost = base[start][0]
+        return {"cost": cost, "warm_start": start, "warm_start_cost": base[start][0],
+                "iterations": iterations}
+
+    best = refined(STARTS)
+    if (best["warm_start"] in ("pd", "lqr") and settings.far_side
+            and prob.task.wrapped is not None):  # the other way round
+        base.update(_baseline_inputs(task, seed, FAR_STARTS))
+        far = refined(FAR_STARTS)
+        best = far if far["cost"] < best["cost"] else best
+    return {"index": index, "seed": seed, **best,
             "wall_s": round(time.perf_counter() - t0, 2),
             "cpu_s": round(time.process_time() - c0, 2)}
 
 
-def every_start(task: str, index: int, starts: tuple[str, ...] = STARTS,
+def every_start(task: str, index: int, starts: tuple[str, ...] | None = None,
                 settings: SolverSettings = SolverSettings()) -> dict[str, dict[str, float]]:
-    """iLQR from each of ``starts`` (of lhs, oracle, pd and lqr) on evaluation state ``index``
-    of ``task``: per start its own cost and the replayed cost iLQR reaches from it (a check of
-    how far the committed optimum, which starts from the cheapest of them only, is from the
+    """iLQR from each of ``starts`` (None: every start of the task, lhs, oracle, pd, lqr and on
+    a task with a wrapped pole angle pd-far and lqr-far) on evaluation state ``index`` of
+    ``task``: per start its own cost and the replayed cost iLQR reaches from it (a check of how
+    far the committed optimum, which starts from the cheapest of each side only, is from the
     local optima iLQR finds from the others)."""
-    bad = [s for s in starts if s not in STARTS]
+    known = _starts(task)
+    starts = known if starts is None else starts
+    bad = [s for s in starts if s not in known]
     if bad or not starts:
-        raise ValueError(f"starts must be some of {STARTS}, got {starts!r}")
+        raise ValueError(f"starts must be some of {known} on {task}, got {starts!r}")
     seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
-    base = _baseline_inputs(task, seed)
+    base = _baseline_inputs(task, seed, tuple(starts))
     prob = _Problem(task, seed)
     out = {}
     for name in starts:

@@ -8,6 +8,7 @@ import pytest
 
 import envs
 from envs.versions import RETIRED
+from experiments import evaluate as ev
 from experiments import leaderboard as lb
 from experiments import stats
 from experiments.cli import main
@@ -113,7 +114,11 @@ def test_make_full_rewrites_the_learned_rows_from_a_full_suite(tmp_path):
 
 def test_a_partial_suite_replaces_its_tasks_rows_and_keeps_the_others(tmp_path):
     """A suite of some tasks (the swing-ups after the others were committed) replaces those
-    tasks' rows and provenance only; a later full suite leaves one entry again."""
+    tasks' rows and provenance only, the rows of a retired version of the same task included
+    (pendulum-swingup-v1's, once the suite ran the current version); a later full suite leaves
+    one entry again."""
+    swing = ev.task_table()["pendulum-swingup"].id
+    assert swing != "pendulum-swingup-v1"  # v1 is retired (envs/versions.py)
     root, suite = tmp_path / "lb", tmp_path / "suite"
     root.mkdir()
     suite.mkdir()
@@ -129,21 +134,29 @@ def test_a_partial_suite_replaces_its_tasks_rows_and_keeps_the_others(tmp_path):
                                       "cartpole,residual,15,0.6\n")
     lb.import_suite(suite, root)
     assert (root / lb.LEARNED).read_text() == (
-        "task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.4\npendulum-swingup-v1,dac,15,0.7\n"
-        "pendulum-swingup-v1,dac,16,0.8\ncartpole-v1,residual,15,0.6\n")
+        f"task_id,method,seed,cost_ratio\npendulum-v1,dac,15,0.4\n{swing},dac,15,0.7\n"
+        f"{swing},dac,16,0.8\ncartpole-v1,residual,15,0.6\n")
     prov = lb.provenance(root)
-    part = f"{lb.LEARNED} (pendulum-swingup-v1, cartpole-v1)"
+    part = f"{lb.LEARNED} ({swing}, cartpole-v1)"
     assert sorted(prov) == sorted([lb.LEARNED, part, lb.REFERENCES])
     assert prov[lb.LEARNED] == {"source": "by hand", "tasks": ["pendulum-v1"]}
-    assert prov[part]["tasks"] == ["pendulum-swingup-v1", "cartpole-v1"]
+    assert prov[part]["tasks"] == [swing, "cartpole-v1"]
     assert prov[part]["seeds"] == [15, 16]
     (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum,e2e,15,0.3\n"
                                       "pendulum-swingup,dac,15,0.6\ncartpole,dac,15,0.5\n")
     lb.import_suite(suite, root)
     prov = lb.provenance(root)
     assert sorted(prov) == sorted([lb.LEARNED, lb.REFERENCES])
-    assert prov[lb.LEARNED]["tasks"] == ["pendulum-v1", "pendulum-swingup-v1", "cartpole-v1"]
+    assert prov[lb.LEARNED]["tasks"] == ["pendulum-v1", swing, "cartpole-v1"]
     assert prov[lb.REFERENCES] == {"source": "elsewhere"}
+    # a partial entry that loses some of its tasks is named by the ones it keeps
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum-swingup,e2e,15,0.6\n"
+                                      "cartpole,e2e,15,0.5\n")
+    lb.import_suite(suite, root)
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\ncartpole,e2e,15,0.4\n")
+    lb.import_suite(suite, root)
+    assert sorted(lb.provenance(root)) == sorted([lb.LEARNED, f"{lb.LEARNED} ({swing})",
+                                                  f"{lb.LEARNED} (cartpole-v1)", lb.REFERENCES])
     (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum,lhs,15,1.0\n")
     with pytest.raises(ValueError, match="no rows of dac, e2e, residual"):
         lb.import_suite(suite, root)
@@ -214,12 +227,12 @@ def test_a_task_without_an_optimum_says_so_and_a_new_file_is_read(tmp_path, monk
         return folder
 
     folder = copy_but(optimum, "OPTIMUM_DIR", "*.csv", "cartpole-hard-v1.csv")
-    base = copy_but(references, "DATA_DIR", "*.json", "pendulum-swingup-v1.json")
+    base = copy_but(references, "DATA_DIR", "*.json", "pendulum-swingup-hard-v1.json")
     text = lb.markdown(reps=50)
     row = next(x for x in text.splitlines() if x.startswith("| cartpole-hard-v1 |"))
     assert f"no optimum committed ({folder / 'cartpole-hard-v1.csv'})" in row
-    swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-v1 |"))
-    assert f"no tuned references (the floor) committed ({base / 'pendulum-swingup-v1.json'})" \
+    swing = next(x for x in text.splitlines() if x.startswith("| pendulum-swingup-hard-v1 |"))
+    assert f"no tuned references (the floor) committed ({base / 'pendulum-swingup-hard-v1.json'})" \
         in swing
     # a stand-in optimum for cartpole-hard on its 50 states: the tuned PD's own costs
     pd = json.loads((lb.ROOT / "baselines" / "cartpole-hard-v1.json").read_text())

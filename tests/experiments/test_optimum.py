@@ -9,7 +9,7 @@ import pytest
 from agents import make_baseline
 from experiments import evaluate as ev
 from experiments import optimum as op
-from experiments.references import load_baselines
+from experiments.references import load_baselines, make_tuned
 
 
 def test_box_qp_is_the_brute_force_minimum():
@@ -45,7 +45,8 @@ def test_the_model_is_the_env(task):
     assert op.replay_cost(task, seed, U) == pytest.approx(roll.metrics["cost"], rel=1e-12)
 
 
-@pytest.mark.parametrize("task,index", [("pendulum", 1), ("arm2-reach", 3)])
+@pytest.mark.parametrize("task,index", [("pendulum", 1), ("arm2-reach", 3),
+                                        ("pendulum-swingup", 29)])
 def test_committed_states_recompute(task, index):
     row = next(r for r in op.load_optimum(task) if r["index"] == index)
     got = op.optimize_state(task, index)
@@ -74,6 +75,36 @@ def test_the_cartpole_optimum_is_reached_from_the_lhs_too():
 def test_every_start_refuses_an_unknown_start():
     with pytest.raises(ValueError, match="starts must be some of"):
         op.every_start("cartpole", 1, starts=("sac",))
+    with pytest.raises(ValueError, match="lqr-far"):  # the far starts exist on swing-ups only
+        op.every_start("cartpole", 1, starts=("lqr-far",))
+
+
+def test_a_far_start_swings_the_pole_up_the_other_way_round():
+    """On pendulum-swingup's evaluation state 29 (hanging at q = 2.97, the upright at 0 and
+    2 pi) the tuned LQR turns the pole down to 0; aimed at the far copy it turns it up past pi to
+    2 pi, and there it balances: the unwrapped angle ends 2 pi away, the wrapped one upright."""
+    task, seed = "pendulum-swingup", ev.eval_seeds(ev.EVAL_EPISODES)[29]
+    ends = {}
+    for name in ("lqr", "lqr-far"):
+        env = ev.make_env(task, "oracle")
+        inner = make_tuned(task, "lqr", env)
+        policy = inner if name == "lqr" else op._FarSide(inner, env.unwrapped.loop.task.wrapped)
+        roll = ev.run_episode(env, policy, seed=seed, keep_trace=True)
+        q = np.unwrap(np.array([i["qpos"][0] for i in roll.infos]))
+        assert abs(q[-1] - q[0]) < 2 * np.pi and np.cos(q[-1]) > np.cos(0.2)  # up at the end
+        ends[name] = q[-1] - q[0]
+    assert ends["lqr"] < -2.5 and ends["lqr-far"] > 2.5  # 2.97 down to 0; 2.97 up to 2 pi
+
+
+def test_the_far_side_runs_where_the_cheapest_start_is_pd_or_lqr_on_a_swing_up():
+    """The committed pendulum-swingup optimum took the far side on the states where it is
+    cheaper, and every row is at most both sides' warm starts; the other swing-ups' cheapest start
+    is the energy-shaping oracle, and they take no far start."""
+    rows = op.load_optimum("pendulum-swingup")
+    assert any(r["warm_start"] in op.FAR_STARTS for r in rows)
+    assert all(r["cost"] <= float(r["warm_start_cost"]) for r in rows)
+    for task in ("pendulum-swingup-hard", "cartpole-swingup", "cartpole-swingup-hard"):
+        assert {r["warm_start"] for r in op.load_optimum(task)} == {"oracle"}
 
 
 def test_coulomb_friction_takes_the_wider_difference_step():
