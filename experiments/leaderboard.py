@@ -234,7 +234,9 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
     learned methods' rows, by their versioned ids), with their provenance: this commit and
     package versions, and the suite's protocol (``make full`` runs it after the suite).
 
-    The suite's tasks replace their rows, and the rows of their retired versions (a task's
+    A suite whose runs recorded another version of their task than the registry's (a
+    suite run before a version bump) is refused. The suite's tasks replace their rows, and
+    the rows of their retired versions (a task's
     numbers are the current version's; a retired version's stay reproducible at the commit
     ``envs.versions.RETIRED`` names); the other tasks' rows stay, with their provenance.
     Every ``learned.csv`` entry of provenance.json names the task ids it covers (``tasks``):
@@ -270,9 +272,17 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
     kept_ids = {r["task_id"] for r in kept_rows}
     prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
     # the code that made the runs, by the source hash each run recorded (the commit is the
-    # checkout that imports them, which may be a later one)
-    hashes = sorted({json.loads(p.read_text()).get("source_hash", "unknown")
-                     for p in folder.glob("*/runs/*/provenance.json")})
+    # checkout that imports them, which may be a later one), and the task version each ran
+    runs = [json.loads(p.read_text()) for p in folder.glob("*/runs/*/provenance.json")]
+    hashes = sorted({r.get("source_hash", "unknown") for r in runs})
+    current = {t.name: t.id for t in table.values()}
+    other = sorted({r["task_id"] for r in runs
+                    if r.get("task_id") and r["task_id"] not in current.values()})
+    if other:
+        now = ", ".join(current.get(split(t)[0], "none") for t in other)
+        raise ValueError(f"--from-suite {folder}: its runs ran {', '.join(other)}, not the "
+                         f"registry's current version ({now}); train them again at the "
+                         f"current version (docs/versions.md)")
     entry = {"source": f"dacph suite's scores.csv ({folder})",
              "command": "dacph leaderboard --from-suite DIR (make full)", "tasks": ids,
              "commit": git_commit(), "runs_source_hash": hashes,

@@ -306,10 +306,12 @@ def train(cfg: TrainConfig, *, stop_after: int | None = None) -> Path:
 
 def provenance(cfg: TrainConfig) -> dict[str, Any]:
     """What config.json does not pin: the environment keywords the run's evaluation and
-    training episodes resolve to (the task's design included), the package version and the
-    source hash. A run is reused only when this matches (``experiments.provenance.run_state``)."""
+    training episodes resolve to (the task's design included), the package version, the
+    source hash and the task's versioned id (``pendulum-v1``: what ``dacph leaderboard
+    --from-suite`` files the run's numbers under). A run is reused only when this matches
+    (``experiments.provenance.run_state``)."""
     kw = cfg.env_kwargs()
-    return {**code_provenance(),
+    return {**code_provenance(), "task_id": ev.task_table()[cfg.task].id,
             "evaluation_env": ev.resolved_env_kwargs(cfg.task, cfg.method, kw),
             "training_env": ev.resolved_env_kwargs(cfg.task, cfg.method, kw, training=True)}
 

@@ -112,6 +112,35 @@ def test_make_full_rewrites_the_learned_rows_from_a_full_suite(tmp_path):
     assert lb.provenance(root)[lb.LEARNED]["tasks"] == ["pendulum-v1"]
 
 
+def test_a_suite_of_a_retired_task_version_is_refused(tmp_path):
+    """Runs that recorded a retired version of their task (a suite run before the bump) are
+    not filed under the current version; runs of the current version are."""
+    root, suite = tmp_path / "lb", tmp_path / "suite"
+    run = suite / "pendulum-swingup" / "runs" / "pendulum-swingup__dac__15"
+    run.mkdir(parents=True)
+    root.mkdir()
+    (root / lb.PROVENANCE).write_text("{}")
+    (suite / "scores.csv").write_text("task,method,seed,cost_ratio\npendulum-swingup,dac,15,0.6\n")
+    (suite / "summary.json").write_text(json.dumps({"pending_tasks": [], "quick": False,
+                                                    "seed_list": [15], "select": "best"}))
+    swing = ev.task_table()["pendulum-swingup"].id
+    (run / "provenance.json").write_text(json.dumps({"task_id": "pendulum-swingup-v1"}))
+    with pytest.raises(ValueError, match=f"its runs ran pendulum-swingup-v1, not the registry's "
+                                         f"current version \\({swing}\\)"):
+        lb.import_suite(suite, root)
+    assert not (root / lb.LEARNED).exists()
+    (run / "provenance.json").write_text(json.dumps({"task_id": swing}))
+    lb.import_suite(suite, root)
+    assert (root / lb.LEARNED).read_text() == f"task_id,method,seed,cost_ratio\n{swing},dac,15,0.6\n"
+
+
+def test_a_run_records_its_task_version():
+    from experiments.protocols.train import TrainConfig, provenance  # noqa: PLC0415
+
+    cfg = TrainConfig(task="pendulum-swingup", method="dac", seed=0)
+    assert provenance(cfg)["task_id"] == ev.task_table()["pendulum-swingup"].id
+
+
 def test_a_partial_suite_replaces_its_tasks_rows_and_keeps_the_others(tmp_path):
     """A suite of some tasks (the swing-ups after the others were committed) replaces those
     tasks' rows and provenance only, the rows of a retired version of the same task included
