@@ -3,7 +3,8 @@
     RUN/
       config.json        TrainConfig (everything needed to rerun or resume)
       provenance.json    what config.json does not pin: the resolved environment keywords
-                         (the task design included), the package version and a source hash
+                         (the task design included), the package version, a source hash
+                         and the task's versioned id (``task_id``)
       metrics.csv        one row per training episode (``episode`` = 1, 2, ...)
       eval.csv           one row per evaluation episode of the final policy (and the oracle's)
       summary.json       headline numbers: eval_cost_mean, oracle_cost_mean, cost_ratio, ...
