@@ -31,10 +31,16 @@ ROOT = Path(__file__).resolve().parents[2]
 CLOCK_COLUMNS = ("wall_time_s", *TIME_COLUMNS)
 
 
+#: the tiny runs' episodes: 2 s (40 pendulum steps, not the task's 10 s). A fresh DAC's
+#: training episodes end at a fall before that; the evaluation episodes of the policies that
+#: do not fall (the baselines', the oracle reference's) are the shorter ones
+SHORT = ("episode_seconds=2",)
+
+
 def tiny(tmp: Path, method: str = "dac", **kw) -> TrainConfig:
     base = dict(task="pendulum", method=method, seed=0, episodes=4, out=tmp, name=f"{method}",
-                sac=TINY_SAC, curve_eval_episodes=1, eval_episodes=2, checkpoint_every=2,
-                record_episodes=0, progress=False)
+                env=SHORT, sac=TINY_SAC, curve_eval_episodes=1, eval_episodes=2,
+                checkpoint_every=2, record_episodes=0, progress=False)
     return TrainConfig(**{**base, **kw})
 
 
@@ -100,7 +106,7 @@ def test_resume_after_sigkill_loses_and_duplicates_no_row(tmp_path, reference):
     cmd = [sys.executable, "-m", "experiments.cli", "train", "--task", "pendulum", "--method",
            "dac", "--seed", "0", "--episodes", "4", "--out", str(tmp_path), "--name", "dac",
            "--curve-eval-episodes", "1", "--eval-episodes", "2", "--checkpoint-every", "2",
-           "--record-episodes", "0", "--no-progress",
+           "--record-episodes", "0", "--no-progress", "--env", *SHORT,
            "--sac.hidden-sizes", "16", "16", "--sac.batch-size", "16",
            "--sac.init-random-frames", "10", "--sac.utd-ratio", "0.5",
            "--sac.min-updates-per-episode", "5"]
@@ -397,9 +403,9 @@ def test_a_run_that_fails_later_is_marked_failed_and_never_blocks_a_corrected_re
     from experiments import evaluate as ev
     from experiments.protocols.train import train_or_reuse
 
-    cfg = TrainConfig(method="dac", episodes=3, seed=0, out=tmp_path, name="r", sac=TINY_SAC,
-                      eval_every=1, curve_eval_episodes=1, eval_episodes=1, record_episodes=0,
-                      checkpoint_every=1, progress=False)
+    cfg = TrainConfig(method="dac", episodes=3, seed=0, out=tmp_path, name="r", env=SHORT,
+                      sac=TINY_SAC, eval_every=1, curve_eval_episodes=1, eval_episodes=1,
+                      record_episodes=0, checkpoint_every=1, progress=False)
     real, calls = ev.evaluate, []
 
     def failing(*a, **k):  # the project's own evaluation fails at the second curve point
