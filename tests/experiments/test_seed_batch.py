@@ -18,13 +18,17 @@ from experiments.protocols.train import TIME_COLUMNS, TrainConfig, resume, train
 TINY_SAC = SACConfig(hidden_sizes=(16, 16), batch_size=16, init_random_frames=10, utd_ratio=0.5,
                      min_updates_per_episode=5)
 SEEDS = (0, 1, 2)
+#: episodes of 2 s (40 pendulum steps, not the task's 10 s): the seeds' training episodes end
+#: at a fall before that; the evaluation episodes of the policies that do not fall (the lhs
+#: baseline's, the oracle reference's) are the shorter ones
+SHORT = ("episode_seconds=2",)
 CLOCK = {"wall_time_s", *TIME_COLUMNS}
 
 
 def tiny(out: Path, seed: int, **kw) -> TrainConfig:
     base = dict(task="pendulum", method="dac", seed=seed, episodes=4, out=out, name=f"s{seed}",
-                sac=TINY_SAC, curve_eval_episodes=1, eval_episodes=2, checkpoint_every=2,
-                record_episodes=0, progress=False)
+                env=SHORT, sac=TINY_SAC, curve_eval_episodes=1, eval_episodes=2,
+                checkpoint_every=2, record_episodes=0, progress=False)
     return TrainConfig(**{**base, **kw})
 
 
@@ -139,8 +143,8 @@ def test_compare_batches_its_seeds_and_reports_the_same_numbers_as_sequential(tm
     table, row for row, to float rounding; the baselines are one run each, standing for every
     seed. The plan's line counts the batches that train, none when every run is finished."""
     base = CompareConfig(task="pendulum", quick=True, seeds=2, episodes=2, methods=("dac", "lhs"),
-                         sac=replace(TINY_SAC), eval_episodes=2, record=0, bootstrap_reps=20,
-                         workers=1, progress=False)
+                         env=SHORT, sac=replace(TINY_SAC), eval_episodes=2, record=0,
+                         bootstrap_reps=20, workers=1, progress=False)
     from experiments.protocols.compare import run_compare  # noqa: PLC0415
 
     capsys.readouterr()
