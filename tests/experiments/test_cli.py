@@ -14,6 +14,9 @@ TINY = ["--episodes", "2", "--curve-eval-episodes", "1", "--eval-episodes", "1",
         "--record-episodes", "0", "--no-progress", "--sac.hidden-sizes", "8", "8",
         "--sac.batch-size", "8", "--sac.init-random-frames", "5", "--sac.utd-ratio", "0.2",
         "--sac.min-updates-per-episode", "20"]
+#: episodes of 2 s (40 pendulum steps, not the task's 10 s), for the runs whose checks are of
+#: the command line, not of the task's length
+SHORT = ["--env", "episode_seconds=2"]
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))
@@ -71,7 +74,8 @@ def test_parsing_listing_and_refusing_load_no_torch_matplotlib_or_rliable(tmp_pa
 
 
 def test_train_then_eval_from_the_command_line(tmp_path, capsys):
-    assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY]) == 0
+    assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY,
+                 *SHORT]) == 0
     run = tmp_path / "r"
     assert rd.is_finished(run)
     capsys.readouterr()  # train prints a cost ratio too: the line below must be eval's
@@ -104,7 +108,8 @@ def test_train_then_eval_from_the_command_line(tmp_path, capsys):
 
 
 def test_train_with_several_seeds_prints_the_table(tmp_path, capsys):
-    assert main(["train", "--method", "oracle", "--seeds", "0-1", "--out", str(tmp_path), *TINY]) == 0
+    assert main(["train", "--method", "oracle", "--seeds", "0-1", "--out", str(tmp_path), *TINY,
+                 *SHORT]) == 0
     out = capsys.readouterr().out
     seeds = sorted(int(line.split()[2]) for line in out.splitlines()
                    if line.split()[1:2] == ["oracle"] and line.split()[0] == "pendulum")
@@ -135,7 +140,7 @@ def test_view_exits_non_zero_when_the_viewer_fails(tmp_path, monkeypatch, capsys
     """Without a display the native Rerun viewer cannot start; dacph view says so and exits 2,
     not 0."""
     assert main(["train", "--method", "lhs", "--out", str(tmp_path), "--name", "r", *TINY,
-                 "--record-episodes", "1"]) == 0
+                 *SHORT, "--record-episodes", "1"]) == 0
     rrd = sorted((tmp_path / "r" / rd.ROLLOUTS).glob("*.rrd"))[0]
     for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
         monkeypatch.delenv(var, raising=False)
@@ -149,8 +154,8 @@ def test_failed_recordings_end_in_an_error_after_the_numbers_are_saved(tmp_path,
     command then exits 2 naming the failure; the report says so too."""
     from experiments.protocols.train import TrainConfig, train  # noqa: PLC0415
 
-    cfg = TrainConfig(method="lhs", episodes=2, out=tmp_path, name="r", curve_eval_episodes=1,
-                      eval_episodes=1, record_episodes=1, progress=False)
+    cfg = TrainConfig(method="lhs", episodes=2, out=tmp_path, name="r", env=tuple(SHORT[1:]),
+                      curve_eval_episodes=1, eval_episodes=1, record_episodes=1, progress=False)
     run = train(cfg, stop_after=1)
     import shutil  # noqa: PLC0415
 
