@@ -5,6 +5,7 @@ workers when interrupted."""
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -23,14 +24,19 @@ TINY = ["--task", "pendulum", "--methods", "lhs", "oracle", "--seeds", "1", "--e
         "--workers", "1", "--bootstrap-reps", "50"]
 
 
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory) -> Path:
+    """A finished tiny compare (each test changes a copy of it: ``finished``)."""
+    out = tmp_path_factory.mktemp("launch") / "cmp"
+    assert cli_main(["compare", *TINY, "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
 @pytest.fixture()
-def finished(tmp_path, capsys) -> tuple[Path, list[str]]:
-    """A finished tiny compare and its command line."""
-    out = tmp_path / "cmp"
-    argv = ["compare", *TINY, "--out", str(out)]
-    assert cli_main([*argv, "--no-progress"]) == 0
-    capsys.readouterr()
-    return out, argv
+def finished(tmp_path, compared) -> tuple[Path, list[str]]:
+    """A copy of the finished tiny compare and the command line that made it there."""
+    out = Path(shutil.copytree(compared, tmp_path / "cmp"))
+    return out, ["compare", *TINY, "--out", str(out)]
 
 
 def _error_lines(err: str) -> list[str]:
