@@ -9,10 +9,15 @@ from experiments import evaluate as ev
 from experiments.references import load_baselines, load_gains, make_tuned
 
 
-def _costs_batched(task, policy_for, seeds):
-    env = ev.make_env(task, "oracle")
+def _costs_batched(task, policy_for, seeds, env_kwargs=None):
+    env = ev.make_env(task, "oracle", env_kwargs)
     vec = ev.vector_like(env, len(seeds))
     return [r.metrics["cost"] for r in ev.evaluate_batch(vec, policy_for(vec), seeds)]
+
+
+#: episodes of 2 s (the tasks' are 5 s and 10 s) where a batch is compared with the single env
+#: step by step, not with the committed costs
+SHORT = {"episode_seconds": 2}
 
 
 @pytest.mark.parametrize("task,name,gains", [
@@ -22,8 +27,8 @@ def _costs_batched(task, policy_for, seeds):
 ])
 def test_batch_is_the_single_env_row_for_row(task, name, gains):
     seeds = ev.eval_seeds(3)
-    batched = _costs_batched(task, lambda vec: make_reference(name, vec, gains), seeds)
-    env = ev.make_env(task, "oracle")
+    batched = _costs_batched(task, lambda vec: make_reference(name, vec, gains), seeds, SHORT)
+    env = ev.make_env(task, "oracle", SHORT)
     single = [ev.run_episode(env, make_reference(name, env, gains), seed=s).metrics["cost"]
               for s in seeds]
     np.testing.assert_allclose(batched, single, rtol=1e-9)
