@@ -25,6 +25,9 @@ from experiments import evaluate as ev
 
 SEEDS = ev.eval_seeds(5)
 TASKS = ("pendulum", "cartpole", "arm2-reach")
+#: the baselines' episodes: 2 s, not the tasks' 10 s and 5 s (they never fall: every row runs
+#: to the time limit either way); the SAC policies and the features run the tasks' own
+SHORT = {"episode_seconds": 2}
 
 
 #: training runs on one torch thread (tests/conftest.py)
@@ -88,7 +91,7 @@ def _compare(seq, bat, *, rtol, cost_rtol, what):
 @pytest.mark.parametrize("task", TASKS)
 @pytest.mark.parametrize("method", ("lhs", "oracle"))
 def test_baselines_batched_equal_sequential(task, method):
-    env, policy = ev.make_env(task, method), make_baseline(method)
+    env, policy = ev.make_env(task, method, SHORT), make_baseline(method)
     assert takes_batch(policy)
     seq = ev.evaluate(env, policy, SEEDS, batched=False)
     bat = ev.evaluate(env, policy, SEEDS)
