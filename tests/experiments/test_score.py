@@ -24,6 +24,10 @@ OUTSIDE = Path(__file__).parent / "methods" / "outside.py"
 #: (test_one_tasks_failure_leaves_the_others_and_exits_1 scores on all 50 through the command
 #: line); their costs are checked state by state against leaderboard/states/
 EVAL = 4
+#: validation states of the learner that offers intermediate policies (not the protocol's 10):
+#: of its three candidates, the lhs law it offers is the best on any of them (the zero input
+#: falls)
+VALIDATION = 2
 
 
 def spec(factory: str) -> str:
@@ -105,7 +109,8 @@ def test_actions_outside_the_space_are_clipped_and_counted(tmp_path):
 
 def test_a_learner_trains_on_the_training_design_and_is_selected_on_validation(tmp_path):
     cfg, run = _one("offers", "arm2-reach", tmp_path, episodes=2,
-                    env_steps=2 * mt.task_info("arm2-reach").episode_steps, eval_episodes=EVAL)
+                    env_steps=2 * mt.task_info("arm2-reach").episode_steps, eval_episodes=EVAL,
+                    validation_episodes=VALIDATION)
     s = rd.read_json(run / rd.SUMMARY)
     # the one episode ran its full length: the arms' training episodes do not end at a fall
     assert s["episodes"] == 1 and s["env_steps"] == envs.make("arm2-reach").unwrapped.max_steps
