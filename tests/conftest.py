@@ -13,19 +13,20 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 
 
-#: the longest test files, longest first (summed test time of one run of make test's pytest on
-#: 2 workers, 1,241 s in all and 657 s wall, beside other work that kept the 2 cores' load at
-#: about 5: Ray backend 267 s (102 s of it the cluster test, 11 s alone), hypotheses 175 s,
-#: suite 111 s, score 102 s, train 96 s, paper and compare 56 s, seed batch 53 s, registry
-#: 52 s, generalize 38 s, batched eval 38 s, optimum 26 s). ``--dist loadfile`` hands files to
-#: the workers in collection order, and with these last in the alphabet one worker ran on alone
-#: at the end: given first, the short files fill the gaps (longest first scheduling).
+#: the longest test files, longest first (the CPU seconds of each file's tests, the processes
+#: they start included, on one worker that ran every file: Ray backend 97 s, hypotheses 88 s,
+#: suite 64 s, generalize 41 s, train 32 s, paper and compare 30 s, score 29 s, batched eval
+#: 29 s, registry 27 s, optimum 26 s, seed batch 18 s, vector 14 s, learning 14 s; about 600 s
+#: in all). ``--dist loadfile`` hands files to the workers in collection order, and with these
+#: last in the alphabet one worker ran on alone at the end: given first, the short files fill
+#: the gaps (longest first scheduling).
 LONGEST_FIRST = ("experiments/test_ray_backend.py", "experiments/test_hypotheses.py",
-                 "experiments/test_suite.py", "experiments/test_score.py",
+                 "experiments/test_suite.py", "experiments/test_generalize.py",
                  "experiments/test_train.py", "experiments/test_paper_compare.py",
-                 "experiments/test_seed_batch.py", "envs/test_registry.py",
-                 "experiments/test_generalize.py", "experiments/test_batched_eval.py",
-                 "experiments/test_optimum.py")
+                 "experiments/test_score.py", "experiments/test_batched_eval.py",
+                 "envs/test_registry.py", "experiments/test_optimum.py",
+                 "experiments/test_seed_batch.py", "envs/test_vector.py",
+                 "experiments/test_learning.py")
 
 
 def pytest_collection_modifyitems(items):
