@@ -31,9 +31,10 @@ ROOT = Path(__file__).resolve().parents[2]
 CLOCK_COLUMNS = ("wall_time_s", *TIME_COLUMNS)
 
 
-#: the tiny runs' episodes: 2 s (40 pendulum steps, not the task's 10 s). A fresh DAC's
-#: training episodes end at a fall before that; the evaluation episodes of the policies that
-#: do not fall (the baselines', the oracle reference's) are the shorter ones
+#: the tiny runs' episodes: 2 s (40 pendulum steps, not the task's 10 s). A fresh DAC's and
+#: E2E's training episodes end at a fall before that (a residual's second one runs the 40
+#: steps); the evaluation episodes of the policies that do not fall (the baselines', the
+#: oracle reference's) are the shorter ones
 SHORT = ("episode_seconds=2",)
 
 
