@@ -21,9 +21,8 @@ from typing import Any, Mapping
 RETIRED: dict[str, dict[str, str]] = {
     "pendulum-swingup-v1": {
         "commit": "cd9c3ce3b8789d18aec30cc05012adc17409bbb6",
-        "reason": "the known-plant optimum also starts iLQR from pd and lqr aimed at the far "
-                  "copy of the upright, which lowers it on every state (the anchored scores "
-                  "move; the task's definition is unchanged)"},
+        "reason": "a new known-plant optimum, which also swings the pole up the other way "
+                  "round; the anchored scores moved, the definition did not"},
 }
 
 _VERSIONED = re.compile(r"^(?P<name>.+)-v(?P<version>\d+)$")
