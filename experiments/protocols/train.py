@@ -579,10 +579,12 @@ def _baseline_session(run: Path, cfg: TrainConfig, policy, prog: _Progress, eval
 def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
             best: dict | None = None) -> dict[str, Any]:
     """Final evaluation -> eval.csv, figures, report.md, rollouts, then summary.json (last).
-    With a selected policy (``best``) the last one is scored first, on the same states."""
+    With a selected policy (``best``) the last one is scored first, on the same states; where
+    the selected snapshot is the last episode's, it is the last policy, scored once."""
     env_kwargs = cfg.env_kwargs()
     last, t_final = None, time.perf_counter()
-    if best is not None:  # the last policy on the evaluation states, then the selected one
+    is_last = best is not None and prog.best_episode == prog.episode
+    if best is not None and not is_last:  # the last policy, then the selected one
         last = ev.evaluate(ev.make_env(cfg.task, cfg.method, env_kwargs), policy,
                            ev.eval_seeds(cfg.eval_episodes))
         policy.load_policy_snapshot(best)
@@ -592,6 +594,8 @@ def _finish(run: Path, cfg: TrainConfig, policy, prog: _Progress,
     t_reports = time.perf_counter()
     prog.add("final_evaluation", t_reports - t_final)
     selection: dict[str, Any] = {}
+    if is_last:
+        last = rolls
     if last is not None:  # scored against the same oracle rollouts as the selected policy
         last_summary = ev.eval_summary(last, oracle)
         selection = {"select": "best", "selected_episode": prog.best_episode,

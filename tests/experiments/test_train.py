@@ -449,6 +449,26 @@ def test_a_run_that_fails_later_is_marked_failed_and_never_blocks_a_corrected_re
 
 
 # ---------------------------------------------------------------------------- policy selection
+def test_a_selected_last_episode_is_the_last_policy_scored_once(tmp_path, monkeypatch):
+    """Where the selected snapshot is the last episode's, the final evaluation scores it once
+    and reports it as the last policy too; where it is an earlier one, the last policy is
+    scored on the evaluation states first."""
+    from experiments import evaluate as ev
+
+    real, policies = ev.evaluate, []
+
+    def counting(env, policy, seeds, *a, **k):
+        if list(seeds) == ev.eval_seeds(2) and getattr(policy, "name", "") != "oracle":
+            policies.append(policy)
+        return real(env, policy, seeds, *a, **k)
+
+    monkeypatch.setattr(ev, "evaluate", counting)
+    s = json.loads((train(tiny(tmp_path, episodes=1, name="one")) / rd.SUMMARY).read_text())
+    assert s["select"] == "best" and s["selected_episode"] == 1 and len(policies) == 1
+    assert s["last_policy"]["cost_ratio"] == s["cost_ratio"]
+    assert s["last_policy"]["eval_cost_mean"] == s["eval_cost_mean"]
+
+
 def test_the_reported_policy_is_the_one_with_the_lowest_validation_cost(tmp_path, reference):
     from experiments import evaluate as ev
     from experiments.protocols.evaluate import load_run_policy
