@@ -373,21 +373,15 @@ class _FarSide:
         return self.inner.act(obs, {**info, "x": x})
 
 
-def _starts(task: str) -> tuple[str, ...]:
-    """The warm starts of ``task``: STARTS, and FAR_STARTS where a pole angle is wrapped."""
-    wrapped = ev.make_env(task, "oracle").unwrapped.loop.task.wrapped is not None
-    return STARTS + FAR_STARTS if wrapped else STARTS
-
-
-def _baseline_inputs(task: str, seed: int, starts: tuple[str, ...] | None = None
+def _baseline_inputs(task: str, seed: int, starts: tuple[str, ...]
                      ) -> dict[str, tuple[float, np.ndarray]]:
-    """(cost, applied inputs) of each start (lhs, oracle, pd, lqr and, on a task with a wrapped
-    pole angle, pd-far and lqr-far) from one evaluation state."""
+    """(cost, applied inputs) of each of ``starts`` (of STARTS and, on a task with a wrapped
+    pole angle, FAR_STARTS) from one evaluation state."""
     from agents import make_baseline  # noqa: PLC0415
     from experiments.references import make_tuned  # noqa: PLC0415
 
     out = {}
-    for name in _starts(task) if starts is None else starts:
+    for name in starts:
         env = ev.make_env(task, "oracle")
         if name in ("lhs", "oracle"):
             policy = make_baseline(name)
@@ -402,6 +396,17 @@ def _baseline_inputs(task: str, seed: int, starts: tuple[str, ...] | None = None
     return out
 
 
+def _refine(prob: _Problem, task: str, seed: int, c0: float, U0: np.ndarray,
+            settings: SolverSettings) -> tuple[float, int]:
+    """iLQR from a start's applied inputs ``U0`` (cost ``c0``): (the replayed cost, never above
+    ``c0``, and the iterations)."""
+    if len(U0) < prob.T:  # the start fell: hold its last input for the rest
+        U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
+    U, _, iterations, _ = ilqr(prob, U0, settings)
+    cost = replay_cost(task, seed, U)
+    return (cost if cost <= c0 else c0), iterations  # not above the start (or not finite)
+
+
 def optimize_state(task: str, index: int, settings: SolverSettings = SolverSettings()
                    ) -> dict[str, Any]:
     """The optimum's row of evaluation state ``index`` (0-49) of ``task``."""
@@ -411,15 +416,8 @@ def optimize_state(task: str, index: int, settings: SolverSettings = SolverSetti
     prob = _Problem(task, seed)
 
     def refined(side: tuple[str, ...]) -> dict[str, Any]:
-        """iLQR from the cheapest start of ``side``; never above that start's cost."""
         start = min(side, key=lambda k: base[k][0])
-        U0 = base[start][1]
-        if len(U0) < prob.T:  # the warm start fell: hold its last input for the rest
-            U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
-        U, _, iterations, _ = ilqr(prob, U0, settings)
-        cost = replay_cost(task, seed, U)
-        if not cost <= base[start][0]:  # no better than its warm start (or not finite)
-            cost = base[start][0]
+        cost, iterations = _refine(prob, task, seed, *base[start], settings)
         return {"cost": cost, "warm_start": start, "warm_start_cost": base[start][0],
                 "iterations": iterations}
 
@@ -441,22 +439,18 @@ def every_start(task: str, index: int, starts: tuple[str, ...] | None = None,
     ``task``: per start its own cost and the replayed cost iLQR reaches from it (a check of how
     far the committed optimum, which starts from the cheapest of each side only, is from the
     local optima iLQR finds from the others)."""
-    known = _starts(task)
+    seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
+    prob = _Problem(task, seed)
+    known = STARTS + (FAR_STARTS if prob.task.wrapped is not None else ())
     starts = known if starts is None else starts
     bad = [s for s in starts if s not in known]
     if bad or not starts:
         raise ValueError(f"starts must be some of {known} on {task}, got {starts!r}")
-    seed = ev.eval_seeds(ev.EVAL_EPISODES)[index]
     base = _baseline_inputs(task, seed, tuple(starts))
-    prob = _Problem(task, seed)
     out = {}
     for name in starts:
-        c0, U0 = base[name]
-        if len(U0) < prob.T:
-            U0 = np.vstack([U0, np.repeat(U0[-1:], prob.T - len(U0), axis=0)])
-        U, _, iterations, _ = ilqr(prob, U0, settings)
-        out[name] = {"start_cost": c0, "cost": min(replay_cost(task, seed, U), c0),
-                     "iterations": iterations}
+        cost, iterations = _refine(prob, task, seed, *base[name], settings)
+        out[name] = {"start_cost": base[name][0], "cost": cost, "iterations": iterations}
     return out
 
 

@@ -54,7 +54,7 @@ def test_committed_states_recompute(task, index):
     assert got["cost"] == pytest.approx(row["cost"], rel=1e-6)
 
 
-@pytest.mark.parametrize("task", ["pendulum", "arm2-reach"])
+@pytest.mark.parametrize("task", ["pendulum", "arm2-reach", "pendulum-swingup"])
 def test_optimum_is_at_most_every_reference_on_every_state(task):
     rows, base = op.load_optimum(task), load_baselines(task)
     assert [r["seed"] for r in rows] == base["evaluation"]["seeds"]
@@ -98,8 +98,8 @@ def test_a_far_start_swings_the_pole_up_the_other_way_round():
 
 def test_the_far_side_runs_where_the_cheapest_start_is_pd_or_lqr_on_a_swing_up():
     """The committed pendulum-swingup optimum took the far side on the states where it is
-    cheaper, and every row is at most both sides' warm starts; the other swing-ups' cheapest start
-    is the energy-shaping oracle, and they take no far start."""
+    cheaper, and every row is at most the warm start it names; the other swing-ups' cheapest
+    start is the energy-shaping oracle, and they take no far start."""
     rows = op.load_optimum("pendulum-swingup")
     assert any(r["warm_start"] in op.FAR_STARTS for r in rows)
     assert all(r["cost"] <= float(r["warm_start_cost"]) for r in rows)
