@@ -234,11 +234,11 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
     learned methods' rows, by their versioned ids), with their provenance: this commit and
     package versions, and the suite's protocol (``make full`` runs it after the suite).
 
-    A suite whose runs recorded another version of their task than the registry's (a
-    suite run before a version bump) is refused. The suite's tasks replace their rows, and
-    the rows of their retired versions (a task's
-    numbers are the current version's; a retired version's stay reproducible at the commit
-    ``envs.versions.RETIRED`` names); the other tasks' rows stay, with their provenance.
+    A suite whose runs recorded another version of their task than the registry's (a suite
+    run before a version bump) is refused. The suite's tasks replace their rows, and the rows
+    of their retired versions (a task's numbers are the current version's; a retired
+    version's stay reproducible at the commit ``envs.versions.RETIRED`` names); the other
+    tasks' rows stay, with their provenance.
     Every ``learned.csv`` entry of provenance.json names the task ids it covers (``tasks``):
     a full suite's import leaves one entry, ``learned.csv``; a partial one adds
     ``learned.csv (ids)`` and takes its tasks out of the entries that had them (an entry
@@ -265,12 +265,6 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
     if not ids:
         raise ValueError(f"--from-suite {folder}: its scores.csv has no rows of "
                          f"{', '.join(ev.LEARNED_METHODS)}")
-    old = _read_csv(Path(root) / LEARNED) if (Path(root) / LEARNED).is_file() else []
-    names = {split(t)[0] for t in ids}
-    kept_rows = [r for r in old if split(r["task_id"])[0] not in names]
-    kept = [f"{r['task_id']},{r['method']},{r['seed']},{r['cost_ratio']}" for r in kept_rows]
-    kept_ids = {r["task_id"] for r in kept_rows}
-    prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
     # the code that made the runs, by the source hash each run recorded (the commit is the
     # checkout that imports them, which may be a later one), and the task version each ran
     runs = [json.loads(p.read_text()) for p in folder.glob("*/runs/*/provenance.json")]
@@ -283,6 +277,12 @@ def import_suite(folder: Path, root: Path = ROOT) -> Path:
         raise ValueError(f"--from-suite {folder}: its runs ran {', '.join(other)}, not the "
                          f"registry's current version ({now}); train them again at the "
                          f"current version (docs/versions.md)")
+    old = _read_csv(Path(root) / LEARNED) if (Path(root) / LEARNED).is_file() else []
+    names = {split(t)[0] for t in ids}
+    kept_rows = [r for r in old if split(r["task_id"])[0] not in names]
+    kept = [f"{r['task_id']},{r['method']},{r['seed']},{r['cost_ratio']}" for r in kept_rows]
+    kept_ids = {r["task_id"] for r in kept_rows}
+    prov = provenance(root) if (Path(root) / PROVENANCE).is_file() else {}
     entry = {"source": f"dacph suite's scores.csv ({folder})",
              "command": "dacph leaderboard --from-suite DIR (make full)", "tasks": ids,
              "commit": git_commit(), "runs_source_hash": hashes,
